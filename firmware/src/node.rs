@@ -25,6 +25,7 @@ use crate::fastmath;
 use crate::filter::{LowPass, LowPassDerivative};
 use crate::foc::offset::OffsetStatus;
 use crate::foc::{CurrentController, FocOutput};
+use crate::force::ceiling::ForceCeiling;
 use crate::force::{ForceController, ForceInput};
 use crate::io::{CurrentSample, ForceSample, Instant, PhaseDuties};
 use crate::modes::{Demand, JointState, Modes, Setpoint};
@@ -230,6 +231,7 @@ struct Blocks {
     enc_check: MotorEncoderCheck,
     motor_vel: LowPass,
     joint_vel: LowPassDerivative,
+    ceiling: ForceCeiling,
 }
 
 impl Blocks {
@@ -246,6 +248,7 @@ impl Blocks {
             enc_check: MotorEncoderCheck::new(c),
             motor_vel: LowPass::new(c.force.motor_velocity_cutoff_hz, rate),
             joint_vel: LowPassDerivative::new(c.joint.velocity_cutoff_hz, rate),
+            ceiling: ForceCeiling::new(c),
         }
     }
 }
@@ -950,6 +953,12 @@ impl Node {
         let w = self.t.motor_vel_rad_s;
         let f_k = self.t.force_n;
         let lim = self.current_limit_a;
+        // The force ceiling bounds what the motor adds in every state that trusts the force
+        // measurement (not in a fault's pure damping: the measurement may be the fault).
+        let bounds = self
+            .b
+            .ceiling
+            .bounds(f_k, self.b.sensor.last().deflection_rate_m_s);
         let mut force_ref = 0.0;
         let mut disturbance = 0.0;
         let i = match self.state {
@@ -962,7 +971,7 @@ impl Node {
                     arm_m: self.t.moment_arm_m,
                 };
                 match self.b.modes.demand(&self.setpoint, &j) {
-                    Demand::Current(i) => i,
+                    Demand::Current(i) => bounds.clamp(i * n) / n,
                     Demand::Force {
                         reference_n,
                         feed_forward_n,
@@ -974,6 +983,7 @@ impl Node {
                             measured_n: f_k,
                             motor_velocity_rad_s: w,
                             current_limit_a: lim,
+                            bounds,
                         });
                         disturbance = o.disturbance_n;
                         o.i_q_ref_a
@@ -981,7 +991,7 @@ impl Node {
                 }
             }
             // Zero force with motor damping: PD_m at F_r = 0.
-            State::Stopping => (-self.config.force.kp * f_k - kd * w) / n,
+            State::Stopping => bounds.clamp(-self.config.force.kp * f_k - kd * w) / n,
             // Pure motor damping (the force measurement may be the fault).
             State::Fault if self.damping => -kd * w / n,
             _ => 0.0,

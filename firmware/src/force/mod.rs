@@ -10,13 +10,16 @@
 //! - PID_m: PD_m `+ K_i ∫(F_r − F_k) dt` (conditional integration while saturated);
 //! - PD_m + DOB: PD_m with F_r replaced by the DOB's F_r' ([`dob`]).
 //!
-//! u saturates at ±`force_max_n`, then i_q at ± the (thermally derated) current limit.
+//! u saturates at ±`force_max_n`, then at the [`ceiling`]'s bounds (which keep the measured
+//! force within ±`force_max_n`), then i_q at ± the (thermally derated) current limit.
 
+pub mod ceiling;
 pub mod dob;
 
 use crate::config::{Config, ControllerKind};
 use crate::fastmath;
 use crate::filter::LowPassDerivative;
+use ceiling::MotorForceBounds;
 use dob::Dob;
 
 /// Inputs of one force step.
@@ -32,6 +35,9 @@ pub struct ForceInput {
     pub motor_velocity_rad_s: f32,
     /// Present current limit (after derating), A.
     pub current_limit_a: f32,
+    /// The force ceiling's bounds on u for this period ([`ceiling::ForceCeiling::bounds`]);
+    /// the default is unbounded.
+    pub bounds: MotorForceBounds,
 }
 
 /// Output of one force step.
@@ -198,7 +204,7 @@ impl ForceController {
             0.0
         };
         let u = pd + integ_try;
-        let u_f = fastmath::clamp_sym(u, p.force_max_n);
+        let u_f = x.bounds.clamp(fastmath::clamp_sym(u, p.force_max_n));
         let i = fastmath::clamp_sym(u_f * p.a_per_n, i_lim);
         let u_sat = i * p.n_per_a;
         let saturated = (u_sat - u).abs() > 1e-3 * (1.0 + u.abs());

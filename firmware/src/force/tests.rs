@@ -40,6 +40,7 @@ fn simulate(
             measured_n: f_k,
             motor_velocity_rad_s: nm * p.v,
             current_limit_a: 31.0,
+            ..ForceInput::default()
         });
         out.push((t, f_k));
         let d = disturbance(t);
@@ -153,11 +154,42 @@ fn saturation_limits_current_and_force() {
                 measured_n: 0.0,
                 motor_velocity_rad_s: 0.0,
                 current_limit_a: 10.0,
+                ..ForceInput::default()
             });
             assert!(o.i_q_ref_a.abs() <= 10.0 + 1e-4);
             assert!(o.saturated);
         }
     }
+}
+
+#[test]
+fn the_ceiling_bounds_are_applied_and_count_as_saturation() {
+    let cfg = Config::default();
+    let mut ctl = ForceController::new(&cfg);
+    ctl.select(ControllerKind::PidM, 0.0);
+    let bounds = ceiling::MotorForceBounds {
+        min_n: -200.0,
+        max_n: 150.0,
+    };
+    for _ in 0..50 {
+        let o = ctl.step(&ForceInput {
+            reference_n: 3000.0,
+            measured_n: 0.0,
+            current_limit_a: 31.0,
+            bounds,
+            ..ForceInput::default()
+        });
+        assert!((o.motor_force_n - 150.0).abs() < 1e-2, "{o:?}");
+        assert!(o.saturated);
+    }
+    // The integrator did not wind up behind the bound: released, u starts from the PD part.
+    let o = ctl.step(&ForceInput {
+        reference_n: 0.0,
+        measured_n: 0.0,
+        current_limit_a: 31.0,
+        ..ForceInput::default()
+    });
+    assert!(o.motor_force_n.abs() < 1.0, "{o:?}");
 }
 
 fn any_f32() -> impl Strategy<Value = f32> {
@@ -181,7 +213,7 @@ proptest! {
         let kind = [ControllerKind::PdF, ControllerKind::PdM, ControllerKind::PidM, ControllerKind::PdMDob][kind as usize % 4];
         ctl.select(kind, 0.0);
         for (r, ff, m, w, lim) in inputs {
-            let o = ctl.step(&ForceInput { reference_n: r, feed_forward_n: ff, measured_n: m, motor_velocity_rad_s: w, current_limit_a: lim });
+            let o = ctl.step(&ForceInput { reference_n: r, feed_forward_n: ff, measured_n: m, motor_velocity_rad_s: w, current_limit_a: lim, ..ForceInput::default() });
             prop_assert!(o.i_q_ref_a.is_finite() && o.motor_force_n.is_finite() && o.disturbance_n.is_finite());
             prop_assert!(o.motor_force_n.abs() <= c.force.force_max_n + 1e-2);
             let lim_ok = if lim.is_finite() { lim.abs().min(1e3) } else if lim.is_nan() { 0.0 } else { 1e3 };

@@ -190,8 +190,8 @@ impl Modes {
                 force_n,
                 feed_forward_n,
             } => Demand::Force {
-                reference_n: force_n,
-                feed_forward_n,
+                reference_n: fastmath::clamp_sym(force_n, self.force_max),
+                feed_forward_n: fastmath::clamp_sym(feed_forward_n, self.force_max),
             },
             Setpoint::JointPosition {
                 pos_rad,

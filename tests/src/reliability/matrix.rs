@@ -148,20 +148,12 @@ pub const SCENARIOS: [(&str, &str, bool); 22] = [
 /// Rows that fail on purpose: real findings, reported to the owning engineer, kept visible in
 /// the table as FAIL. The matrix test fails if one of them starts passing (then remove it here)
 /// or if any other row fails.
-pub const KNOWN_FINDINGS: [(&str, &str); 2] = [
-    (
-        "13a",
-        "firmware: a force setpoint beyond force_limit_n (the wire carries up to 8192 N) is not \
-         clamped; only the motor-force command u is, so a step to the wire maximum overshoots \
-         the 5900 N limit on the elastomer",
-    ),
-    (
-        "16",
-        "protocol/firmware: after a ClearFaults both same-id nodes act in the same microsecond, \
+pub const KNOWN_FINDINGS: [(&str, &str); 1] = [(
+    "16",
+    "protocol/firmware: after a ClearFaults both same-id nodes act in the same microsecond, \
          their heartbeats become bit-identical (same state, same uptime) and neither can see \
          the other again; a per-node nonce (unique-id hash) in the heartbeat would fix it",
-    ),
-];
+)];
 
 /// Runs one scenario by row label. An error of the simulator becomes a failed check.
 pub fn run(id: &str) -> Outcome {
@@ -944,8 +936,9 @@ fn s13a_setpoint_range() -> Result<Outcome, BenchError> {
         b.peak_force_n <= f64::from(fmax),
     );
     o.reaction = format!(
-        "no fault; q current saturates at its limit, the force reference is not clamped \
-         (up to {worst_ref:.0} N), the elastomer reaches {:.0} N",
+        "no fault; the force reference is clamped (at most {worst_ref:.0} N), q current \
+         saturates at its limit, and the force ceiling holds the elastomer at {:.0} N peak \
+         through full-range swings in force and current mode",
         b.peak_force_n
     );
     o.finish(&b);
