@@ -30,7 +30,8 @@ const CHIP: ChipId = ChipId::Stm32g431cb;
 static IMAGE_HEADER: [u8; HEADER_LEN] = glue::image_header(CHIP);
 
 bind_interrupts!(struct Irqs {
-    FDCAN1_IT0 => can::IT0InterruptHandler<peripherals::FDCAN1>;
+    // The glue's bus-off monitor first: it reads IR.BO, which embassy's handler clears.
+    FDCAN1_IT0 => glue::BusOffMonitor, can::IT0InterruptHandler<peripherals::FDCAN1>;
     FDCAN1_IT1 => can::IT1InterruptHandler<peripherals::FDCAN1>;
 });
 
@@ -119,9 +120,8 @@ async fn main(spawner: Spawner) {
     );
 
     // FDCAN1: RX PA11, TX PB9, through the board's transceiver; classic CAN at 1 Mbit/s.
-    let mut can = CanConfigurator::new(p.FDCAN1, p.PA11, p.PB9, Irqs);
-    can.set_bitrate(1_000_000);
-    let can = can.into_normal_mode();
+    let can = CanConfigurator::new(p.FDCAN1, p.PA11, p.PB9, Irqs);
+    let can = glue::start_can(can);
 
     if !image_ok {
         // Never start the loops from a bad image: blink the LED and log.

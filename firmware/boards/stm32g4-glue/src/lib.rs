@@ -19,6 +19,15 @@
 //!   the node is owned by the interrupt alone, so it needs no lock on the hot path.
 //! - **FDCAN.** An embassy task moves frames between the FDCAN peripheral (classic CAN at
 //!   1 Mbit/s) and two bounded channels.
+//! - **Bus-off.** [`BusOffMonitor`], bound to `FDCAN1_IT0` ahead of embassy's handler, counts
+//!   every entry into bus-off (IR.BO with PSR.BO set, RM0440 §44.4) in an atomic and logs the
+//!   error counters. At its next force step the current-loop interrupt, which owns the node,
+//!   sees the count move and calls `Node::report_fault(now, FaultCode::BusOff)` once per event:
+//!   the core latches the fault and damps, then opens the bridge (`safety::reaction`). Embassy's
+//!   automatic recovery is off ([`start_can`]); the same interrupt restarts the controller
+//!   [`BUS_OFF_RESTART_DELAY_MS`] after the event by clearing CCCR.INIT, and the FDCAN rejoins
+//!   the bus after 129 × 11 recessive bits. The node stays in `Fault` until a `ClearFaults`
+//!   arrives: it cannot wait for one before the restart, since a bus-off node hears nothing.
 //! - **Encoders.** The motor quadrature encoder on TIM4 and the elastomer quadrature sensor on
 //!   TIM2, both in encoder mode; the 16-bit counts are extended to `i32` by their deltas.
 //! - **Analog.** Phase currents through the internal OPAMPs in PGA mode, bus voltage, housing
@@ -31,11 +40,12 @@
 #![no_std]
 
 use core::cell::RefCell;
+use core::sync::atomic::{AtomicU32, Ordering};
 use critical_section::Mutex;
 use defmt_rtt as _;
 use embassy_futures::select::{select, Either};
 use embassy_stm32::adc::InjectedAdc;
-use embassy_stm32::can::{Can, Frame};
+use embassy_stm32::can::{Can, CanConfigurator, Frame};
 use embassy_stm32::interrupt;
 use embassy_stm32::pac;
 use embassy_stm32::peripherals::{ADC1, ADC2, TIM1, TIM2, TIM4};
@@ -47,7 +57,7 @@ use embassy_sync::channel::Channel as Queue;
 use panic_probe as _;
 use vlca_firmware::{Config, CurrentSample, ForceSample, Instant, Node};
 use vlca_image::{ChipId, Header, ImageError, HEADER_LEN, HEADER_OFFSET};
-use vlca_protocol::CanFrame;
+use vlca_protocol::{CanFrame, FaultCode};
 
 pub use embassy_stm32;
 pub use static_cell;
@@ -185,6 +195,64 @@ struct Control {
     force_every: u64,
     max_duty: f32,
     bridge_on: bool,
+    /// The value of [`BUS_OFF_EVENTS`] already reported to the node.
+    bus_off_seen: u32,
+    /// When to restart the FDCAN after a bus-off, µs since boot (`None`: nothing pending).
+    can_restart_at_us: Option<u64>,
+}
+
+/// Hold-off between a bus-off and the glue's restart of the controller, ms. A design choice,
+/// not a protocol constant: a node whose transmitter keeps failing then costs the bus at most
+/// one burst of error frames (32 failed transmissions take the transmit error counter from 0
+/// past 255) per 100 ms, instead of one per 1.42 ms recovery, while a single glitch still
+/// rejoins well within the core's 200 ms damped stop.
+pub const BUS_OFF_RESTART_DELAY_MS: u64 = 100;
+
+/// Entries into bus-off counted by [`BusOffMonitor`], read by the current-loop interrupt. An
+/// atomic, so that neither side ever waits for the other.
+static BUS_OFF_EVENTS: AtomicU32 = AtomicU32::new(0);
+
+/// `FDCAN1_IT0` handler that notes every entry into bus-off for the current-loop interrupt.
+///
+/// It must come *before* `can::IT0InterruptHandler` in `bind_interrupts!`: it reads the
+/// "bus-off status changed" flag IR.BO, which embassy's handler clears. IR.BO is set on both
+/// edges of PSR.BO (RM0440 §44.4), so PSR.BO tells an entry from the end of a recovery. With
+/// automatic recovery off ([`start_can`]) the controller stays bus-off until the glue restarts
+/// it, so no entry can be missed between two interrupts.
+pub struct BusOffMonitor;
+
+impl interrupt::typelevel::Handler<interrupt::typelevel::FDCAN1_IT0> for BusOffMonitor {
+    unsafe fn on_interrupt() {
+        let regs = pac::FDCAN1;
+        if !regs.ir().read().bo() {
+            return;
+        }
+        // Reading PSR also resets its last-error codes; embassy reads PSR here too.
+        let bus_off = regs.psr().read().bo();
+        let ecr = regs.ecr().read();
+        if bus_off {
+            BUS_OFF_EVENTS.fetch_add(1, Ordering::Release);
+            defmt::warn!(
+                "vlca: CAN bus-off (tec {}, rec {}); restart in {} ms",
+                ecr.tec(),
+                ecr.rec(),
+                BUS_OFF_RESTART_DELAY_MS
+            );
+        } else {
+            defmt::info!("vlca: CAN bus-off recovery done, back on the bus");
+        }
+    }
+}
+
+/// Restarts FDCAN1 after a bus-off: the controller set CCCR.INIT itself when it went bus-off;
+/// clearing it starts the recovery, which the hardware ends after 129 occurrences of 11
+/// consecutive recessive bits (RM0440 §44.3.2, "Software initialization"; 1.42 ms at
+/// 1 Mbit/s on an idle bus). One register write, never a wait.
+fn restart_can() {
+    let regs = pac::FDCAN1;
+    if regs.cccr().read().init() {
+        regs.cccr().modify(|w| w.set_init(false));
+    }
 }
 
 static CONTROL: Mutex<RefCell<Option<Control>>> = Mutex::new(RefCell::new(None));
@@ -222,7 +290,7 @@ impl Control {
             pwm.set_master_output_enable(duties.enabled);
             self.bridge_on = duties.enabled;
         }
-        if self.tick % self.force_every == 0 {
+        if self.tick.is_multiple_of(self.force_every) {
             let sample = ForceSample {
                 motor_counts,
                 // The index pulse (ENCO_Z) is not wired to a capture channel in this glue.
@@ -239,6 +307,7 @@ impl Control {
                 housing_temp_c: s.temp_c_at_0v + s.volts(temp) * s.temp_c_per_v,
                 bus_v,
             };
+            self.bus_off(now);
             self.node.force_step(now, &sample);
             // Bounded by the queue depth.
             while let Ok(frame) = RX.try_receive() {
@@ -252,6 +321,21 @@ impl Control {
         }
 
         self.tick = self.tick.wrapping_add(1);
+    }
+
+    /// Reports each new bus-off to the node once, and restarts the controller after the hold-off.
+    fn bus_off(&mut self, now: Instant) {
+        let events = BUS_OFF_EVENTS.load(Ordering::Acquire);
+        if events != self.bus_off_seen {
+            self.bus_off_seen = events;
+            self.node.report_fault(now, FaultCode::BusOff);
+            self.can_restart_at_us =
+                Some(now.micros.saturating_add(BUS_OFF_RESTART_DELAY_MS * 1000));
+        }
+        if self.can_restart_at_us.is_some_and(|t| now.micros >= t) {
+            self.can_restart_at_us = None;
+            restart_can();
+        }
     }
 }
 
@@ -292,6 +376,8 @@ pub fn start(mut parts: BoardParts, config: Config) {
         force_every,
         max_duty: max as f32,
         bridge_on: false,
+        bus_off_seen: 0,
+        can_restart_at_us: None,
     };
     critical_section::with(|cs| CONTROL.borrow_ref_mut(cs).replace(control));
     use embassy_stm32::interrupt::{InterruptExt, Priority};
@@ -322,6 +408,15 @@ fn from_embassy(frame: &Frame) -> Option<CanFrame> {
 use embassy_stm32::can::enums::BusError;
 use embedded_can as embedded_can_id;
 
+/// Starts FDCAN in normal mode: classic CAN at 1 Mbit/s, with embassy's automatic bus-off
+/// recovery off, because the glue restarts the controller itself after a hold-off (see
+/// [`BusOffMonitor`] and the module doc).
+pub fn start_can(mut can: CanConfigurator<'static>) -> Can<'static> {
+    can.set_bitrate(1_000_000);
+    can.set_config(can.config().set_automatic_bus_off_recovery(false));
+    can.into_normal_mode()
+}
+
 /// Moves frames between the bus and the node's queues, forever.
 pub async fn can_loop(mut can: Can<'static>) -> ! {
     loop {
@@ -335,7 +430,11 @@ pub async fn can_loop(mut can: Can<'static>) -> ! {
             }
             Either::First(Err(e)) => {
                 let e: BusError = e;
-                defmt::warn!("vlca: CAN bus error {}", e);
+                defmt::warn!(
+                    "vlca: CAN bus error {} (tec {})",
+                    e,
+                    can.properties().tx_error_count()
+                );
             }
             Either::Second(frame) => {
                 if let Some(f) = to_embassy(&frame) {
