@@ -73,6 +73,24 @@ pub const fn image_header(chip: ChipId) -> [u8; HEADER_LEN] {
     Header::unsealed(chip, PROTOCOL_HASH, [0, 1, 0]).to_bytes()
 }
 
+/// Base address of the 96-bit unique device id, the same on every STM32G4 (RM0440 §48.1,
+/// "Unique device ID register (96 bits)").
+pub const UID_BASE: usize = 0x1FFF_7590;
+
+/// The chip's 96-bit unique device id: the 12 bytes at [`UID_BASE`] in address order (the
+/// little-endian words UID[31:0], UID[63:32], UID[95:64]). Factory-programmed and read-only, so
+/// a hash of it tells two boards apart on the bus even when they were flashed with the same
+/// node id.
+pub fn unique_id() -> [u8; 12] {
+    let mut uid = [0u8; 12];
+    for (i, b) in uid.iter_mut().enumerate() {
+        // SAFETY: the 12 id bytes are read-only system memory, mapped on every STM32G4, and
+        // may be read byte by byte (RM0440 §48.1).
+        *b = unsafe { ((UID_BASE + i) as *const u8).read_volatile() };
+    }
+    uid
+}
+
 /// Why the image refused to run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, defmt::Format)]
 pub enum BootError {
@@ -366,8 +384,10 @@ pub fn start(mut parts: BoardParts, config: Config) {
     for ch in [Channel::Ch1, Channel::Ch2, Channel::Ch3, Channel::Ch4] {
         parts.pwm.enable(ch);
     }
+    let node = Node::new(config);
+    // TODO(integrator): `let mut node`, then node.set_instance_id(vlca_firmware::instance_id_from_uid(&unique_id()));
     let control = Control {
-        node: Node::new(config),
+        node,
         parts,
         motor: Unwrap16::default(),
         deflection: Unwrap16::default(),
@@ -385,6 +405,7 @@ pub fn start(mut parts: BoardParts, config: Config) {
     irq.set_priority(Priority::P0);
     // SAFETY: the handler above only touches `CONTROL`, initialised just before.
     unsafe { irq.enable() };
+    defmt::info!("vlca: unique id {=[u8]:x}", unique_id());
     defmt::info!(
         "vlca: current loop {} Hz, force loop every {} ticks",
         current_hz,
