@@ -2,8 +2,10 @@
 //!
 //! The board glue shared by the vlca STM32G4 images (`b-g431b-esc1`, `stm32g474`): the thin
 //! imperative shell around the unchanged `vlca-firmware` core (STYLE.md §1). The board crate
-//! picks the chip (an `embassy-stm32` feature) and the pins, builds the drivers and hands them
-//! to [`run`]; everything else is here, once.
+//! picks the chip (an `embassy-stm32` feature), the pins and the analog gains, and hands them
+//! to the driver builders here ([`bridge`], [`encoder`], [`analog`], [`can`], [`led`]) and then
+//! to [`run`]; everything else, from the drivers' settings to the boot sequence, is here, once,
+//! so that the two images cannot drift apart.
 //!
 //! - **Current loop.** TIM1 runs centre-aligned complementary PWM at the configured current-loop
 //!   rate. Channel 4 (PWM mode 2, compare at the top of the count) drives TRGO2, which starts
@@ -24,7 +26,7 @@
 //!   error counters. At its next force step the current-loop interrupt, which owns the node,
 //!   sees the count move and calls `Node::report_fault(now, FaultCode::BusOff)` once per event:
 //!   the core latches the fault and damps, then opens the bridge (`safety::reaction`). Embassy's
-//!   automatic recovery is off ([`start_can`]); the same interrupt restarts the controller
+//!   automatic recovery is off; the same interrupt restarts the controller
 //!   [`BUS_OFF_RESTART_DELAY_MS`] after the event by clearing CCCR.INIT, and the FDCAN rejoins
 //!   the bus after 129 × 11 recessive bits. The node stays in `Fault` until a `ClearFaults`
 //!   arrives: it cannot wait for one before the restart, since a bus-off node hears nothing.
@@ -43,24 +45,31 @@ use core::cell::RefCell;
 use core::sync::atomic::{AtomicU32, Ordering};
 use critical_section::Mutex;
 use defmt_rtt as _;
+use embassy_executor::{SpawnError, SpawnToken, Spawner};
 use embassy_futures::select::{select, Either};
-use embassy_stm32::adc::InjectedAdc;
-use embassy_stm32::can::{Can, CanConfigurator, Frame};
-use embassy_stm32::interrupt;
-use embassy_stm32::pac;
-use embassy_stm32::peripherals::{ADC1, ADC2, TIM1, TIM2, TIM4};
-use embassy_stm32::timer::complementary_pwm::ComplementaryPwm;
-use embassy_stm32::timer::qei::Qei;
-use embassy_stm32::timer::Channel;
+use embassy_stm32::adc::{Adc, AdcChannel, Exten, InjectedAdc, SampleTime};
+use embassy_stm32::can::{self as fdcan, Can, CanConfigurator, Frame};
+use embassy_stm32::gpio::{self, Level, Output, OutputType, Pull, Speed};
+use embassy_stm32::opamp::{NonInvertingPin, OpAmp, OpAmpGain, OpAmpSpeed};
+use embassy_stm32::peripherals::{ADC1, ADC2, FDCAN1, OPAMP1, OPAMP2, OPAMP3, TIM1, TIM2, TIM4};
+use embassy_stm32::time::Hertz;
+use embassy_stm32::timer::complementary_pwm::{ComplementaryPwm, ComplementaryPwmPin};
+use embassy_stm32::timer::low_level::CountingMode;
+use embassy_stm32::timer::qei::{self, Qei};
+use embassy_stm32::timer::simple_pwm::PwmPin;
+use embassy_stm32::timer::{
+    Ch1, Ch2, Ch3, Channel, GeneralInstance4Channel, TimerComplementaryPin, TimerPin,
+};
+use embassy_stm32::{bind_interrupts, interrupt, pac, triggers, Peri, Peripherals};
 use embassy_sync::blocking_mutex::raw::CriticalSectionRawMutex;
 use embassy_sync::channel::Channel as Queue;
 use panic_probe as _;
+use static_cell::StaticCell;
 use vlca_firmware::{Config, CurrentSample, ForceSample, Instant, Node};
 use vlca_image::{ChipId, Header, ImageError, HEADER_LEN, HEADER_OFFSET};
 use vlca_protocol::{CanFrame, FaultCode};
 
 pub use embassy_stm32;
-pub use static_cell;
 
 /// The protocol hash this image speaks, as the header stores it (u64, zero-extended).
 pub const PROTOCOL_HASH: u64 = vlca_protocol::PROTOCOL_HASH as u64;
@@ -165,6 +174,25 @@ pub struct AnalogScaling {
 }
 
 impl AnalogScaling {
+    /// The analog front end of the B-G431B-ESC1 (UM2516 schematic), which the generic G474
+    /// board's reference power stage copies, so that one set of gains serves both images:
+    /// 3 mΩ low-side shunts into the internal OPAMPs (PGA ×16 behind the board's bias network,
+    /// −9.14 V/V overall, inverted), so 1 / (0.003 Ω × −9.14) = −36.47 A/V around a mid-rail
+    /// bias; bus divider 18 kΩ / (18 + 169) kΩ (×10.4); the NTC network read as linear, −49 °C
+    /// at 0 V to 125 °C at 3.3 V. The absolute elastomer sensor on the POT input is a
+    /// ratiometric analog displacement sensor spanning the shared ±2000-count (±2 mm, 1 µm per
+    /// count) range over 0..3.3 V.
+    pub const B_G431B_ESC1: Self = Self {
+        vref_v: 3.3,
+        phase_a_per_v: -36.47,
+        phase_zero_v: 1.65,
+        bus_v_per_v: 10.4,
+        temp_c_at_0v: -49.0,
+        temp_c_per_v: 174.0 / 3.3,
+        deflection_counts_per_v: 4000.0 / 3.3,
+        deflection_zero_v: 1.65,
+    };
+
     fn volts(&self, code: u16) -> f32 {
         code as f32 * (self.vref_v / 4095.0)
     }
@@ -232,10 +260,10 @@ static BUS_OFF_EVENTS: AtomicU32 = AtomicU32::new(0);
 
 /// `FDCAN1_IT0` handler that notes every entry into bus-off for the current-loop interrupt.
 ///
-/// It must come *before* `can::IT0InterruptHandler` in `bind_interrupts!`: it reads the
-/// "bus-off status changed" flag IR.BO, which embassy's handler clears. IR.BO is set on both
+/// It comes *before* `can::IT0InterruptHandler` in the glue's `bind_interrupts!` (used by
+/// [`can`]): it reads the "bus-off status changed" flag IR.BO, which embassy's handler clears. IR.BO is set on both
 /// edges of PSR.BO (RM0440 §44.4), so PSR.BO tells an entry from the end of a recovery. With
-/// automatic recovery off ([`start_can`]) the controller stays bus-off until the glue restarts
+/// automatic recovery off (`start_can`) the controller stays bus-off until the glue restarts
 /// it, so no entry can be missed between two interrupts.
 pub struct BusOffMonitor;
 
@@ -367,10 +395,12 @@ fn ADC1_2() {
     });
 }
 
-/// Starts the loops: configures the trigger chain and enables the current-loop interrupt.
-pub fn start(mut parts: BoardParts, config: Config) {
-    let current_hz = config.rates.current_loop_hz.max(1) as u64;
-    let force_every = (current_hz / config.rates.force_loop_hz.max(1) as u64).max(1);
+/// Starts the loops: configures the trigger chain and enables the current-loop interrupt,
+/// which owns `node` from then on.
+fn start(mut parts: BoardParts, node: Node) {
+    let rates = node.config().rates;
+    let current_hz = rates.current_loop_hz.max(1) as u64;
+    let force_every = (current_hz / rates.force_loop_hz.max(1) as u64).max(1);
     // Bridge off until the core enables it.
     parts.pwm.set_master_output_enable(false);
     let max = parts.pwm.get_max_duty();
@@ -384,8 +414,6 @@ pub fn start(mut parts: BoardParts, config: Config) {
     for ch in [Channel::Ch1, Channel::Ch2, Channel::Ch3, Channel::Ch4] {
         parts.pwm.enable(ch);
     }
-    let node = Node::new(config);
-    // TODO(integrator): `let mut node`, then node.set_instance_id(vlca_firmware::instance_id_from_uid(&unique_id()));
     let control = Control {
         node,
         parts,
@@ -432,14 +460,14 @@ use embedded_can as embedded_can_id;
 /// Starts FDCAN in normal mode: classic CAN at 1 Mbit/s, with embassy's automatic bus-off
 /// recovery off, because the glue restarts the controller itself after a hold-off (see
 /// [`BusOffMonitor`] and the module doc).
-pub fn start_can(mut can: CanConfigurator<'static>) -> Can<'static> {
+fn start_can(mut can: CanConfigurator<'static>) -> Can<'static> {
     can.set_bitrate(1_000_000);
     can.set_config(can.config().set_automatic_bus_off_recovery(false));
     can.into_normal_mode()
 }
 
 /// Moves frames between the bus and the node's queues, forever.
-pub async fn can_loop(mut can: Can<'static>) -> ! {
+async fn can_loop(mut can: Can<'static>) -> ! {
     loop {
         match select(can.read(), TX.receive()).await {
             Either::First(Ok(envelope)) => {
@@ -507,4 +535,247 @@ pub fn clock_config() -> embassy_stm32::Config {
     config.rcc.mux.fdcansel = mux::Fdcansel::PLL1_Q;
     config.rcc.mux.adc12sel = mux::Adcsel::SYS;
     config
+}
+
+/// Takes the chip up on the shared clock tree and logs which board boots.
+pub fn init(board_name: &str) -> Peripherals {
+    let p = embassy_stm32::init(clock_config());
+    defmt::info!("vlca: {} booting", board_name);
+    p
+}
+
+/// The status LED: off while booting, blinking for a bad image, on once the loops run.
+pub fn led(pin: Peri<'static, impl gpio::Pin>) -> Output<'static> {
+    Output::new(pin, Level::Low, Speed::Low)
+}
+
+/// The six bridge pins on TIM1: high sides on CH1..3, low sides on CH1N..3N.
+pub struct BridgePins<U, UN, V, VN, W, WN>
+where
+    U: TimerPin<TIM1, Ch1>,
+    UN: TimerComplementaryPin<TIM1, Ch1>,
+    V: TimerPin<TIM1, Ch2>,
+    VN: TimerComplementaryPin<TIM1, Ch2>,
+    W: TimerPin<TIM1, Ch3>,
+    WN: TimerComplementaryPin<TIM1, Ch3>,
+{
+    /// Phase U high side (TIM1_CH1).
+    pub u: Peri<'static, U>,
+    /// Phase U low side (TIM1_CH1N).
+    pub u_n: Peri<'static, UN>,
+    /// Phase V high side (TIM1_CH2).
+    pub v: Peri<'static, V>,
+    /// Phase V low side (TIM1_CH2N).
+    pub v_n: Peri<'static, VN>,
+    /// Phase W high side (TIM1_CH3).
+    pub w: Peri<'static, W>,
+    /// Phase W low side (TIM1_CH3N).
+    pub w_n: Peri<'static, WN>,
+}
+
+/// TIM1 as centre-aligned complementary PWM at the current-loop rate (the counter goes up and
+/// down once per period), with the bridge off (MOE clear) until the core enables it.
+pub fn bridge<U, UN, V, VN, W, WN>(
+    tim: Peri<'static, TIM1>,
+    pins: BridgePins<U, UN, V, VN, W, WN>,
+    config: &Config,
+) -> ComplementaryPwm<'static, TIM1>
+where
+    U: TimerPin<TIM1, Ch1>,
+    UN: TimerComplementaryPin<TIM1, Ch1>,
+    V: TimerPin<TIM1, Ch2>,
+    VN: TimerComplementaryPin<TIM1, Ch2>,
+    W: TimerPin<TIM1, Ch3>,
+    WN: TimerComplementaryPin<TIM1, Ch3>,
+{
+    let pp = OutputType::PushPull;
+    let mut pwm = ComplementaryPwm::new(
+        tim,
+        Some(PwmPin::new(pins.u, pp)),
+        Some(ComplementaryPwmPin::new(pins.u_n, pp)),
+        Some(PwmPin::new(pins.v, pp)),
+        Some(ComplementaryPwmPin::new(pins.v_n, pp)),
+        Some(PwmPin::new(pins.w, pp)),
+        Some(ComplementaryPwmPin::new(pins.w_n, pp)),
+        None,
+        None,
+        Hertz(config.rates.current_loop_hz),
+        CountingMode::CenterAlignedUpInterrupts,
+    );
+    // The driver sets MOE when it starts the timer; a bad image never gets to `start`.
+    pwm.set_master_output_enable(false);
+    pwm
+}
+
+/// A quadrature encoder on channels 1 and 2 of `tim`, with pull-ups on both inputs.
+pub fn encoder<T: GeneralInstance4Channel>(
+    tim: Peri<'static, T>,
+    a: Peri<'static, impl TimerPin<T, Ch1>>,
+    b: Peri<'static, impl TimerPin<T, Ch2>>,
+) -> Qei<'static, T> {
+    let config = qei::Config {
+        ch1_pull: Pull::Up,
+        ch2_pull: Pull::Up,
+        ..Default::default()
+    };
+    Qei::new(tim, a, b, config)
+}
+
+/// The analog inputs: the phase shunts on the non-inverting inputs of OPAMP1..3, the bus
+/// voltage, housing temperature and absolute elastomer sensor on ADC1 channels.
+pub struct AnalogPins<IU, IV, IW, BUS, TEMP, DEFL>
+where
+    IU: NonInvertingPin<OPAMP1> + gpio::Pin,
+    IV: NonInvertingPin<OPAMP2> + gpio::Pin,
+    IW: NonInvertingPin<OPAMP3> + gpio::Pin,
+    BUS: AdcChannel<ADC1> + 'static,
+    TEMP: AdcChannel<ADC1> + 'static,
+    DEFL: AdcChannel<ADC1> + 'static,
+{
+    /// ADC1: phase U, bus voltage, temperature, deflection.
+    pub adc1: Peri<'static, ADC1>,
+    /// ADC2: phases V and W.
+    pub adc2: Peri<'static, ADC2>,
+    /// OPAMP1, phase U.
+    pub opamp_u: Peri<'static, OPAMP1>,
+    /// OPAMP2, phase V.
+    pub opamp_v: Peri<'static, OPAMP2>,
+    /// OPAMP3, phase W.
+    pub opamp_w: Peri<'static, OPAMP3>,
+    /// Phase U shunt (OPAMP1 VINP).
+    pub i_u: Peri<'static, IU>,
+    /// Phase V shunt (OPAMP2 VINP).
+    pub i_v: Peri<'static, IV>,
+    /// Phase W shunt (OPAMP3 VINP).
+    pub i_w: Peri<'static, IW>,
+    /// Bus-voltage divider (an ADC1 channel).
+    pub bus: BUS,
+    /// Housing temperature network (an ADC1 channel).
+    pub temp: TEMP,
+    /// Absolute elastomer sensor (an ADC1 channel).
+    pub deflection: DEFL,
+}
+
+static OPAMP_U: StaticCell<OpAmp<'static, OPAMP1>> = StaticCell::new();
+static OPAMP_V: StaticCell<OpAmp<'static, OPAMP2>> = StaticCell::new();
+static OPAMP_W: StaticCell<OpAmp<'static, OPAMP3>> = StaticCell::new();
+
+/// The OPAMPs in PGA mode (×16, outputs internal to the ADCs) and the two injected sequences,
+/// both started by TIM1's TRGO2: ADC1 `[I_U, V_bus, temperature, deflection]` with the
+/// end-of-sequence interrupt that runs the loops, ADC2 `[I_V, I_W]`. Call it once: the
+/// OPAMP drivers live in statics.
+pub fn analog<IU, IV, IW, BUS, TEMP, DEFL>(
+    pins: AnalogPins<IU, IV, IW, BUS, TEMP, DEFL>,
+) -> (InjectedAdc<'static, ADC1, 4>, InjectedAdc<'static, ADC2, 2>)
+where
+    IU: NonInvertingPin<OPAMP1> + gpio::Pin,
+    IV: NonInvertingPin<OPAMP2> + gpio::Pin,
+    IW: NonInvertingPin<OPAMP3> + gpio::Pin,
+    BUS: AdcChannel<ADC1> + 'static,
+    TEMP: AdcChannel<ADC1> + 'static,
+    DEFL: AdcChannel<ADC1> + 'static,
+{
+    let op_u = OPAMP_U.init(OpAmp::new(pins.opamp_u, OpAmpSpeed::HighSpeed));
+    let op_v = OPAMP_V.init(OpAmp::new(pins.opamp_v, OpAmpSpeed::HighSpeed));
+    let op_w = OPAMP_W.init(OpAmp::new(pins.opamp_w, OpAmpSpeed::HighSpeed));
+    let i_u = op_u.pga_int(pins.i_u, OpAmpGain::Mul16);
+    let i_v = op_v.pga_int(pins.i_v, OpAmpGain::Mul16);
+    let i_w = op_w.pga_int(pins.i_w, OpAmpGain::Mul16);
+
+    let st = SampleTime::CYCLES6_5;
+    let adc1 = Adc::new(pins.adc1, Default::default()).setup_injected_conversions(
+        [
+            (i_u.degrade_adc(), st),
+            (pins.bus.degrade_adc(), st),
+            (pins.temp.degrade_adc(), st),
+            (pins.deflection.degrade_adc(), st),
+        ],
+        triggers::TIM1_TRGO2,
+        Exten::RISING_EDGE,
+        true,
+    );
+    let adc2 = Adc::new(pins.adc2, Default::default()).setup_injected_conversions(
+        [(i_v.degrade_adc(), st), (i_w.degrade_adc(), st)],
+        triggers::TIM1_TRGO2,
+        Exten::RISING_EDGE,
+        false,
+    );
+    (adc1, adc2)
+}
+
+bind_interrupts!(struct Irqs {
+    // [`BusOffMonitor`] first: it reads IR.BO, which embassy's handler clears.
+    FDCAN1_IT0 => BusOffMonitor, fdcan::IT0InterruptHandler<FDCAN1>;
+    FDCAN1_IT1 => fdcan::IT1InterruptHandler<FDCAN1>;
+});
+
+/// FDCAN1 on the board's RX and TX pins, configured but not started ([`run`] starts it).
+pub fn can(
+    fdcan1: Peri<'static, FDCAN1>,
+    rx: Peri<'static, impl fdcan::RxPin<FDCAN1>>,
+    tx: Peri<'static, impl fdcan::TxPin<FDCAN1>>,
+) -> CanConfigurator<'static> {
+    CanConfigurator::new(fdcan1, rx, tx, Irqs)
+}
+
+/// Everything one board hands to [`run`].
+pub struct Board {
+    /// The chip the image is built for, checked against the header and `DBGMCU_IDCODE`.
+    pub chip: ChipId,
+    /// Status LED ([`led`]).
+    pub led: Output<'static>,
+    /// The control drivers.
+    pub parts: BoardParts,
+    /// FDCAN1, not started yet ([`can`]).
+    pub can: CanConfigurator<'static>,
+}
+
+/// Checks the image, then starts the loops and the CAN task; a bad image only blinks the LED,
+/// with the bridge off and the controller off the bus.
+///
+/// Not `async`: the drivers and the configuration are moved into the loops here and never
+/// live across an await point, so no task future has to hold them (the main task's future
+/// would otherwise keep a copy of each in static RAM).
+pub fn run(spawner: Spawner, board: Board, config: Config) {
+    let Board {
+        chip,
+        mut led,
+        parts,
+        can,
+    } = board;
+    if !boot_check(chip) {
+        // Left as built, bridge off, never dropped (as long as the image runs): their teardown
+        // would only add flash.
+        core::mem::forget(parts);
+        core::mem::forget(can);
+        spawn(spawner, blink_task(led), "blink");
+        return;
+    }
+    let can = start_can(can);
+    let node = Node::new(config);
+    // TODO(integrator): `let mut node`, then node.set_instance_id(vlca_firmware::instance_id_from_uid(&unique_id()));
+    start(parts, node);
+    led.set_high();
+    spawn(spawner, can_task(can), "CAN");
+}
+
+fn spawn<S>(spawner: Spawner, token: Result<SpawnToken<S>, SpawnError>, name: &str) {
+    match token {
+        Ok(token) => spawner.spawn(token),
+        Err(_) => defmt::error!("vlca: cannot spawn the {} task", name),
+    }
+}
+
+#[embassy_executor::task]
+async fn can_task(can: Can<'static>) {
+    can_loop(can).await
+}
+
+/// A bad image's only activity: the LED toggled every 100 ms.
+#[embassy_executor::task]
+async fn blink_task(mut led: Output<'static>) {
+    loop {
+        led.toggle();
+        embassy_time::Timer::after_millis(100).await;
+    }
 }

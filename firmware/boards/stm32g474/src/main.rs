@@ -1,5 +1,10 @@
-//! vlca firmware for the generic STM32G474RE board (a NUCLEO-G474RE with a three-phase power stage): the pins of
-//! `docs/flashing.md` wired to the shared STM32G4 glue (the same glue as the B-G431B-ESC1).
+//! vlca firmware for the generic STM32G474RE board (a NUCLEO-G474RE with a three-phase power
+//! stage): the pins of `docs/flashing.md` wired to the shared STM32G4 glue (the same glue as
+//! the B-G431B-ESC1).
+//!
+//! This file holds only what differs between the boards: the chip, the pin map and the analog
+//! front end's gains. The drivers' settings, the loops and the boot sequence live once in
+//! `vlca-board-stm32g4`, so that the two images cannot drift apart.
 //!
 //! `cargo run --release` flashes the board through the Nucleo's ST-LINK/V3E with probe-rs and
 //! shows the defmt log.
@@ -7,19 +12,7 @@
 #![no_main]
 
 use embassy_executor::Spawner;
-use embassy_stm32::adc::{Adc, AdcChannel, Exten, SampleTime};
-use embassy_stm32::can::{self, CanConfigurator};
-use embassy_stm32::gpio::{Level, Output, OutputType, Pull, Speed};
-use embassy_stm32::opamp::{OpAmp, OpAmpGain, OpAmpSpeed};
-use embassy_stm32::peripherals::{OPAMP1, OPAMP2, OPAMP3};
-use embassy_stm32::time::Hertz;
-use embassy_stm32::timer::complementary_pwm::{ComplementaryPwm, ComplementaryPwmPin};
-use embassy_stm32::timer::low_level::CountingMode;
-use embassy_stm32::timer::qei::{self, Qei};
-use embassy_stm32::timer::simple_pwm::PwmPin;
-use embassy_stm32::{bind_interrupts, peripherals, triggers};
-use static_cell::StaticCell;
-use vlca_board_stm32g4::{self as glue, embassy_stm32, static_cell, AnalogScaling, BoardParts};
+use vlca_board_stm32g4::{self as glue, AnalogPins, AnalogScaling, Board, BoardParts, BridgePins};
 use vlca_image::{ChipId, HEADER_LEN};
 
 const CHIP: ChipId = ChipId::Stm32g474re;
@@ -29,126 +22,50 @@ const CHIP: ChipId = ChipId::Stm32g474re;
 #[used]
 static IMAGE_HEADER: [u8; HEADER_LEN] = glue::image_header(CHIP);
 
-bind_interrupts!(struct Irqs {
-    // The glue's bus-off monitor first: it reads IR.BO, which embassy's handler clears.
-    FDCAN1_IT0 => glue::BusOffMonitor, can::IT0InterruptHandler<peripherals::FDCAN1>;
-    FDCAN1_IT1 => can::IT1InterruptHandler<peripherals::FDCAN1>;
-});
-
-/// The reference power stage for the generic board copies the B-G431B-ESC1's analog front end
-/// (UM2516 schematic), so that one set of gains serves both images: 3 mΩ low-side shunts into the
-/// internal OPAMPs (−9.14 V/V overall, −36.47 A/V around a mid-rail bias), bus divider ×10.4,
-/// and a linear NTC network (−49 °C at 0 V to 125 °C at 3.3 V), here on PC0.
-const SCALING: AnalogScaling = AnalogScaling {
-    vref_v: 3.3,
-    phase_a_per_v: -36.47,
-    phase_zero_v: 1.65,
-    bus_v_per_v: 10.4,
-    temp_c_at_0v: -49.0,
-    temp_c_per_v: 174.0 / 3.3,
-    // The absolute elastomer sensor on the POT input (PB12): a ratiometric analog displacement
-    // sensor spanning the shared ±2000-count (±2 mm, 1 µm per count) range over 0..3.3 V.
-    deflection_counts_per_v: 4000.0 / 3.3,
-    deflection_zero_v: 1.65,
-};
-
-static OPAMP1_CELL: StaticCell<OpAmp<'static, OPAMP1>> = StaticCell::new();
-static OPAMP2_CELL: StaticCell<OpAmp<'static, OPAMP2>> = StaticCell::new();
-static OPAMP3_CELL: StaticCell<OpAmp<'static, OPAMP3>> = StaticCell::new();
-
 #[embassy_executor::main]
 async fn main(spawner: Spawner) {
-    let p = embassy_stm32::init(glue::clock_config());
-    defmt::info!("vlca: STM32G474 booting");
-    let image_ok = glue::boot_check(CHIP);
-    let mut led = Output::new(p.PA5, Level::Low, Speed::Low);
-
+    let p = glue::init("STM32G474");
     let config = glue::board_config();
-
     // Bridge: TIM1 CH1..3 high side PA8 PA9 PA10, low side CH1N..3N PB13 PB14 PB15 (AF6).
-    let pwm = ComplementaryPwm::new(
-        p.TIM1,
-        Some(PwmPin::new(p.PA8, OutputType::PushPull)),
-        Some(ComplementaryPwmPin::new(p.PB13, OutputType::PushPull)),
-        Some(PwmPin::new(p.PA9, OutputType::PushPull)),
-        Some(ComplementaryPwmPin::new(p.PB14, OutputType::PushPull)),
-        Some(PwmPin::new(p.PA10, OutputType::PushPull)),
-        Some(ComplementaryPwmPin::new(p.PB15, OutputType::PushPull)),
-        None,
-        None,
-        // Centre-aligned: the counter goes up and down once per current-loop period.
-        Hertz(config.rates.current_loop_hz),
-        CountingMode::CenterAlignedUpInterrupts,
-    );
-
-    // Encoders: motor on TIM4 (PB6, PB7), elastomer quadrature on TIM2 (PA15, PB3).
-    let qei_config = || qei::Config {
-        ch1_pull: Pull::Up,
-        ch2_pull: Pull::Up,
-        ..Default::default()
+    let bridge = BridgePins {
+        u: p.PA8,
+        u_n: p.PB13,
+        v: p.PA9,
+        v_n: p.PB14,
+        w: p.PA10,
+        w_n: p.PB15,
     };
-    let motor_encoder = Qei::new(p.TIM4, p.PB6, p.PB7, qei_config());
-    let deflection_encoder = Qei::new(p.TIM2, p.PA15, p.PB3, qei_config());
-
-    // Phase currents through OPAMP1..3 (VINP PA1, PA7, PB0), internal outputs to the ADCs.
-    let op1 = OPAMP1_CELL.init(OpAmp::new(p.OPAMP1, OpAmpSpeed::HighSpeed));
-    let op2 = OPAMP2_CELL.init(OpAmp::new(p.OPAMP2, OpAmpSpeed::HighSpeed));
-    let op3 = OPAMP3_CELL.init(OpAmp::new(p.OPAMP3, OpAmpSpeed::HighSpeed));
-    let i_u = op1.pga_int(p.PA1, OpAmpGain::Mul16);
-    let i_v = op2.pga_int(p.PA7, OpAmpGain::Mul16);
-    let i_w = op3.pga_int(p.PB0, OpAmpGain::Mul16);
-
-    let adc1 = Adc::new(p.ADC1, Default::default());
-    let adc2 = Adc::new(p.ADC2, Default::default());
-    let st = SampleTime::CYCLES6_5;
-    let adc1 = adc1.setup_injected_conversions(
-        [
-            (i_u.degrade_adc(), st),
-            (p.PA0.degrade_adc(), st),  // VBUS, ADC1_IN1
-            (p.PC0.degrade_adc(), st),  // temperature, ADC1_IN6
-            (p.PB12.degrade_adc(), st), // absolute elastomer sensor, ADC1_IN11
-        ],
-        triggers::TIM1_TRGO2,
-        Exten::RISING_EDGE,
-        true,
-    );
-    let adc2 = adc2.setup_injected_conversions(
-        [(i_v.degrade_adc(), st), (i_w.degrade_adc(), st)],
-        triggers::TIM1_TRGO2,
-        Exten::RISING_EDGE,
-        false,
-    );
-
-    // FDCAN1: RX PA11, TX PA12 to an external transceiver; classic CAN at 1 Mbit/s.
-    let can = CanConfigurator::new(p.FDCAN1, p.PA11, p.PA12, Irqs);
-    let can = glue::start_can(can);
-
-    if !image_ok {
-        // Never start the loops from a bad image: blink the LED and log.
-        loop {
-            led.toggle();
-            embassy_time::Timer::after_millis(100).await;
-        }
-    }
-    glue::start(
-        BoardParts {
-            pwm,
-            motor_encoder,
-            deflection_encoder,
+    // Phase currents through OPAMP1..3 (VINP PA1, PA7, PB0); VBUS on PA0 (ADC1_IN1),
+    // temperature on PC0 (ADC1_IN6), absolute elastomer sensor on PB12 (ADC1_IN11).
+    let (adc1, adc2) = glue::analog(AnalogPins {
+        adc1: p.ADC1,
+        adc2: p.ADC2,
+        opamp_u: p.OPAMP1,
+        opamp_v: p.OPAMP2,
+        opamp_w: p.OPAMP3,
+        i_u: p.PA1,
+        i_v: p.PA7,
+        i_w: p.PB0,
+        bus: p.PA0,
+        temp: p.PC0,
+        deflection: p.PB12,
+    });
+    let board = Board {
+        chip: CHIP,
+        led: glue::led(p.PA5),
+        parts: BoardParts {
+            pwm: glue::bridge(p.TIM1, bridge, &config),
+            // Encoders: motor on TIM4 (PB6, PB7), elastomer quadrature on TIM2 (PA15, PB3).
+            motor_encoder: glue::encoder(p.TIM4, p.PB6, p.PB7),
+            deflection_encoder: glue::encoder(p.TIM2, p.PA15, p.PB3),
             adc1,
             adc2,
-            scaling: SCALING,
+            // The reference power stage copies the B-G431B-ESC1's front end (UM2516), temperature
+            // network on PC0 instead of PB14.
+            scaling: AnalogScaling::B_G431B_ESC1,
         },
-        config,
-    );
-    led.set_high();
-    match can_task(can) {
-        Ok(token) => spawner.spawn(token),
-        Err(_) => defmt::error!("vlca: cannot spawn the CAN task"),
-    }
-}
-
-#[embassy_executor::task]
-async fn can_task(can: embassy_stm32::can::Can<'static>) {
-    glue::can_loop(can).await
+        // FDCAN1: RX PA11, TX PA12 to an external transceiver.
+        can: glue::can(p.FDCAN1, p.PA11, p.PA12),
+    };
+    glue::run(spawner, board, config);
 }
