@@ -1,4 +1,7 @@
-//! Puts `memory.x` on the linker search path (cortex-m-rt's `link.x` includes it).
+//! Puts the board's `memory.x` on the linker search path (cortex-m-rt's `link.x` includes it).
+//!
+//! The build script of every board crate (`build = "../memory-x-build.rs"` in each
+//! `Cargo.toml`): cargo runs it in the board's own directory, so `memory.x` is that board's.
 use std::{env, fs, path::PathBuf};
 
 fn main() {
