@@ -100,6 +100,17 @@ pub struct Trace {
     pub frames: Vec<CanFrame>,
 }
 
+impl Trace {
+    /// Largest plant elastomer force magnitude over the run, N (0 for an empty trace): the
+    /// scale the PIL reports put the emulated-versus-native differences against.
+    pub fn peak_force_n(&self) -> f64 {
+        self.records
+            .iter()
+            .map(|r| r.force_n.abs())
+            .fold(0.0, f64::max)
+    }
+}
+
 /// Force step at which the host sends `Nmt(Enable)` (the node is `Ready` after its first
 /// force step with plausible sensors).
 pub const ENABLE_AT_STEP: u64 = 2;
@@ -209,4 +220,26 @@ pub fn compare(a: &Trace, b: &Trace) -> Difference {
         }
     }
     d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn peak_force_is_the_largest_magnitude() {
+        let record = |force_n| Record {
+            t_us: 0,
+            setpoint_n: 0.0,
+            force_n,
+            i_q_a: 0.0,
+            duties: PhaseDuties::default(),
+        };
+        let trace = Trace {
+            records: vec![record(1.5), record(-3.25), record(2.0)],
+            frames: Vec::new(),
+        };
+        assert_eq!(trace.peak_force_n(), 3.25);
+        assert_eq!(Trace::default().peak_force_n(), 0.0);
+    }
 }

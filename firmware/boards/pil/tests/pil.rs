@@ -44,11 +44,7 @@ fn qemu_matches_native_in_closed_loop() {
         NativeCore::new(vlca_firmware::Node::new(vlca_firmware::Config::default()));
     let native = scenario::run(&mut native_core, &sc).expect("native closed loop");
     let d = scenario::compare(&emulated, &native);
-    let peak = native
-        .records
-        .iter()
-        .map(|r| r.force_n.abs())
-        .fold(0.0, f64::max);
+    let peak = native.peak_force_n();
     println!(
         "PIL {} s ({} force steps) in {:.1} s wall: max |dF| = {:e} N, max |d duty| = {:e}, \
          {} records differ, frames equal = {}, native peak |F_k| = {peak:.1} N, {} frames",

@@ -35,11 +35,7 @@ fn main() -> anyhow::Result<()> {
         "qemu: {qemu_wall_s:.1} s wall, {lines} lines ({:.0} lines/s)",
         lines as f64 / qemu_wall_s
     );
-    let peak = native
-        .records
-        .iter()
-        .map(|r| r.force_n.abs())
-        .fold(0.0, f64::max);
+    let peak = native.peak_force_n();
     println!(
         "native peak |F_k| = {peak:.3} N, frames sent = {}",
         native.frames.len()
