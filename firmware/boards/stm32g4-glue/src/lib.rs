@@ -35,7 +35,9 @@
 //! - **Analog.** Phase currents through the internal OPAMPs in PGA mode, bus voltage, housing
 //!   temperature and the absolute elastomer sensor, with the board's gains in [`AnalogScaling`].
 //! - **Image check.** At boot the image verifies its own header (chip, protocol hash, length,
-//!   CRC) and the chip's `DBGMCU_IDCODE`; a bad image never enables the bridge.
+//!   CRC) and the chip's `DBGMCU_IDCODE`; a bad image never enables the bridge and never joins
+//!   the bus.
+//! - **Unique id.** [`unique_id`] reads the chip's 96-bit id; the boot log prints it.
 //! - **Logging.** defmt over RTT (`probe-rs run` shows it).
 //! - **Timers.** TIM1 PWM, TIM2 and TIM4 encoders; embassy's time driver is pinned to TIM15
 //!   (feature `time-driver-tim15`) so that it can never take one of them.
