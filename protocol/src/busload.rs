@@ -173,6 +173,7 @@ pub fn cycle_load(
         &Message::Heartbeat {
             status: NodeStatus::default(),
             uptime_ms: 0,
+            instance: 0,
         },
         bus.fd,
     )?;
@@ -240,8 +241,9 @@ mod tests {
         let c4 = cycle_load(&CLASSIC_1M, 4, TelemetryChoice::Fast, 1000, 10).unwrap();
         assert_eq!((c4.group_len, c4.telemetry_len), (8, 8));
         assert_eq!(c4.group_frames, 1);
-        // 5 frames of 135 bits + 4 heartbeats of 6 bytes (48 + 47 + 20 = 115 bits) at 10 Hz.
-        assert_eq!(c4.busy_ns, 5 * 135_000 + 4 * 10 * 115_000 / 1000);
+        // 5 frames of 135 bits + 4 heartbeats of 8 bytes (64 + 47 + 24 = 135 bits) at 10 Hz.
+        assert_eq!(c4.heartbeat_len, 8);
+        assert_eq!(c4.busy_ns, 5 * 135_000 + 4 * 10 * 135_000 / 1000);
         assert!(c4.load() < 0.8, "{}", c4.load());
         let max = max_nodes(&CLASSIC_1M, TelemetryChoice::Fast, 1000, 10, 0.8).unwrap();
         assert!(max >= 4);

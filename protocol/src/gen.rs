@@ -12,7 +12,9 @@ use std::vec::Vec;
 use crate::busload::{self, Bus, TelemetryChoice};
 use crate::message::{encode, Message, Telemetry, TelemetrySnapshot};
 use crate::param::{ParamId, WhileEnabled, PARAMS, PARAM_ACK_SAVE_ID, PARAM_SAVE_KEY};
-use crate::schema::{Addressing, Direction, Field, FieldKind, MessageDef, Mux, MESSAGES};
+use crate::schema::{
+    Addressing, Direction, Field, FieldKind, MessageDef, MessageKind, Mux, MESSAGES,
+};
 use crate::types::{
     ControlMode, ForceController, FwVersion, NmtCommand, NodeId, NodeState, NodeStatus, ParamStatus,
 };
@@ -497,15 +499,16 @@ pub fn golden_cases() -> Vec<GoldenCase> {
             "ff 04 00 00 00 00",
         ),
         c(
-            "Heartbeat enabled/force/pd_m_dob, 1000 ms",
+            "Heartbeat enabled/force/pd_m_dob, 1000 ms, instance 0xbeef",
             n(1),
             Message::Heartbeat {
                 status: STATUS,
                 uptime_ms: 1000,
+                instance: 0xbeef,
             },
             false,
             0x301,
-            "d2 00 e8 03 00 00",
+            "d2 00 e8 03 00 00 ef be",
         ),
         c(
             "VersionQuery, all nodes",
@@ -706,6 +709,20 @@ pub fn param_table() -> String {
     o
 }
 
+/// The frame-length rows of the bus-load table: messages of equal payload length (a test checks
+/// that), lengths taken from the schema.
+const BUSLOAD_ROWS: [&[MessageKind]; 3] = [
+    &[
+        MessageKind::Telemetry,
+        MessageKind::GroupSetpoint,
+        MessageKind::Fault,
+        MessageKind::JointImpedanceSetpoint,
+        MessageKind::Heartbeat,
+    ],
+    &[MessageKind::ParamAck, MessageKind::JointPositionSetpoint],
+    &[MessageKind::TelemetryFd],
+];
+
 /// The bus-load figures for `docs/protocol.md`.
 pub fn busload_report() -> String {
     let mut o = String::new();
@@ -714,14 +731,13 @@ pub fn busload_report() -> String {
         "Worst-case stuffed frame lengths used (from `protocol/src/busload.rs`):\n"
     );
     o.push_str("| frame | bytes | classic bits | FD nominal bits | FD data bits | classic 1 Mbit/s | FD 1/5 Mbit/s |\n|---|---|---|---|---|---|---|\n");
-    for (name, len) in [
-        (
-            "Telemetry, GroupSetpoint, Fault, JointImpedanceSetpoint",
-            8u32,
-        ),
-        ("Heartbeat, ParamAck, JointPositionSetpoint", 6),
-        ("TelemetryFd", 32),
-    ] {
+    for kinds in BUSLOAD_ROWS {
+        let name = kinds
+            .iter()
+            .map(|k| k.def().name)
+            .collect::<Vec<_>>()
+            .join(", ");
+        let len = kinds.first().map_or(0, |k| u32::from(k.def().len));
         let fdb = busload::fd_frame_bits(len);
         let classic = if len <= 8 {
             format!("{}", busload::classic_frame_bits(len))
@@ -868,6 +884,14 @@ mod tests {
 
     fn manifest(path: &str) -> std::path::PathBuf {
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+    }
+
+    #[test]
+    fn busload_rows_have_equal_lengths() {
+        for kinds in BUSLOAD_ROWS {
+            let lens: Vec<u8> = kinds.iter().map(|k| k.def().len).collect();
+            assert!(lens.windows(2).all(|w| w[0] == w[1]), "{kinds:?}: {lens:?}");
+        }
     }
 
     #[test]

@@ -331,6 +331,10 @@ pub enum Message {
         status: NodeStatus,
         /// Uptime, ms (wraps after 49.7 days).
         uptime_ms: u32,
+        /// Per-node instance nonce (a hash of the MCU unique id, 0 = unset): two nodes
+        /// configured with the same id send different values, so each sees the other's
+        /// heartbeats even when state and uptime are equal.
+        instance: u16,
     },
     /// Asks for a [`Message::VersionReply`].
     VersionQuery,
@@ -589,12 +593,17 @@ pub fn encode(node: NodeId, msg: &Message, fd: bool) -> Result<CanFrame, EncodeE
             w.int(&f::ACK_STATUS, i64::from(status.number()));
             w.phys(&f::ACK_VALUE, *value)?;
         }
-        Message::Heartbeat { status, uptime_ms } => {
+        Message::Heartbeat {
+            status,
+            uptime_ms,
+            instance,
+        } => {
             w.status(
                 [&f::HB_STATE, &f::HB_MODE, &f::HB_CONTROLLER, &f::HB_FAULT],
                 status,
             );
             w.int(&f::HB_UPTIME, i64::from(*uptime_ms));
+            w.int(&f::HB_INSTANCE, i64::from(*instance));
         }
         Message::VersionReply {
             firmware,
@@ -800,6 +809,7 @@ pub fn decode(frame: &CanFrame) -> Result<(NodeId, Message), DecodeError> {
         MessageKind::Heartbeat => Message::Heartbeat {
             status: r.status([&f::HB_STATE, &f::HB_MODE, &f::HB_CONTROLLER, &f::HB_FAULT])?,
             uptime_ms: r.int(&f::HB_UPTIME) as u32,
+            instance: r.int(&f::HB_INSTANCE) as u16,
         },
         MessageKind::VersionReply => Message::VersionReply {
             firmware: FwVersion {

@@ -304,7 +304,7 @@ pub enum MessageKind {
     ParamSave = 0x22,
     /// Parameter acknowledgement.
     ParamAck = 0x23,
-    /// Heartbeat: state, fault, uptime.
+    /// Heartbeat: state, fault, uptime, instance nonce.
     Heartbeat = 0x30,
     /// Version query.
     VersionQuery = 0x31,
@@ -873,6 +873,15 @@ pub mod fields {
     status_fields!(HB_STATE, HB_MODE, HB_CONTROLLER, HB_FAULT, 0);
     /// Heartbeat uptime.
     pub const HB_UPTIME: Field = Field::integer("uptime_ms", 16, 32, false, "uptime, ms (wraps)");
+    /// Heartbeat instance nonce: tells two nodes with the same id apart even when every other
+    /// bit of their heartbeats is equal.
+    pub const HB_INSTANCE: Field = Field::integer(
+        "instance",
+        48,
+        16,
+        false,
+        "instance nonce (hash of the MCU unique id, 0 = unset)",
+    );
 
     // Version
     /// Firmware major version.
@@ -1096,12 +1105,19 @@ pub static MESSAGES: [MessageDef; 19] = [
     MessageDef {
         kind: MessageKind::Heartbeat,
         name: "Heartbeat",
-        len: 6,
+        len: 8,
         fd_only: false,
         addressing: Addressing::Node,
         direction: Direction::NodeToHost,
-        fields: &[HB_STATE, HB_MODE, HB_CONTROLLER, HB_FAULT, HB_UPTIME],
-        doc: "periodic (ParamId::HeartbeatRateHz): state, fault, uptime",
+        fields: &[
+            HB_STATE,
+            HB_MODE,
+            HB_CONTROLLER,
+            HB_FAULT,
+            HB_UPTIME,
+            HB_INSTANCE,
+        ],
+        doc: "periodic (ParamId::HeartbeatRateHz): state, fault, uptime, instance nonce",
     },
     MessageDef {
         kind: MessageKind::VersionQuery,
@@ -1307,7 +1323,7 @@ mod tests {
         // Changing the wire definition must change this number: update it deliberately, and the
         // firmware, host and image-header owners learn of it from the failing test.
         assert_eq!(PROTOCOL_HASH, compute_hash());
-        assert_eq!(PROTOCOL_HASH, 0xf2b4_cae3);
+        assert_eq!(PROTOCOL_HASH, 0xffbb_4d1d);
         let f = fields::FORCE_SP;
         let h = hash_field(FNV_OFFSET, &f);
         let variants = [

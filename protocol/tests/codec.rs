@@ -280,6 +280,7 @@ fn every_message() -> Vec<(NodeId, Message, bool)> {
             Message::Heartbeat {
                 status: status(),
                 uptime_ms: 7,
+                instance: 0xffff,
             },
             true,
         ),
@@ -474,8 +475,13 @@ fn arb_message() -> impl Strategy<Value = Message> {
             -1.0e9f32..1.0e9
         )
             .prop_map(|(id, status, value)| Message::ParamAck { id, status, value }),
-        (arb_status(), any::<u32>())
-            .prop_map(|(status, uptime_ms)| Message::Heartbeat { status, uptime_ms }),
+        (arb_status(), any::<u32>(), any::<u16>()).prop_map(|(status, uptime_ms, instance)| {
+            Message::Heartbeat {
+                status,
+                uptime_ms,
+                instance,
+            }
+        }),
         (any::<[u8; 3]>(), any::<u32>()).prop_map(|(v, protocol_hash)| Message::VersionReply {
             firmware: FwVersion {
                 major: v[0],
