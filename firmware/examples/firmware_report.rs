@@ -83,7 +83,7 @@ fn detection(c: &Config, code: FaultCode) -> String {
         ),
         FaultCode::EmergencyStop => "EmergencyStop frame, when it arrives".into(),
         FaultCode::DuplicateNodeId => {
-            "a heartbeat or telemetry frame with this id that is not one of this node's last 8 frames".into()
+            "a heartbeat with this id and another instance nonce, at once; or a heartbeat or telemetry frame with this id that is not one of this node's last 8 frames".into()
         }
         FaultCode::ConfigInvalid => "Config::validate fails at Node::new".into(),
         FaultCode::BusOff | FaultCode::ImageHeaderInvalid => {

@@ -55,4 +55,4 @@ pub mod thermal;
 
 pub use config::Config;
 pub use io::{CurrentSample, ForceSample, Instant, PhaseDuties};
-pub use node::Node;
+pub use node::{instance_id_from_uid, Node};

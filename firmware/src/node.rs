@@ -250,6 +250,23 @@ impl Blocks {
     }
 }
 
+/// The heartbeat instance nonce for an MCU unique id (the STM32's 96-bit UID, any length):
+/// FNV-1a 32 folded to 16 bits by xor of the halves. Never 0, which means "unset"; a fold of
+/// 0 maps to 1. Two different boards collide with probability about 1/65535.
+pub fn instance_id_from_uid(uid: &[u8]) -> u16 {
+    const FNV_OFFSET: u32 = 0x811c_9dc5;
+    const FNV_PRIME: u32 = 0x0100_0193;
+    let h = uid.iter().fold(FNV_OFFSET, |h, b| {
+        (h ^ u32::from(*b)).wrapping_mul(FNV_PRIME)
+    });
+    let folded = ((h >> 16) ^ (h & 0xffff)) as u16;
+    if folded == 0 {
+        1
+    } else {
+        folded
+    }
+}
+
 /// One actuator's control core.
 #[derive(Clone, Debug)]
 pub struct Node {
@@ -277,6 +294,8 @@ pub struct Node {
     telemetry_tick: u32,
     telemetry_index: u32,
     next_heartbeat_us: u64,
+    /// Instance nonce carried by the heartbeat (0 = unset), see [`Node::set_instance_id`].
+    instance: u16,
     /// The last frames handed out by `poll_tx`, to tell our own frames echoed by a bus from a
     /// second node with our id.
     recent_tx: [Option<CanFrame>; RECENT_TX],
@@ -322,6 +341,7 @@ impl Node {
             telemetry_tick: 0,
             telemetry_index: 0,
             next_heartbeat_us: 0,
+            instance: 0,
             recent_tx: [None; RECENT_TX],
             recent_tx_next: 0,
             calibration: None,
@@ -338,6 +358,20 @@ impl Node {
             n.raise_fault(Instant::default(), FaultCode::ConfigInvalid, 0);
         }
         n
+    }
+
+    /// Sets the instance nonce the heartbeat carries (a board passes
+    /// [`instance_id_from_uid`] of its MCU unique id; 0 means unset). Two nodes configured with
+    /// the same node id but different instances see each other's first heartbeat as a duplicate,
+    /// even when state and uptime are equal. Call it at boot, before the first `poll_tx`: an
+    /// echo of a heartbeat sent with the old value would read as a duplicate.
+    pub fn set_instance_id(&mut self, id: u16) {
+        self.instance = id;
+    }
+
+    /// The instance nonce the heartbeat carries (0 = unset).
+    pub fn instance_id(&self) -> u16 {
+        self.instance
     }
 
     /// The configuration in force.
@@ -635,8 +669,14 @@ impl Node {
                 },
                 false,
             ),
+            // A heartbeat with our id and another instance nonce comes from a second node with
+            // our id, whatever its timing or state: bit-identical heartbeats cannot hide it.
+            Message::Heartbeat { instance, .. } if mine && instance != self.instance => {
+                self.raise_fault(now, FaultCode::DuplicateNodeId, 0);
+            }
             // Our own heartbeat or telemetry echoed by the bus is fine; any other with our id
-            // comes from a second node with the same id.
+            // comes from a second node with the same id (the only check when both nonces are
+            // equal: unset, or a 1-in-65535 collision).
             Message::Heartbeat { .. } | Message::Telemetry(_) | Message::TelemetryFd(_)
                 if mine && !self.recent_tx.contains(&Some(*frame)) =>
             {
@@ -1026,6 +1066,7 @@ impl Node {
         let msg = Message::Heartbeat {
             status: self.status(),
             uptime_ms: (now.micros / 1000) as u32,
+            instance: self.instance,
         };
         self.tx.push(msg, false);
     }

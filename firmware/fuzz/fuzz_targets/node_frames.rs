@@ -232,6 +232,7 @@ fn message(kind: u8, v: &[u8]) -> Message {
                 fault: FaultCode::None,
             },
             uptime_ms: w32,
+            instance: u16::from_le_bytes([b(1), b(2)]),
         },
     }
 }

@@ -392,6 +392,7 @@ fn every_fault_is_detected_reported_and_clearable() {
                 &Message::Heartbeat {
                     status: NodeStatus::default(),
                     uptime_ms: 123_456,
+                    instance: 0,
                 },
                 false,
             )
@@ -570,18 +571,16 @@ fn telemetry_every_force_step_and_heartbeat_at_10_hz() {
 #[test]
 fn own_echoed_frames_are_not_a_duplicate_id_but_foreign_telemetry_is() {
     let mut r = Rig::new(Config::default());
-    let mut sent = Vec::new();
+    let mut echoed = 0;
     for _ in 0..20 {
-        r.ms(1);
-        // Echo everything back, as a bus in loopback would.
-        while let Some(f) = r.node.poll_tx() {
-            sent.push(f);
-        }
-        for f in sent.drain(..) {
+        // Echo everything back, as a bus in loopback would (`Rig::ms` would drain the frames).
+        for f in step_ms_raw(&mut r.node, &mut r.t_us) {
             let now = r.now();
             r.node.handle_frame(now, &f);
+            echoed += 1;
         }
     }
+    assert!(echoed >= 20, "{echoed}");
     assert_eq!(r.node.state(), State::Ready);
     let foreign = encode(
         me(),
@@ -598,6 +597,202 @@ fn own_echoed_frames_are_not_a_duplicate_id_but_foreign_telemetry_is() {
     let now = r.now();
     r.node.handle_frame(now, &foreign);
     assert_eq!(r.node.fault(), FaultCode::DuplicateNodeId);
+}
+
+/// Steps one node like `Rig::ms` (20 current steps, then a force step, per ms) and returns
+/// the raw frames it sent.
+fn step_ms_raw(node: &mut Node, t_us: &mut u64) -> Vec<CanFrame> {
+    for _ in 0..20 {
+        *t_us += 50;
+        node.current_step(Instant::from_micros(*t_us), &good_current());
+    }
+    node.force_step(Instant::from_micros(*t_us), &good_force());
+    let mut out = Vec::new();
+    while let Some(f) = node.poll_tx() {
+        out.push(f);
+    }
+    out
+}
+
+/// Two nodes with the same node id on one loopback bus, stepped in the same microsecond with
+/// the same samples: every frame reaches both (the sender's own echo included).
+struct SameIdPair {
+    nodes: [Node; 2],
+    t_us: u64,
+    /// Heartbeat frames seen, as (sender, frame).
+    heartbeats: Vec<(usize, CanFrame)>,
+}
+
+impl SameIdPair {
+    fn new(instances: [u16; 2]) -> Self {
+        let mut nodes = [Node::new(Config::default()), Node::new(Config::default())];
+        for (n, i) in nodes.iter_mut().zip(instances) {
+            n.set_instance_id(i);
+        }
+        Self {
+            nodes,
+            t_us: 0,
+            heartbeats: Vec::new(),
+        }
+    }
+
+    fn now(&self) -> Instant {
+        Instant::from_micros(self.t_us)
+    }
+
+    fn deliver(&mut self, frames: &[(usize, CanFrame)]) {
+        let now = self.now();
+        for (from, f) in frames {
+            if matches!(decode(f), Ok((_, Message::Heartbeat { .. }))) {
+                self.heartbeats.push((*from, *f));
+            }
+            for n in self.nodes.iter_mut() {
+                n.handle_frame(now, f);
+            }
+        }
+    }
+
+    fn ms(&mut self) {
+        let mut frames = Vec::new();
+        for (i, n) in self.nodes.iter_mut().enumerate() {
+            let mut t = self.t_us;
+            frames.extend(step_ms_raw(n, &mut t).into_iter().map(|f| (i, f)));
+        }
+        self.t_us += 1000;
+        self.deliver(&frames);
+    }
+
+    /// A host frame to both nodes in the same microsecond; their answers go on the bus.
+    /// Returns the faults right after the frame, before the answers are delivered.
+    fn host(&mut self, msg: &Message) -> [FaultCode; 2] {
+        let f = host_frame(msg);
+        let now = self.now();
+        let mut frames = Vec::new();
+        for (i, n) in self.nodes.iter_mut().enumerate() {
+            n.handle_frame(now, &f);
+            while let Some(out) = n.poll_tx() {
+                frames.push((i, out));
+            }
+        }
+        let after = self.faults();
+        self.deliver(&frames);
+        after
+    }
+
+    fn faults(&self) -> [FaultCode; 2] {
+        [self.nodes[0].fault(), self.nodes[1].fault()]
+    }
+}
+
+#[test]
+fn instance_nonce_from_uid_is_never_zero_and_spreads() {
+    let uid = [
+        0x30u8, 0x00, 0x2f, 0x00, 0x12, 0x51, 0x33, 0x30, 0x37, 0x39, 0x33, 0x32,
+    ];
+    let a = instance_id_from_uid(&uid);
+    let mut other = uid;
+    other[11] ^= 1;
+    assert_ne!(a, 0);
+    assert_ne!(a, instance_id_from_uid(&other));
+    // FNV-1a 32 of "" is 0x811c9dc5: folded 0x811c ^ 0x9dc5.
+    assert_eq!(instance_id_from_uid(&[]), 0x811c ^ 0x9dc5);
+    // 4096 consecutive ids: none 0, and the 16-bit values barely collide (birthday bound for
+    // 4096 draws of 65535 values: about 128 expected pairs).
+    let mut seen: Vec<u16> = (0u32..4096)
+        .map(|i| instance_id_from_uid(&i.to_le_bytes()))
+        .collect();
+    assert!(seen.iter().all(|&v| v != 0));
+    seen.sort_unstable();
+    seen.dedup();
+    assert!(seen.len() > 4096 - 256, "{}", seen.len());
+}
+
+#[test]
+fn same_id_different_instance_is_a_duplicate_even_when_bit_identical_otherwise() {
+    let mut p = SameIdPair::new([0x1111, 0x2222]);
+    // Both boot in the same microsecond with the same samples: their heartbeats differ only in
+    // the instance bytes (6..8).
+    p.ms();
+    let hb: Vec<_> = p.heartbeats.iter().map(|(_, f)| *f).collect();
+    assert_eq!(hb.len(), 2, "one boot heartbeat each");
+    assert_eq!(hb[0].data()[..6], hb[1].data()[..6]);
+    assert_ne!(hb[0].data()[6..], hb[1].data()[6..]);
+    assert_eq!(p.faults(), [FaultCode::DuplicateNodeId; 2]);
+    // The control: without nonces (both unset) the same run cannot tell the two apart; that is
+    // why the nonce exists.
+    let mut q = SameIdPair::new([0, 0]);
+    for _ in 0..1500 {
+        q.ms();
+    }
+    assert!(q.heartbeats.len() >= 20);
+    assert_eq!(q.faults(), [FaultCode::None; 2]);
+}
+
+#[test]
+fn own_echoed_heartbeat_with_a_nonce_is_not_a_duplicate() {
+    let mut node = Node::new(Config::default());
+    node.set_instance_id(0xbeef);
+    assert_eq!(node.instance_id(), 0xbeef);
+    let mut t_us = 0;
+    let mut heartbeats = 0;
+    for _ in 0..2000 {
+        // Echo everything back, as a bus in loopback would.
+        for f in step_ms_raw(&mut node, &mut t_us) {
+            if let Ok((_, Message::Heartbeat { instance, .. })) = decode(&f) {
+                assert_eq!(instance, 0xbeef);
+                heartbeats += 1;
+            }
+            node.handle_frame(Instant::from_micros(t_us), &f);
+        }
+    }
+    assert!(heartbeats >= 20, "{heartbeats}");
+    assert_eq!(node.fault(), FaultCode::None);
+    assert_eq!(node.state(), State::Ready);
+}
+
+#[test]
+fn after_a_clear_the_duplicate_is_detected_again_within_one_heartbeat_period() {
+    let mut p = SameIdPair::new([0x1111, 0x2222]);
+    p.ms();
+    assert_eq!(p.faults(), [FaultCode::DuplicateNodeId; 2]);
+    for _ in 0..300 {
+        p.ms();
+    }
+    let period_ms = u64::from(1000 / Config::default().rates.heartbeat_hz.max(1));
+    for round in 0..3 {
+        // Both receive the clear in the same microsecond and act identically.
+        let after_clear = p.host(&Message::Nmt(NmtCommand::ClearFaults));
+        let t_clear = p.t_us;
+        assert_eq!(
+            after_clear,
+            [FaultCode::None; 2],
+            "round {round}: clear works"
+        );
+        let mut refault = [None; 2];
+        for _ in 0..=period_ms {
+            for (i, n) in p.nodes.iter().enumerate() {
+                if refault[i].is_none()
+                    && n.state() == State::Fault
+                    && n.fault() == FaultCode::DuplicateNodeId
+                {
+                    refault[i] = Some(p.t_us - t_clear);
+                }
+            }
+            if refault.iter().all(Option::is_some) {
+                break;
+            }
+            p.ms();
+        }
+        assert!(
+            refault
+                .iter()
+                .all(|r| r.is_some_and(|us| us <= period_ms * 1000)),
+            "round {round}: {refault:?} (period {period_ms} ms)"
+        );
+        for _ in 0..500 {
+            p.ms();
+        }
+    }
 }
 
 #[test]
