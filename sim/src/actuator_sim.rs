@@ -354,6 +354,9 @@ impl MultiActuatorSim {
                 .next()
                 .ok_or_else(|| SimError::InvalidConfig("actuator without a node".into()))?;
             slot.endpoint = k + 1;
+            // One board per endpoint: its own instance nonce (no frame was sent yet).
+            slot.node
+                .set_instance_id(crate::scheduler::sim_instance_id(cfg.seed, k + 1));
             nodes.push(slot);
         }
         Ok(Self {

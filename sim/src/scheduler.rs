@@ -21,7 +21,9 @@ use crate::rng::SimRng;
 use crate::sensors::{SensorParams, Sensors, Snapshot};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant as WallInstant};
-use vlca_firmware::{Config, CurrentSample, ForceSample, Instant, Node, PhaseDuties};
+use vlca_firmware::{
+    instance_id_from_uid, Config, CurrentSample, ForceSample, Instant, Node, PhaseDuties,
+};
 use vlca_protocol::CanFrame;
 
 /// Errors of the simulator's high-level API.
@@ -103,6 +105,16 @@ pub fn firmware_config(node_id: u8, rates: Rates) -> Config {
     c
 }
 
+/// The heartbeat instance nonce of a simulated board: [`instance_id_from_uid`] of a 96-bit
+/// stand-in for the MCU unique id made of the run's seed and the node's bus endpoint, so two
+/// simulated nodes (even with the same node id) carry different instances, as real boards do.
+pub fn sim_instance_id(seed: u64, endpoint: usize) -> u16 {
+    let mut uid = [0u8; 12];
+    uid[..8].copy_from_slice(&seed.to_le_bytes());
+    uid[8..].copy_from_slice(&(endpoint as u32).to_le_bytes());
+    instance_id_from_uid(&uid)
+}
+
 /// One firmware node with its sensors, as the scheduler drives it.
 #[derive(Clone, Debug)]
 pub struct NodeSlot {
@@ -125,10 +137,13 @@ pub struct NodeSlot {
 pub const MAX_TX_BURST: usize = 64;
 
 impl NodeSlot {
-    /// A node booted with `config`, observing the plant through `sensors`.
+    /// A node booted with `config`, observing the plant through `sensors`, with the instance
+    /// nonce [`sim_instance_id`]`(seed, endpoint)`.
     pub fn new(config: Config, sensors: SensorParams, seed: u64, endpoint: usize) -> Self {
+        let mut node = Node::new(config);
+        node.set_instance_id(sim_instance_id(seed, endpoint));
         Self {
-            node: Node::new(config),
+            node,
             sensors: Sensors::new(sensors, seed, 0x5E45 + endpoint as u64),
             endpoint,
             next_duties: PhaseDuties::default(),
@@ -327,6 +342,27 @@ mod tests {
         // The sensor saturates beyond the valid range, so the firmware can see it leave.
         assert!(s.deflection_abs_saturation > c.elastomer.abs_range_counts);
         assert_eq!(Rates::from_firmware(&c), Rates::default());
+    }
+
+    #[test]
+    fn simulated_boards_get_distinct_nonzero_instances() {
+        // Endpoints 1..=15 for seeds 0..=200 (row 16 of the reliability matrix uses 118) and
+        // two more: pairwise distinct, so two same-id simulated nodes carry different nonces.
+        for seed in (0..=200u64).chain([0x5eed, 0xdead_beef]) {
+            let ids: Vec<u16> = (1..=15).map(|e| sim_instance_id(seed, e)).collect();
+            assert!(ids.iter().all(|&i| i != 0), "seed {seed}");
+            let mut d = ids.clone();
+            d.sort_unstable();
+            d.dedup();
+            assert_eq!(d.len(), ids.len(), "seed {seed}: {ids:?}");
+        }
+        let slot = NodeSlot::new(
+            firmware_config(1, Rates::default()),
+            SensorParams::default(),
+            7,
+            2,
+        );
+        assert_eq!(slot.node.instance_id(), sim_instance_id(7, 2));
     }
 
     #[test]
