@@ -449,6 +449,11 @@ impl LegSim {
         self.host.pop()
     }
 
+    /// Next frame the host received with its arrival time (simulated ns), if any.
+    pub fn recv_timed(&mut self) -> Option<(u64, CanFrame)> {
+        self.host.pop_timed()
+    }
+
     /// True leg state.
     pub fn state(&self) -> LegState {
         let arm = Vector2::new(

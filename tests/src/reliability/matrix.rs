@@ -148,20 +148,12 @@ pub const SCENARIOS: [(&str, &str, bool); 22] = [
 /// Rows that fail on purpose: real findings, reported to the owning engineer, kept visible in
 /// the table as FAIL. The matrix test fails if one of them starts passing (then remove it here)
 /// or if any other row fails.
-pub const KNOWN_FINDINGS: [(&str, &str); 2] = [
-    (
-        "13a",
-        "firmware: a force setpoint beyond force_limit_n (the wire carries up to 8192 N) is not \
+pub const KNOWN_FINDINGS: [(&str, &str); 1] = [(
+    "13a",
+    "firmware: a force setpoint beyond force_limit_n (the wire carries up to 8192 N) is not \
          clamped; only the motor-force command u is, so a step to the wire maximum overshoots \
          the 5900 N limit on the elastomer",
-    ),
-    (
-        "16",
-        "protocol/firmware: after a ClearFaults both same-id nodes act in the same microsecond, \
-         their heartbeats become bit-identical (same state, same uptime) and neither can see \
-         the other again; a per-node nonce (unique-id hash) in the heartbeat would fix it",
-    ),
-];
+)];
 
 /// Runs one scenario by row label. An error of the simulator becomes a failed check.
 pub fn run(id: &str) -> Outcome {
@@ -1103,25 +1095,47 @@ fn s15_live_params() -> Result<Outcome, BenchError> {
     Ok(o)
 }
 
-fn s16_duplicate_id() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("16", SCENARIOS[20].1);
-    let rates = Rates::default();
-    // The knee node wrongly configured with the ankle's id.
-    let fw = [
-        leg_firmware_config(1, rates, &Linkage::ankle(), TABLE_RANGE_RAD[0]),
-        leg_firmware_config(1, rates, &Linkage::knee(), TABLE_RANGE_RAD[1]),
-    ];
+/// What one run of row 16 observed.
+struct DuplicateRun {
+    /// The two boards' instance nonces.
+    instances: [u16; 2],
+    /// Detection after power-up, ms (node 1 from its late boot).
+    boot_ms: [Option<f64>; 2],
+    /// Each board sent a heartbeat without a fault after the clear (told apart by the nonce;
+    /// with equal nonces one such heartbeat marks both).
+    cleared: [bool; 2],
+    /// Arrival of the `DuplicateNodeId` fault frames after the clear, ms after it was sent.
+    refault_ms: Vec<f64>,
+    /// The latched faults at the end.
+    faults: [Option<FaultCode>; 2],
+    peak_winding_c: f64,
+    violations: Vec<String>,
+}
+
+/// Two leg nodes with the same id and telemetry off (so only heartbeats can give the duplicate
+/// away, as with two idle nodes whose telemetry is equal), a late power-up of the second, then
+/// a `ClearFaults` to both. `same_instance` gives both boards the same nonce (the 1-in-65535
+/// collision, or two boards that leave it unset).
+fn s16_run(
+    fw: [vlca_firmware::Config; 2],
+    same_instance: bool,
+) -> Result<DuplicateRun, BenchError> {
     let mut sim = LegSim::new(LegSimConfig {
         seed: 118,
         firmware: Some(fw),
         ..LegSimConfig::default()
     })?;
-    let hb_ms = 1000.0 / f64::from(fw[0].rates.heartbeat_hz.max(1));
+    let mut instances = [0, 1].map(|i| sim.node(i).map_or(0, |n| n.instance_id()));
+    if same_instance {
+        instances[1] = instances[0];
+        if let Some(slot) = sim.slot_mut(1) {
+            slot.node.set_instance_id(instances[0]);
+        }
+    }
     let mut det = [None; 2];
     let mut peak = f64::NEG_INFINITY;
-    // The second node powers up 37 ms after the first: two nodes booted in the same
-    // microsecond in the same state send bit-identical heartbeats, which neither can tell from
-    // its own (on a real bus they would even merge into one frame in arbitration).
+    // The second node powers up 37 ms after the first (a late joiner): the first sees its boot
+    // heartbeat, it sees the first's next periodic heartbeat.
     let boot2_ms = 37u64;
     let mut k = 0u64;
     while k < 300 {
@@ -1129,7 +1143,9 @@ fn s16_duplicate_id() -> Result<Outcome, BenchError> {
         sim.step_until(k as f64 * 1e-3);
         if k == boot2_ms {
             if let Some(slot) = sim.slot_mut(1) {
+                // A reboot of the same board: same unique id, same nonce.
                 slot.node = vlca_firmware::Node::new(fw[1]);
+                slot.node.set_instance_id(instances[1]);
             }
             det[1] = None;
         }
@@ -1144,26 +1160,39 @@ fn s16_duplicate_id() -> Result<Outcome, BenchError> {
             }
         }
     }
-    let worst = det.iter().flatten().fold(0.0f64, |a, &b| a.max(b));
-    o.limit_ms = Some(hb_ms + 2.0);
-    o.detection_ms = det.iter().all(Option::is_some).then_some(worst);
-    o.check(
-        format!("both nodes fault DuplicateNodeId within one heartbeat period ({det:?} ms)"),
-        det.iter().all(|d| d.is_some_and(|t| t <= hb_ms + 2.0)),
-    );
-    // Clear is not a remedy while the duplicate is on the bus: it faults again.
+    // A ClearFaults received by both in the same microsecond: they act identically and send
+    // heartbeats equal in everything but the nonce.
+    while sim.recv_timed().is_some() {}
     sim.send_message(1, &Message::Nmt(NmtCommand::ClearFaults))?;
+    let t_clear_ns = (sim.time_s() * 1e9).round() as u64;
     let t_clear = sim.time_s();
-    let mut cleared = false;
-    let mut refault = None;
+    let mut cleared = [false; 2];
+    let mut refault_ms = Vec::new();
     while sim.time_s() < t_clear + 0.3 {
         sim.step_until(sim.time_s() + 1e-3);
-        let f = sim.node(0).map(|n| n.fault()).unwrap_or(FaultCode::None);
-        if f == FaultCode::None {
-            cleared = true;
-        }
-        if cleared && refault.is_none() && f == FaultCode::DuplicateNodeId {
-            refault = Some(sim.time_s() - t_clear);
+        while let Some((at_ns, f)) = sim.recv_timed() {
+            match vlca_protocol::decode(&f) {
+                // The heartbeat sent on the clearing transition shows which board cleared.
+                Ok((
+                    _,
+                    Message::Heartbeat {
+                        status, instance, ..
+                    },
+                )) if status.fault == FaultCode::None => {
+                    for (c, inst) in cleared.iter_mut().zip(instances) {
+                        *c |= instance == inst;
+                    }
+                }
+                // One Fault frame per node on its transition back into the fault (latched).
+                Ok((
+                    _,
+                    Message::Fault {
+                        code: FaultCode::DuplicateNodeId,
+                        ..
+                    },
+                )) => refault_ms.push(at_ns.saturating_sub(t_clear_ns) as f64 * 1e-6),
+                _ => {}
+            }
         }
         for i in 0..2 {
             if let Some(a) = sim.actuator(i) {
@@ -1171,27 +1200,107 @@ fn s16_duplicate_id() -> Result<Outcome, BenchError> {
             }
         }
     }
-    o.check(
-        format!("a clear is followed by a new DuplicateNodeId ({refault:?} s)"),
-        cleared && refault.is_some(),
-    );
+    let mut violations = Vec::new();
     for i in 0..2 {
         if let Some(n) = sim.node(i) {
             if let Some(v) = super::harness::invariant_violation(n.telemetry()) {
-                o.check(format!("invariants node {i}: {v}"), false);
+                violations.push(format!("node {i}: {v}"));
             }
         }
     }
-    o.peak_winding_c = peak;
-    o.reaction = format!(
-        "DuplicateNodeId on both: {}; after a clear {}",
-        reaction_name(FaultCode::DuplicateNodeId),
-        if refault.is_some() {
-            "it faults again"
-        } else {
-            "the duplicate is no longer seen"
-        }
+    Ok(DuplicateRun {
+        instances,
+        boot_ms: det,
+        cleared,
+        refault_ms,
+        faults: [0, 1].map(|i| sim.node(i).map(|n| n.fault())),
+        peak_winding_c: peak,
+        violations,
+    })
+}
+
+fn s16_duplicate_id() -> Result<Outcome, BenchError> {
+    let mut o = Outcome::new("16", SCENARIOS[20].1);
+    let rates = Rates::default();
+    // The knee node wrongly configured with the ankle's id; telemetry off on both.
+    let mut fw = [
+        leg_firmware_config(1, rates, &Linkage::ankle(), TABLE_RANGE_RAD[0]),
+        leg_firmware_config(1, rates, &Linkage::knee(), TABLE_RANGE_RAD[1]),
+    ];
+    for c in fw.iter_mut() {
+        c.rates.telemetry_hz = 0;
+    }
+    // A heartbeat with our id and another nonce is a duplicate at once, so detection takes at
+    // most one heartbeat period (default rate) plus the frames' time on the bus.
+    let hb_ms = 1000.0 / f64::from(fw[0].rates.heartbeat_hz.max(1));
+    let limit_ms = hb_ms + 2.0;
+    let r = s16_run(fw, false)?;
+    o.check(
+        format!(
+            "the two boards carry different nonzero instances ({:04x?})",
+            r.instances
+        ),
+        r.instances[0] != 0 && r.instances[1] != 0 && r.instances[0] != r.instances[1],
     );
+    let boot_worst = r.boot_ms.iter().flatten().fold(0.0f64, |a, &b| a.max(b));
+    o.check(
+        format!(
+            "both nodes fault DuplicateNodeId within {limit_ms} ms ({:?} ms)",
+            r.boot_ms
+        ),
+        r.boot_ms.iter().all(|d| d.is_some_and(|t| t <= limit_ms)),
+    );
+    o.check(
+        format!(
+            "the clear reached both boards (a heartbeat without a fault from each: {:?})",
+            r.cleared
+        ),
+        r.cleared.iter().all(|&c| c),
+    );
+    let again = r.refault_ms.len() == 2
+        && r.faults
+            .iter()
+            .all(|f| *f == Some(FaultCode::DuplicateNodeId));
+    let clear_worst = r.refault_ms.iter().fold(0.0f64, |a, &b| a.max(b));
+    o.check(
+        format!(
+            "after the clear both fault DuplicateNodeId again within {limit_ms} ms \
+             (fault frames at {:.3?} ms, faults {:?})",
+            r.refault_ms, r.faults
+        ),
+        again && clear_worst <= limit_ms,
+    );
+    o.check(
+        format!("invariants hold ({})", r.violations.join(", ")),
+        r.violations.is_empty(),
+    );
+    // The control: equal nonces (the residual 1-in-65535 case). Then the clear makes the two
+    // bit-identical and neither sees the other again, which is what the nonce is for.
+    let c = s16_run(fw, true)?;
+    o.check(
+        format!(
+            "control, equal nonces: the clear hides the duplicate (fault frames {:.3?} ms, \
+             faults {:?})",
+            c.refault_ms, c.faults
+        ),
+        c.refault_ms.is_empty() && c.faults.iter().all(|f| *f == Some(FaultCode::None)),
+    );
+    o.limit_ms = Some(limit_ms);
+    o.detection_ms =
+        (r.boot_ms.iter().all(Option::is_some) && again).then_some(boot_worst.max(clear_worst));
+    o.peak_winding_c = r.peak_winding_c.max(c.peak_winding_c);
+    o.reaction = if again {
+        format!(
+            "DuplicateNodeId on both: {}; after a clear both detect it again in {clear_worst:.1} ms \
+             (heartbeat instance nonce; equal nonces would hide it)",
+            reaction_name(FaultCode::DuplicateNodeId)
+        )
+    } else {
+        format!(
+            "DuplicateNodeId on both: {}; after a clear the duplicate is not seen again",
+            reaction_name(FaultCode::DuplicateNodeId)
+        )
+    };
     o.check("ran", true);
     Ok(o)
 }
