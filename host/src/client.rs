@@ -24,19 +24,83 @@ pub fn send(bus: &mut dyn Transport, node: NodeId, msg: &Message) -> Result<()> 
     Ok(())
 }
 
+/// How close in time two heartbeats with the same node id and different instance nonces must be
+/// to count as two nodes with one id: five periods of the default 10 Hz heartbeat
+/// (`docs/firmware.md`), so two live same-id nodes are caught even when some heartbeats are lost,
+/// while a board that was swapped more than that apart is not reported.
+pub const DUPLICATE_WINDOW: Duration = Duration::from_millis(500);
+
+/// Most nonces remembered per node id (a corrupted or hostile stream cannot grow the book).
+const MAX_INSTANCES: usize = 8;
+
+/// The heartbeat instance nonces seen for one node id.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Instances {
+    /// Each nonce with the time it was last seen, ns on the book's timeline, newest last.
+    pub last_seen: Vec<(u16, u64)>,
+    /// Set when two different nonces were seen within [`DUPLICATE_WINDOW`]: (earlier, later).
+    /// It stays set: a duplicate id is a configuration error to fix, not a transient.
+    pub duplicate: Option<(u16, u16)>,
+}
+
+impl Instances {
+    /// Records `instance` seen at `t_ns`; returns true when this makes a new duplicate.
+    pub fn see(&mut self, instance: u16, t_ns: u64) -> bool {
+        let window = DUPLICATE_WINDOW.as_nanos() as u64;
+        let other = self
+            .last_seen
+            .iter()
+            .filter(|(i, t)| *i != instance && t_ns.saturating_sub(*t) <= window)
+            .map(|(i, _)| *i)
+            .next_back();
+        self.last_seen.retain(|(i, _)| *i != instance);
+        self.last_seen.push((instance, t_ns));
+        if self.last_seen.len() > MAX_INSTANCES {
+            self.last_seen.remove(0);
+        }
+        match other {
+            Some(o) if self.duplicate.is_none() => {
+                self.duplicate = Some((o, instance));
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// The most recently seen nonce.
+    pub fn latest(&self) -> Option<u16> {
+        self.last_seen.last().map(|(i, _)| *i)
+    }
+}
+
 /// Latest telemetry per node, merged from classic telemetry frames (or taken whole from FD);
-/// heartbeats update the status.
+/// heartbeats update the status and the instance nonces, which reveal two nodes with one id.
 #[derive(Clone, Debug, Default)]
 pub struct TelemetryBook {
     /// Snapshot per node id.
     pub nodes: BTreeMap<u8, TelemetrySnapshot>,
     /// Telemetry and heartbeat frames seen per node id.
     pub frames: BTreeMap<u8, u64>,
+    /// Heartbeat instance nonces per node id.
+    pub instances: BTreeMap<u8, Instances>,
+    epoch: Option<Instant>,
 }
 
 impl TelemetryBook {
-    /// Updates from a frame; returns the node id when it was telemetry.
+    /// Updates from a frame received now (the book's timeline starts at its first frame);
+    /// returns the node id when it was telemetry or a heartbeat.
     pub fn update(&mut self, frame: &CanFrame) -> Option<u8> {
+        let t_ns = self
+            .epoch
+            .get_or_insert_with(Instant::now)
+            .elapsed()
+            .as_nanos() as u64;
+        self.update_at(frame, t_ns)
+    }
+
+    /// Updates from a frame received at `t_ns` (any epoch, but one per book: a recording's log
+    /// time, a test's clock); returns the node id when it was telemetry or a heartbeat.
+    pub fn update_at(&mut self, frame: &CanFrame, t_ns: u64) -> Option<u8> {
         let (node, msg) = decode(frame).ok()?;
         if node.is_broadcast() {
             return None;
@@ -45,11 +109,24 @@ impl TelemetryBook {
         match msg {
             Message::Telemetry(t) => snap.merge(&t),
             Message::TelemetryFd(s) => *snap = s,
-            Message::Heartbeat { status, .. } => snap.status = status,
+            Message::Heartbeat {
+                status, instance, ..
+            } => {
+                snap.status = status;
+                self.instances
+                    .entry(node.raw())
+                    .or_default()
+                    .see(instance, t_ns);
+            }
             _ => return None,
         }
         *self.frames.entry(node.raw()).or_default() += 1;
         Some(node.raw())
+    }
+
+    /// The two instance nonces seen for `node` when two nodes share its id.
+    pub fn duplicate(&self, node: u8) -> Option<(u16, u16)> {
+        self.instances.get(&node).and_then(|i| i.duplicate)
     }
 }
 
@@ -208,6 +285,11 @@ pub struct ScanEntry {
     pub protocol_hash: u32,
     /// True when it equals this host's [`vlca_protocol::PROTOCOL_HASH`].
     pub hash_matches: bool,
+    /// Heartbeat instance nonces seen for this id during the scan (empty when no heartbeat
+    /// came in the window).
+    pub instances: Vec<u16>,
+    /// True when two nonces were seen within [`DUPLICATE_WINDOW`]: two nodes share this id.
+    pub duplicate_id: bool,
 }
 
 /// Asks every node id 1..=15 for its version and collects the answers for `window`.
@@ -218,12 +300,14 @@ pub fn scan(bus: &mut dyn Transport, window: Duration) -> Result<Vec<ScanEntry>>
         }
     }
     let mut found: BTreeMap<u8, ScanEntry> = BTreeMap::new();
+    let mut book = TelemetryBook::default();
     let start = Instant::now();
     while start.elapsed() < window {
         let left = window.saturating_sub(start.elapsed());
         let Some(f) = bus.recv_timeout(left)? else {
             break;
         };
+        book.update_at(&f, start.elapsed().as_nanos() as u64);
         if let Ok((
             n,
             Message::VersionReply {
@@ -239,8 +323,17 @@ pub fn scan(bus: &mut dyn Transport, window: Duration) -> Result<Vec<ScanEntry>>
                     firmware: firmware.to_string(),
                     protocol_hash,
                     hash_matches: protocol_hash == vlca_protocol::PROTOCOL_HASH,
+                    instances: Vec::new(),
+                    duplicate_id: false,
                 },
             );
+        }
+    }
+    for (n, e) in found.iter_mut() {
+        if let Some(i) = book.instances.get(n) {
+            e.instances = i.last_seen.iter().map(|(x, _)| *x).collect();
+            e.instances.sort_unstable();
+            e.duplicate_id = i.duplicate.is_some();
         }
     }
     Ok(found.into_values().collect())
@@ -367,5 +460,128 @@ mod protocol_check_tests {
         assert!(require_protocol(&mut node(ours, 2), &[n1], t, false).is_ok());
         let err = require_protocol(&mut node(ours, usize::MAX), &[n1], t, false).unwrap_err();
         assert!(matches!(err, HostError::NoResponse { node: 1, .. }));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::transport::TransportError;
+    use std::collections::VecDeque;
+    use vlca_protocol::{FwVersion, NodeStatus};
+
+    fn heartbeat(node: u8, instance: u16) -> CanFrame {
+        encode(
+            node_id(node).unwrap(),
+            &Message::Heartbeat {
+                status: NodeStatus::default(),
+                uptime_ms: 42,
+                instance,
+            },
+            false,
+        )
+        .unwrap()
+    }
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn two_instances_for_one_id_within_the_window_are_a_duplicate() {
+        let mut b = TelemetryBook::default();
+        // One board, many heartbeats: no duplicate; another id with another nonce: none either.
+        for k in 0..20 {
+            assert_eq!(b.update_at(&heartbeat(1, 0xaaaa), k * 100 * MS), Some(1));
+            b.update_at(&heartbeat(2, 0xbbbb), k * 100 * MS + 5 * MS);
+        }
+        assert_eq!(b.duplicate(1), None);
+        assert_eq!(b.duplicate(2), None);
+        assert_eq!(b.instances[&1].latest(), Some(0xaaaa));
+        // A second board with id 1, 50 ms after the first one's last heartbeat.
+        b.update_at(&heartbeat(1, 0xcccc), 1950 * MS);
+        assert_eq!(b.duplicate(1), Some((0xaaaa, 0xcccc)));
+        assert_eq!(b.duplicate(2), None);
+        // It stays flagged.
+        for k in 0..20 {
+            b.update_at(&heartbeat(1, 0xcccc), 3000 * MS + k * 100 * MS);
+        }
+        assert_eq!(b.duplicate(1), Some((0xaaaa, 0xcccc)));
+    }
+
+    #[test]
+    fn a_board_swapped_later_than_the_window_is_not_a_duplicate() {
+        let mut b = TelemetryBook::default();
+        b.update_at(&heartbeat(3, 0x1111), 0);
+        let late = DUPLICATE_WINDOW.as_nanos() as u64 + MS;
+        b.update_at(&heartbeat(3, 0x2222), late);
+        assert_eq!(b.duplicate(3), None);
+        // Within the window of the new board's heartbeat, the old one is back: duplicate.
+        b.update_at(&heartbeat(3, 0x1111), late + 100 * MS);
+        assert_eq!(b.duplicate(3), Some((0x2222, 0x1111)));
+    }
+
+    #[test]
+    fn many_nonces_keep_the_book_bounded() {
+        let mut b = TelemetryBook::default();
+        for i in 0..1000u16 {
+            b.update_at(&heartbeat(4, i), u64::from(i) * 10 * MS);
+        }
+        assert!(b.instances[&4].last_seen.len() <= MAX_INSTANCES);
+        assert!(b.duplicate(4).is_some());
+    }
+
+    /// A transport that hands out scripted frames and swallows what is sent.
+    struct Scripted(VecDeque<CanFrame>);
+
+    impl Transport for Scripted {
+        fn send(&mut self, _: &CanFrame) -> std::result::Result<(), TransportError> {
+            Ok(())
+        }
+        fn try_recv(&mut self) -> std::result::Result<Option<CanFrame>, TransportError> {
+            Ok(self.0.pop_front())
+        }
+        fn supports_fd(&self) -> bool {
+            false
+        }
+        fn describe(&self) -> String {
+            "scripted".into()
+        }
+    }
+
+    #[test]
+    fn scan_reports_a_duplicate_id_and_the_instances() {
+        let reply = |n: u8| {
+            encode(
+                node_id(n).unwrap(),
+                &Message::VersionReply {
+                    firmware: FwVersion {
+                        major: 0,
+                        minor: 1,
+                        patch: 0,
+                    },
+                    protocol_hash: vlca_protocol::PROTOCOL_HASH,
+                },
+                false,
+            )
+            .unwrap()
+        };
+        // Node 1 twice (two boards answer the same query), node 2 once.
+        let frames = [
+            reply(1),
+            reply(1),
+            reply(2),
+            heartbeat(1, 0x1234),
+            heartbeat(2, 0x0042),
+            heartbeat(1, 0x5678),
+            heartbeat(2, 0x0042),
+        ];
+        let mut bus = Scripted(frames.into_iter().collect());
+        let found = scan(&mut bus, Duration::from_millis(30)).unwrap();
+        assert_eq!(found.len(), 2);
+        assert_eq!(found[0].node, 1);
+        assert!(found[0].duplicate_id);
+        assert_eq!(found[0].instances, vec![0x1234, 0x5678]);
+        assert_eq!(found[1].node, 2);
+        assert!(!found[1].duplicate_id);
+        assert_eq!(found[1].instances, vec![0x0042]);
     }
 }

@@ -18,7 +18,7 @@ pub mod exit {
     pub const NO_NODE: i32 = 5;
     /// A node refused a parameter write or a command.
     pub const REJECTED: i32 = 6;
-    /// A check failed (protocol hash mismatch, fit outside tolerance, node fault).
+    /// A check failed (protocol hash mismatch, fit outside tolerance, node fault, duplicate id).
     pub const CHECK: i32 = 7;
     /// Stopped by Ctrl-C (after the nodes were disabled).
     pub const INTERRUPTED: i32 = 130;

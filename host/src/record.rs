@@ -21,7 +21,7 @@ use serde_json::{json, Map, Value};
 use vlca_protocol::schema::{FieldKind, MessageDef, Mux};
 use vlca_protocol::{decode, CanFrame, Message, TelemetrySnapshot};
 
-use crate::client::TelemetryBook;
+use crate::client::{Instances, TelemetryBook};
 use crate::error::{HostError, Result};
 
 /// Topic of the raw-frames channel.
@@ -141,14 +141,19 @@ pub fn snapshot_schema() -> Value {
             "state": {"type": "string"},
             "mode": {"type": "string"},
             "controller": {"type": "string"},
-            "fault": {"type": "string"}
+            "fault": {"type": "string"},
+            "instance": {"type": ["integer", "null"], "description": "latest heartbeat instance nonce; null = no heartbeat yet"},
+            "duplicate_id": {"type": "boolean", "description": "two heartbeat instance nonces seen for this id within 500 ms: two nodes share it"},
+            "duplicate_instances": {"type": ["array", "null"], "items": {"type": "integer"}, "description": "the two nonces when duplicate_id"}
         },
         "required": ["node", "force_n", "joint_pos_rad"]
     })
 }
 
-/// A snapshot as JSON.
-pub fn snapshot_json(node: u8, s: &TelemetrySnapshot) -> Value {
+/// A snapshot as JSON, with the node's heartbeat instance nonces when known (a duplicate id is
+/// flagged in `duplicate_id`).
+pub fn snapshot_json(node: u8, s: &TelemetrySnapshot, ids: Option<&Instances>) -> Value {
+    let dup = ids.and_then(|i| i.duplicate);
     json!({
         "node": node,
         "force_n": finite(s.force_n),
@@ -168,6 +173,9 @@ pub fn snapshot_json(node: u8, s: &TelemetrySnapshot) -> Value {
         "mode": s.status.mode.name(),
         "controller": s.status.controller.name(),
         "fault": s.status.fault.name(),
+        "instance": ids.and_then(Instances::latest),
+        "duplicate_id": dup.is_some(),
+        "duplicate_instances": dup.map(|(a, b)| [a, b]),
     })
 }
 
@@ -308,11 +316,12 @@ impl Recorder {
         };
         let ch = self.channel(&topic, def.name, || message_schema(def))?;
         self.write(ch, t_ns, &v)?;
-        if let Some(n) = self.book.update(frame) {
+        if let Some(n) = self.book.update_at(frame, t_ns) {
             if let Some(s) = self.book.nodes.get(&n).copied() {
                 let topic = format!("/vlca/node{n}/TelemetrySnapshot");
                 let ch = self.channel(&topic, "TelemetrySnapshot", snapshot_schema)?;
-                self.write(ch, t_ns, &snapshot_json(n, &s))?;
+                let v = snapshot_json(n, &s, self.book.instances.get(&n));
+                self.write(ch, t_ns, &v)?;
             }
         }
         Ok(())

@@ -2,6 +2,7 @@
 //! everything to MCAP when asked, and runs fixed-rate command loops with a spin-then-sleep
 //! pacer.
 
+use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -71,6 +72,8 @@ pub struct Session {
     pub rx_frames: u64,
     /// Frames sent.
     pub tx_frames: u64,
+    /// Node ids seen with two heartbeat instance nonces (reported once each on stderr).
+    pub duplicate_ids: BTreeSet<u8>,
 }
 
 impl Session {
@@ -83,6 +86,7 @@ impl Session {
             faults: Vec::new(),
             rx_frames: 0,
             tx_frames: 0,
+            duplicate_ids: BTreeSet::new(),
         }
     }
 
@@ -113,7 +117,16 @@ impl Session {
 
     fn take(&mut self, frame: CanFrame) -> Result<()> {
         self.rx_frames += 1;
-        self.book.update(&frame);
+        if let Some(n) = self.book.update(&frame) {
+            if let Some((a, b)) = self.book.duplicate(n) {
+                if self.duplicate_ids.insert(n) {
+                    eprintln!(
+                        "error: two nodes answer as node {n} (heartbeat instances 0x{a:04x} and \
+                         0x{b:04x}); commands to it reach both"
+                    );
+                }
+            }
+        }
         if let Ok((n, Message::Fault { code, .. })) = decode(&frame) {
             self.faults.push(SeenFault {
                 node: n.raw(),

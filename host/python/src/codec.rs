@@ -292,9 +292,14 @@ pub fn message_to_fields(msg: &Message) -> Vec<(&'static str, Value)> {
             ("status", E(EnumType::ParamStatus, status.number())),
             ("value", F(*value)),
         ],
-        Message::Heartbeat { status, uptime_ms } => {
+        Message::Heartbeat {
+            status,
+            uptime_ms,
+            instance,
+        } => {
             let mut v = status_fields(status).to_vec();
             v.push(("uptime_ms", I(i64::from(*uptime_ms))));
+            v.push(("instance", I(i64::from(*instance))));
             v
         }
         Message::VersionReply {
@@ -572,6 +577,7 @@ pub fn message_from_fields(
         MessageKind::Heartbeat => Message::Heartbeat {
             status: f.status()?,
             uptime_ms: f.int("uptime_ms")?,
+            instance: f.int("instance")?,
         },
         MessageKind::VersionReply => Message::VersionReply {
             firmware: FwVersion {
@@ -665,6 +671,7 @@ mod tests {
             Message::Heartbeat {
                 status,
                 uptime_ms: 99,
+                instance: 0xbeef,
             },
             Message::VersionQuery,
             Message::VersionReply {

@@ -80,6 +80,19 @@ def test_golden_frames() -> None:
     assert bytes(vlca.encode("EmergencyStop").data) == b""
 
 
+def test_heartbeat_carries_the_instance_nonce() -> None:
+    """The golden heartbeat of docs/protocol.md: the 16-bit instance nonce in bytes 6..8, which
+    tells two nodes with the same id apart."""
+    m = vlca.encode("Heartbeat", node=1, state="enabled", mode="force", controller="pd_m_dob",
+                    fault="none", uptime_ms=1000, instance=0xBEEF)
+    assert (m.arbitration_id, bytes(m.data)) == (0x301, bytes.fromhex("d200e8030000efbe"))
+    d = vlca.decode(m)
+    assert d.fields["instance"] == 0xBEEF and d.fields["uptime_ms"] == 1000
+    with pytest.raises(vlca.EncodeError):
+        vlca.encode("Heartbeat", node=1, state="enabled", mode="force", controller="pd_m_dob",
+                    fault="none", uptime_ms=1000, instance=0x10000)
+
+
 @pytest.mark.parametrize("kind", sorted(vlca.MESSAGES))
 def test_every_message_round_trips(kind: str) -> None:
     slots = range(11) if kind == "Telemetry" else [0]

@@ -79,11 +79,18 @@ pub fn run(ctx: &Ctx, a: MonitorArgs) -> Result<i32> {
                 if last_table.elapsed() >= Duration::from_millis(500) {
                     last_table = Instant::now();
                     for (n, t) in &s.book.nodes {
+                        let ids = s.book.instances.get(n);
                         if ctx.json {
-                            println!("{}", vlca_host::record::snapshot_json(*n, t));
+                            println!("{}", vlca_host::record::snapshot_json(*n, t, ids));
                         } else {
+                            let dup = match s.book.duplicate(*n) {
+                                Some((a, b)) => {
+                                    format!("  <- DUPLICATE ID: instances 0x{a:04x} and 0x{b:04x}")
+                                }
+                                None => String::new(),
+                            };
                             println!(
-                                "node {n:>2} {:<8} fault {:<12} F {:>8.1} N  q {:>7.3} rad  i_q {:>6.2} A  T_w {:>5.1} C  T_h {:>5.1} C",
+                                "node {n:>2} {:<8} fault {:<12} F {:>8.1} N  q {:>7.3} rad  i_q {:>6.2} A  T_w {:>5.1} C  T_h {:>5.1} C{dup}",
                                 t.status.state.name(), t.status.fault.name(), t.force_n,
                                 t.joint_pos_rad, t.i_q_a, t.winding_temp_c, t.housing_temp_c
                             );

@@ -33,16 +33,37 @@ pub fn run(ctx: &Ctx, a: ScanArgs) -> Result<i32> {
             "nodes": found,
         }));
     } else {
-        println!("node  firmware  protocol hash");
+        println!("node  firmware  protocol hash  instance");
         for n in &found {
+            let inst = if n.instances.is_empty() {
+                "-".to_string()
+            } else {
+                n.instances
+                    .iter()
+                    .map(|i| format!("0x{i:04x}"))
+                    .collect::<Vec<_>>()
+                    .join(",")
+            };
             println!(
-                "{:>4}  {:<8}  0x{:08x}{}",
+                "{:>4}  {:<8}  0x{:08x}     {inst}{}{}",
                 n.node,
                 n.firmware,
                 n.protocol_hash,
-                if n.hash_matches { "" } else { "  <- MISMATCH" }
+                if n.hash_matches { "" } else { "  <- MISMATCH" },
+                if n.duplicate_id {
+                    "  <- DUPLICATE ID"
+                } else {
+                    ""
+                }
             );
         }
+    }
+    for n in found.iter().filter(|n| n.duplicate_id) {
+        eprintln!(
+            "error: two nodes answer as node {} (heartbeat instances {:04x?}); give one of them \
+             another id before driving either",
+            n.node, n.instances
+        );
     }
     let bad: Vec<u8> = found
         .iter()
@@ -55,6 +76,9 @@ pub fn run(ctx: &Ctx, a: ScanArgs) -> Result<i32> {
              or the host before driving them",
             vlca_protocol::PROTOCOL_HASH
         );
+    }
+    if found.iter().any(|n| n.duplicate_id) {
+        return Ok(exit::CHECK);
     }
     Ok(exit::OK)
 }
