@@ -50,7 +50,7 @@ pub mod thermal;
 
 pub use actuator::{ActuatorParams, ActuatorPlant, ActuatorState, Output};
 pub use actuator_sim::{ActuatorSim, ActuatorSimConfig, ElastomerChoice, MultiActuatorSim};
-pub use bus::{BusConfig, CanBus};
+pub use bus::{BusConfig, CanBus, ErrorState};
 pub use elastomer::{ElastomerParams, Material};
 pub use leg_sim::{HostOsc, LegSim, LegSimConfig, LegState, ANKLE_NODE_ID, KNEE_NODE_ID};
 pub use scheduler::{Pacer, Rates, SimError, Simulation};

@@ -10,7 +10,9 @@
 //! 3. **force ISR**, every `current_hz / force_hz` ticks — `Node::force_step(t_k, ForceSample)`,
 //!    then `poll_tx` until `None`, into the node's transmit queue;
 //! 4. **CAN** — the bus runs to `t_{k+1}`; every frame that finished in between goes to
-//!    `Node::handle_frame` of every other node (then `poll_tx` is drained) and to the host;
+//!    `Node::handle_frame` of every other node that received it (then `poll_tx` is drained) and
+//!    to the host; then each node's CAN status interrupt ([`NodeSlot::can_status_isr`]) reports
+//!    a bus-off to the node and starts the controller's recovery;
 //! 5. the plant integrates over `[t_k, t_{k+1}]`.
 //!
 //! Everything is deterministic for a given seed: no wall clock, no threads, no hash-map order.
@@ -22,7 +24,7 @@ use crate::sensors::{SensorParams, Sensors, Snapshot};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant as WallInstant};
 use vlca_firmware::{Config, CurrentSample, ForceSample, Instant, Node, PhaseDuties};
-use vlca_protocol::CanFrame;
+use vlca_protocol::{CanFrame, FaultCode};
 
 /// Errors of the simulator's high-level API.
 #[derive(Debug, thiserror::Error)]
@@ -119,6 +121,9 @@ pub struct NodeSlot {
     pub last_force_sample: ForceSample,
     /// Frames the node produced that the bus refused (queue full).
     pub tx_overflows: u64,
+    /// Bus-off entries reported to the node (`FaultCode::BusOff`).
+    pub bus_off_reports: u64,
+    bus_off_seen: bool,
 }
 
 /// Most frames drained from one `poll_tx` burst (guards against a node that never returns None).
@@ -135,6 +140,8 @@ impl NodeSlot {
             last_current_sample: CurrentSample::default(),
             last_force_sample: ForceSample::default(),
             tx_overflows: 0,
+            bus_off_reports: 0,
+            bus_off_seen: false,
         }
     }
 
@@ -160,6 +167,28 @@ impl NodeSlot {
     pub fn rx_isr(&mut self, now: Instant, frame: &CanFrame, bus: &mut CanBus) {
         self.node.handle_frame(now, frame);
         self.drain_tx(bus);
+    }
+
+    /// CAN status-change interrupt, as the board's FDCAN driver handles it (`IR.BO`, bus-off
+    /// status changed). On entering bus-off it reports `FaultCode::BusOff` once (the
+    /// documented reaction, `firmware::safety::reaction`: damped stop, then bridge off) and
+    /// clears `CCCR.INIT` at once, which starts the controller's recovery sequence (128 × 11
+    /// recessive bits; the FDCAN never recovers by itself, `BusConfig::auto_recovery` stays
+    /// off). The recovery is started at once rather than at `ClearFaults` because the node can
+    /// only receive its `ClearFaults` over the bus; the latched fault keeps the bridge off
+    /// until the host clears it and enables again. Zephyr's M_CAN driver does the same by
+    /// default (`CONFIG_CAN_AUTO_BUS_OFF_RECOVERY`). Polled once per current-loop tick here.
+    pub fn can_status_isr(&mut self, now: Instant, bus: &mut CanBus) {
+        let off = bus.is_bus_off(self.endpoint);
+        if off && !self.bus_off_seen {
+            self.bus_off_seen = true;
+            self.bus_off_reports += 1;
+            self.node.report_fault(now, FaultCode::BusOff);
+            self.drain_tx(bus);
+            bus.request_recovery(self.endpoint);
+        } else if !off {
+            self.bus_off_seen = false;
+        }
     }
 
     /// Moves the node's outgoing frames into its bus queue.
@@ -236,7 +265,9 @@ impl HostPort {
     }
 }
 
-/// Runs the bus to `until_ns` and delivers to nodes (by endpoint) and the host (endpoint 0).
+/// Runs the bus to `until_ns` and delivers to nodes (by endpoint) and the host (endpoint 0),
+/// each only the frames it received (not its own, none while bus-off); then runs every node's
+/// CAN status interrupt.
 pub fn deliver_bus(
     bus: &mut CanBus,
     until_ns: u64,
@@ -248,15 +279,18 @@ pub fn deliver_bus(
     bus.advance(until_ns, |d| scratch.push(d));
     for d in scratch.iter() {
         let now = Instant::from_micros(d.at_ns / 1000);
-        if d.from != 0 && !bus.bus_off.first().copied().unwrap_or(false) {
+        if d.reaches(0) {
             host.push(d.at_ns, d.frame);
         }
         for slot in nodes.iter_mut() {
-            if slot.endpoint != d.from && !bus.bus_off.get(slot.endpoint).copied().unwrap_or(false)
-            {
+            if d.reaches(slot.endpoint) {
                 slot.rx_isr(now, &d.frame, bus);
             }
         }
+    }
+    let now = Instant::from_micros(until_ns / 1000);
+    for slot in nodes.iter_mut() {
+        slot.can_status_isr(now, bus);
     }
 }
 
@@ -327,6 +361,57 @@ mod tests {
         // The sensor saturates beyond the valid range, so the firmware can see it leave.
         assert!(s.deflection_abs_saturation > c.elastomer.abs_range_counts);
         assert_eq!(Rates::from_firmware(&c), Rates::default());
+    }
+
+    #[test]
+    fn a_bus_off_node_is_told_and_its_controller_recovers() {
+        use crate::actuator_sim::{ActuatorSim, ActuatorSimConfig};
+        use vlca_firmware::safety::state::State;
+        use vlca_protocol::{decode, encode, Message, NmtCommand, NodeId};
+        let mut sim = ActuatorSim::new(ActuatorSimConfig::default()).unwrap();
+        sim.step_until(0.1);
+        assert_eq!(sim.node().fault(), FaultCode::None);
+        // The node's transmitter fails: its telemetry and heartbeats are destroyed, TEC +8 each.
+        sim.bus_mut().set_tx_fault(1, 1.0).unwrap();
+        let t0 = sim.time_s();
+        while sim.node().fault() == FaultCode::None && sim.time_s() < t0 + 0.1 {
+            sim.step_until(sim.time_s() + 50e-6);
+        }
+        let took_ms = (sim.time_s() - t0) * 1e3;
+        assert_eq!(sim.node().fault(), FaultCode::BusOff);
+        assert_eq!(sim.node().state(), State::Fault);
+        // 32 error frames of at most 135 + 23 bits, at 1 Mbit/s, plus one tick.
+        assert!(took_ms < 32.0 * 158e-3 + 0.05, "{took_ms} ms");
+        assert_eq!(sim.slot().bus_off_reports, 1);
+        let e = sim.bus_mut().errors(1).unwrap();
+        assert_eq!(e.bus_off_count, 1);
+        assert!(
+            e.recovery_occurrences.is_some(),
+            "the driver started the recovery"
+        );
+        // The fault goes on while the transmitter is broken: bus-off again after each recovery.
+        sim.step_until(sim.time_s() + 0.05);
+        let e = sim.bus_mut().errors(1).unwrap();
+        assert!(e.bus_off_count > 1, "{e:?}");
+        assert_eq!(sim.slot().bus_off_reports, u64::from(e.bus_off_count));
+        // Repaired: recovered after 128 idle sequences, the fault frame reaches the host.
+        sim.bus_mut().set_tx_fault(1, 0.0).unwrap();
+        while sim.recv().is_some() {}
+        sim.step_until(sim.time_s() + 0.01);
+        assert!(!sim.bus_mut().is_bus_off(1));
+        let mut fault_seen = false;
+        while let Some(f) = sim.recv() {
+            if let Ok((_, Message::Fault { code, .. })) = decode(&f) {
+                fault_seen |= code == FaultCode::BusOff;
+            }
+        }
+        assert!(fault_seen);
+        let node = NodeId::actuator(1).unwrap();
+        sim.send(encode(node, &Message::Nmt(NmtCommand::ClearFaults), false).unwrap())
+            .unwrap();
+        sim.step_until(sim.time_s() + 0.01);
+        assert_eq!(sim.node().fault(), FaultCode::None);
+        assert_ne!(sim.node().state(), State::Fault);
     }
 
     #[test]

@@ -631,8 +631,9 @@ impl PySim {
         Ok(())
     }
 
-    /// Bus counters: frames, bits, busy_ns, dropped, corrupted, duplicated, reordered,
-    /// queue_overflows.
+    /// Bus counters: frames, bits, busy_ns, dropped, error_frames, retransmissions,
+    /// undetected_corrupted, duplicated, reordered, queue_overflows, peak_tec, peak_rec,
+    /// bus_off_events, recoveries.
     fn bus_stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = self.sim.bus_stats();
         let d = PyDict::new(py);
@@ -640,10 +641,16 @@ impl PySim {
         d.set_item("bits", s.bits)?;
         d.set_item("busy_ns", s.busy_ns)?;
         d.set_item("dropped", s.dropped)?;
-        d.set_item("corrupted", s.corrupted)?;
+        d.set_item("error_frames", s.error_frames)?;
+        d.set_item("retransmissions", s.retransmissions)?;
+        d.set_item("undetected_corrupted", s.undetected_corrupted)?;
         d.set_item("duplicated", s.duplicated)?;
         d.set_item("reordered", s.reordered)?;
         d.set_item("queue_overflows", s.queue_overflows)?;
+        d.set_item("peak_tec", s.peak_tec)?;
+        d.set_item("peak_rec", s.peak_rec)?;
+        d.set_item("bus_off_events", s.bus_off_events)?;
+        d.set_item("recoveries", s.recoveries)?;
         Ok(d)
     }
 
