@@ -17,9 +17,12 @@ use vlca_firmware::safety::state::State;
 use vlca_firmware::safety::{reaction, FaultReaction};
 use vlca_protocol::{FaultCode, Message, NmtCommand, NodeState, ParamId, ParamStatus, PARAMS};
 use vlca_sim::actuator::ActuatorPlant;
+use vlca_sim::bus::{
+    BUS_IDLE_BITS, BUS_OFF_LIMIT, ERROR_FRAME_BITS, ERROR_PASSIVE_LIMIT, RECOVERY_OCCURRENCES,
+};
 use vlca_sim::leg::Linkage;
 use vlca_sim::leg_sim::{leg_firmware_config, LegSim, LegSimConfig, TABLE_RANGE_RAD};
-use vlca_sim::{ActuatorSimConfig, BusConfig, Output, Rates};
+use vlca_sim::{ActuatorSimConfig, BusConfig, Output, Rates, SimError};
 
 /// Standard gravity, m/s² (CGPM 1901).
 const G_M_S2: f64 = 9.806_65;
@@ -104,11 +107,28 @@ impl Outcome {
 }
 
 /// The scenarios, in table order: (row, one-line description, whether it is slow).
-pub const SCENARIOS: [(&str, &str, bool); 22] = [
+pub const SCENARIOS: [(&str, &str, bool); 23] = [
     ("1", "command stream stops (watchdog)", false),
-    ("2a", "1 % of frames lost and 1 % corrupted", false),
-    ("2b", "10 % of frames lost and 10 % corrupted", false),
-    ("3", "node bus-off for 0.5 s, then back", false),
+    (
+        "2a",
+        "1 % of frames lost, 1 % hit by a detected bit error",
+        false,
+    ),
+    (
+        "2b",
+        "10 % of frames lost, 10 % hit by a detected bit error",
+        false,
+    ),
+    (
+        "2c",
+        "1 % of frames lost, 1 % corrupted undetected (a CRC escape)",
+        false,
+    ),
+    (
+        "3",
+        "node transmitter fails for 0.5 s (bus-off), then repaired",
+        false,
+    ),
     ("4", "5 % duplicated and 5 % reordered frames", false),
     ("5", "motor encoder lost during motion", false),
     (
@@ -163,12 +183,18 @@ pub const KNOWN_FINDINGS: [(&str, &str); 2] = [
     ),
 ];
 
+/// The description of row `id` (`?` for an unknown row).
+fn desc(id: &str) -> &'static str {
+    SCENARIOS.iter().find(|s| s.0 == id).map_or("?", |s| s.1)
+}
+
 /// Runs one scenario by row label. An error of the simulator becomes a failed check.
 pub fn run(id: &str) -> Outcome {
     let r = match id {
         "1" => s01_watchdog(),
-        "2a" => s02_loss(0.01, "2a", SCENARIOS[1].1),
-        "2b" => s02_loss(0.10, "2b", SCENARIOS[2].1),
+        "2a" => s02_loss(0.01, "2a", desc("2a")),
+        "2b" => s02_loss(0.10, "2b", desc("2b")),
+        "2c" => s02c_undetected(),
         "3" => s03_bus_off(),
         "4" => s04_dup_reorder(),
         "5" => s05_encoder_lost(),
@@ -178,10 +204,10 @@ pub fn run(id: &str) -> Outcome {
         "8" => s08_stiffness_drop(),
         "9" => s09_pump_failure(),
         "10" => s10_phase_short(),
-        "11a" => s11_sag(30.0, "11a", SCENARIOS[12].1),
-        "11b" => s11_sag(15.0, "11b", SCENARIOS[13].1),
-        "12a" => s12_regen(true, "12a", SCENARIOS[14].1),
-        "12b" => s12_regen(false, "12b", SCENARIOS[15].1),
+        "11a" => s11_sag(30.0, "11a", desc("11a")),
+        "11b" => s11_sag(15.0, "11b", desc("11b")),
+        "12a" => s12_regen(true, "12a", desc("12a")),
+        "12b" => s12_regen(false, "12b", desc("12b")),
         "13a" => s13a_setpoint_range(),
         "13b" => s13b_nonfinite_setpoints(),
         "14" => s14_params(),
@@ -276,25 +302,75 @@ fn fault_reaction(o: &mut Outcome, b: &Bench, expect: FaultCode, inj_us: u64, li
     o.reaction = format!("{got:?}: {}", reaction_name(got));
 }
 
-/// Tracking error of a run of the force sine: RMS and max |F_ref − F_true| over `[t0, t1)`.
-fn track_sine(b: &mut Bench, duration_s: f64, skip_s: f64) -> Result<(f64, f64), BenchError> {
+/// What a run of the force sine measured.
+#[derive(Clone, Copy, Debug, Default)]
+struct Tracking {
+    /// RMS of F_ref − F_true after the skip, N.
+    rms_n: f64,
+    /// Max |F_ref − F_true| after the skip, N.
+    max_n: f64,
+    /// Force periods in which the node followed a reference the host never sent (more than
+    /// half a wire LSB from each of the last [`SENT_HISTORY`] setpoints).
+    wrong_periods: u32,
+    /// Largest distance of such a reference from the nearest sent setpoint, N.
+    max_wrong_n: f64,
+    /// Most consecutive periods on references never sent.
+    longest_wrong_run: u32,
+}
+
+/// Setpoints a followed reference is compared with (a delayed or lost frame leaves the node on
+/// an older one; 64 periods is far beyond any retransmission delay here).
+const SENT_HISTORY: usize = 64;
+
+/// Resolution of `ForceSetpoint.force_n` on the wire, N (`docs/protocol.md`).
+const FORCE_LSB_N: f64 = 0.25;
+
+/// Tracking error of a run of the force sine over `[t0 + skip, t0 + duration)`, and whether the
+/// node's force reference was at every period one of the setpoints the host sent.
+fn track_sine(b: &mut Bench, duration_s: f64, skip_s: f64) -> Result<Tracking, BenchError> {
     let t0 = b.time_s();
-    let (mut s2, mut n, mut worst) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut s2, mut n) = (0.0f64, 0.0f64);
+    let mut r = Tracking::default();
+    let mut sent: std::collections::VecDeque<f64> = std::collections::VecDeque::new();
+    let mut run = 0u32;
     let end = t0 + duration_s;
     while b.time_s() < end - 1e-9 {
         let t = b.time_s();
+        let f = sine_force(t) as f32;
         b.step(Some(&Message::ForceSetpoint {
-            force_n: sine_force(t) as f32,
+            force_n: f,
             ff_n: 0.0,
         }))?;
+        if sent.len() == SENT_HISTORY {
+            sent.pop_front();
+        }
+        sent.push_back((f64::from(f) / FORCE_LSB_N).round() * FORCE_LSB_N);
+        let tel = b.telemetry();
+        if tel.state == State::Enabled && tel.mode == vlca_protocol::ControlMode::Force {
+            let fr = f64::from(tel.force_ref_n);
+            // In the first 10 ms the node may still follow a setpoint sent before the run.
+            let d = sent
+                .iter()
+                .map(|s| (fr - s).abs())
+                .fold(f64::INFINITY, f64::min);
+            if d > FORCE_LSB_N / 2.0 && t - t0 > 0.01 {
+                r.wrong_periods += 1;
+                r.max_wrong_n = r.max_wrong_n.max(d);
+                run += 1;
+                r.longest_wrong_run = r.longest_wrong_run.max(run);
+            } else {
+                run = 0;
+            }
+        }
         if t - t0 >= skip_s {
             let e = sine_force(b.time_s()) - b.sim.state().elastomer_force_n;
             s2 += e * e;
             n += 1.0;
-            worst = worst.max(e.abs());
+            r.max_n = r.max_n.max(e.abs());
         }
     }
-    Ok(((s2 / n.max(1.0)).sqrt(), worst))
+    r.rms_n = (s2 / n.max(1.0)).sqrt();
+    Ok(r)
 }
 
 fn enabled_throughout(b: &Bench, from_us: u64) -> bool {
@@ -302,20 +378,29 @@ fn enabled_throughout(b: &Bench, from_us: u64) -> bool {
 }
 
 fn s00_baseline() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("0", SCENARIOS[21].1);
+    let mut o = Outcome::new("0", desc("0"));
     let mut b = bench(100, Output::Blocked)?;
     o.check("enables", b.enable(sine())?);
     let from = b.now_us();
-    let (rms, worst) = track_sine(&mut b, 2.0, 0.5)?;
+    let Tracking {
+        rms_n: rms,
+        max_n: worst,
+        wrong_periods: wrong,
+        ..
+    } = track_sine(&mut b, 2.0, 0.5)?;
     o.check("no fault", enabled_throughout(&b, from));
     o.check(format!("RMS error {rms:.1} N below 20 N"), rms < 20.0);
+    o.check(
+        format!("followed only setpoints the host sent ({wrong} other periods)"),
+        wrong == 0,
+    );
     o.reaction = format!("tolerated: RMS error {rms:.1} N, max {worst:.0} N");
     o.finish(&b);
     Ok(o)
 }
 
 fn s01_watchdog() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("1", SCENARIOS[0].1);
+    let mut o = Outcome::new("1", desc("1"));
     let mut b = bench(101, Output::Blocked)?;
     o.check("enables", b.enable(force(300.0))?);
     b.run(0.3, force(300.0))?;
@@ -366,6 +451,28 @@ fn s01_watchdog() -> Result<Outcome, BenchError> {
     Ok(o)
 }
 
+/// Row 0's tracking (same seed and steps as [`s00_baseline`]), for rows 2a–2c to compare with.
+fn baseline() -> Option<Tracking> {
+    static BASE: std::sync::OnceLock<Option<Tracking>> = std::sync::OnceLock::new();
+    *BASE.get_or_init(|| {
+        let mut b = bench(100, Output::Blocked).ok()?;
+        if !b.enable(sine()).ok()? {
+            return None;
+        }
+        track_sine(&mut b, 2.0, 0.5).ok()
+    })
+}
+
+/// Enables on a lossy bus: a lost `Enable` is simply repeated by the host.
+fn enable_lossy(b: &mut Bench) -> Result<bool, BenchError> {
+    for _ in 0..5 {
+        if b.enable(sine())? {
+            return Ok(true);
+        }
+    }
+    Ok(false)
+}
+
 fn s02_loss(p: f64, id: &'static str, desc: &'static str) -> Result<Outcome, BenchError> {
     let mut o = Outcome::new(id, desc);
     let mut b = bench_with(
@@ -377,17 +484,90 @@ fn s02_loss(p: f64, id: &'static str, desc: &'static str) -> Result<Outcome, Ben
             ..BusConfig::default()
         },
     )?;
-    // A lost Enable is simply repeated by the host.
-    let mut ok = false;
-    for _ in 0..5 {
-        ok = b.enable(sine())?;
-        if ok {
-            break;
-        }
-    }
-    o.check("enables", ok);
+    o.check("enables", enable_lossy(&mut b)?);
     let from = b.now_us();
-    let (rms, worst) = track_sine(&mut b, 2.0, 0.5)?;
+    let r = track_sine(&mut b, 2.0, 0.5)?;
+    let base = baseline().unwrap_or_default();
+    let st = b.sim.bus_stats();
+    let host = b.sim.bus_mut().errors(0).unwrap_or_default();
+    let node = b.sim.bus_mut().errors(1).unwrap_or_default();
+    o.check(
+        format!(
+            "faults were injected ({} lost, {} error frames)",
+            st.dropped, st.error_frames
+        ),
+        st.dropped > 0 && st.error_frames > 0,
+    );
+    o.check(
+        format!(
+            "every destroyed frame was retransmitted ({} error frames, {} retransmissions)",
+            st.error_frames, st.retransmissions
+        ),
+        st.retransmissions == st.error_frames,
+    );
+    o.check(
+        format!(
+            "followed only setpoints the host sent ({} other periods)",
+            r.wrong_periods
+        ),
+        r.wrong_periods == 0,
+    );
+    o.check("no fault, stays enabled", enabled_throughout(&b, from));
+    let passive = ERROR_PASSIVE_LIMIT;
+    o.check(
+        format!(
+            "both error-active throughout (peak TEC {} / {}, REC {} / {}, below {passive})",
+            host.peak_tec, node.peak_tec, host.peak_rec, node.peak_rec
+        ),
+        host.peak_tec < passive
+            && node.peak_tec < passive
+            && host.peak_rec < passive
+            && node.peak_rec < passive,
+    );
+    o.check(
+        format!("RMS error {:.1} N below 20 N", r.rms_n),
+        r.rms_n < 20.0,
+    );
+    o.check(
+        format!(
+            "force stays below the 5900 N limit (peak {:.0} N)",
+            b.peak_force_n
+        ),
+        b.peak_force_n < 5900.0,
+    );
+    o.reaction = format!(
+        "no fault; {} error frames, {} retransmissions, {} frames lost; peak TEC {} host / {} \
+         node (error-passive at {passive}); no wrong setpoint followed; RMS error {:.1} N, max \
+         {:.0} N (row 0: {:.1} N, {:.0} N)",
+        st.error_frames,
+        st.retransmissions,
+        st.dropped,
+        host.peak_tec,
+        node.peak_tec,
+        r.rms_n,
+        r.max_n,
+        base.rms_n,
+        base.max_n
+    );
+    o.finish(&b);
+    Ok(o)
+}
+
+fn s02c_undetected() -> Result<Outcome, BenchError> {
+    let mut o = Outcome::new("2c", desc("2c"));
+    let mut b = bench_with(
+        102,
+        Output::Blocked,
+        BusConfig {
+            drop_prob: 0.01,
+            undetected_corrupt_prob: 0.01,
+            ..BusConfig::default()
+        },
+    )?;
+    o.check("enables", enable_lossy(&mut b)?);
+    let from = b.now_us();
+    let r = track_sine(&mut b, 2.0, 0.5)?;
+    let base = baseline().unwrap_or_default();
     let st = b.sim.bus_stats();
     o.check("no fault, stays enabled", enabled_throughout(&b, from));
     o.check(
@@ -397,63 +577,141 @@ fn s02_loss(p: f64, id: &'static str, desc: &'static str) -> Result<Outcome, Ben
         ),
         b.peak_force_n < 5900.0,
     );
-    let rx = b.telemetry().rx_errors;
     o.check(
         format!(
-            "faults were injected ({} lost, {} corrupted)",
-            st.dropped, st.corrupted
+            "faults were injected ({} lost, {} corrupted undetected)",
+            st.dropped, st.undetected_corrupted
         ),
-        st.dropped > 0 && st.corrupted > 0,
+        st.dropped > 0 && st.undetected_corrupted > 0,
     );
+    o.check(
+        format!(
+            "the node followed values the host never sent ({} periods)",
+            r.wrong_periods
+        ),
+        r.wrong_periods > 0,
+    );
+    let rx = b.telemetry().rx_errors;
     o.reaction = format!(
-        "no fault; of {} corrupted frames {rx} were rejected, the rest decoded as valid \
-         setpoints (a flipped payload bit the CRC missed): RMS error {rms:.1} N, max {worst:.0} N",
-        st.corrupted
+        "tolerated, follows the wrong value for one period; bounded by the force limit: of {} \
+         corrupted frames {rx} were rejected, the rest decoded as valid setpoints; {} periods on \
+         a value never sent (at least: a flip onto a recent setpoint is not counted; up to {:.0} N off, at most {} in a row); RMS error {:.1} N, max {:.0} N \
+         (row 0: {:.1} N, {:.0} N)",
+        st.undetected_corrupted,
+        r.wrong_periods,
+        r.max_wrong_n,
+        r.longest_wrong_run,
+        r.rms_n,
+        r.max_n,
+        base.rms_n,
+        base.max_n
     );
     o.finish(&b);
     Ok(o)
 }
 
 fn s03_bus_off() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("3", SCENARIOS[3].1);
+    let mut o = Outcome::new("3", desc("3"));
     let mut b = bench(103, Output::Blocked)?;
     o.check("enables", b.enable(force(300.0))?);
     b.run(0.2, force(300.0))?;
     let inj = b.now_us();
-    if let Some(f) = b.sim.bus_mut().bus_off.get_mut(1) {
-        *f = true;
+    let inj_s = b.sim.time_s();
+    let ef0 = b.sim.bus_stats().error_frames;
+    // The node's transmitter fails (transceiver, stub): every frame it sends is destroyed.
+    b.sim
+        .bus_mut()
+        .set_tx_fault(1, 1.0)
+        .map_err(SimError::from)?;
+    while !b.sim.bus_mut().is_bus_off(1) && b.sim.time_s() < inj_s + 0.05 {
+        b.tick();
     }
-    b.run(0.5, force(300.0))?;
-    let wd = b.sim.node().config().safety.watchdog_timeout_ms as f64;
-    let ch = b.first_change_after(inj);
-    o.detected(inj, ch, wd + 2.0);
+    let to_off = b.sim.bus_stats().error_frames - ef0;
+    let tec_off = b.sim.bus_mut().errors(1).unwrap_or_default().tec;
     o.check(
-        "watchdog stop (CommandTimeout, Stopping)",
-        ch.is_some_and(|c| c.state == State::Stopping && c.fault == FaultCode::CommandTimeout),
+        format!("bus-off after 32 error frames (TEC {tec_off} after {to_off})"),
+        b.sim.bus_mut().is_bus_off(1) && to_off == 32 && tec_off > BUS_OFF_LIMIT,
     );
+    let left_s = inj_s + 0.5 - b.sim.time_s();
+    b.run(left_s, force(300.0))?;
+    let tel = *b.telemetry();
     o.check(
-        "bridge off after the damped stop (Disabled, then Ready)",
-        matches!(b.telemetry().state, State::Disabled | State::Ready)
-            && !b.telemetry().bridge_enabled,
+        format!(
+            "bridge off after the damped stop (state {:?}, bridge {})",
+            tel.state, tel.bridge_enabled
+        ),
+        tel.state == State::Fault && !tel.bridge_enabled,
     );
-    if let Some(f) = b.sim.bus_mut().bus_off.get_mut(1) {
-        *f = false;
+    // Repaired at the start of a bus-off: the controller's recovery brings the node back.
+    let until_s = b.sim.time_s() + 0.02;
+    let mut was_off = b.sim.bus_mut().is_bus_off(1);
+    while b.sim.time_s() < until_s {
+        b.tick();
+        let off = b.sim.bus_mut().is_bus_off(1);
+        if off && !was_off {
+            break;
+        }
+        was_off = off;
     }
-    let ok = b.enable(force(300.0))?;
-    b.run(0.2, force(300.0))?;
+    let off_s = b.sim.time_s();
+    b.sim
+        .bus_mut()
+        .set_tx_fault(1, 0.0)
+        .map_err(SimError::from)?;
+    while b.sim.bus_mut().is_bus_off(1) && b.sim.time_s() < off_s + 0.1 {
+        b.tick();
+    }
+    let recovery_ms = (b.sim.time_s() - off_s) * 1e3;
+    let bit_ms = 1e3 / f64::from(b.sim.bus_mut().config.nominal_bps);
+    let iso_ms = f64::from(RECOVERY_OCCURRENCES * BUS_IDLE_BITS) * bit_ms;
     o.check(
-        "re-enables once the bus is back",
-        ok && b.telemetry().state == State::Enabled,
+        format!("back on the bus {recovery_ms:.2} ms after bus-off, not before {iso_ms} ms"),
+        !b.sim.bus_mut().is_bus_off(1) && recovery_ms >= iso_ms,
     );
-    o.reaction = "seen as silence: CommandTimeout, damped stop, disabled; re-enabled after \
-                  bus-on (no driver raises BusOff)"
-        .into();
+    let during = b.sim.bus_mut().errors(1).unwrap_or_default();
+    let reports = b.sim.slot().bus_off_reports;
+    o.check(
+        format!(
+            "each bus-off reported to the node once ({} bus-off, {reports} reports)",
+            during.bus_off_count
+        ),
+        during.bus_off_count > 0 && reports == u64::from(during.bus_off_count),
+    );
+    b.run(0.02, force(300.0))?;
+    // Detection limit: 32 attempts (TEC 8 → 256), each at most a classic frame without its EOF
+    // and intermission (135 − 10 bits) plus the error frame, at the nominal rate; the host's
+    // 1 kHz setpoints (at most 135 bits each) may win arbitrations in between; plus one force
+    // period of observation.
+    let attempts_ms = 32.0 * f64::from(135 - 10 + ERROR_FRAME_BITS) * bit_ms;
+    let host_ms = (attempts_ms + 1.0).ceil() * 135.0 * bit_ms;
+    let period_ms = 1e3 / f64::from(b.sim.rates().force_hz);
+    fault_reaction(
+        &mut o,
+        &b,
+        FaultCode::BusOff,
+        inj,
+        attempts_ms + host_ms + period_ms,
+    );
+    let ok = b.clear_and_enable(force(300.0))?;
+    b.run(0.3, force(300.0))?;
+    let f = b.sim.state().elastomer_force_n;
+    o.check(
+        format!("re-enabled by ClearFaults + Enable, follows 300 N again ({f:.0} N)"),
+        ok && b.telemetry().state == State::Enabled && (f - 300.0).abs() < 30.0,
+    );
+    o.reaction = format!(
+        "BusOff at once (TEC {tec_off} after {to_off} error frames): damped stop, then bridge off; \
+         {} bus-off entries while the fault lasted, each reported, the driver restarting the \
+         controller each time; repaired, back on the bus {recovery_ms:.2} ms after its last \
+         bus-off; ClearFaults + Enable: following again",
+        during.bus_off_count
+    );
     o.finish(&b);
     Ok(o)
 }
 
 fn s04_dup_reorder() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("4", SCENARIOS[4].1);
+    let mut o = Outcome::new("4", desc("4"));
     let mut b = bench_with(
         104,
         Output::Blocked,
@@ -465,10 +723,19 @@ fn s04_dup_reorder() -> Result<Outcome, BenchError> {
     )?;
     o.check("enables", b.enable(sine())?);
     let from = b.now_us();
-    let (rms, worst) = track_sine(&mut b, 2.0, 0.5)?;
+    let Tracking {
+        rms_n: rms,
+        max_n: worst,
+        wrong_periods: wrong,
+        ..
+    } = track_sine(&mut b, 2.0, 0.5)?;
     let st = b.sim.bus_stats();
     o.check("no fault, stays enabled", enabled_throughout(&b, from));
     o.check(format!("RMS error {rms:.1} N below 20 N"), rms < 20.0);
+    o.check(
+        format!("followed only setpoints the host sent ({wrong} other periods)"),
+        wrong == 0,
+    );
     o.check(
         format!(
             "faults were injected ({} duplicated, {} reordered)",
@@ -500,7 +767,7 @@ fn free_mass(kg: f64) -> Output {
 }
 
 fn s05_encoder_lost() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("5", SCENARIOS[5].1);
+    let mut o = Outcome::new("5", desc("5"));
     let mut b = bench(105, free_mass(10.0))?;
     o.check("enables", b.enable(|t| Some(motor_sine(t)))?);
     b.run(1.0, |t| Some(motor_sine(t)))?;
@@ -533,7 +800,7 @@ fn s05_encoder_lost() -> Result<Outcome, BenchError> {
 }
 
 fn s06a_glitch() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("6a", SCENARIOS[6].1);
+    let mut o = Outcome::new("6a", desc("6a"));
     let mut b = bench(106, Output::Blocked)?;
     o.check("enables", b.enable(force(500.0))?);
     b.run(0.3, force(500.0))?;
@@ -561,7 +828,7 @@ fn s06a_glitch() -> Result<Outcome, BenchError> {
 }
 
 fn s06b_disagree() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("6b", SCENARIOS[7].1);
+    let mut o = Outcome::new("6b", desc("6b"));
     let mut b = bench(107, Output::Blocked)?;
     o.check("enables", b.enable(force(500.0))?);
     b.run(0.3, force(500.0))?;
@@ -589,7 +856,7 @@ fn s06b_disagree() -> Result<Outcome, BenchError> {
 }
 
 fn s07_load_cell() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("7", SCENARIOS[8].1);
+    let mut o = Outcome::new("7", desc("7"));
     let mut b = bench(108, Output::Blocked)?;
     o.check("enables", b.enable(force(500.0))?);
     b.run(0.3, force(500.0))?;
@@ -627,7 +894,7 @@ fn drop_stiffness(b: &mut Bench, factor: f64) {
 }
 
 fn s08_stiffness_drop() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("8", SCENARIOS[9].1);
+    let mut o = Outcome::new("8", desc("8"));
     let mut b = bench(109, Output::Blocked)?;
     o.check("enables", b.enable(force(1000.0))?);
     b.run(0.5, force(1000.0))?;
@@ -657,7 +924,7 @@ fn s08_stiffness_drop() -> Result<Outcome, BenchError> {
 }
 
 fn s09_pump_failure() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("9", SCENARIOS[10].1);
+    let mut o = Outcome::new("9", desc("9"));
     let mut b = bench(110, Output::Blocked)?;
     o.check("enables", b.enable(force(860.0))?);
     // Five minutes of the 860 N hold with cooling (targets.md: settles near 115 C).
@@ -711,7 +978,7 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
 }
 
 fn s10_phase_short() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("10", SCENARIOS[11].1);
+    let mut o = Outcome::new("10", desc("10"));
     let mut b = bench(111, Output::Blocked)?;
     o.check("enables", b.enable(force(500.0))?);
     b.run(0.3, force(500.0))?;
@@ -903,7 +1170,7 @@ fn s12_regen(brake: bool, id: &'static str, desc: &'static str) -> Result<Outcom
 }
 
 fn s13a_setpoint_range() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("13a", SCENARIOS[16].1);
+    let mut o = Outcome::new("13a", desc("13a"));
     let mut b = bench(114, Output::Blocked)?;
     o.check("enables", b.enable(force(300.0))?);
     let from = b.now_us();
@@ -953,7 +1220,7 @@ fn s13a_setpoint_range() -> Result<Outcome, BenchError> {
 }
 
 fn s13b_nonfinite_setpoints() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("13b", SCENARIOS[17].1);
+    let mut o = Outcome::new("13b", desc("13b"));
     let mut b = bench(115, Output::Blocked)?;
     let mut worst_ms = 0.0f64;
     let bad = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY];
@@ -1017,7 +1284,7 @@ fn s13b_nonfinite_setpoints() -> Result<Outcome, BenchError> {
 }
 
 fn s14_params() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("14", SCENARIOS[18].1);
+    let mut o = Outcome::new("14", desc("14"));
     let mut b = bench(116, Output::Blocked)?;
     o.check("enables", b.enable(force(300.0))?);
     let from = b.now_us();
@@ -1065,7 +1332,7 @@ fn s14_params() -> Result<Outcome, BenchError> {
 }
 
 fn s15_live_params() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("15", SCENARIOS[19].1);
+    let mut o = Outcome::new("15", desc("15"));
     let mut b = bench(117, Output::Blocked)?;
     o.check("enables", b.enable(sine())?);
     b.run(0.5, sine())?;
@@ -1090,7 +1357,11 @@ fn s15_live_params() -> Result<Outcome, BenchError> {
         format!("live-write rules hold ({})", detail.join(", ")),
         all,
     );
-    let (rms, worst) = track_sine(&mut b, 1.0, 0.0)?;
+    let Tracking {
+        rms_n: rms,
+        max_n: worst,
+        ..
+    } = track_sine(&mut b, 1.0, 0.0)?;
     o.check("no fault, stays enabled", enabled_throughout(&b, from));
     o.check(
         format!("tracking after the writes: RMS {rms:.1} N below 25 N"),
@@ -1104,7 +1375,7 @@ fn s15_live_params() -> Result<Outcome, BenchError> {
 }
 
 fn s16_duplicate_id() -> Result<Outcome, BenchError> {
-    let mut o = Outcome::new("16", SCENARIOS[20].1);
+    let mut o = Outcome::new("16", desc("16"));
     let rates = Rates::default();
     // The knee node wrongly configured with the ankle's id.
     let fw = [
