@@ -754,8 +754,10 @@ pub fn run(spawner: Spawner, board: Board, config: Config) {
         return;
     }
     let can = start_can(can);
-    let node = Node::new(config);
-    // TODO(integrator): `let mut node`, then node.set_instance_id(vlca_firmware::instance_id_from_uid(&unique_id()));
+    let mut node = Node::new(config);
+    // The heartbeat's instance nonce: a second board with the same node id is told apart by
+    // its different unique id, even when both act in the same microsecond.
+    node.set_instance_id(vlca_firmware::instance_id_from_uid(&unique_id()));
     start(parts, node);
     led.set_high();
     spawn(spawner, can_task(can), "CAN");
