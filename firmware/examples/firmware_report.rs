@@ -5,6 +5,7 @@
 
 use vlca_firmware::config::Config;
 use vlca_firmware::foc::FocParams;
+use vlca_firmware::force::ceiling::ForceCeiling;
 use vlca_firmware::force::dob::Dob;
 use vlca_firmware::force::ForceParams;
 use vlca_firmware::safety::{reaction, FaultReaction};
@@ -163,6 +164,17 @@ fn main() {
         println!("Q (z):        b {:?} a {:?}", q.b, q.a);
         println!("Q P_c^-1 (z): b {:?} a {:?}", qp.b, qp.a);
     }
+    let ceiling = ForceCeiling::new(&c);
+    let sine_rate = std::f32::consts::TAU * 40.0 * 500.0 / c.elastomer.stiffness_n_per_m;
+    let b = ceiling.bounds(0.0, sine_rate);
+    println!(
+        "force ceiling: omega_n = sqrt(k_r / M) = {:.1} rad/s, horizon {:.2} ms; bounds at F = 0 \
+         during a 40 Hz +-500 N sine: {:.0} .. {:.0} N",
+        ceiling.omega_n_rad_s(),
+        ceiling.horizon_s() * 1e3,
+        b.min_n,
+        b.max_n
+    );
     println!(
         "PD_f derivative low-pass {} Hz, motor-velocity low-pass {} Hz (0 = unfiltered)",
         c.force.pd_f_derivative_cutoff_hz, c.force.motor_velocity_cutoff_hz

@@ -18,7 +18,8 @@
 //! Damping (drivetrain, elastomer, the loop's own K_d,m) only lowers the real peak, and a moving
 //! load raises the relative mode's frequency (smaller s), so the bound is conservative. A held
 //! force below L is never affected (`u_max ≥ F` while `Ḟ = 0`), and neither is small-signal
-//! work far from L (a 40 Hz, ±500 N sine lowers `u_max` by about 100 N, to 2.85 kN).
+//! work far from L (at the zero crossing of a 40 Hz, ±500 N sine the bounds are −2.69 kN to
+//! +3.0 kN; `cargo run -p vlca-firmware --example firmware_report` prints them).
 //!
 //! F is predicted one horizon ahead (one force period, for which the command holds, plus the
 //! lag of the deflection-rate filter), since the command acts on a state that has moved on.
@@ -98,6 +99,20 @@ impl ForceCeiling {
     /// The limit L, N.
     pub fn limit_n(&self) -> f32 {
         self.limit_n
+    }
+
+    /// The blocked-output natural frequency ω_n = √(k_r / M), rad/s.
+    pub fn omega_n_rad_s(&self) -> f32 {
+        if self.inv_omega_n > 0.0 {
+            1.0 / self.inv_omega_n
+        } else {
+            0.0
+        }
+    }
+
+    /// The prediction horizon (one force period plus the rate filter's lag), s.
+    pub fn horizon_s(&self) -> f32 {
+        self.horizon_s
     }
 
     /// Bounds for the coming force period from the measured force F (N) and the measured
