@@ -5,6 +5,7 @@
 #
 #   firmware/boards/build-all.sh            # all boards
 #   BOARDS="qemu" firmware/boards/build-all.sh
+#   BOARDS_LINT=0 firmware/boards/build-all.sh   # skip clippy on the shared glue
 #
 # Target directories: ${BOARDS_TARGET_PREFIX}<crate> (default: each crate's own target/).
 set -euo pipefail
@@ -40,6 +41,22 @@ for b in $boards; do
   row="$("$tool" size "$sealed" --chip "$chip" --name "$b")"
   rows+=("$row")
 done
+
+# Clippy on the shared STM32G4 glue. It is a path dependency of the board crates, and clippy in a
+# board workspace lints only that workspace's members, so it is linted here on its own, with the
+# G431 board's lockfile (a temporary copy) and target dir, whose dependencies are built already.
+if [[ " $boards " == *" b-g431b-esc1 "* && "${BOARDS_LINT:-1}" == 1 ]]; then
+  echo "==> clippy on stm32g4-glue (stm32g431cb)" >&2
+  glue="$here/stm32g4-glue"
+  esc1_target="${BOARDS_TARGET_PREFIX:+${BOARDS_TARGET_PREFIX}b-g431b-esc1}"
+  esc1_target="${esc1_target:-$here/b-g431b-esc1/target}"
+  cp "$here/b-g431b-esc1/Cargo.lock" "$glue/Cargo.lock"
+  trap 'rm -f "$glue/Cargo.lock"' EXIT
+  (cd "$glue" && env -u RUSTFLAGS CARGO_TARGET_DIR="$esc1_target" cargo clippy -q --release \
+    --target thumbv7em-none-eabihf --features embassy-stm32/stm32g431cb -- -D warnings)
+  rm -f "$glue/Cargo.lock"
+  trap - EXIT
+fi
 
 echo "| image | chip | flash B | flash limit B | flash % | static RAM B | RAM limit B | RAM % |"
 echo "|---|---|---|---|---|---|---|---|"
