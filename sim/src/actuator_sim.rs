@@ -20,12 +20,11 @@ use crate::drivetrain::DrivetrainParams;
 use crate::elastomer::{ElastomerParams, Material};
 use crate::inverter::{BusParams, DcBus, InverterParams};
 use crate::scheduler::{
-    deliver_bus, firmware_config, HostPort, NodeSlot, Rates, SimError, Simulation,
+    deliver_bus, firmware_config, host_side, HostPort, NodeSlot, Rates, SimError,
 };
 use crate::sensors::SensorParams;
 use crate::thermal::{Cooling, ThermalParams};
 use vlca_firmware::{Config, Instant, Node};
-use vlca_protocol::CanFrame;
 
 /// Which elastomer model the actuator carries.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -197,34 +196,6 @@ impl ActuatorSim {
         self.tick += 1;
     }
 
-    /// Runs ticks until the simulated time reaches `t_s`.
-    pub fn step_until(&mut self, t_s: f64) {
-        let target = (t_s * 1e9).max(0.0) as u64;
-        while self.tick * self.tick_ns < target {
-            self.tick();
-        }
-    }
-
-    /// Simulated time, s.
-    pub fn time_s(&self) -> f64 {
-        (self.tick * self.tick_ns) as f64 * 1e-9
-    }
-
-    /// Queues a frame from the host.
-    pub fn send(&mut self, frame: CanFrame) -> Result<(), SimError> {
-        Ok(self.bus.send(0, frame)?)
-    }
-
-    /// Next frame the host received, if any.
-    pub fn recv(&mut self) -> Option<CanFrame> {
-        self.host.pop()
-    }
-
-    /// Next frame the host received with its arrival time in ns.
-    pub fn recv_timed(&mut self) -> Option<(u64, CanFrame)> {
-        self.host.pop_timed()
-    }
-
     /// True plant state.
     pub fn state(&self) -> ActuatorState {
         self.plant.state()
@@ -299,14 +270,7 @@ impl ActuatorSim {
     }
 }
 
-impl Simulation for ActuatorSim {
-    fn time_s(&self) -> f64 {
-        ActuatorSim::time_s(self)
-    }
-    fn step_until(&mut self, t_s: f64) {
-        ActuatorSim::step_until(self, t_s);
-    }
-}
+host_side!(ActuatorSim);
 
 /// N actuators, each with its own firmware node, plant and supply, on one shared CAN bus with
 /// the host (bus-load studies, several actuators at 1 kHz, duplicate node ids).
@@ -400,19 +364,6 @@ impl MultiActuatorSim {
         self.tick += 1;
     }
 
-    /// Runs ticks until the simulated time reaches `t_s`.
-    pub fn step_until(&mut self, t_s: f64) {
-        let target = (t_s * 1e9).max(0.0) as u64;
-        while self.tick * self.tick_ns < target {
-            self.tick();
-        }
-    }
-
-    /// Simulated time, s.
-    pub fn time_s(&self) -> f64 {
-        (self.tick * self.tick_ns) as f64 * 1e-9
-    }
-
     /// Number of actuators.
     pub fn len(&self) -> usize {
         self.plants.len()
@@ -421,16 +372,6 @@ impl MultiActuatorSim {
     /// True when there is no actuator (never: `new` refuses it).
     pub fn is_empty(&self) -> bool {
         self.plants.is_empty()
-    }
-
-    /// Queues a frame from the host.
-    pub fn send(&mut self, frame: CanFrame) -> Result<(), SimError> {
-        Ok(self.bus.send(0, frame)?)
-    }
-
-    /// Next frame the host received.
-    pub fn recv(&mut self) -> Option<CanFrame> {
-        self.host.pop()
     }
 
     /// True state of actuator `i`.
@@ -454,11 +395,4 @@ impl MultiActuatorSim {
     }
 }
 
-impl Simulation for MultiActuatorSim {
-    fn time_s(&self) -> f64 {
-        MultiActuatorSim::time_s(self)
-    }
-    fn step_until(&mut self, t_s: f64) {
-        MultiActuatorSim::step_until(self, t_s);
-    }
-}
+host_side!(MultiActuatorSim);

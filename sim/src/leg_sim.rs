@@ -14,14 +14,14 @@ use crate::inverter::{BusParams, DcBus, InverterParams};
 use crate::leg::{JointLimits, LegModel, LegParams, Linkage, UP_DOWN_CENTER_M};
 use crate::osc::{HipRef, Osc, OscGains, Trajectory};
 use crate::scheduler::{
-    deliver_bus, firmware_config, HostPort, NodeSlot, Rates, SimError, Simulation,
+    deliver_bus, firmware_config, host_side, HostPort, NodeSlot, Rates, SimError,
 };
 use crate::sensors::SensorParams;
 use crate::thermal::{Cooling, ThermalParams};
 use nalgebra::Vector2;
 use vlca_firmware::config::{MomentArm, MOMENT_ARM_POINTS};
 use vlca_firmware::{Config, Instant, Node};
-use vlca_protocol::{encode, CanFrame, Message, NmtCommand, NodeId};
+use vlca_protocol::{encode, Message, NmtCommand, NodeId};
 
 /// CAN node id of the ankle actuator (project convention).
 pub const ANKLE_NODE_ID: u8 = 1;
@@ -426,34 +426,6 @@ impl LegSim {
         self.send(frame)
     }
 
-    /// Runs ticks until the simulated time reaches `t_s`.
-    pub fn step_until(&mut self, t_s: f64) {
-        let target = (t_s * 1e9).max(0.0) as u64;
-        while self.tick * self.tick_ns < target {
-            self.tick();
-        }
-    }
-
-    /// Simulated time, s.
-    pub fn time_s(&self) -> f64 {
-        (self.tick * self.tick_ns) as f64 * 1e-9
-    }
-
-    /// Queues a frame from the host.
-    pub fn send(&mut self, frame: CanFrame) -> Result<(), SimError> {
-        Ok(self.bus.send(0, frame)?)
-    }
-
-    /// Next frame the host received, if any.
-    pub fn recv(&mut self) -> Option<CanFrame> {
-        self.host.pop()
-    }
-
-    /// Next frame the host received with its arrival time (simulated ns), if any.
-    pub fn recv_timed(&mut self) -> Option<(u64, CanFrame)> {
-        self.host.pop_timed()
-    }
-
     /// True leg state.
     pub fn state(&self) -> LegState {
         let arm = Vector2::new(
@@ -546,11 +518,4 @@ impl LegSim {
     }
 }
 
-impl Simulation for LegSim {
-    fn time_s(&self) -> f64 {
-        LegSim::time_s(self)
-    }
-    fn step_until(&mut self, t_s: f64) {
-        LegSim::step_until(self, t_s);
-    }
-}
+host_side!(LegSim);

@@ -309,6 +309,57 @@ pub fn deliver_bus(
     }
 }
 
+/// The host side and clock that every simulation shares, written once: `step_until`, `time_s`,
+/// `send`, `recv`, `recv_timed` as inherent methods, and [`Simulation`]. The type needs the
+/// fields `tick: u64`, `tick_ns: u64`, `bus: CanBus` (the host is endpoint 0),
+/// `host: HostPort` and a method `tick(&mut self)` that advances one current-loop tick.
+macro_rules! host_side {
+    ($sim:ty) => {
+        impl $sim {
+            /// Runs ticks until the simulated time reaches `t_s`.
+            pub fn step_until(&mut self, t_s: f64) {
+                let target = (t_s * 1e9).max(0.0) as u64;
+                while self.tick * self.tick_ns < target {
+                    self.tick();
+                }
+            }
+
+            /// Simulated time, s.
+            pub fn time_s(&self) -> f64 {
+                (self.tick * self.tick_ns) as f64 * 1e-9
+            }
+
+            /// Queues a frame from the host.
+            pub fn send(
+                &mut self,
+                frame: vlca_protocol::CanFrame,
+            ) -> Result<(), $crate::scheduler::SimError> {
+                Ok(self.bus.send(0, frame)?)
+            }
+
+            /// Next frame the host received, if any.
+            pub fn recv(&mut self) -> Option<vlca_protocol::CanFrame> {
+                self.host.pop()
+            }
+
+            /// Next frame the host received with its arrival time (simulated ns), if any.
+            pub fn recv_timed(&mut self) -> Option<(u64, vlca_protocol::CanFrame)> {
+                self.host.pop_timed()
+            }
+        }
+
+        impl $crate::scheduler::Simulation for $sim {
+            fn time_s(&self) -> f64 {
+                <$sim>::time_s(self)
+            }
+            fn step_until(&mut self, t_s: f64) {
+                <$sim>::step_until(self, t_s);
+            }
+        }
+    };
+}
+pub(crate) use host_side;
+
 /// Something the scheduler can advance (for [`Pacer`] and generic drivers).
 pub trait Simulation {
     /// Simulated time, s.
