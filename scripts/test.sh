@@ -6,6 +6,9 @@ cd "$(dirname "$0")/.."
 
 stage() { printf '\n==> %s\n' "$*"; }
 
+stage "prerequisites (scripts/setup.sh)"
+bash scripts/setup.sh
+
 stage "python venv (.venv)"
 bash scripts/venv.sh
 export VIRTUAL_ENV="$PWD/.venv"
