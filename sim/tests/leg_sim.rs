@@ -32,7 +32,10 @@ fn starts_in_static_equilibrium_and_stays_finite() {
     let s = sim.state();
     assert!(s.q_rad.iter().all(|q| q.is_finite()));
     assert!(s.q_rad[0] > 1.2 && s.q_rad[0] < 3.1, "{:?}", s.q_rad);
-    assert!(sim.bus_stats().frames > 0 || sim.node(0).is_some());
+    // Two seconds of both nodes' 1 kHz telemetry alone are 4000 frames on the bus; the host
+    // loop's setpoints come on top.
+    let frames = sim.bus_stats().frames;
+    assert!(frames >= 4000, "{frames} frames in 2 s");
     for i in 0..2 {
         let a = sim.actuator(i).unwrap();
         assert!(a.winding_c.is_finite() && a.winding_c < 155.0);

@@ -40,9 +40,42 @@ fn four_actuators_hold_their_forces_and_share_the_bus() {
             "node {id} reports at 1 kHz"
         );
     }
-    // Per-node setpoints plus telemetry for four nodes: 8 classic frames per millisecond of
-    // about 104 bits each at 1 Mbit/s fill about 83 % of the bus (the protocol's group
-    // setpoint frame is the way under 80 %); nothing may overflow.
-    assert!(load > 0.5 && load < 1.0, "{load}");
+    // Per-node setpoints plus telemetry for four nodes: 8 classic frames per millisecond, plus
+    // each node's heartbeat. The band comes from the frames' real lengths: at least their
+    // unstuffed bits (`8n + 47`, interframe space included), at most their worst-case stuffed
+    // bits (`busload::classic_frame_bits`). A lost or doubled frame stream falls outside it.
+    let (lo, hi) = expected_load_band(&ids);
+    println!("expected band {lo:.3} ..= {hi:.3}");
+    assert!(load >= lo && load <= hi, "bus load {load} outside {lo}..={hi}");
     assert_eq!(sim.bus_stats().queue_overflows, 0);
+}
+
+/// The bus-load band of the test's traffic over one millisecond: each node's `ForceSetpoint`
+/// and telemetry frame, and its heartbeat averaged over the 1 ms cycle, at 1 Mbit/s.
+fn expected_load_band(ids: &[u8]) -> (f64, f64) {
+    use vlca_protocol::busload::classic_frame_bits;
+    let cfg = vlca_firmware::Config::default();
+    let n = NodeId::actuator(ids[0]).unwrap();
+    let len = |m: &Message| encode(n, m, false).unwrap().data().len() as u32;
+    let setpoint = len(&Message::ForceSetpoint {
+        force_n: 1.0,
+        ff_n: 0.0,
+    });
+    let telemetry = 8; // the classic multiplexed telemetry frame
+    let heartbeat = vlca_protocol::busload::cycle_load(
+        &vlca_protocol::busload::CLASSIC_1M,
+        1,
+        vlca_protocol::busload::TelemetryChoice::Fast,
+        1000,
+        cfg.heartbeat_hz,
+    )
+    .unwrap()
+    .heartbeat_len as u32;
+    let hb_per_ms = f64::from(cfg.heartbeat_hz) / 1000.0;
+    let bits = |f: fn(u32) -> u32| {
+        ids.len() as f64
+            * (f64::from(f(setpoint)) + f64::from(f(telemetry)) + hb_per_ms * f64::from(f(heartbeat)))
+    };
+    // 1 Mbit/s: one bit is 1 us, the window is 1000 us.
+    (bits(|n| 8 * n + 47) / 1000.0, bits(classic_frame_bits) / 1000.0)
 }

@@ -22,7 +22,7 @@ fn check(id: u8) {
 
 /// Experiments that this repository does not reproduce yet, with the cause written in
 /// `docs/validation.md` ("Not reproduced"). Their gates are unchanged: the test asserts that the
-/// experiment still runs and still fails its gate, so a fix shows up as a failure here that asks
+/// experiment still runs to completion (figures, no run error) and still fails a gate, so a fix shows up as a failure here that asks
 /// for the id to be removed (the same pattern as `KNOWN_FINDINGS` in the fault matrix).
 const NOT_REPRODUCED: [(u8, &str); 2] = [
     (
@@ -47,7 +47,12 @@ fn check_not_reproduced(id: u8) {
     r.print();
     println!("experiment {id} is not reproduced: {why}");
     assert!(
-        !r.passed(),
+        r.completed(),
+        "experiment {id} did not complete (a crash is not a known failure):\n{}",
+        r.failures()
+    );
+    assert!(
+        r.failed_a_gate(),
         "experiment {id} passes now: remove it from NOT_REPRODUCED and use check({id})"
     );
 }

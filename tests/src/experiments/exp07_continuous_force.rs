@@ -97,7 +97,7 @@ pub fn run() -> ExperimentResult {
                 format!("{} °C", fmt(h.settled_c, 1)),
                 "115 ± 10 °C",
                 (h.settled_c - 115.0).abs() <= 10.0,
-            ));
+            ).calibration());
             r.push(Row::reported(
                 "cooled: firmware winding estimate at 5 min / force held",
                 "-",

@@ -77,7 +77,7 @@ pub fn run() -> ExperimentResult {
                 format!("{} °C", fmt(w, 1)),
                 "< 155 °C",
                 w < 155.0,
-            ));
+            ).calibration());
             r.push(Row::reported(
                 "firmware winding estimate at the end of the pulse",
                 "> 107 °C",

@@ -2,8 +2,10 @@
 //!
 //! The simulator's host OSC loop (targets.md §7's equation) sends force setpoints to both
 //! firmware nodes every millisecond. Gate (the paper): hip error under 2.5 cm, measured after
-//! the first second of motion (the sine starts at mid-travel with full velocity). The
-//! beyond-the-paper goal (1.0 cm) is reported.
+//! the first second of motion (the sine starts at mid-travel with full velocity), over a run of
+//! [`DURATION_S`], which the row states, and with no derating in that run (a tracking result
+//! bought with a derated leg would not be the paper's). The beyond-the-paper goal (1.0 cm) is
+//! reported.
 
 use super::leg::{hip_error, leg_holding, run_osc};
 use crate::report::{fmt, ExperimentResult, Row};
@@ -47,7 +49,10 @@ pub fn run() -> ExperimentResult {
     match up_down(OscGains::tracking()) {
         Ok((max, rms, peak, faults, lim)) => {
             r.push(Row::gated(
-                "hip error, max after 1 s (sim's tracking gains, 3 Hz ζ 1)",
+                format!(
+                    "hip error, max from 1 s to {} s (sim's tracking gains, 3 Hz ζ 1)",
+                    fmt(DURATION_S, 0)
+                ),
                 "< 2.5 cm",
                 format!(
                     "{} cm (RMS {} cm)",
@@ -57,15 +62,21 @@ pub fn run() -> ExperimentResult {
                 "< 2.5 cm",
                 max < 0.025 && faults == 0,
             ));
-            r.push(Row::reported(
-                "peak winding / fault frames / lowest current limit ankle, knee",
-                "-",
+            let i_max = f64::from(vlca_firmware::Config::default().current.i_max_a);
+            r.push(Row::gated(
                 format!(
-                    "{} °C / {faults} / {}, {} A",
-                    fmt(peak, 1),
-                    fmt(lim[0], 1),
-                    fmt(lim[1], 1)
+                    "no derating over the {} s run: lowest current limit ankle, knee",
+                    fmt(DURATION_S, 0)
                 ),
+                "-",
+                format!("{}, {} A", fmt(lim[0], 1), fmt(lim[1], 1)),
+                format!("= {} A", fmt(i_max, 1)),
+                lim.iter().all(|l| *l >= i_max - 0.01),
+            ));
+            r.push(Row::reported(
+                "peak winding / fault frames",
+                "-",
+                format!("{} °C / {faults}", fmt(peak, 1)),
             ));
             r.push(Row::reported(
                 "beyond the paper: hip error ≤ 1.0 cm",

@@ -111,7 +111,7 @@ pub fn run() -> ExperimentResult {
             ),
             "10 % (R² ±0.005)",
             ok,
-        ));
+        ).calibration());
     }
     let chosen = select(&reports);
     r.push(Row::gated(

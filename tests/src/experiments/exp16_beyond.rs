@@ -1,4 +1,4 @@
-//! Beyond the paper (a goal, not a gate): the force loop at 4 kHz with gains tuned on the
+//! Beyond the paper (a goal the paper does not set, gated on the measured loop): the force loop at 4 kHz with gains tuned on the
 //! paper's model, aiming at a force bandwidth of at least 90 Hz with at least 45° of phase
 //! margin.
 //!
@@ -29,6 +29,10 @@ pub const FORCE_HZ: u32 = 4000;
 pub const CURRENT_HZ: u32 = 20_000;
 /// Seed.
 pub const SEED: u64 = 16;
+/// The goal's force bandwidth, Hz: gated on the measured closed loop.
+pub const GOAL_BANDWIDTH_HZ: f64 = 90.0;
+/// The goal's phase margin, degrees: gated on the loop reconstructed from the measurement.
+pub const GOAL_PHASE_MARGIN_DEG: f64 = 45.0;
 /// Motor-velocity filter cutoff at 4 kHz, Hz (the default 400 Hz is chosen for 1 kHz; at 4 kHz
 /// with the larger K_d,m its lag costs phase margin; the encoder's quantisation noise per step
 /// is 4x larger at 4 kHz, which this cutoff trades against).
@@ -196,10 +200,12 @@ pub fn run() -> ExperimentResult {
                 |w| f.closed_loop(Controller::PdM, Complex::jw(w)),
                 150.0,
             );
-            r.push(Row::reported(
+            r.push(Row::gated(
                 "measured bandwidth (chirp, firmware at 4 kHz)",
                 "goal ≥ 90 Hz",
                 format!("{} Hz", fmt(bw, 1)),
+                "≥ 90 Hz",
+                bw >= GOAL_BANDWIDTH_HZ,
             ));
             r.push(Row::reported(
                 "measured vs analytic to 150 Hz, max |Δ|",
@@ -209,23 +215,16 @@ pub fn run() -> ExperimentResult {
             let (pk, pk_hz) = super::exp02_closed_loop_fr::measured_peak(&pts);
             let pm_m = measured_phase_margin(&f, &pts);
             r.push(Row::reported(
-                "measured resonant peak / phase margin from the measured loop",
+                "measured resonant peak @ frequency",
                 "-",
-                format!(
-                    "{} dB @ {} Hz / {}°",
-                    fmt(pk, 1),
-                    fmt(pk_hz, 0),
-                    pm_m.map_or("no crossover".into(), |p| fmt(p, 1))
-                ),
+                format!("{} dB @ {} Hz", fmt(pk, 1), fmt(pk_hz, 0)),
             ));
-            r.push(Row::reported(
-                "goal reached (measured bandwidth ≥ 90 Hz, measured margin ≥ 45°)",
-                "-",
-                if bw >= 90.0 && pm_m.is_some_and(|p| p >= 45.0) {
-                    "yes"
-                } else {
-                    "no"
-                },
+            r.push(Row::gated(
+                "phase margin from the measured loop",
+                "goal ≥ 45°",
+                pm_m.map_or("no crossover".into(), |p| format!("{}°", fmt(p, 1))),
+                "≥ 45°",
+                pm_m.is_some_and(|p| p >= GOAL_PHASE_MARGIN_DEG),
             ));
         }
         Err(e) => r.not_reproduced = Some(format!("4 kHz run failed: {e}")),

@@ -910,6 +910,15 @@ fn s08_stiffness_drop() -> Result<Outcome, BenchError> {
     Ok(o)
 }
 
+/// How far past its soft limit the true winding may be when the observer starts derating, K:
+/// the thermal observer's error budget for row 9 (docs/reliability.md). A later start means the
+/// observer lags the winding, which the row must catch.
+const PUMP_FAIL_OBSERVER_BUDGET_K: f64 = 5.0;
+
+/// The winding's maximum rated temperature, °C (the firmware's `WINDING_MAX_C`, from the motor's
+/// data sheet).
+const WINDING_RATED_C: f64 = vlca_firmware::config::WINDING_MAX_C as f64;
+
 fn s09_pump_failure() -> Result<Outcome, BenchError> {
     let mut o = Outcome::new("9", desc("9"));
     let mut b = bench(110, Output::Blocked)?;
@@ -921,15 +930,25 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
     b.sim.plant_mut().thermal.cooling.pump_on = false;
     let i_max = b.sim.node().config().current.i_max_a;
     let derate = b.run_until(900.0, force(860.0), |t| t.current_limit_a < i_max - 0.01)?;
+    // The true winding temperature when derating begins: the observer must see the soft limit
+    // before the real winding is past it by more than the observer's error budget.
+    let w_at_derate = b.sim.state().winding_c;
+    let thermal = b.sim.node().config().thermal;
+    let late_c = f64::from(thermal.soft_limit_c) + PUMP_FAIL_OBSERVER_BUDGET_K;
     b.run(600.0, force(860.0))?;
     let t = *b.telemetry();
     match derate {
         Some(t_s) => {
             let ms = (t_s * 1e6 - inj as f64) * 1e-3;
             o.detection_ms = Some(ms.round());
-            o.check("derating started", true);
+            o.check(
+                format!(
+                    "derating started with the true winding at {w_at_derate:.1} C (<= soft limit + {PUMP_FAIL_OBSERVER_BUDGET_K} K = {late_c:.0} C)"
+                ),
+                w_at_derate <= late_c,
+            );
         }
-        None => o.check("derating started", false),
+        None => o.check("derating started within 900 s", false),
     }
     let fault = b
         .changes
@@ -949,6 +968,14 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
             ),
     );
     let w = b.sim.state().winding_c;
+    o.finish(&b);
+    o.check(
+        format!(
+            "true winding peak {:.1} C stays below the winding's {WINDING_RATED_C} C rating",
+            o.peak_winding_c
+        ),
+        o.peak_winding_c < WINDING_RATED_C,
+    );
     let after_s = fault.map(|c| (c.t_us - inj) as f64 * 1e-6);
     o.reaction = match after_s {
         Some(s) => format!(
@@ -960,7 +987,6 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
             t.current_limit_a
         ),
     };
-    o.finish(&b);
     Ok(o)
 }
 
