@@ -168,7 +168,14 @@ pub const SCENARIOS: [(&str, &str, bool); 23] = [
 /// Rows that fail on purpose: real findings, reported to the owning engineer, kept visible in
 /// the table as FAIL. The matrix test fails if one of them starts passing (then remove it here)
 /// or if any other row fails.
-pub const KNOWN_FINDINGS: [(&str, &str); 0] = [];
+pub const KNOWN_FINDINGS: [(&str, &str); 1] = [(
+    "2c",
+    "a frame corrupted past the CRC-15 decodes as a valid setpoint: the classic 8-byte setpoint \
+     frames have no room for a sequence counter or an end-to-end CRC, so the node follows a value \
+     nobody sent for one period (bounded by the force ceiling). Residual risk on a real bus: the \
+     CAN 2.0 specification puts the undetected-error probability below 4.7e-11 times the frame \
+     error rate; the row injects 1 % to show the consequence (docs/reliability.md)",
+)];
 
 /// The description of row `id` (`?` for an unknown row).
 fn desc(id: &str) -> &'static str {
@@ -573,10 +580,10 @@ fn s02c_undetected() -> Result<Outcome, BenchError> {
     );
     o.check(
         format!(
-            "the node followed values the host never sent ({} periods)",
+            "the node follows only setpoints the host sent (it followed {} periods of values never sent)",
             r.wrong_periods
         ),
-        r.wrong_periods > 0,
+        r.wrong_periods == 0,
     );
     let rx = b.telemetry().rx_errors;
     o.reaction = format!(
