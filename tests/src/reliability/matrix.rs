@@ -168,7 +168,14 @@ pub const SCENARIOS: [(&str, &str, bool); 23] = [
 /// Rows that fail on purpose: real findings, reported to the owning engineer, kept visible in
 /// the table as FAIL. The matrix test fails if one of them starts passing (then remove it here)
 /// or if any other row fails.
-pub const KNOWN_FINDINGS: [(&str, &str); 0] = [];
+pub const KNOWN_FINDINGS: [(&str, &str); 1] = [(
+    "2c",
+    "a frame corrupted past the CRC-15 decodes as a valid setpoint: the classic 8-byte setpoint \
+     frames have no room for a sequence counter or an end-to-end CRC, so the node follows a value \
+     nobody sent for one period (bounded by the force ceiling). Residual risk on a real bus: the \
+     CAN 2.0 specification puts the undetected-error probability below 4.7e-11 times the frame \
+     error rate; the row injects 1 % to show the consequence (docs/reliability.md)",
+)];
 
 /// The description of row `id` (`?` for an unknown row).
 fn desc(id: &str) -> &'static str {
@@ -573,10 +580,10 @@ fn s02c_undetected() -> Result<Outcome, BenchError> {
     );
     o.check(
         format!(
-            "the node followed values the host never sent ({} periods)",
+            "the node follows only setpoints the host sent (it followed {} periods of values never sent)",
             r.wrong_periods
         ),
-        r.wrong_periods > 0,
+        r.wrong_periods == 0,
     );
     let rx = b.telemetry().rx_errors;
     o.reaction = format!(
@@ -910,6 +917,15 @@ fn s08_stiffness_drop() -> Result<Outcome, BenchError> {
     Ok(o)
 }
 
+/// How far past its soft limit the true winding may be when the observer starts derating, K:
+/// the thermal observer's error budget for row 9 (docs/reliability.md). A later start means the
+/// observer lags the winding, which the row must catch.
+const PUMP_FAIL_OBSERVER_BUDGET_K: f64 = 5.0;
+
+/// The winding's maximum rated temperature, °C (the firmware's `WINDING_MAX_C`, from the motor's
+/// data sheet).
+const WINDING_RATED_C: f64 = vlca_firmware::config::WINDING_MAX_C as f64;
+
 fn s09_pump_failure() -> Result<Outcome, BenchError> {
     let mut o = Outcome::new("9", desc("9"));
     let mut b = bench(110, Output::Blocked)?;
@@ -921,15 +937,25 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
     b.sim.plant_mut().thermal.cooling.pump_on = false;
     let i_max = b.sim.node().config().current.i_max_a;
     let derate = b.run_until(900.0, force(860.0), |t| t.current_limit_a < i_max - 0.01)?;
+    // The true winding temperature when derating begins: the observer must see the soft limit
+    // before the real winding is past it by more than the observer's error budget.
+    let w_at_derate = b.sim.state().winding_c;
+    let thermal = b.sim.node().config().thermal;
+    let late_c = f64::from(thermal.soft_limit_c) + PUMP_FAIL_OBSERVER_BUDGET_K;
     b.run(600.0, force(860.0))?;
     let t = *b.telemetry();
     match derate {
         Some(t_s) => {
             let ms = (t_s * 1e6 - inj as f64) * 1e-3;
             o.detection_ms = Some(ms.round());
-            o.check("derating started", true);
+            o.check(
+                format!(
+                    "derating started with the true winding at {w_at_derate:.1} C (<= soft limit + {PUMP_FAIL_OBSERVER_BUDGET_K} K = {late_c:.0} C)"
+                ),
+                w_at_derate <= late_c,
+            );
         }
-        None => o.check("derating started", false),
+        None => o.check("derating started within 900 s", false),
     }
     let fault = b
         .changes
@@ -949,6 +975,14 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
             ),
     );
     let w = b.sim.state().winding_c;
+    o.finish(&b);
+    o.check(
+        format!(
+            "true winding peak {:.1} C stays below the winding's {WINDING_RATED_C} C rating",
+            o.peak_winding_c
+        ),
+        o.peak_winding_c < WINDING_RATED_C,
+    );
     let after_s = fault.map(|c| (c.t_us - inj) as f64 * 1e-6);
     o.reaction = match after_s {
         Some(s) => format!(
@@ -960,7 +994,6 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
             t.current_limit_a
         ),
     };
-    o.finish(&b);
     Ok(o)
 }
 
