@@ -1,0 +1,1106 @@
+//! # vlca-board-config
+//!
+//! The hardware configuration of each vlca STM32G4 board as pure data: dead time and the
+//! switching figures it must cover, the current-sense front end (op-amp mode and gain, shunt,
+//! settling), the bus divider and the voltage limits, the clock source and the CAN bit timing,
+//! the ADC sample time of every analog input, and the role of every pin.
+//!
+//! It sits between the board crates and the control core: `vlca-board-stm32g4` (the glue)
+//! programs the chip from a [`BoardConfig`] and copies its limits into the core's `Config`, and
+//! the host tests of this crate (`cargo test -p vlca-board-config`, part of `cargo test
+//! --workspace`) check every board's data against the rules of [`BoardConfig::validate`], so
+//! that a board whose dead time, voltage limit, bit timing or sample time cannot work is
+//! rejected before it is flashed. The same check runs on the chip at boot; a board that fails
+//! it never enables the bridge.
+//!
+//! Sources: RM0440 (STM32G4 reference manual) for the register encodings and the PLL and FDCAN
+//! ranges; UM2516 (B-G431B-ESC1 user manual) and the Apache NuttX `b-g431b-esc1` board port for
+//! the ESC1's pins and front end. Every figure that could not be confirmed against a document in
+//! reach is marked "unconfirmed" where it is defined, and `docs/flashing.md`'s bring-up checklist
+//! measures it on the board.
+//!
+//! ```
+//! use vlca_board_config::{BoardConfig, BOARDS};
+//! for board in BOARDS {
+//!     assert_eq!(board.validate(), Ok(()));
+//! }
+//! // 500 ns at 170 MHz is 85 timer clocks, DTG = 85 (RM0440 TIMx_BDTR.DTG, linear range).
+//! assert_eq!(BoardConfig::B_G431B_ESC1.bridge.dtg(), Ok(85));
+//! ```
+#![no_std]
+#![forbid(unsafe_code)]
+
+use core::fmt;
+
+/// A GPIO pin: port letter and number (`Pin::new('A', 8)` is PA8).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Pin {
+    /// Port letter, `'A'..='G'`.
+    pub port: char,
+    /// Pin number, 0..=15.
+    pub number: u8,
+}
+
+impl Pin {
+    /// The pin `P<port><number>`.
+    pub const fn new(port: char, number: u8) -> Self {
+        Self { port, number }
+    }
+}
+
+impl fmt::Display for Pin {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "P{}{}", self.port, self.number)
+    }
+}
+
+/// The oscillator the PLL runs from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ClockSource {
+    /// An external crystal on OSC_IN/OSC_OUT (HSE).
+    Hse {
+        /// Crystal frequency, Hz.
+        hz: u32,
+        /// Frequency tolerance over temperature and ageing, ppm.
+        tolerance_ppm: u32,
+    },
+    /// The internal 16 MHz RC oscillator (HSI16).
+    Hsi16,
+}
+
+impl ClockSource {
+    /// HSI16 frequency, Hz (RM0440 §7.2.2).
+    pub const HSI16_HZ: u32 = 16_000_000;
+    /// HSI16 tolerance taken for the CAN check, ppm: ±1 % over the full temperature range.
+    /// The STM32G431 datasheet's exact figure is unconfirmed here; the point is that it is
+    /// three orders of magnitude above a crystal's.
+    pub const HSI16_TOLERANCE_PPM: u32 = 10_000;
+
+    /// Oscillator frequency, Hz.
+    pub const fn hz(&self) -> u32 {
+        match *self {
+            ClockSource::Hse { hz, .. } => hz,
+            ClockSource::Hsi16 => Self::HSI16_HZ,
+        }
+    }
+
+    /// Frequency tolerance, ppm.
+    pub const fn tolerance_ppm(&self) -> u32 {
+        match *self {
+            ClockSource::Hse { tolerance_ppm, .. } => tolerance_ppm,
+            ClockSource::Hsi16 => Self::HSI16_TOLERANCE_PPM,
+        }
+    }
+}
+
+/// The main PLL: `VCO = source / prediv × mul`, `SYSCLK = VCO / divr`, `PLLQ = VCO / divq`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Clock {
+    /// Oscillator.
+    pub source: ClockSource,
+    /// PLLM, 1..=16.
+    pub prediv: u32,
+    /// PLLN, 8..=127.
+    pub mul: u32,
+    /// PLLR, one of 2, 4, 6, 8; SYSCLK.
+    pub divr: u32,
+    /// PLLQ, one of 2, 4, 6, 8; the FDCAN kernel clock.
+    pub divq: u32,
+}
+
+impl Clock {
+    /// VCO frequency, Hz.
+    pub const fn vco_hz(&self) -> u32 {
+        self.source.hz() / self.prediv * self.mul
+    }
+    /// SYSCLK (and the APB2 timer clock, prescaler 1), Hz.
+    pub const fn sysclk_hz(&self) -> u32 {
+        self.vco_hz() / self.divr
+    }
+    /// PLLQ output, the FDCAN kernel clock, Hz.
+    pub const fn pllq_hz(&self) -> u32 {
+        self.vco_hz() / self.divq
+    }
+}
+
+/// FDCAN nominal bit timing (RM0440 §44.3, register FDCAN_NBTP). Every field is the value in
+/// time quanta, not the register's "minus one" encoding.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CanBitTiming {
+    /// Bit rate the timing is meant for, bit/s.
+    pub bitrate: u32,
+    /// NBRP: kernel clocks per time quantum, 1..=512.
+    pub prescaler: u16,
+    /// NTSEG1: propagation plus phase segment 1, quanta, 2..=256.
+    pub tseg1: u16,
+    /// NTSEG2: phase segment 2, quanta, 1..=128.
+    pub tseg2: u8,
+    /// NSJW: resynchronisation jump width, quanta, 1..=tseg2.
+    pub sjw: u8,
+}
+
+impl CanBitTiming {
+    /// Quanta per bit (sync segment of one quantum, tseg1, tseg2).
+    pub const fn quanta(&self) -> u32 {
+        1 + self.tseg1 as u32 + self.tseg2 as u32
+    }
+
+    /// The bit rate this timing gives with the kernel clock `kernel_hz`, bit/s (rounded down).
+    pub const fn bitrate_at(&self, kernel_hz: u32) -> u32 {
+        kernel_hz / (self.prescaler as u32 * self.quanta())
+    }
+
+    /// Sample point as a fraction of the bit.
+    pub fn sample_point(&self) -> f32 {
+        (1 + self.tseg1 as u32) as f32 / self.quanta() as f32
+    }
+
+    /// The largest oscillator tolerance every node may have for this timing, ppm: the smaller
+    /// of the two conditions of the Bosch CAN specification 2.0 (and ISO 11898-1),
+    /// `df ≤ min(PS1, PS2) / (2 (13 NBT − PS2))` (resynchronisation after a stuff error) and
+    /// `df ≤ SJW / (20 NBT)` (ten bits between resynchronisations). PS1 is taken as the whole
+    /// tseg1, which only matters when tseg1 < tseg2.
+    pub fn tolerance_ppm(&self) -> f32 {
+        let nbt = self.quanta() as f32;
+        let ps2 = self.tseg2 as f32;
+        let ps = if (self.tseg1 as f32) < ps2 {
+            self.tseg1 as f32
+        } else {
+            ps2
+        };
+        let a = ps / (2.0 * (13.0 * nbt - ps2));
+        let b = self.sjw as f32 / (20.0 * nbt);
+        (if a < b { a } else { b }) * 1e6
+    }
+}
+
+/// The CAN interface: timing and transceiver pins.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Can {
+    /// Nominal bit timing.
+    pub timing: CanBitTiming,
+    /// FDCAN1 RX.
+    pub rx: Pin,
+    /// FDCAN1 TX.
+    pub tx: Pin,
+    /// Pin that switches the board's 120 Ω termination in (driven high), if the board has one.
+    pub termination: Option<Pin>,
+    /// Whether the image switches the termination in. Only the two nodes at the ends of the bus
+    /// terminate it.
+    pub terminate: bool,
+    /// Transceiver shutdown/standby pin, driven low to keep the transceiver active, if wired.
+    pub transceiver_shutdown: Option<Pin>,
+}
+
+/// ADC sample time, in ADC clock cycles (RM0440 ADC_SMPRx.SMPy).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SampleTime {
+    /// 2.5 cycles.
+    Cycles2_5,
+    /// 6.5 cycles.
+    Cycles6_5,
+    /// 12.5 cycles.
+    Cycles12_5,
+    /// 24.5 cycles.
+    Cycles24_5,
+    /// 47.5 cycles.
+    Cycles47_5,
+    /// 92.5 cycles.
+    Cycles92_5,
+    /// 247.5 cycles.
+    Cycles247_5,
+    /// 640.5 cycles.
+    Cycles640_5,
+}
+
+impl SampleTime {
+    /// Sample time, ADC clock cycles.
+    pub const fn cycles(self) -> f32 {
+        match self {
+            SampleTime::Cycles2_5 => 2.5,
+            SampleTime::Cycles6_5 => 6.5,
+            SampleTime::Cycles12_5 => 12.5,
+            SampleTime::Cycles24_5 => 24.5,
+            SampleTime::Cycles47_5 => 47.5,
+            SampleTime::Cycles92_5 => 92.5,
+            SampleTime::Cycles247_5 => 247.5,
+            SampleTime::Cycles640_5 => 640.5,
+        }
+    }
+}
+
+/// The ADCs' clock and the input model of the sample-and-hold.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Adc {
+    /// Reference voltage (VREF+ = VDDA on both boards), V.
+    pub vref_v: f32,
+    /// ADC kernel clock (SYSCLK), Hz.
+    pub kernel_hz: u32,
+    /// ADC_CCR.PRESC divider the HAL picks for the 60 MHz maximum (170 MHz / 4).
+    pub prescaler: u32,
+    /// Resolution, bits.
+    pub bits: u32,
+    /// Sample-and-hold capacitance, F. 5 pF is the STM32G4 datasheet's typical figure as
+    /// recalled (unconfirmed here); the bring-up checklist compares slow inputs against a meter.
+    pub c_adc_f: f32,
+    /// Sampling switch resistance, Ω (unconfirmed here, as `c_adc_f`).
+    pub r_adc_ohm: f32,
+    /// Conversion time after sampling, cycles (12.5 at 12 bits).
+    pub conversion_cycles: f32,
+}
+
+impl Adc {
+    /// ADC clock, Hz.
+    pub fn clock_hz(&self) -> f32 {
+        self.kernel_hz as f32 / self.prescaler as f32
+    }
+
+    /// Duration of `st`, s.
+    pub fn sample_s(&self, st: SampleTime) -> f32 {
+        st.cycles() / self.clock_hz()
+    }
+
+    /// The largest source impedance `st` can charge to within 1/4 LSB, Ω: the ST datasheets'
+    /// `R_AIN < t_s / (f_ADC · C_ADC · ln(2^(N+2))) − R_ADC`. Negative when even a zero
+    /// impedance is too much.
+    pub fn max_source_ohm(&self, st: SampleTime) -> f32 {
+        let ln_2 = core::f32::consts::LN_2;
+        self.sample_s(st) / (self.c_adc_f * (self.bits + 2) as f32 * ln_2) - self.r_adc_ohm
+    }
+
+    /// Full-scale code.
+    pub const fn full_scale_code(&self) -> u32 {
+        (1 << self.bits) - 1
+    }
+}
+
+/// What an analog input measures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AnalogRole {
+    /// Phase U current (op-amp output).
+    CurrentU,
+    /// Phase V current.
+    CurrentV,
+    /// Phase W current.
+    CurrentW,
+    /// Bus-voltage divider.
+    BusVoltage,
+    /// The board's power-stage NTC (the PCB temperature next to the MOSFETs, not the motor's).
+    BoardTemperature,
+    /// The absolute elastomer deflection sensor.
+    Deflection,
+}
+
+/// One ADC input.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AnalogInput {
+    /// What it measures.
+    pub role: AnalogRole,
+    /// The pin (`None`: an op-amp's internal output).
+    pub pin: Option<Pin>,
+    /// Source impedance seen by the ADC pin, Ω.
+    pub source_ohm: f32,
+    /// Programmed sample time.
+    pub sample: SampleTime,
+}
+
+/// How the op-amp's gain network is connected (RM0440 OPAMPx_CSR.PGA_GAIN).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PgaMode {
+    /// Non-inverting PGA, gain network to ground (PGA_GAIN = 0b000xx): the amplifier
+    /// multiplies the pin voltage, no bias.
+    Grounded,
+    /// Non-inverting PGA, gain network to VINM0 (PGA_GAIN = 0b010xx): the board's bias
+    /// network on VINM0 sets the zero-current level. The ESC1's front end needs this mode (both
+    /// public ports use it).
+    BiasedVinm0,
+}
+
+/// One phase's shunt amplifier pins.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhaseSense {
+    /// Op-amp non-inverting input (shunt, through the board's network).
+    pub vinp: Pin,
+    /// Op-amp VINM0 (the bias network), used in [`PgaMode::BiasedVinm0`].
+    pub vinm0: Pin,
+}
+
+/// The low-side current-sense front end.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CurrentSense {
+    /// Shunt resistance, Ω.
+    pub shunt_ohm: f32,
+    /// Op-amp mode.
+    pub pga_mode: PgaMode,
+    /// Internal PGA gain (2, 4, 8, 16, 32 or 64).
+    pub pga_gain: u8,
+    /// Overall gain from shunt voltage to ADC voltage, V/V (negative: inverting front end).
+    pub overall_gain_v_per_v: f32,
+    /// ADC voltage at zero current by design, V.
+    pub nominal_zero_v: f32,
+    /// Largest accepted distance of a measured zero from `nominal_zero_v`, V. The boot
+    /// calibration refuses to enable the bridge beyond it.
+    pub zero_tolerance_v: f32,
+    /// Time from a low-side switch turning on until the amplified shunt signal has settled, ns.
+    pub settle_ns: u32,
+    /// Phases U, V, W.
+    pub phases: [PhaseSense; 3],
+}
+
+impl CurrentSense {
+    /// Phase current per ADC volt, A/V.
+    pub fn a_per_v(&self) -> f32 {
+        1.0 / (self.shunt_ohm * self.overall_gain_v_per_v)
+    }
+}
+
+/// The switching figures the dead time must cover, from the MOSFET's and gate driver's data.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Switching {
+    /// MOSFET turn-off delay, ns.
+    pub turn_off_delay_ns: u32,
+    /// MOSFET fall time, ns.
+    pub fall_ns: u32,
+    /// Gate driver's largest difference between its turn-on and turn-off propagation delays, ns
+    /// (it shortens the dead time the bridge sees).
+    pub driver_delay_mismatch_ns: u32,
+    /// Safety factor on the sum (gate resistors, temperature, spread), ≥ 1.
+    pub margin: f32,
+}
+
+impl Switching {
+    /// The shortest dead time that covers the switching, ns.
+    pub fn min_dead_time_ns(&self) -> f32 {
+        (self.turn_off_delay_ns + self.fall_ns + self.driver_delay_mismatch_ns) as f32 * self.margin
+    }
+}
+
+/// The three-phase bridge on TIM1.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bridge {
+    /// PWM (and current-loop) frequency, Hz; centre-aligned, one period per loop.
+    pub pwm_hz: u32,
+    /// TIM1 kernel clock (t_DTS = 1 / this with CKD = 1), Hz.
+    pub timer_hz: u32,
+    /// Programmed dead time, ns.
+    pub dead_time_ns: u32,
+    /// What the dead time must cover.
+    pub switching: Switching,
+    /// Fraction of the inscribed circle the voltage vector may use; with min-max SVM the
+    /// largest duty is `0.5 + modulation_limit / 2`.
+    pub modulation_limit: f32,
+    /// High-side pins U, V, W (CH1..3).
+    pub high: [Pin; 3],
+    /// Low-side pins U, V, W (CH1N..3N).
+    pub low: [Pin; 3],
+}
+
+/// Why [`Bridge::dtg`] found no encoding.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct DeadTimeTooLong;
+
+impl Bridge {
+    /// Dead time in timer clocks, rounded up.
+    pub const fn dead_time_ticks(&self) -> u32 {
+        let t = self.dead_time_ns as u64 * self.timer_hz as u64;
+        t.div_ceil(1_000_000_000) as u32
+    }
+
+    /// TIMx_BDTR.DTG for the dead time (CKD = 1), the shortest encoding that is not shorter
+    /// (RM0440 §28.6.20): `0xxxxxxx` gives DTG × t_DTS, `10xxxxxx` (64 + DTG[5:0]) × 2 t_DTS,
+    /// `110xxxxx` (32 + DTG[4:0]) × 8 t_DTS, `111xxxxx` (32 + DTG[4:0]) × 16 t_DTS.
+    pub const fn dtg(&self) -> Result<u8, DeadTimeTooLong> {
+        encode_dtg(self.dead_time_ticks())
+    }
+
+    /// The dead time the register gives, ns.
+    pub fn programmed_dead_time_ns(&self) -> Result<f32, DeadTimeTooLong> {
+        Ok(decode_dtg(self.dtg()?) as f32 * 1e9 / self.timer_hz as f32)
+    }
+
+    /// PWM period, s.
+    pub fn period_s(&self) -> f32 {
+        1.0 / self.pwm_hz as f32
+    }
+
+    /// Largest duty the core can ask for.
+    pub fn max_duty(&self) -> f32 {
+        0.5 + 0.5 * self.modulation_limit
+    }
+
+    /// Low-side conduction around the ADC trigger at the top of the count, on each side of
+    /// it, at the largest duty, s: half of the period's low-side time.
+    pub fn low_side_half_window_s(&self) -> f32 {
+        (1.0 - self.max_duty()) * self.period_s() * 0.5
+    }
+}
+
+/// `ticks` timer clocks as the shortest DTG encoding that is not shorter.
+pub const fn encode_dtg(ticks: u32) -> Result<u8, DeadTimeTooLong> {
+    if ticks <= 127 {
+        Ok(ticks as u8)
+    } else if ticks <= 127 * 2 {
+        Ok(0x80 | (ticks.div_ceil(2) - 64) as u8)
+    } else if ticks <= 63 * 8 {
+        Ok(0xC0 | (ticks.div_ceil(8) - 32) as u8)
+    } else if ticks <= 63 * 16 {
+        Ok(0xE0 | (ticks.div_ceil(16) - 32) as u8)
+    } else {
+        Err(DeadTimeTooLong)
+    }
+}
+
+/// The dead time a DTG value gives, in timer clocks (RM0440 §28.6.20).
+pub const fn decode_dtg(dtg: u8) -> u32 {
+    let d = dtg as u32;
+    if d & 0x80 == 0 {
+        d
+    } else if d & 0xC0 == 0x80 {
+        (64 + (d & 0x3F)) * 2
+    } else if d & 0xE0 == 0xC0 {
+        (32 + (d & 0x1F)) * 8
+    } else {
+        (32 + (d & 0x1F)) * 16
+    }
+}
+
+/// The bus-voltage divider and the limits the core trips at.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BusSense {
+    /// Divider resistor from the bus to the ADC pin, Ω.
+    pub top_ohm: f32,
+    /// Divider resistor from the ADC pin to ground, Ω.
+    pub bottom_ohm: f32,
+    /// The board's rated supply maximum, V.
+    pub rated_max_v: f32,
+    /// Over-voltage trip, V: above the rated supply (a full supply never trips it), inside the
+    /// measurable range (or it never fires).
+    pub over_v: f32,
+    /// Under-voltage trip, V.
+    pub under_v: f32,
+}
+
+impl BusSense {
+    /// Bus volts per ADC volt.
+    pub fn v_per_v(&self) -> f32 {
+        (self.top_ohm + self.bottom_ohm) / self.bottom_ohm
+    }
+
+    /// Bus voltage at the ADC's full scale, V.
+    pub fn full_scale_v(&self, vref_v: f32) -> f32 {
+        vref_v * self.v_per_v()
+    }
+}
+
+/// Headroom the over-voltage trip keeps below the ADC's full scale: a trip level at 95 % of the
+/// range still has codes above it, so a rising bus crosses it before the reading saturates.
+pub const BUS_TRIP_HEADROOM: f32 = 0.95;
+
+/// Everything the glue needs to know about one board, and what the host tests check.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BoardConfig {
+    /// Board name, as the boot log prints it.
+    pub name: &'static str,
+    /// System clock.
+    pub clock: Clock,
+    /// CAN.
+    pub can: Can,
+    /// Bridge and dead time.
+    pub bridge: Bridge,
+    /// Current sense.
+    pub current: CurrentSense,
+    /// ADC clock and input model.
+    pub adc: Adc,
+    /// Bus divider and limits.
+    pub bus: BusSense,
+    /// Every analog input, with its source impedance and sample time.
+    pub analog: [AnalogInput; 6],
+    /// Motor quadrature encoder A, B (TIM4 CH1, CH2).
+    pub motor_encoder: [Pin; 2],
+    /// Motor encoder index (not captured yet; reserved so no other role takes it).
+    pub motor_index: Option<Pin>,
+    /// Elastomer quadrature sensor A, B (TIM2 CH1, CH2).
+    pub deflection_encoder: [Pin; 2],
+    /// Status LED.
+    pub led: Pin,
+    /// Independent-watchdog timeout, µs: a current loop that stops (a stalled ADC trigger, a
+    /// hung interrupt) resets the chip, and the reset opens the bridge.
+    pub iwdg_timeout_us: u32,
+}
+
+/// Why a [`BoardConfig`] is refused.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ConfigError {
+    /// The dead time is shorter than the switching it must cover.
+    DeadTimeTooShort {
+        /// Programmed, ns.
+        programmed_ns: f32,
+        /// Needed, ns.
+        needed_ns: f32,
+    },
+    /// The dead time does not fit the DTG register.
+    DeadTimeTooLong,
+    /// At the largest duty the low-side window is shorter than dead time plus settling, or
+    /// than the current samples.
+    DutyWindow {
+        /// Half low-side window at the largest duty, ns.
+        window_ns: f32,
+        /// What it must hold, ns.
+        needed_ns: f32,
+    },
+    /// The modulation limit is outside (0, 1].
+    ModulationLimit,
+    /// A bus limit is not inside the measurable range, or the limits are out of order.
+    BusLimit {
+        /// The limit, V.
+        limit_v: f32,
+        /// The bus voltage at full scale, V.
+        full_scale_v: f32,
+    },
+    /// The over-voltage trip is below the rated supply: a full supply would trip it.
+    BusTripBelowRated,
+    /// A PLL value is outside RM0440's ranges, or SYSCLK is not what the timings assume.
+    Clock,
+    /// A bit-timing field is outside the FDCAN's range, or SJW > tseg2.
+    CanField,
+    /// The bit timing does not give its bit rate from the kernel clock.
+    CanBitrate {
+        /// Bit rate reached, bit/s.
+        got: u32,
+    },
+    /// The sample point is outside 75..=90 %.
+    CanSamplePoint,
+    /// The bit timing tolerates less clock error than the clock source has.
+    CanTolerance {
+        /// Tolerance of the timing, ppm.
+        timing_ppm: f32,
+        /// Tolerance of the clock source, ppm.
+        source_ppm: u32,
+    },
+    /// An input's sample time is too short for its source impedance.
+    SampleTime(AnalogRole),
+    /// The PGA gain is not one of the op-amp's, or the op-amp mode does not match the front end.
+    Pga,
+    /// The zero-current level or its tolerance leaves no room for the current range.
+    CurrentZero,
+    /// A pin has two roles.
+    PinReused(Pin),
+    /// The watchdog timeout is not between 2 and 100 current-loop periods.
+    Watchdog,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            ConfigError::DeadTimeTooShort {
+                programmed_ns,
+                needed_ns,
+            } => write!(
+                f,
+                "dead time {programmed_ns} ns is below the {needed_ns} ns the switching needs"
+            ),
+            ConfigError::DeadTimeTooLong => f.write_str("dead time does not fit TIMx_BDTR.DTG"),
+            ConfigError::DutyWindow {
+                window_ns,
+                needed_ns,
+            } => write!(
+                f,
+                "low-side half window {window_ns} ns at the largest duty is below {needed_ns} ns"
+            ),
+            ConfigError::ModulationLimit => f.write_str("modulation limit outside (0, 1]"),
+            ConfigError::BusLimit {
+                limit_v,
+                full_scale_v,
+            } => write!(
+                f,
+                "bus limit {limit_v} V outside the measurable range (full scale {full_scale_v} V)"
+            ),
+            ConfigError::BusTripBelowRated => {
+                f.write_str("over-voltage trip below the board's rated supply")
+            }
+            ConfigError::Clock => f.write_str("PLL outside RM0440's ranges"),
+            ConfigError::CanField => f.write_str("CAN bit-timing field out of range"),
+            ConfigError::CanBitrate { got } => write!(f, "CAN bit timing gives {got} bit/s"),
+            ConfigError::CanSamplePoint => f.write_str("CAN sample point outside 75..=90 %"),
+            ConfigError::CanTolerance {
+                timing_ppm,
+                source_ppm,
+            } => write!(
+                f,
+                "CAN timing tolerates {timing_ppm} ppm, the clock source drifts {source_ppm} ppm"
+            ),
+            ConfigError::SampleTime(role) => {
+                write!(
+                    f,
+                    "sample time too short for the source impedance of {role:?}"
+                )
+            }
+            ConfigError::Pga => f.write_str("op-amp mode or gain does not match the front end"),
+            ConfigError::CurrentZero => f.write_str("zero-current level or tolerance out of range"),
+            ConfigError::PinReused(p) => write!(f, "pin {p} has two roles"),
+            ConfigError::Watchdog => f.write_str("watchdog timeout outside 2..=100 loop periods"),
+        }
+    }
+}
+
+impl BoardConfig {
+    /// Checks every rule; the first broken one is returned.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.check_clock()?;
+        self.check_dead_time()?;
+        self.check_duty_window()?;
+        self.check_bus()?;
+        self.check_can()?;
+        self.check_analog()?;
+        self.check_current()?;
+        self.check_pins()?;
+        let period_us = 1e6 / self.bridge.pwm_hz as f32;
+        let wd = self.iwdg_timeout_us as f32;
+        if !(wd >= 2.0 * period_us && wd <= 100.0 * period_us) {
+            return Err(ConfigError::Watchdog);
+        }
+        Ok(())
+    }
+
+    fn check_clock(&self) -> Result<(), ConfigError> {
+        let c = &self.clock;
+        let input = c.source.hz() / c.prediv.max(1);
+        let ok = (1..=16).contains(&c.prediv)
+            && (8..=127).contains(&c.mul)
+            && matches!(c.divr, 2 | 4 | 6 | 8)
+            && matches!(c.divq, 2 | 4 | 6 | 8)
+            && (2_660_000..=16_000_000).contains(&input)
+            && (96_000_000..=344_000_000).contains(&c.vco_hz())
+            && c.sysclk_hz() <= 170_000_000
+            && c.pllq_hz() <= 170_000_000
+            && self.bridge.timer_hz == c.sysclk_hz()
+            && self.adc.kernel_hz == c.sysclk_hz()
+            && self.adc.clock_hz() <= 60e6;
+        if ok {
+            Ok(())
+        } else {
+            Err(ConfigError::Clock)
+        }
+    }
+
+    fn check_dead_time(&self) -> Result<(), ConfigError> {
+        let programmed_ns = self
+            .bridge
+            .programmed_dead_time_ns()
+            .map_err(|_| ConfigError::DeadTimeTooLong)?;
+        let needed_ns = self.bridge.switching.min_dead_time_ns();
+        if self.bridge.switching.margin >= 1.0 && programmed_ns >= needed_ns {
+            Ok(())
+        } else {
+            Err(ConfigError::DeadTimeTooShort {
+                programmed_ns,
+                needed_ns,
+            })
+        }
+    }
+
+    /// The time from the ADC trigger to the end of the last current sample: on ADC2 the V
+    /// sample, its conversion, then the W sample (ADC1 samples U alone).
+    fn current_sampling_s(&self) -> f32 {
+        let st = |role| {
+            self.analog
+                .iter()
+                .find(|a| a.role == role)
+                .map_or(0.0, |a| a.sample.cycles())
+        };
+        let cycles =
+            st(AnalogRole::CurrentV) + self.adc.conversion_cycles + st(AnalogRole::CurrentW);
+        let u = st(AnalogRole::CurrentU);
+        (if u > cycles { u } else { cycles }) / self.adc.clock_hz()
+    }
+
+    fn check_duty_window(&self) -> Result<(), ConfigError> {
+        let m = self.bridge.modulation_limit;
+        if !(m > 0.0 && m <= 1.0) {
+            return Err(ConfigError::ModulationLimit);
+        }
+        let window_ns = self.bridge.low_side_half_window_s() * 1e9;
+        let settle_ns = (self.bridge.dead_time_ns + self.current.settle_ns) as f32;
+        let sample_ns = self.current_sampling_s() * 1e9;
+        let needed_ns = if settle_ns > sample_ns {
+            settle_ns
+        } else {
+            sample_ns
+        };
+        if window_ns >= needed_ns {
+            Ok(())
+        } else {
+            Err(ConfigError::DutyWindow {
+                window_ns,
+                needed_ns,
+            })
+        }
+    }
+
+    fn check_bus(&self) -> Result<(), ConfigError> {
+        let b = &self.bus;
+        let full_scale_v = b.full_scale_v(self.adc.vref_v);
+        for limit_v in [b.under_v, b.over_v] {
+            if !(limit_v > 0.0 && limit_v <= full_scale_v * BUS_TRIP_HEADROOM) {
+                return Err(ConfigError::BusLimit {
+                    limit_v,
+                    full_scale_v,
+                });
+            }
+        }
+        if b.under_v >= b.over_v {
+            return Err(ConfigError::BusLimit {
+                limit_v: b.under_v,
+                full_scale_v,
+            });
+        }
+        if b.over_v <= b.rated_max_v {
+            return Err(ConfigError::BusTripBelowRated);
+        }
+        Ok(())
+    }
+
+    fn check_can(&self) -> Result<(), ConfigError> {
+        let t = &self.can.timing;
+        let fields = (1..=512).contains(&t.prescaler)
+            && (2..=256).contains(&t.tseg1)
+            && (1..=128).contains(&t.tseg2)
+            && t.sjw >= 1
+            && t.sjw <= t.tseg2;
+        if !fields {
+            return Err(ConfigError::CanField);
+        }
+        let got = t.bitrate_at(self.clock.pllq_hz());
+        if got != t.bitrate || self.clock.pllq_hz() % (t.prescaler as u32 * t.quanta()) != 0 {
+            return Err(ConfigError::CanBitrate { got });
+        }
+        let sp = t.sample_point();
+        if !(0.75..=0.90).contains(&sp) {
+            return Err(ConfigError::CanSamplePoint);
+        }
+        let timing_ppm = t.tolerance_ppm();
+        let source_ppm = self.clock.source.tolerance_ppm();
+        if timing_ppm < source_ppm as f32 {
+            return Err(ConfigError::CanTolerance {
+                timing_ppm,
+                source_ppm,
+            });
+        }
+        Ok(())
+    }
+
+    fn check_analog(&self) -> Result<(), ConfigError> {
+        for a in &self.analog {
+            if self.adc.max_source_ohm(a.sample) < a.source_ohm {
+                return Err(ConfigError::SampleTime(a.role));
+            }
+        }
+        Ok(())
+    }
+
+    fn check_current(&self) -> Result<(), ConfigError> {
+        let c = &self.current;
+        if !matches!(c.pga_gain, 2 | 4 | 8 | 16 | 32 | 64) || c.pga_mode != PgaMode::BiasedVinm0 {
+            return Err(ConfigError::Pga);
+        }
+        let v = self.adc.vref_v;
+        let ok = c.nominal_zero_v > 0.0
+            && c.nominal_zero_v < v
+            && c.zero_tolerance_v > 0.0
+            && c.nominal_zero_v - c.zero_tolerance_v > 0.1 * v
+            && c.nominal_zero_v + c.zero_tolerance_v < 0.9 * v
+            && c.shunt_ohm > 0.0
+            && c.overall_gain_v_per_v.is_finite()
+            && c.overall_gain_v_per_v != 0.0;
+        if ok {
+            Ok(())
+        } else {
+            Err(ConfigError::CurrentZero)
+        }
+    }
+
+    /// Every pin with a role, in one list (unused slots `None`).
+    pub fn pins(&self) -> [Option<Pin>; 26] {
+        let c = &self.current.phases;
+        let a = |i: usize| self.analog.get(i).and_then(|x| x.pin);
+        [
+            Some(self.bridge.high[0]),
+            Some(self.bridge.high[1]),
+            Some(self.bridge.high[2]),
+            Some(self.bridge.low[0]),
+            Some(self.bridge.low[1]),
+            Some(self.bridge.low[2]),
+            Some(c[0].vinp),
+            Some(c[1].vinp),
+            Some(c[2].vinp),
+            Some(c[0].vinm0),
+            Some(c[1].vinm0),
+            Some(c[2].vinm0),
+            a(3),
+            a(4),
+            a(5),
+            Some(self.can.rx),
+            Some(self.can.tx),
+            self.can.termination,
+            self.can.transceiver_shutdown,
+            Some(self.motor_encoder[0]),
+            Some(self.motor_encoder[1]),
+            self.motor_index,
+            Some(self.deflection_encoder[0]),
+            Some(self.deflection_encoder[1]),
+            Some(self.led),
+            // The SWD pins, which no role may take (a board that reconfigures them locks out
+            // the probe).
+            Some(Pin::new('A', 13)),
+        ]
+    }
+
+    fn check_pins(&self) -> Result<(), ConfigError> {
+        let pins = self.pins();
+        for (i, p) in pins.iter().enumerate() {
+            let Some(p) = p else { continue };
+            if pins.iter().skip(i + 1).any(|q| q.as_ref() == Some(p)) || *p == Pin::new('A', 14) {
+                return Err(ConfigError::PinReused(*p));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The 170 MHz clock both boards use.
+const fn clock(source: ClockSource, prediv: u32) -> Clock {
+    Clock {
+        source,
+        prediv,
+        mul: 85,
+        divr: 2,
+        divq: 2,
+    }
+}
+
+/// 1 Mbit/s from the 170 MHz PLLQ kernel clock: 170 MHz / 10 = 17 MHz quanta, 17 quanta per
+/// bit (1 + 13 + 3), sample point 14/17 = 82.4 %, SJW 3. Every node on the bus must use a
+/// timing with the same bit rate and a sample point within a quantum or two of this one
+/// (docs/protocol.md); the tolerance is 6 880 ppm (0.69 %), far above a crystal's.
+pub const CAN_1M_170MHZ: CanBitTiming = CanBitTiming {
+    bitrate: 1_000_000,
+    prescaler: 10,
+    tseg1: 13,
+    tseg2: 3,
+    sjw: 3,
+};
+
+/// The STM32G4's ADC input model at 170 MHz / 4.
+const ADC_170MHZ: Adc = Adc {
+    vref_v: 3.3,
+    kernel_hz: 170_000_000,
+    prescaler: 4,
+    bits: 12,
+    c_adc_f: 5e-12,
+    r_adc_ohm: 1_000.0,
+    conversion_cycles: 12.5,
+};
+
+impl BoardConfig {
+    /// ST's B-G431B-ESC1 (UM2516): STL180N6F7 MOSFETs behind L6387ED drivers, 3 mΩ shunts into
+    /// the internal op-amps, an 8 MHz crystal, a CAN transceiver with switchable termination.
+    pub const B_G431B_ESC1: BoardConfig = BoardConfig {
+        name: "B-G431B-ESC1",
+        // The kit's 8 MHz crystal (X2, UM2516; NuttX's port clocks from it too): 8 / 2 × 85 =
+        // 340 MHz VCO, R / 2 = 170 MHz SYSCLK, Q / 2 = 170 MHz FDCAN kernel clock. ±50 ppm is a
+        // typical crystal's total tolerance (the part's own figure is unconfirmed here).
+        clock: clock(
+            ClockSource::Hse {
+                hz: 8_000_000,
+                tolerance_ppm: 50,
+            },
+            2,
+        ),
+        can: Can {
+            timing: CAN_1M_170MHZ,
+            rx: Pin::new('A', 11),
+            tx: Pin::new('B', 9),
+            // CAN_TERM on PC14, high switches the on-board 120 Ω in (the NuttX port drives it).
+            termination: Some(Pin::new('C', 14)),
+            terminate: false,
+            // UM2516's transceiver standby pin is unconfirmed here: left undriven.
+            transceiver_shutdown: None,
+        },
+        bridge: Bridge {
+            pwm_hz: 20_000,
+            timer_hz: 170_000_000,
+            // 500 ns, the figure the NuttX port states for this board, 2.3 × the switching
+            // figures below.
+            dead_time_ns: 500,
+            // STL180N6F7 turn-off delay and fall time and the L6387ED's delay mismatch, as
+            // recalled from their datasheets (unconfirmed here), with a factor 1.5 for the
+            // board's gate resistors and temperature. The checklist measures the dead time at
+            // the gates.
+            switching: Switching {
+                turn_off_delay_ns: 80,
+                fall_ns: 40,
+                driver_delay_mismatch_ns: 25,
+                margin: 1.5,
+            },
+            // From the current-sampling window: the low side must conduct for dead time plus
+            // settling (500 + 1300 ns) before the mid-window trigger, so
+            // (1 − d_max) × 50 µs / 2 ≥ 1.8 µs, d_max ≤ 0.928, m ≤ 0.856.
+            modulation_limit: 0.85,
+            high: [Pin::new('A', 8), Pin::new('A', 9), Pin::new('A', 10)],
+            low: [Pin::new('C', 13), Pin::new('A', 12), Pin::new('B', 15)],
+        },
+        current: CurrentSense {
+            shunt_ohm: 0.003,
+            // UM2516's front end: PGA ×16 with the bias network on VINM0, −9.14 V/V overall
+            // around 1.65 V (the figures both public ports use).
+            pga_mode: PgaMode::BiasedVinm0,
+            pga_gain: 16,
+            overall_gain_v_per_v: -9.14,
+            nominal_zero_v: 1.65,
+            // 0.2 V = 2.2 A: a healthy amplifier sits well inside it.
+            zero_tolerance_v: 0.2,
+            // 1.3 µs: measured on this board after a switch turns off, by the FOC-Stim project's
+            // B-G431B-ESC1 support (a public measurement; the checklist repeats it).
+            settle_ns: 1_300,
+            phases: [
+                PhaseSense {
+                    vinp: Pin::new('A', 1),
+                    vinm0: Pin::new('A', 3),
+                },
+                PhaseSense {
+                    vinp: Pin::new('A', 7),
+                    vinm0: Pin::new('A', 5),
+                },
+                PhaseSense {
+                    vinp: Pin::new('B', 0),
+                    vinm0: Pin::new('B', 2),
+                },
+            ],
+        },
+        adc: ADC_170MHZ,
+        // 169 kΩ / 18 kΩ (×10.4, UM2516): 34.3 V at full scale. The board is rated to 25 V
+        // (both public ports), so the trip sits at 27 V, above a full 6S pack and 2.8 V below
+        // the headroom limit (32.6 V). Under-voltage at 10 V, above the 7 V the NuttX port
+        // gives as the board's minimum.
+        bus: BusSense {
+            top_ohm: 169_000.0,
+            bottom_ohm: 18_000.0,
+            rated_max_v: 25.0,
+            over_v: 27.0,
+            under_v: 10.0,
+        },
+        analog: ESC1_ANALOG,
+        motor_encoder: [Pin::new('B', 6), Pin::new('B', 7)],
+        motor_index: Some(Pin::new('B', 8)),
+        deflection_encoder: [Pin::new('A', 15), Pin::new('B', 3)],
+        led: Pin::new('C', 6),
+        // 1 ms = 20 current-loop periods.
+        iwdg_timeout_us: 1_000,
+    };
+
+    /// The generic STM32G474RE board (a NUCLEO-G474RE and a power stage that copies the ESC1's
+    /// front end and divider).
+    pub const STM32G474: BoardConfig = BoardConfig {
+        name: "STM32G474",
+        // The Nucleo's 24 MHz HSE crystal (as recalled from its user manual, UM2505;
+        // unconfirmed here: check X3 before the first power-up): 24 / 6 × 85 = 340 MHz VCO.
+        // A missing crystal stops the boot in the clock setup, before any output is driven.
+        clock: clock(
+            ClockSource::Hse {
+                hz: 24_000_000,
+                tolerance_ppm: 50,
+            },
+            6,
+        ),
+        can: Can {
+            timing: CAN_1M_170MHZ,
+            rx: Pin::new('A', 11),
+            tx: Pin::new('A', 12),
+            // External transceiver and termination: wired by the stage, not the Nucleo.
+            termination: None,
+            terminate: false,
+            transceiver_shutdown: None,
+        },
+        bridge: Bridge {
+            low: [Pin::new('B', 13), Pin::new('B', 14), Pin::new('B', 15)],
+            ..Self::B_G431B_ESC1.bridge
+        },
+        current: Self::B_G431B_ESC1.current,
+        adc: ADC_170MHZ,
+        // The ESC1's divider, so the same 34.3 V range: a 48 V stage needs its own divider
+        // (and this check will say so).
+        bus: Self::B_G431B_ESC1.bus,
+        analog: G474_ANALOG,
+        motor_encoder: [Pin::new('B', 6), Pin::new('B', 7)],
+        motor_index: Some(Pin::new('B', 8)),
+        deflection_encoder: [Pin::new('A', 15), Pin::new('B', 3)],
+        // Not the Nucleo's LD2 on PA5: PA5 is OPAMP2_VINM0, which the biased PGA needs for
+        // phase V (remove the Nucleo's LD2 link, UM2505). An LED on PC6, as on the ESC1.
+        led: Pin::new('C', 6),
+        iwdg_timeout_us: 1_000,
+    };
+}
+
+/// The ESC1's analog inputs. The currents come from the op-amps' internal outputs (low
+/// impedance, taken as 100 Ω, unconfirmed). The three slow inputs see the board's dividers:
+/// the bus divider's Thevenin impedance is 169 k ∥ 18 k = 16.3 kΩ; the NTC and potentiometer
+/// networks are taken as the same order (unconfirmed), so all three get 92.5 cycles (2.2 µs).
+const ESC1_ANALOG: [AnalogInput; 6] = [
+    AnalogInput {
+        role: AnalogRole::CurrentU,
+        pin: None,
+        source_ohm: 100.0,
+        sample: SampleTime::Cycles6_5,
+    },
+    AnalogInput {
+        role: AnalogRole::CurrentV,
+        pin: None,
+        source_ohm: 100.0,
+        sample: SampleTime::Cycles6_5,
+    },
+    AnalogInput {
+        role: AnalogRole::CurrentW,
+        pin: None,
+        source_ohm: 100.0,
+        sample: SampleTime::Cycles6_5,
+    },
+    AnalogInput {
+        role: AnalogRole::BusVoltage,
+        pin: Some(Pin::new('A', 0)),
+        source_ohm: 16_300.0,
+        sample: SampleTime::Cycles92_5,
+    },
+    AnalogInput {
+        role: AnalogRole::BoardTemperature,
+        pin: Some(Pin::new('B', 14)),
+        source_ohm: 16_300.0,
+        sample: SampleTime::Cycles92_5,
+    },
+    AnalogInput {
+        role: AnalogRole::Deflection,
+        pin: Some(Pin::new('B', 12)),
+        source_ohm: 16_300.0,
+        sample: SampleTime::Cycles92_5,
+    },
+];
+
+/// The G474 board's analog inputs: the ESC1's, with the temperature network on PC0.
+const G474_ANALOG: [AnalogInput; 6] = [
+    ESC1_ANALOG[0],
+    ESC1_ANALOG[1],
+    ESC1_ANALOG[2],
+    ESC1_ANALOG[3],
+    AnalogInput {
+        role: AnalogRole::BoardTemperature,
+        pin: Some(Pin::new('C', 0)),
+        source_ohm: 16_300.0,
+        sample: SampleTime::Cycles92_5,
+    },
+    ESC1_ANALOG[5],
+];
+
+/// Every board the repository builds an image for.
+pub const BOARDS: [&BoardConfig; 2] = [&BoardConfig::B_G431B_ESC1, &BoardConfig::STM32G474];
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,335 @@
+//! Every board's configuration against the rules, and each rule against a configuration that
+//! breaks it (so that no rule can pass vacuously).
+
+use super::*;
+
+const ESC1: BoardConfig = BoardConfig::B_G431B_ESC1;
+
+#[test]
+fn every_board_validates() {
+    for board in BOARDS {
+        assert_eq!(board.validate(), Ok(()), "{}", board.name);
+    }
+}
+
+#[test]
+fn clocks_are_170_mhz_from_a_crystal() {
+    for board in BOARDS {
+        assert_eq!(board.clock.sysclk_hz(), 170_000_000, "{}", board.name);
+        assert_eq!(board.clock.pllq_hz(), 170_000_000, "{}", board.name);
+        assert!(
+            matches!(board.clock.source, ClockSource::Hse { .. }),
+            "{}",
+            board.name
+        );
+    }
+}
+
+#[test]
+fn dtg_encoding_matches_rm0440() {
+    // Linear range, then the three scaled ranges, at their edges.
+    assert_eq!(encode_dtg(0), Ok(0));
+    assert_eq!(encode_dtg(127), Ok(127));
+    assert_eq!(encode_dtg(128), Ok(0x80));
+    assert_eq!(decode_dtg(0x80), 128);
+    assert_eq!(encode_dtg(129), Ok(0x81));
+    assert_eq!(decode_dtg(0x81), 130);
+    assert_eq!(decode_dtg(0xBF), 254);
+    assert_eq!(encode_dtg(255), Ok(0xC0));
+    assert_eq!(decode_dtg(0xC0), 256);
+    assert_eq!(decode_dtg(0xDF), 504);
+    assert_eq!(encode_dtg(505), Ok(0xE0));
+    assert_eq!(decode_dtg(0xE0), 512);
+    assert_eq!(decode_dtg(0xFF), 1008);
+    assert_eq!(encode_dtg(1009), Err(DeadTimeTooLong));
+}
+
+#[test]
+fn dtg_never_shortens_and_is_tight() {
+    for ticks in 0..=1008u32 {
+        let dtg = encode_dtg(ticks).expect("in range");
+        let got = decode_dtg(dtg);
+        assert!(got >= ticks, "{ticks} -> {dtg:#x} -> {got}");
+        // Within one step of the range it falls in.
+        let step = if ticks <= 127 {
+            1
+        } else if ticks <= 254 {
+            2
+        } else if ticks <= 504 {
+            8
+        } else {
+            16
+        };
+        assert!(got - ticks < step, "{ticks} -> {got}");
+    }
+}
+
+#[test]
+fn esc1_dead_time_register_value() {
+    // 500 ns × 170 MHz = 85 clocks.
+    assert_eq!(ESC1.bridge.dead_time_ticks(), 85);
+    assert_eq!(ESC1.bridge.dtg(), Ok(85));
+    let ns = ESC1.bridge.programmed_dead_time_ns().expect("fits");
+    assert!((ns - 500.0).abs() < 1.0, "{ns}");
+}
+
+#[test]
+fn zero_dead_time_is_refused() {
+    let mut b = ESC1;
+    b.bridge.dead_time_ns = 0;
+    assert!(matches!(
+        b.validate(),
+        Err(ConfigError::DeadTimeTooShort { .. })
+    ));
+    // Just below the switching figures' sum times the margin (217.5 ns) fails, at it passes.
+    b.bridge.dead_time_ns = 210;
+    assert!(matches!(
+        b.validate(),
+        Err(ConfigError::DeadTimeTooShort { .. })
+    ));
+    b.bridge.dead_time_ns = 220;
+    b.bridge.modulation_limit = 0.8;
+    assert_eq!(b.validate(), Ok(()));
+}
+
+#[test]
+fn dead_time_too_long_for_the_register_is_refused() {
+    let mut b = ESC1;
+    b.bridge.dead_time_ns = 7_000;
+    assert_eq!(b.validate(), Err(ConfigError::DeadTimeTooLong));
+}
+
+#[test]
+fn the_old_modulation_limit_leaves_no_window_for_the_current_samples() {
+    // 0.95, the core's default: (1 − 0.975) × 50 µs / 2 = 625 ns < 500 + 1300 ns.
+    let mut b = ESC1;
+    b.bridge.modulation_limit = 0.95;
+    match b.validate() {
+        Err(ConfigError::DutyWindow {
+            window_ns,
+            needed_ns,
+        }) => {
+            assert!((window_ns - 625.0).abs() < 1.0, "{window_ns}");
+            assert!((needed_ns - 1800.0).abs() < 1.0, "{needed_ns}");
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn duty_window_grows_with_the_dead_time() {
+    // A longer dead time needs a lower modulation limit.
+    let mut b = ESC1;
+    b.bridge.dead_time_ns = 700;
+    assert!(matches!(b.validate(), Err(ConfigError::DutyWindow { .. })));
+    b.bridge.modulation_limit = 0.82;
+    assert_eq!(b.validate(), Ok(()));
+}
+
+#[test]
+fn bus_limits_are_inside_the_measurable_range() {
+    for board in BOARDS {
+        let fs = board.bus.full_scale_v(board.adc.vref_v);
+        assert!(board.bus.over_v < fs * BUS_TRIP_HEADROOM, "{}", board.name);
+        assert!(board.bus.under_v > 0.0, "{}", board.name);
+    }
+    let fs = ESC1.bus.full_scale_v(3.3);
+    assert!((fs - 34.28).abs() < 0.05, "{fs}");
+    assert!((ESC1.bus.v_per_v() - 10.39).abs() < 0.01);
+}
+
+#[test]
+fn the_core_default_over_voltage_can_never_trip_on_the_esc1() {
+    let mut b = ESC1;
+    b.bus.over_v = 58.0;
+    assert!(matches!(
+        b.validate(),
+        Err(ConfigError::BusLimit { limit_v, .. }) if limit_v == 58.0
+    ));
+    // Right at full scale also fails: the reading saturates there.
+    b.bus.over_v = 34.0;
+    assert!(matches!(b.validate(), Err(ConfigError::BusLimit { .. })));
+}
+
+#[test]
+fn an_over_voltage_trip_below_the_rated_supply_is_refused() {
+    let mut b = ESC1;
+    b.bus.over_v = 24.0;
+    assert_eq!(b.validate(), Err(ConfigError::BusTripBelowRated));
+    let mut b = ESC1;
+    b.bus.under_v = 28.0;
+    assert!(matches!(b.validate(), Err(ConfigError::BusLimit { .. })));
+}
+
+#[test]
+fn can_timing_gives_1_mbit_with_an_80_percent_sample_point() {
+    for board in BOARDS {
+        let t = board.can.timing;
+        assert_eq!(
+            t.bitrate_at(board.clock.pllq_hz()),
+            1_000_000,
+            "{}",
+            board.name
+        );
+        let sp = t.sample_point();
+        assert!((0.78..=0.85).contains(&sp), "{} {sp}", board.name);
+        assert!(
+            t.tolerance_ppm() > 10.0 * board.clock.source.tolerance_ppm() as f32,
+            "{}",
+            board.name
+        );
+    }
+    // 1 / (2 (13 × 17 − 3)) = 0.229 % against 3 / (20 × 17) = 0.88 %.
+    let ppm = CAN_1M_170MHZ.tolerance_ppm();
+    assert!((ppm - 6881.0).abs() < 2.0, "{ppm}");
+}
+
+#[test]
+fn the_old_can_timing_on_hsi16_is_refused() {
+    // 10 quanta, phase segment 2 and SJW of one quantum: 1 / (2 (130 − 1)) = 0.39 %, below the
+    // internal oscillator's 1 %.
+    let mut b = ESC1;
+    b.clock = Clock {
+        source: ClockSource::Hsi16,
+        prediv: 4,
+        mul: 85,
+        divr: 2,
+        divq: 2,
+    };
+    b.can.timing = CanBitTiming {
+        bitrate: 1_000_000,
+        prescaler: 17,
+        tseg1: 8,
+        tseg2: 1,
+        sjw: 1,
+    };
+    assert!(matches!(
+        b.validate(),
+        Err(ConfigError::CanTolerance {
+            source_ppm: 10_000,
+            ..
+        })
+    ));
+    let ppm = b.can.timing.tolerance_ppm();
+    assert!((ppm - 3876.0).abs() < 2.0, "{ppm}");
+    // The new timing on the same HSI16 passes neither: 0.69 % < 1 %.
+    b.can.timing = CAN_1M_170MHZ;
+    assert!(matches!(
+        b.validate(),
+        Err(ConfigError::CanTolerance { .. })
+    ));
+    // With the crystal back it passes.
+    b.clock = ESC1.clock;
+    assert_eq!(b.validate(), Ok(()));
+}
+
+#[test]
+fn a_can_timing_with_the_wrong_bitrate_or_sample_point_is_refused() {
+    let mut b = ESC1;
+    b.can.timing.prescaler = 9;
+    assert!(matches!(b.validate(), Err(ConfigError::CanBitrate { .. })));
+    let mut b = ESC1;
+    b.can.timing = CanBitTiming {
+        bitrate: 1_000_000,
+        prescaler: 10,
+        tseg1: 8,
+        tseg2: 8,
+        sjw: 3,
+    };
+    assert_eq!(b.validate(), Err(ConfigError::CanSamplePoint));
+    let mut b = ESC1;
+    b.can.timing.sjw = 4;
+    assert_eq!(b.validate(), Err(ConfigError::CanField));
+}
+
+#[test]
+fn slow_inputs_are_sampled_long_enough() {
+    for board in BOARDS {
+        for a in &board.analog {
+            assert!(
+                board.adc.max_source_ohm(a.sample) >= a.source_ohm,
+                "{} {:?}",
+                board.name,
+                a.role
+            );
+        }
+    }
+    // At 42.5 MHz and 5 pF, 92.5 cycles charge up to about 44 kΩ.
+    let r = ESC1.adc.max_source_ohm(SampleTime::Cycles92_5);
+    assert!((40_000.0..50_000.0).contains(&r), "{r}");
+}
+
+#[test]
+fn the_old_6_5_cycle_sample_time_is_refused_for_the_bus_divider() {
+    let mut b = ESC1;
+    b.analog[3].sample = SampleTime::Cycles6_5;
+    assert_eq!(
+        b.validate(),
+        Err(ConfigError::SampleTime(AnalogRole::BusVoltage))
+    );
+}
+
+#[test]
+fn the_grounded_pga_mode_is_refused() {
+    let mut b = ESC1;
+    b.current.pga_mode = PgaMode::Grounded;
+    assert_eq!(b.validate(), Err(ConfigError::Pga));
+    let mut b = ESC1;
+    b.current.pga_gain = 10;
+    assert_eq!(b.validate(), Err(ConfigError::Pga));
+}
+
+#[test]
+fn current_scale_matches_the_front_end() {
+    // 1 / (3 mΩ × −9.14) = −36.47 A/V.
+    let k = ESC1.current.a_per_v();
+    assert!((k + 36.47).abs() < 0.01, "{k}");
+    let mut b = ESC1;
+    b.current.zero_tolerance_v = 1.6;
+    assert_eq!(b.validate(), Err(ConfigError::CurrentZero));
+}
+
+#[test]
+fn a_pin_with_two_roles_is_refused() {
+    let mut b = ESC1;
+    b.led = Pin::new('A', 8);
+    assert_eq!(b.validate(), Err(ConfigError::PinReused(Pin::new('A', 8))));
+    let mut b = ESC1;
+    b.can.transceiver_shutdown = Some(Pin::new('A', 14));
+    assert_eq!(b.validate(), Err(ConfigError::PinReused(Pin::new('A', 14))));
+}
+
+#[test]
+fn a_clock_outside_rm0440_is_refused() {
+    let mut b = ESC1;
+    b.clock.mul = 90; // 360 MHz VCO, 180 MHz SYSCLK
+    assert_eq!(b.validate(), Err(ConfigError::Clock));
+    let mut b = ESC1;
+    b.adc.prescaler = 2; // 85 MHz ADC clock
+    assert_eq!(b.validate(), Err(ConfigError::Clock));
+}
+
+#[test]
+fn the_watchdog_timeout_is_bounded() {
+    let mut b = ESC1;
+    b.iwdg_timeout_us = 50; // one period
+    assert_eq!(b.validate(), Err(ConfigError::Watchdog));
+    b.iwdg_timeout_us = 10_000; // 200 periods
+    assert_eq!(b.validate(), Err(ConfigError::Watchdog));
+}
+
+#[test]
+fn errors_display() {
+    extern crate std;
+    use std::string::ToString;
+    let e = ConfigError::PinReused(Pin::new('C', 14));
+    assert_eq!(e.to_string(), "pin PC14 has two roles");
+}
+
+#[test]
+fn the_nucleo_led_collides_with_the_phase_v_bias_pin() {
+    // PA5 is LD2 on the Nucleo and OPAMP2_VINM0 for the biased PGA: one pin, two roles.
+    let mut b = BoardConfig::STM32G474;
+    b.led = Pin::new('A', 5);
+    assert_eq!(b.validate(), Err(ConfigError::PinReused(Pin::new('A', 5))));
+}
