@@ -34,6 +34,7 @@ use core::fmt;
 
 /// A GPIO pin: port letter and number (`Pin::new('A', 8)` is PA8).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Pin {
     /// Port letter, `'A'..='G'`.
     pub port: char,
@@ -56,6 +57,7 @@ impl fmt::Display for Pin {
 
 /// The oscillator the PLL runs from.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum ClockSource {
     /// An external crystal on OSC_IN/OSC_OUT (HSE).
     Hse {
@@ -95,6 +97,7 @@ impl ClockSource {
 
 /// The main PLL: `VCO = source / prediv × mul`, `SYSCLK = VCO / divr`, `PLLQ = VCO / divq`.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Clock {
     /// Oscillator.
     pub source: ClockSource,
@@ -126,6 +129,7 @@ impl Clock {
 /// FDCAN nominal bit timing (RM0440 §44.3, register FDCAN_NBTP). Every field is the value in
 /// time quanta, not the register's "minus one" encoding.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct CanBitTiming {
     /// Bit rate the timing is meant for, bit/s.
     pub bitrate: u32,
@@ -176,6 +180,7 @@ impl CanBitTiming {
 
 /// The CAN interface: timing and transceiver pins.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Can {
     /// Nominal bit timing.
     pub timing: CanBitTiming,
@@ -194,6 +199,7 @@ pub struct Can {
 
 /// ADC sample time, in ADC clock cycles (RM0440 ADC_SMPRx.SMPy).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum SampleTime {
     /// 2.5 cycles.
     Cycles2_5,
@@ -231,6 +237,7 @@ impl SampleTime {
 
 /// The ADCs' clock and the input model of the sample-and-hold.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Adc {
     /// Reference voltage (VREF+ = VDDA on both boards), V.
     pub vref_v: f32,
@@ -276,6 +283,7 @@ impl Adc {
 
 /// What an analog input measures.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum AnalogRole {
     /// Phase U current (op-amp output).
     CurrentU,
@@ -293,6 +301,7 @@ pub enum AnalogRole {
 
 /// One ADC input.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct AnalogInput {
     /// What it measures.
     pub role: AnalogRole,
@@ -306,6 +315,7 @@ pub struct AnalogInput {
 
 /// How the op-amp's gain network is connected (RM0440 OPAMPx_CSR.PGA_GAIN).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum PgaMode {
     /// Non-inverting PGA, gain network to ground (PGA_GAIN = 0b000xx): the amplifier
     /// multiplies the pin voltage, no bias.
@@ -318,6 +328,7 @@ pub enum PgaMode {
 
 /// One phase's shunt amplifier pins.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct PhaseSense {
     /// Op-amp non-inverting input (shunt, through the board's network).
     pub vinp: Pin,
@@ -327,6 +338,7 @@ pub struct PhaseSense {
 
 /// The low-side current-sense front end.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct CurrentSense {
     /// Shunt resistance, Ω.
     pub shunt_ohm: f32,
@@ -356,6 +368,7 @@ impl CurrentSense {
 
 /// The switching figures the dead time must cover, from the MOSFET's and gate driver's data.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Switching {
     /// MOSFET turn-off delay, ns.
     pub turn_off_delay_ns: u32,
@@ -377,6 +390,7 @@ impl Switching {
 
 /// The three-phase bridge on TIM1.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Bridge {
     /// PWM (and current-loop) frequency, Hz; centre-aligned, one period per loop.
     pub pwm_hz: u32,
@@ -397,6 +411,7 @@ pub struct Bridge {
 
 /// Why [`Bridge::dtg`] found no encoding.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct DeadTimeTooLong;
 
 impl Bridge {
@@ -466,6 +481,7 @@ pub const fn decode_dtg(dtg: u8) -> u32 {
 
 /// The bus-voltage divider and the limits the core trips at.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct BusSense {
     /// Divider resistor from the bus to the ADC pin, Ω.
     pub top_ohm: f32,
@@ -498,6 +514,7 @@ pub const BUS_TRIP_HEADROOM: f32 = 0.95;
 
 /// Everything the glue needs to know about one board, and what the host tests check.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct BoardConfig {
     /// Board name, as the boot log prints it.
     pub name: &'static str,
@@ -530,6 +547,7 @@ pub struct BoardConfig {
 
 /// Why a [`BoardConfig`] is refused.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum ConfigError {
     /// The dead time is shorter than the switching it must cover.
     DeadTimeTooShort {

@@ -41,19 +41,34 @@
 //! - **Logging.** defmt over RTT (`probe-rs run` shows it).
 //! - **Timers.** TIM1 PWM, TIM2 and TIM4 encoders; embassy's time driver is pinned to TIM15
 //!   (feature `time-driver-tim15`) so that it can never take one of them.
+//! - **Board data.** Every hardware figure (dead time, op-amp mode, divider and voltage limits,
+//!   clock, CAN bit timing, ADC sample times, pins) comes from the board's
+//!   [`vlca_board_config::BoardConfig`], which host tests validate; the image validates it again
+//!   at boot and refuses to drive the bridge when it fails.
+//! - **Safe state** ([`safe_state`]): dead time, OSSI = 1 with low idle levels, TIM1 frozen
+//!   (outputs off) while the probe halts the core, lockup/parity/ECC into TIM1's break, MOE
+//!   cleared first on panic and HardFault, and an IWDG petted by the current-loop interrupt.
+//! - **Register read-back** ([`readback`]): after init the boot log prints the registers that
+//!   carry the board data, each compared with what the data asks for; `docs/flashing.md`'s
+//!   bring-up checklist starts from it.
 #![no_std]
+
+pub mod readback;
+pub mod safe_state;
 
 use core::cell::RefCell;
 use core::sync::atomic::{AtomicU32, Ordering};
 use critical_section::Mutex;
 use defmt_rtt as _;
 use embassy_executor::{SpawnError, SpawnToken, Spawner};
-use embassy_futures::select::{select, Either};
 use embassy_stm32::adc::{Adc, AdcChannel, Exten, InjectedAdc, SampleTime};
-use embassy_stm32::can::{self as fdcan, Can, CanConfigurator, Frame};
-use embassy_stm32::gpio::{self, Level, Output, OutputType, Pull, Speed};
-use embassy_stm32::opamp::{NonInvertingPin, OpAmp, OpAmpGain, OpAmpSpeed};
-use embassy_stm32::peripherals::{ADC1, ADC2, FDCAN1, OPAMP1, OPAMP2, OPAMP3, TIM1, TIM2, TIM4};
+use embassy_stm32::can::filter::{Action, FilterType, StandardFilter, StandardFilterSlot};
+use embassy_stm32::can::{self as fdcan, CanConfigurator, CanRx, CanTx, Frame};
+use embassy_stm32::gpio::{self, AnyPin, Level, Output, OutputType, Pull, Speed};
+use embassy_stm32::opamp::{BiasPin, NonInvertingPin, OpAmp, OpAmpGain, OpAmpSpeed};
+use embassy_stm32::peripherals::{
+    ADC1, ADC2, FDCAN1, IWDG, OPAMP1, OPAMP2, OPAMP3, TIM1, TIM2, TIM4,
+};
 use embassy_stm32::time::Hertz;
 use embassy_stm32::timer::complementary_pwm::{ComplementaryPwm, ComplementaryPwmPin};
 use embassy_stm32::timer::low_level::CountingMode;
@@ -62,16 +77,18 @@ use embassy_stm32::timer::simple_pwm::PwmPin;
 use embassy_stm32::timer::{
     Ch1, Ch2, Ch3, Channel, GeneralInstance4Channel, TimerComplementaryPin, TimerPin,
 };
+use embassy_stm32::wdg::IndependentWatchdog;
 use embassy_stm32::{bind_interrupts, interrupt, pac, triggers, Peri, Peripherals};
 use embassy_sync::blocking_mutex::raw::CriticalSectionRawMutex;
 use embassy_sync::channel::Channel as Queue;
-use panic_probe as _;
 use static_cell::StaticCell;
+use vlca_board_config::{AnalogRole, BoardConfig, ClockSource};
 use vlca_firmware::{Config, CurrentSample, ForceSample, Instant, Node};
 use vlca_image::{ChipId, Header, ImageError, HEADER_LEN, HEADER_OFFSET};
 use vlca_protocol::{CanFrame, FaultCode};
 
 pub use embassy_stm32;
+pub use vlca_board_config;
 
 /// The protocol hash this image speaks, as the header stores it (u64, zero-extended).
 pub const PROTOCOL_HASH: u64 = vlca_protocol::PROTOCOL_HASH as u64;
@@ -116,12 +133,22 @@ pub enum BootError {
     },
 }
 
-/// The node configuration of the STM32 boards: the core's defaults, with the load-cell
-/// cross-check off because the actuator's own board has no load cell (the force sample reports
-/// 0 N; the check belongs to test stands that wire one).
-pub fn board_config() -> Config {
+/// The node configuration of an STM32 board: the core's defaults with the board's limits.
+///
+/// - The load-cell cross-check is off, because the actuator's own board has no load cell (the
+///   force sample reports 0 N; the check belongs to test stands that wire one).
+/// - The bus limits are the board's ([`vlca_board_config::BusSense`]): the core's 58 V default
+///   lies above the ESC1 divider's 34.3 V full scale and could never trip.
+/// - The modulation limit is the board's, which keeps the low-side window around the ADC
+///   trigger longer than dead time plus the amplifiers' settling.
+/// - The current loop runs at the board's PWM rate (one loop per PWM period).
+pub fn board_config(board: &BoardConfig) -> Config {
     let mut config = Config::default();
     config.load_cell.check_enabled = false;
+    config.safety.bus_over_v = board.bus.over_v;
+    config.safety.bus_under_v = board.bus.under_v;
+    config.current.modulation_limit = board.bridge.modulation_limit;
+    config.rates.current_loop_hz = board.bridge.pwm_hz;
     config
 }
 
@@ -195,6 +222,18 @@ impl AnalogScaling {
         deflection_zero_v: 1.65,
     };
 
+    /// These gains with the figures the board's data defines (reference, current scale, zero
+    /// level, divider), so that the scaling and the validated data cannot disagree.
+    pub fn with_board(self, board: &BoardConfig) -> Self {
+        Self {
+            vref_v: board.adc.vref_v,
+            phase_a_per_v: board.current.a_per_v(),
+            phase_zero_v: board.current.nominal_zero_v,
+            bus_v_per_v: board.bus.v_per_v(),
+            ..self
+        }
+    }
+
     fn volts(&self, code: u16) -> f32 {
         code as f32 * (self.vref_v / 4095.0)
     }
@@ -232,10 +271,30 @@ impl Unwrap16 {
     }
 }
 
+/// Current-loop periods averaged for each phase's zero-current level at boot, with the bridge
+/// off (51 ms at 20 kHz): long enough to average the ADC noise well below one code.
+pub const ZERO_CAL_TICKS: u32 = 1024;
+
+/// The boot-time zero-current calibration: the mean code of each phase with the bridge off.
+#[derive(Clone, Copy, Debug, Default)]
+struct ZeroCal {
+    sum: [u32; 3],
+    n: u32,
+    /// Measured zero, V, once done.
+    zero_v: Option<[f32; 3]>,
+    /// Whether every zero was within the board's tolerance of the nominal level.
+    ok: bool,
+}
+
 /// What the current-loop interrupt owns.
 struct Control {
     node: Node,
     parts: BoardParts,
+    board: &'static BoardConfig,
+    wdg: IndependentWatchdog<'static, IWDG>,
+    zero: ZeroCal,
+    /// Longest current-loop interrupt so far, CPU cycles (DWT CYCCNT).
+    max_cycles: u32,
     motor: Unwrap16,
     deflection: Unwrap16,
     tick: u64,
@@ -311,10 +370,19 @@ static TX: Queue<CriticalSectionRawMutex, CanFrame, 32> = Queue::new();
 
 impl Control {
     fn step(&mut self) {
+        let start = cortex_m::peripheral::DWT::cycle_count();
+        // Every interrupt pets the watchdog: when the ADC trigger or this interrupt stops, the
+        // IWDG resets the chip within the board's timeout, and the reset opens the bridge.
+        self.wdg.pet();
         let [i_u, bus, temp, defl] = self.parts.adc1.read_injected_samples();
         let [i_v, i_w] = self.parts.adc2.read_injected_samples();
+        let Some(zero_v) = self.zero.zero_v else {
+            self.calibrate_zero([i_u, i_v, i_w]);
+            return;
+        };
         let s = self.parts.scaling;
-        let phase = |code: u16| (s.volts(code) - s.phase_zero_v) * s.phase_a_per_v;
+        let phase = |code: u16, zero: f32| (s.volts(code) - zero) * s.phase_a_per_v;
+        let [z_u, z_v, z_w] = zero_v;
         let bus_v = s.volts(bus) * s.bus_v_per_v;
         let motor_counts = self.motor.update(self.parts.motor_encoder.count());
         let now = Instant::from_micros(self.tick.saturating_mul(1_000_000) / self.current_hz);
@@ -322,21 +390,23 @@ impl Control {
         let duties = self.node.current_step(
             now,
             &CurrentSample {
-                i_a_a: phase(i_u),
-                i_b_a: phase(i_v),
-                i_c_a: phase(i_w),
+                i_a_a: phase(i_u, z_u),
+                i_b_a: phase(i_v, z_v),
+                i_c_a: phase(i_w, z_w),
                 bus_v,
                 motor_counts,
             },
         );
+        // A failed zero calibration never lets the bridge on (and keeps the node in its fault).
+        let enabled = duties.enabled && self.zero.ok;
         let ccr = |d: f32| (d.clamp(0.0, 1.0) * self.max_duty) as u32;
         let pwm = &mut self.parts.pwm;
         pwm.set_duty(Channel::Ch1, ccr(duties.a));
         pwm.set_duty(Channel::Ch2, ccr(duties.b));
         pwm.set_duty(Channel::Ch3, ccr(duties.c));
-        if duties.enabled != self.bridge_on {
-            pwm.set_master_output_enable(duties.enabled);
-            self.bridge_on = duties.enabled;
+        if enabled != self.bridge_on {
+            pwm.set_master_output_enable(enabled);
+            self.bridge_on = enabled;
         }
         if self.tick.is_multiple_of(self.force_every) {
             let sample = ForceSample {
@@ -356,6 +426,10 @@ impl Control {
                 bus_v,
             };
             self.bus_off(now);
+            if !self.zero.ok {
+                self.node
+                    .report_fault(now, FaultCode::CurrentOffsetCalibration);
+            }
             self.node.force_step(now, &sample);
             // Bounded by the queue depth.
             while let Ok(frame) = RX.try_receive() {
@@ -369,6 +443,62 @@ impl Control {
         }
 
         self.tick = self.tick.wrapping_add(1);
+        let cycles = cortex_m::peripheral::DWT::cycle_count().wrapping_sub(start);
+        if cycles > self.max_cycles {
+            self.max_cycles = cycles;
+        }
+        // Once every 10 s: the longest interrupt, against the period's cycle budget.
+        if self.tick.is_multiple_of(self.current_hz * 10) {
+            defmt::info!(
+                "vlca: current-loop interrupt max {} cycles of {} per period",
+                self.max_cycles,
+                self.board.clock.sysclk_hz() / self.board.bridge.pwm_hz
+            );
+        }
+    }
+
+    /// One boot-calibration sample; after [`ZERO_CAL_TICKS`] the mean zero of each phase,
+    /// checked against the board's nominal level and tolerance. The bridge is off throughout
+    /// (MOE has not been set since reset) and the node is not stepped.
+    fn calibrate_zero(&mut self, codes: [u16; 3]) {
+        for (sum, code) in self.zero.sum.iter_mut().zip(codes) {
+            *sum = sum.saturating_add(code as u32);
+        }
+        self.zero.n += 1;
+        if self.zero.n < ZERO_CAL_TICKS {
+            return;
+        }
+        let s = self.parts.scaling;
+        let c = &self.board.current;
+        let zero_v = self
+            .zero
+            .sum
+            .map(|sum| sum as f32 / self.zero.n as f32 * (s.vref_v / 4095.0));
+        self.zero.ok = zero_v
+            .iter()
+            .all(|z| (z - c.nominal_zero_v).abs() <= c.zero_tolerance_v);
+        self.zero.zero_v = Some(zero_v);
+        let codes = self.zero.sum.map(|sum| sum / self.zero.n);
+        if self.zero.ok {
+            defmt::info!(
+                "vlca: zero-current codes U {} V {} W {} ({} V, {} V, {} V)",
+                codes[0],
+                codes[1],
+                codes[2],
+                zero_v[0],
+                zero_v[1],
+                zero_v[2]
+            );
+        } else {
+            defmt::error!(
+                "vlca: zero-current codes U {} V {} W {} outside {} ± {} V; the bridge stays off",
+                codes[0],
+                codes[1],
+                codes[2],
+                c.nominal_zero_v,
+                c.zero_tolerance_v
+            );
+        }
     }
 
     /// Reports each new bus-off to the node once, and restarts the controller after the hold-off.
@@ -387,6 +517,15 @@ impl Control {
     }
 }
 
+/// Starts the DWT cycle counter, which the current-loop interrupt reads to measure itself.
+fn enable_cycle_counter() {
+    // SAFETY: DCB and DWT are used by nothing else in the image (defmt-rtt does not touch
+    // them); setting TRCENA and CYCCNTENA only starts a free-running counter.
+    let mut core = unsafe { cortex_m::Peripherals::steal() };
+    core.DCB.enable_trace();
+    core.DWT.enable_cycle_counter();
+}
+
 /// The current-loop interrupt: ADC1/ADC2 end of injected sequence.
 #[interrupt]
 fn ADC1_2() {
@@ -397,9 +536,14 @@ fn ADC1_2() {
     });
 }
 
-/// Starts the loops: configures the trigger chain and enables the current-loop interrupt,
-/// which owns `node` from then on.
-fn start(mut parts: BoardParts, node: Node) {
+/// Starts the loops: configures the trigger chain, starts the IWDG and enables the current-loop
+/// interrupt, which owns `node` from then on (after the zero-current calibration).
+fn start(
+    board: &'static BoardConfig,
+    mut parts: BoardParts,
+    node: Node,
+    iwdg: Peri<'static, IWDG>,
+) {
     let rates = node.config().rates;
     let current_hz = rates.current_loop_hz.max(1) as u64;
     let force_every = (current_hz / rates.force_loop_hz.max(1) as u64).max(1);
@@ -416,9 +560,18 @@ fn start(mut parts: BoardParts, node: Node) {
     for ch in [Channel::Ch1, Channel::Ch2, Channel::Ch3, Channel::Ch4] {
         parts.pwm.enable(ch);
     }
+    let mut wdg = IndependentWatchdog::new(iwdg, board.iwdg_timeout_us);
+    enable_cycle_counter();
     let control = Control {
         node,
         parts,
+        board,
+        wdg: {
+            wdg.unleash();
+            wdg
+        },
+        zero: ZeroCal::default(),
+        max_cycles: 0,
         motor: Unwrap16::default(),
         deflection: Unwrap16::default(),
         tick: 0,
@@ -431,6 +584,11 @@ fn start(mut parts: BoardParts, node: Node) {
     };
     critical_section::with(|cs| CONTROL.borrow_ref_mut(cs).replace(control));
     use embassy_stm32::interrupt::{InterruptExt, Priority};
+    // Ordered: the current loop pre-empts everything; FDCAN's interrupts only move frames and
+    // count bus-offs; the time driver (TIM15, sharing its vector with TIM1's break) wakes tasks.
+    embassy_stm32::interrupt::FDCAN1_IT0.set_priority(Priority::P2);
+    embassy_stm32::interrupt::FDCAN1_IT1.set_priority(Priority::P2);
+    embassy_stm32::interrupt::TIM1_BRK_TIM15.set_priority(Priority::P3);
     let irq = embassy_stm32::interrupt::ADC1_2;
     irq.set_priority(Priority::P0);
     // SAFETY: the handler above only touches `CONTROL`, initialised just before.
@@ -459,39 +617,92 @@ fn from_embassy(frame: &Frame) -> Option<CanFrame> {
 use embassy_stm32::can::enums::BusError;
 use embedded_can as embedded_can_id;
 
-/// Starts FDCAN in normal mode: classic CAN at 1 Mbit/s, with embassy's automatic bus-off
-/// recovery off, because the glue restarts the controller itself after a hold-off (see
-/// [`BusOffMonitor`] and the module doc).
-fn start_can(mut can: CanConfigurator<'static>) -> Can<'static> {
-    can.set_bitrate(1_000_000);
-    can.set_config(can.config().set_automatic_bus_off_recovery(false));
+/// Whether the node needs frames of `kind`: everything sent to nodes, plus heartbeats, which
+/// carry the other nodes' ids (the core's duplicate-id check). Other nodes' telemetry, fault
+/// frames, acknowledgements and version replies are filtered out in hardware, so that they
+/// cannot fill the 3-deep RX FIFO ahead of a setpoint.
+fn node_listens_to(kind: vlca_protocol::schema::MessageKind) -> bool {
+    use vlca_protocol::schema::{Direction, MessageKind};
+    kind.def().direction == Direction::HostToNode || kind == MessageKind::Heartbeat
+}
+
+/// FDCAN1 in normal mode: classic CAN with the board's nominal bit timing
+/// ([`vlca_board_config::CanBitTiming`]: 1 Mbit/s, sample point 82 %, SJW 3 quanta), one
+/// acceptance filter per message kind the node consumes ([`node_listens_to`]; the node id is a
+/// runtime parameter, so the filters select kinds, and the core still checks the address),
+/// everything else (other kinds, extended ids, remote frames) rejected in hardware, and
+/// embassy's automatic bus-off recovery off, because the glue restarts the controller itself
+/// after a hold-off (see [`BusOffMonitor`] and the module doc).
+fn start_can(mut can: CanConfigurator<'static>, board: &BoardConfig) -> fdcan::Can<'static> {
+    use core::num::{NonZeroU16, NonZeroU8};
+    use embassy_stm32::can::config::{GlobalFilter, NominalBitTiming};
+    let t = board.can.timing;
+    let mut config = can.config();
+    // Validated by `BoardConfig::validate` (every field ≥ 1); a zero would keep embassy's
+    // default for that field, never a panic.
+    if let (Some(prescaler), Some(seg1), Some(seg2), Some(sjw)) = (
+        NonZeroU16::new(t.prescaler),
+        u8::try_from(t.tseg1).ok().and_then(NonZeroU8::new),
+        NonZeroU8::new(t.tseg2),
+        NonZeroU8::new(t.sjw),
+    ) {
+        config = config.set_nominal_bit_timing(NominalBitTiming {
+            prescaler,
+            seg1,
+            seg2,
+            sync_jump_width: sjw,
+        });
+    }
+    config = config
+        .set_automatic_bus_off_recovery(false)
+        .set_global_filter(GlobalFilter::reject_all());
+    can.set_config(config);
+    let mut slot = 0u8;
+    for kind in vlca_protocol::schema::MessageKind::ALL {
+        if !node_listens_to(kind) || slot >= 28 {
+            continue;
+        }
+        can.properties().set_standard_filter(
+            StandardFilterSlot::from(slot),
+            StandardFilter {
+                filter: FilterType::BitMask {
+                    filter: (kind as u16) << vlca_protocol::schema::ID_LOW_BITS,
+                    mask: 0x7F0,
+                },
+                action: Action::StoreInFifo0,
+            },
+        );
+        slot += 1;
+    }
     can.into_normal_mode()
 }
 
-/// Moves frames between the bus and the node's queues, forever.
-async fn can_loop(mut can: Can<'static>) -> ! {
+/// Moves frames from the bus to the node's RX queue, forever. Alone in its task, so that a
+/// transmission waiting for a free TX buffer never stops the reading.
+async fn can_rx_loop(mut rx: CanRx<'static>) -> ! {
     loop {
-        match select(can.read(), TX.receive()).await {
-            Either::First(Ok(envelope)) => {
+        match rx.read().await {
+            Ok(envelope) => {
                 if let Some(frame) = from_embassy(&envelope.frame) {
                     if RX.try_send(frame).is_err() {
                         defmt::warn!("vlca: rx queue full, frame dropped");
                     }
                 }
             }
-            Either::First(Err(e)) => {
+            Err(e) => {
                 let e: BusError = e;
-                defmt::warn!(
-                    "vlca: CAN bus error {} (tec {})",
-                    e,
-                    can.properties().tx_error_count()
-                );
+                defmt::warn!("vlca: CAN bus error {}", e);
             }
-            Either::Second(frame) => {
-                if let Some(f) = to_embassy(&frame) {
-                    can.write(&f).await;
-                }
-            }
+        }
+    }
+}
+
+/// Moves frames from the node's TX queue to the bus, forever.
+async fn can_tx_loop(mut tx: CanTx<'static>) -> ! {
+    loop {
+        let frame = TX.receive().await;
+        if let Some(f) = to_embassy(&frame) {
+            tx.write(&f).await;
         }
     }
 }
@@ -518,19 +729,37 @@ pub fn boot_check(chip: ChipId) -> bool {
     }
 }
 
-/// The 170 MHz clock tree both boards use: HSI 16 MHz / 4 × 85 = 340 MHz VCO, R / 2 = 170 MHz
-/// SYSCLK (boost mode), Q / 2 = 170 MHz for FDCAN, the ADCs on SYSCLK (RM0440 §7).
-pub fn clock_config() -> embassy_stm32::Config {
+/// The board's 170 MHz clock tree ([`vlca_board_config::Clock`]): the crystal (HSE,
+/// oscillator mode) / PLLM × PLLN = 340 MHz VCO, R / 2 = 170 MHz SYSCLK (boost mode), Q / 2 =
+/// 170 MHz for FDCAN, the ADCs on SYSCLK. A missing crystal stops the boot here (embassy waits
+/// for HSERDY) before any output is driven.
+pub fn clock_config(board: &BoardConfig) -> embassy_stm32::Config {
     use embassy_stm32::rcc::*;
+    let c = &board.clock;
     let mut config = embassy_stm32::Config::default();
-    config.rcc.hsi = true;
+    let source = match c.source {
+        ClockSource::Hse { hz, .. } => {
+            config.rcc.hse = Some(Hse {
+                freq: Hertz(hz),
+                mode: HseMode::Oscillator,
+            });
+            PllSource::HSE
+        }
+        ClockSource::Hsi16 => {
+            config.rcc.hsi = true;
+            PllSource::HSI
+        }
+    };
+    // The register encodings: PLLM = M − 1, PLLN = N, PLLR/PLLQ = D / 2 − 1 (RM0440 RCC_PLLCFGR),
+    // within the ranges `BoardConfig::validate` checks.
+    let div = |d: u32| (d / 2).saturating_sub(1) as u8;
     config.rcc.pll = Some(Pll {
-        source: PllSource::HSI,
-        prediv: PllPreDiv::DIV4,
-        mul: PllMul::MUL85,
+        source,
+        prediv: PllPreDiv::from_bits(c.prediv.saturating_sub(1) as u8),
+        mul: PllMul::from_bits(c.mul as u8),
         divp: None,
-        divq: Some(PllQDiv::DIV2),
-        divr: Some(PllRDiv::DIV2),
+        divq: Some(PllQDiv::from_bits(div(c.divq))),
+        divr: Some(PllRDiv::from_bits(div(c.divr))),
     });
     config.rcc.sys = Sysclk::PLL1_R;
     config.rcc.boost = true;
@@ -539,10 +768,13 @@ pub fn clock_config() -> embassy_stm32::Config {
     config
 }
 
-/// Takes the chip up on the shared clock tree and logs which board boots.
-pub fn init(board_name: &str) -> Peripherals {
-    let p = embassy_stm32::init(clock_config());
-    defmt::info!("vlca: {} booting", board_name);
+/// Takes the chip up on the board's clock tree, freezes TIM1 and the IWDG in debug halts, links
+/// the system faults to TIM1's break, and logs which board boots.
+pub fn init(board: &BoardConfig) -> Peripherals {
+    let p = embassy_stm32::init(clock_config(board));
+    safe_state::freeze_in_debug();
+    safe_state::link_system_faults_to_break();
+    defmt::info!("vlca: {} booting", board.name);
     p
 }
 
@@ -580,7 +812,7 @@ where
 pub fn bridge<U, UN, V, VN, W, WN>(
     tim: Peri<'static, TIM1>,
     pins: BridgePins<U, UN, V, VN, W, WN>,
-    config: &Config,
+    board: &BoardConfig,
 ) -> ComplementaryPwm<'static, TIM1>
 where
     U: TimerPin<TIM1, Ch1>,
@@ -601,11 +833,14 @@ where
         Some(ComplementaryPwmPin::new(pins.w_n, pp)),
         None,
         None,
-        Hertz(config.rates.current_loop_hz),
+        Hertz(board.bridge.pwm_hz),
         CountingMode::CenterAlignedUpInterrupts,
     );
-    // The driver sets MOE when it starts the timer; a bad image never gets to `start`.
+    // The driver sets MOE when it starts the timer (no channel is enabled yet, so nothing was
+    // driven); clear it, then program the dead time and the off state before any channel is
+    // enabled. A dead time without encoding is refused by `BoardConfig::validate` in `run`.
     pwm.set_master_output_enable(false);
+    let _ = safe_state::configure_bridge_off_state(board);
     pwm
 }
 
@@ -623,13 +858,17 @@ pub fn encoder<T: GeneralInstance4Channel>(
     Qei::new(tim, a, b, config)
 }
 
-/// The analog inputs: the phase shunts on the non-inverting inputs of OPAMP1..3, the bus
-/// voltage, housing temperature and absolute elastomer sensor on ADC1 channels.
-pub struct AnalogPins<IU, IV, IW, BUS, TEMP, DEFL>
+/// The analog inputs: the phase shunts on the non-inverting inputs of OPAMP1..3 with the
+/// board's bias networks on their VINM0 pins, and the bus voltage, board temperature and
+/// absolute elastomer sensor on ADC1 channels.
+pub struct AnalogPins<IU, IV, IW, BU, BV, BW, BUS, TEMP, DEFL>
 where
     IU: NonInvertingPin<OPAMP1> + gpio::Pin,
     IV: NonInvertingPin<OPAMP2> + gpio::Pin,
     IW: NonInvertingPin<OPAMP3> + gpio::Pin,
+    BU: BiasPin<OPAMP1> + gpio::Pin,
+    BV: BiasPin<OPAMP2> + gpio::Pin,
+    BW: BiasPin<OPAMP3> + gpio::Pin,
     BUS: AdcChannel<ADC1> + 'static,
     TEMP: AdcChannel<ADC1> + 'static,
     DEFL: AdcChannel<ADC1> + 'static,
@@ -650,9 +889,16 @@ where
     pub i_v: Peri<'static, IV>,
     /// Phase W shunt (OPAMP3 VINP).
     pub i_w: Peri<'static, IW>,
+    /// Phase U bias network (OPAMP1 VINM0).
+    pub bias_u: Peri<'static, BU>,
+    /// Phase V bias network (OPAMP2 VINM0).
+    pub bias_v: Peri<'static, BV>,
+    /// Phase W bias network (OPAMP3 VINM0).
+    pub bias_w: Peri<'static, BW>,
     /// Bus-voltage divider (an ADC1 channel).
     pub bus: BUS,
-    /// Housing temperature network (an ADC1 channel).
+    /// The board's power-stage NTC (an ADC1 channel): the PCB next to the MOSFETs, not the
+    /// motor. The core's "housing" input receives it until a motor NTC is wired.
     pub temp: TEMP,
     /// Absolute elastomer sensor (an ADC1 channel).
     pub deflection: DEFL,
@@ -662,17 +908,53 @@ static OPAMP_U: StaticCell<OpAmp<'static, OPAMP1>> = StaticCell::new();
 static OPAMP_V: StaticCell<OpAmp<'static, OPAMP2>> = StaticCell::new();
 static OPAMP_W: StaticCell<OpAmp<'static, OPAMP3>> = StaticCell::new();
 
-/// The OPAMPs in PGA mode (×16, outputs internal to the ADCs) and the two injected sequences,
-/// both started by TIM1's TRGO2: ADC1 `[I_U, V_bus, temperature, deflection]` with the
-/// end-of-sequence interrupt that runs the loops, ADC2 `[I_V, I_W]`. Call it once: the
-/// OPAMP drivers live in statics.
-pub fn analog<IU, IV, IW, BUS, TEMP, DEFL>(
-    pins: AnalogPins<IU, IV, IW, BUS, TEMP, DEFL>,
+/// The HAL's sample time for the board data's.
+fn sample_time(st: vlca_board_config::SampleTime) -> SampleTime {
+    use vlca_board_config::SampleTime as S;
+    match st {
+        S::Cycles2_5 => SampleTime::CYCLES2_5,
+        S::Cycles6_5 => SampleTime::CYCLES6_5,
+        S::Cycles12_5 => SampleTime::CYCLES12_5,
+        S::Cycles24_5 => SampleTime::CYCLES24_5,
+        S::Cycles47_5 => SampleTime::CYCLES47_5,
+        S::Cycles92_5 => SampleTime::CYCLES92_5,
+        S::Cycles247_5 => SampleTime::CYCLES247_5,
+        S::Cycles640_5 => SampleTime::CYCLES640_5,
+    }
+}
+
+/// The board's sample time for `role` (6.5 cycles if the data has no such input, which
+/// `BoardConfig::validate` would not pass for a slow input).
+fn sample_time_of(board: &BoardConfig, role: AnalogRole) -> SampleTime {
+    board
+        .analog
+        .iter()
+        .find(|a| a.role == role)
+        .map_or(SampleTime::CYCLES6_5, |a| sample_time(a.sample))
+}
+
+/// The OPAMPs in biased PGA mode (×16 with the gain network's ground node on VINM0, outputs
+/// internal to the ADCs) and the two injected sequences, both started by TIM1's TRGO2: ADC1
+/// `[I_U, V_bus, temperature, deflection]` with the end-of-sequence interrupt that runs the
+/// loops, ADC2 `[I_V, I_W]`. The sample times are the board's: short for the op-amp outputs,
+/// long (92.5 cycles, 2.2 µs) for the three slow inputs behind 16 kΩ; they come after I_U in
+/// the sequence, so the current is still sampled at the trigger. Call it once: the OPAMP
+/// drivers live in statics.
+///
+/// The HAL's channel conversion (`degrade_adc`) drops the op-amp's output handle, whose `Drop`
+/// disables the op-amp; the op-amps are enabled again here, after the sequences are set up, and
+/// [`readback`] checks OPAMPEN.
+pub fn analog<IU, IV, IW, BU, BV, BW, BUS, TEMP, DEFL>(
+    pins: AnalogPins<IU, IV, IW, BU, BV, BW, BUS, TEMP, DEFL>,
+    board: &BoardConfig,
 ) -> (InjectedAdc<'static, ADC1, 4>, InjectedAdc<'static, ADC2, 2>)
 where
     IU: NonInvertingPin<OPAMP1> + gpio::Pin,
     IV: NonInvertingPin<OPAMP2> + gpio::Pin,
     IW: NonInvertingPin<OPAMP3> + gpio::Pin,
+    BU: BiasPin<OPAMP1> + gpio::Pin,
+    BV: BiasPin<OPAMP2> + gpio::Pin,
+    BW: BiasPin<OPAMP3> + gpio::Pin,
     BUS: AdcChannel<ADC1> + 'static,
     TEMP: AdcChannel<ADC1> + 'static,
     DEFL: AdcChannel<ADC1> + 'static,
@@ -680,28 +962,35 @@ where
     let op_u = OPAMP_U.init(OpAmp::new(pins.opamp_u, OpAmpSpeed::HighSpeed));
     let op_v = OPAMP_V.init(OpAmp::new(pins.opamp_v, OpAmpSpeed::HighSpeed));
     let op_w = OPAMP_W.init(OpAmp::new(pins.opamp_w, OpAmpSpeed::HighSpeed));
-    let i_u = op_u.pga_int(pins.i_u, OpAmpGain::Mul16);
-    let i_v = op_v.pga_int(pins.i_v, OpAmpGain::Mul16);
-    let i_w = op_w.pga_int(pins.i_w, OpAmpGain::Mul16);
+    let gain = OpAmpGain::Mul16;
+    let i_u = op_u.pga_biased_int(pins.i_u, pins.bias_u, gain);
+    let i_v = op_v.pga_biased_int(pins.i_v, pins.bias_v, gain);
+    let i_w = op_w.pga_biased_int(pins.i_w, pins.bias_w, gain);
 
-    let st = SampleTime::CYCLES6_5;
+    let st = |role| sample_time_of(board, role);
     let adc1 = Adc::new(pins.adc1, Default::default()).setup_injected_conversions(
         [
-            (i_u.degrade_adc(), st),
-            (pins.bus.degrade_adc(), st),
-            (pins.temp.degrade_adc(), st),
-            (pins.deflection.degrade_adc(), st),
+            (i_u.degrade_adc(), st(AnalogRole::CurrentU)),
+            (pins.bus.degrade_adc(), st(AnalogRole::BusVoltage)),
+            (pins.temp.degrade_adc(), st(AnalogRole::BoardTemperature)),
+            (pins.deflection.degrade_adc(), st(AnalogRole::Deflection)),
         ],
         triggers::TIM1_TRGO2,
         Exten::RISING_EDGE,
         true,
     );
     let adc2 = Adc::new(pins.adc2, Default::default()).setup_injected_conversions(
-        [(i_v.degrade_adc(), st), (i_w.degrade_adc(), st)],
+        [
+            (i_v.degrade_adc(), st(AnalogRole::CurrentV)),
+            (i_w.degrade_adc(), st(AnalogRole::CurrentW)),
+        ],
         triggers::TIM1_TRGO2,
         Exten::RISING_EDGE,
         false,
     );
+    for opamp in [pac::OPAMP1, pac::OPAMP2, pac::OPAMP3] {
+        opamp.csr().modify(|w| w.set_opampen(true));
+    }
     (adc1, adc2)
 }
 
@@ -720,8 +1009,20 @@ pub fn can(
     CanConfigurator::new(fdcan1, rx, tx, Irqs)
 }
 
+/// The transceiver's control pins, driven from the board data at [`run`] and for as long as
+/// the image runs.
+pub struct CanPins {
+    /// Termination switch (high: 120 Ω in), if the board has one
+    /// ([`vlca_board_config::Can::termination`]).
+    pub termination: Option<Peri<'static, AnyPin>>,
+    /// Transceiver shutdown/standby (low: active), if wired.
+    pub transceiver_shutdown: Option<Peri<'static, AnyPin>>,
+}
+
 /// Everything one board hands to [`run`].
 pub struct Board {
+    /// The board's hardware data, validated again at boot.
+    pub config: &'static BoardConfig,
     /// The chip the image is built for, checked against the header and `DBGMCU_IDCODE`.
     pub chip: ChipId,
     /// Status LED ([`led`]).
@@ -730,22 +1031,37 @@ pub struct Board {
     pub parts: BoardParts,
     /// FDCAN1, not started yet ([`can`]).
     pub can: CanConfigurator<'static>,
+    /// The transceiver's control pins.
+    pub can_pins: CanPins,
+    /// The independent watchdog, started by [`run`] and petted by every current-loop interrupt.
+    pub iwdg: Peri<'static, IWDG>,
 }
 
-/// Checks the image, then starts the loops and the CAN task; a bad image only blinks the LED,
-/// with the bridge off and the controller off the bus.
+/// Checks the image and the board data, then starts the loops and the CAN tasks; a bad image
+/// or board data that fails [`BoardConfig::validate`] only blinks the LED, with the bridge off
+/// and the controller off the bus.
 ///
 /// Not `async`: the drivers and the configuration are moved into the loops here and never
 /// live across an await point, so no task future has to hold them (the main task's future
 /// would otherwise keep a copy of each in static RAM).
 pub fn run(spawner: Spawner, board: Board, config: Config) {
     let Board {
+        config: hw,
         chip,
         mut led,
         parts,
         can,
+        can_pins,
+        iwdg,
     } = board;
-    if !boot_check(chip) {
+    let hw_ok = match hw.validate() {
+        Ok(()) => true,
+        Err(e) => {
+            defmt::error!("vlca: board data refused: {}; the bridge stays off", e);
+            false
+        }
+    };
+    if !boot_check(chip) || !hw_ok {
         // Left as built, bridge off, never dropped (as long as the image runs): their teardown
         // would only add flash.
         core::mem::forget(parts);
@@ -753,14 +1069,29 @@ pub fn run(spawner: Spawner, board: Board, config: Config) {
         spawn(spawner, blink_task(led), "blink");
         return;
     }
-    let can = start_can(can);
+    // Held for as long as the image runs: dropping an `Output` would float the pin again.
+    if let Some(pin) = can_pins.termination {
+        let level = if hw.can.terminate {
+            Level::High
+        } else {
+            Level::Low
+        };
+        core::mem::forget(Output::new(pin, level, Speed::Low));
+    }
+    if let Some(pin) = can_pins.transceiver_shutdown {
+        core::mem::forget(Output::new(pin, Level::Low, Speed::Low));
+    }
+    let can = start_can(can, hw);
     let mut node = Node::new(config);
     // The heartbeat's instance nonce: a second board with the same node id is told apart by
     // its different unique id, even when both act in the same microsecond.
     node.set_instance_id(vlca_firmware::instance_id_from_uid(&unique_id()));
-    start(parts, node);
+    start(hw, parts, node, iwdg);
+    readback::report(hw);
     led.set_high();
-    spawn(spawner, can_task(can), "CAN");
+    let (tx, rx, _props) = can.split();
+    spawn(spawner, can_rx_task(rx), "CAN RX");
+    spawn(spawner, can_tx_task(tx), "CAN TX");
 }
 
 fn spawn<S>(spawner: Spawner, token: Result<SpawnToken<S>, SpawnError>, name: &str) {
@@ -771,8 +1102,13 @@ fn spawn<S>(spawner: Spawner, token: Result<SpawnToken<S>, SpawnError>, name: &s
 }
 
 #[embassy_executor::task]
-async fn can_task(can: Can<'static>) {
-    can_loop(can).await
+async fn can_rx_task(rx: CanRx<'static>) {
+    can_rx_loop(rx).await
+}
+
+#[embassy_executor::task]
+async fn can_tx_task(tx: CanTx<'static>) {
+    can_tx_loop(tx).await
 }
 
 /// A bad image's only activity: the LED toggled every 100 ms.
