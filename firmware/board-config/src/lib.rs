@@ -899,7 +899,7 @@ const fn clock(source: ClockSource, prediv: u32) -> Clock {
 /// 1 Mbit/s from the 170 MHz PLLQ kernel clock: 170 MHz / 10 = 17 MHz quanta, 17 quanta per
 /// bit (1 + 13 + 3), sample point 14/17 = 82.4 %, SJW 3. Every node on the bus must use a
 /// timing with the same bit rate and a sample point within a quantum or two of this one
-/// (docs/protocol.md); the tolerance is 6 880 ppm (0.69 %), far above a crystal's.
+/// (`docs/flashing.md`, "CAN bit timing"); the tolerance is 6 880 ppm (0.69 %), far above a crystal's.
 pub const CAN_1M_170MHZ: CanBitTiming = CanBitTiming {
     bitrate: 1_000_000,
     prescaler: 10,

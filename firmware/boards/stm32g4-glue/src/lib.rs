@@ -517,6 +517,23 @@ impl Control {
     }
 }
 
+/// Input filters on both encoder timers' channels 1 and 2 (TIMx_CCMR1.IC1F/IC2F = f_DTS/4,
+/// N = 8: an edge must hold for 8 samples at 42.5 MHz, 188 ns). The motor encoder's fastest
+/// edges, 2048 counts per revolution at the core's 1587 rad/s limit, come every 1.9 µs, ten
+/// times longer; glitches shorter than 188 ns on the cable no longer count.
+fn set_encoder_filters() {
+    use pac::timer::vals::FilterValue;
+    let f = FilterValue::FDTS_DIV4_N8;
+    pac::TIM4.ccmr_input(0).modify(|w| {
+        w.set_icf(0, f);
+        w.set_icf(1, f);
+    });
+    pac::TIM2.ccmr_input(0).modify(|w| {
+        w.set_icf(0, f);
+        w.set_icf(1, f);
+    });
+}
+
 /// Starts the DWT cycle counter, which the current-loop interrupt reads to measure itself.
 fn enable_cycle_counter() {
     // SAFETY: DCB and DWT are used by nothing else in the image (defmt-rtt does not touch
@@ -560,6 +577,7 @@ fn start(
     for ch in [Channel::Ch1, Channel::Ch2, Channel::Ch3, Channel::Ch4] {
         parts.pwm.enable(ch);
     }
+    set_encoder_filters();
     let mut wdg = IndependentWatchdog::new(iwdg, board.iwdg_timeout_us);
     enable_cycle_counter();
     let control = Control {

@@ -54,6 +54,16 @@ pub fn report(board: &BoardConfig) -> bool {
         cfgr2.cll() && cfgr2.spl() && cfgr2.eccl(),
     );
 
+    let f = pac::timer::vals::FilterValue::FDTS_DIV4_N8;
+    let (m, d) = (
+        pac::TIM4.ccmr_input(0).read(),
+        pac::TIM2.ccmr_input(0).read(),
+    );
+    check(
+        "encoder input filters",
+        m.icf(0) == f && m.icf(1) == f && d.icf(0) == f && d.icf(1) == f,
+    );
+
     // Op-amps: enabled, biased PGA ×16 (PGA_GAIN 0b01011, VM_SEL PGA), internal output.
     for (i, opamp) in [pac::OPAMP1, pac::OPAMP2, pac::OPAMP3]
         .into_iter()
