@@ -179,7 +179,7 @@ fn can_timing_gives_1_mbit_with_an_80_percent_sample_point() {
             board.name
         );
     }
-    // 1 / (2 (13 × 17 − 3)) = 0.229 % against 3 / (20 × 17) = 0.88 %.
+    // 3 / (2 (13 × 17 − 3)) = 0.688 % against 3 / (20 × 17) = 0.88 %.
     let ppm = CAN_1M_170MHZ.tolerance_ppm();
     assert!((ppm - 6881.0).abs() < 2.0, "{ppm}");
 }
