@@ -662,6 +662,26 @@ impl fmt::Display for ConfigError {
 }
 
 impl BoardConfig {
+    /// The control core's configuration for this board: the core's defaults with the board's
+    /// limits.
+    ///
+    /// - The bus limits are the board's ([`BusSense`]): the core's 58 V default lies above the
+    ///   ESC1 divider's 34.3 V full scale and could never trip.
+    /// - The modulation limit is the board's, which keeps the low-side window around the ADC
+    ///   trigger longer than dead time plus the amplifiers' settling.
+    /// - The current loop runs at the board's PWM rate (one loop per PWM period).
+    /// - The load-cell cross-check is off: the actuator's own board has no load cell (the force
+    ///   sample reports 0 N; the check belongs to test stands that wire one).
+    pub fn core_config(&self) -> vlca_firmware::Config {
+        let mut config = vlca_firmware::Config::default();
+        config.load_cell.check_enabled = false;
+        config.safety.bus_over_v = self.bus.over_v;
+        config.safety.bus_under_v = self.bus.under_v;
+        config.current.modulation_limit = self.bridge.modulation_limit;
+        config.rates.current_loop_hz = self.bridge.pwm_hz;
+        config
+    }
+
     /// Checks every rule; the first broken one is returned.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.check_clock()?;

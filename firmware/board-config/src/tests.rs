@@ -333,3 +333,19 @@ fn the_nucleo_led_collides_with_the_phase_v_bias_pin() {
     b.led = Pin::new('A', 5);
     assert_eq!(b.validate(), Err(ConfigError::PinReused(Pin::new('A', 5))));
 }
+
+#[test]
+fn the_core_accepts_every_boards_config_and_gets_its_limits() {
+    for board in BOARDS {
+        let c = board.core_config();
+        assert_eq!(c.validate(), Ok(()), "{}", board.name);
+        assert_eq!(c.safety.bus_over_v, board.bus.over_v);
+        assert_eq!(c.safety.bus_under_v, board.bus.under_v);
+        assert_eq!(c.current.modulation_limit, board.bridge.modulation_limit);
+        assert_eq!(c.rates.current_loop_hz, board.bridge.pwm_hz);
+        assert!(!c.load_cell.check_enabled);
+        // The core's own default would never trip on this board.
+        let d = vlca_firmware::Config::default();
+        assert!(d.safety.bus_over_v > board.bus.full_scale_v(board.adc.vref_v));
+    }
+}

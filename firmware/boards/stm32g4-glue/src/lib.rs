@@ -133,23 +133,11 @@ pub enum BootError {
     },
 }
 
-/// The node configuration of an STM32 board: the core's defaults with the board's limits.
-///
-/// - The load-cell cross-check is off, because the actuator's own board has no load cell (the
-///   force sample reports 0 N; the check belongs to test stands that wire one).
-/// - The bus limits are the board's ([`vlca_board_config::BusSense`]): the core's 58 V default
-///   lies above the ESC1 divider's 34.3 V full scale and could never trip.
-/// - The modulation limit is the board's, which keeps the low-side window around the ADC
-///   trigger longer than dead time plus the amplifiers' settling.
-/// - The current loop runs at the board's PWM rate (one loop per PWM period).
+/// The node configuration of an STM32 board: [`BoardConfig::core_config`], the core's defaults
+/// with the board's bus limits, modulation limit and loop rate (host-tested in
+/// `vlca-board-config`).
 pub fn board_config(board: &BoardConfig) -> Config {
-    let mut config = Config::default();
-    config.load_cell.check_enabled = false;
-    config.safety.bus_over_v = board.bus.over_v;
-    config.safety.bus_under_v = board.bus.under_v;
-    config.current.modulation_limit = board.bridge.modulation_limit;
-    config.rates.current_loop_hz = board.bridge.pwm_hz;
-    config
+    board.core_config()
 }
 
 /// Checks the running image: header, length and CRC over flash, protocol hash, chip.
@@ -656,8 +644,9 @@ fn start_can(mut can: CanConfigurator<'static>, board: &BoardConfig) -> fdcan::C
     use embassy_stm32::can::config::{GlobalFilter, NominalBitTiming};
     let t = board.can.timing;
     let mut config = can.config();
-    // Validated by `BoardConfig::validate` (every field ≥ 1); a zero would keep embassy's
-    // default for that field, never a panic.
+    // `BoardConfig::validate` has checked every field (≥ 1, tseg1 ≤ 256 of which the HAL
+    // takes ≤ 255). A field that does not fit keeps the HAL's default timing, never a panic;
+    // the register read-back then reports the mismatch.
     if let (Some(prescaler), Some(seg1), Some(seg2), Some(sjw)) = (
         NonZeroU16::new(t.prescaler),
         u8::try_from(t.tseg1).ok().and_then(NonZeroU8::new),
