@@ -928,6 +928,41 @@ pub const CAN_1M_170MHZ: CanBitTiming = CanBitTiming {
     sjw: 3,
 };
 
+/// Standard-id filter slots of the FDCAN (RM0440: 28 standard filter elements).
+pub const CAN_STANDARD_FILTERS: usize = 28;
+
+/// Whether a node needs frames of `kind`: everything sent to nodes, plus heartbeats, which
+/// carry the other nodes' ids (the core's duplicate-id check). Other nodes' telemetry, fault
+/// frames, acknowledgements and version replies are filtered out in hardware, so that they
+/// cannot fill the 3-deep RX FIFO ahead of a setpoint.
+pub fn node_listens_to(kind: vlca_protocol::MessageKind) -> bool {
+    use vlca_protocol::schema::Direction;
+    kind.def().direction == Direction::HostToNode || kind == vlca_protocol::MessageKind::Heartbeat
+}
+
+/// The acceptance filters as classic (id, mask) pairs, one per kind the node consumes: the
+/// kind in the id's high 7 bits, any low nibble (the node id is a runtime parameter, so the
+/// filters select kinds and the core checks the address). Everything that matches none is
+/// rejected (FDCAN_RXGFC: non-matching standard and extended frames and remote frames).
+pub fn can_filters() -> [Option<(u16, u16)>; CAN_STANDARD_FILTERS] {
+    let mut out = [None; CAN_STANDARD_FILTERS];
+    let kinds = vlca_protocol::MessageKind::ALL
+        .into_iter()
+        .filter(|k| node_listens_to(*k));
+    for (slot, kind) in out.iter_mut().zip(kinds) {
+        *slot = Some(((kind as u16) << vlca_protocol::schema::ID_LOW_BITS, 0x7F0));
+    }
+    out
+}
+
+/// Whether `can_filters` accepts the 11-bit id `id`.
+pub fn can_filters_accept(id: u16) -> bool {
+    can_filters()
+        .iter()
+        .flatten()
+        .any(|&(f, m)| id & m == f & m)
+}
+
 /// The STM32G4's ADC input model at 170 MHz / 4.
 const ADC_170MHZ: Adc = Adc {
     vref_v: 3.3,

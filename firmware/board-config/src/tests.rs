@@ -349,3 +349,35 @@ fn the_core_accepts_every_boards_config_and_gets_its_limits() {
         assert!(d.safety.bus_over_v > board.bus.full_scale_v(board.adc.vref_v));
     }
 }
+
+#[test]
+fn can_filters_pass_every_frame_the_node_consumes_and_stop_the_rest() {
+    use vlca_protocol::schema::Direction;
+    use vlca_protocol::MessageKind;
+    // Every kind fits in the filter slots (one slot each).
+    let needed = MessageKind::ALL
+        .iter()
+        .filter(|k| node_listens_to(**k))
+        .count();
+    assert!(needed <= CAN_STANDARD_FILTERS, "{needed}");
+    assert_eq!(can_filters().iter().flatten().count(), needed);
+    // All 2048 standard ids: accepted exactly when the id names a kind the node consumes.
+    let mut accepted = 0;
+    for id in 0..=0x7FFu16 {
+        let kind = MessageKind::from_u8((id >> vlca_protocol::schema::ID_LOW_BITS) as u8);
+        let wanted = kind.is_some_and(|k| {
+            k.def().direction == Direction::HostToNode || k == MessageKind::Heartbeat
+        });
+        assert_eq!(can_filters_accept(id), wanted, "id {id:#05x}");
+        accepted += usize::from(wanted);
+    }
+    assert_eq!(accepted, needed * 16);
+    // Setpoints, emergency stop and heartbeats pass; telemetry does not.
+    let id = |k: MessageKind, low: u16| ((k as u16) << 4) | low;
+    assert!(can_filters_accept(id(MessageKind::EmergencyStop, 0)));
+    assert!(can_filters_accept(id(MessageKind::ForceSetpoint, 3)));
+    assert!(can_filters_accept(id(MessageKind::GroupSetpoint, 0)));
+    assert!(can_filters_accept(id(MessageKind::Heartbeat, 7)));
+    assert!(!can_filters_accept(id(MessageKind::Telemetry, 3)));
+    assert!(!can_filters_accept(id(MessageKind::ParamAck, 3)));
+}

@@ -623,19 +623,11 @@ fn from_embassy(frame: &Frame) -> Option<CanFrame> {
 use embassy_stm32::can::enums::BusError;
 use embedded_can as embedded_can_id;
 
-/// Whether the node needs frames of `kind`: everything sent to nodes, plus heartbeats, which
-/// carry the other nodes' ids (the core's duplicate-id check). Other nodes' telemetry, fault
-/// frames, acknowledgements and version replies are filtered out in hardware, so that they
-/// cannot fill the 3-deep RX FIFO ahead of a setpoint.
-fn node_listens_to(kind: vlca_protocol::schema::MessageKind) -> bool {
-    use vlca_protocol::schema::{Direction, MessageKind};
-    kind.def().direction == Direction::HostToNode || kind == MessageKind::Heartbeat
-}
-
 /// FDCAN1 in normal mode: classic CAN with the board's nominal bit timing
 /// ([`vlca_board_config::CanBitTiming`]: 1 Mbit/s, sample point 82 %, SJW 3 quanta), one
-/// acceptance filter per message kind the node consumes ([`node_listens_to`]; the node id is a
-/// runtime parameter, so the filters select kinds, and the core still checks the address),
+/// acceptance filter per message kind the node consumes ([`vlca_board_config::can_filters`],
+/// host-tested against every standard id; the node id is a runtime parameter, so the filters
+/// select kinds, and the core still checks the address),
 /// everything else (other kinds, extended ids, remote frames) rejected in hardware, and
 /// embassy's automatic bus-off recovery off, because the glue restarts the controller itself
 /// after a hold-off (see [`BusOffMonitor`] and the module doc).
@@ -664,22 +656,16 @@ fn start_can(mut can: CanConfigurator<'static>, board: &BoardConfig) -> fdcan::C
         .set_automatic_bus_off_recovery(false)
         .set_global_filter(GlobalFilter::reject_all());
     can.set_config(config);
-    let mut slot = 0u8;
-    for kind in vlca_protocol::schema::MessageKind::ALL {
-        if !node_listens_to(kind) || slot >= 28 {
-            continue;
-        }
-        can.properties().set_standard_filter(
-            StandardFilterSlot::from(slot),
-            StandardFilter {
-                filter: FilterType::BitMask {
-                    filter: (kind as u16) << vlca_protocol::schema::ID_LOW_BITS,
-                    mask: 0x7F0,
+    for (slot, filter) in (0u8..).zip(vlca_board_config::can_filters()) {
+        if let Some((filter, mask)) = filter {
+            can.properties().set_standard_filter(
+                StandardFilterSlot::from(slot),
+                StandardFilter {
+                    filter: FilterType::BitMask { filter, mask },
+                    action: Action::StoreInFifo0,
                 },
-                action: Action::StoreInFifo0,
-            },
-        );
-        slot += 1;
+            );
+        }
     }
     can.into_normal_mode()
 }
