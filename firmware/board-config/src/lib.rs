@@ -403,6 +403,12 @@ pub struct Bridge {
     /// Fraction of the inscribed circle the voltage vector may use; with min-max SVM the
     /// largest duty is `0.5 + modulation_limit / 2`.
     pub modulation_limit: f32,
+    /// Whether the glue replaces the current of the phase with the largest duty (the shortest
+    /// low-side window) by minus the sum of the other two whenever that duty is above
+    /// [`BoardConfig::settled_duty_limit`]. Then only the second-largest duty must leave a
+    /// settled window: with min-max SVM at most `0.5 + √3/4 · modulation_limit`, reached where
+    /// two phases share the largest duty.
+    pub reconstruct_shortest_window: bool,
     /// High-side pins U, V, W (CH1..3).
     pub high: [Pin; 3],
     /// Low-side pins U, V, W (CH1N..3N).
@@ -443,12 +449,44 @@ impl Bridge {
         0.5 + 0.5 * self.modulation_limit
     }
 
+    /// The largest duty of a phase whose current is sampled: [`Bridge::max_duty`], or with
+    /// [`Bridge::reconstruct_shortest_window`] the second-largest duty's bound.
+    pub fn sampled_duty_max(&self) -> f32 {
+        if self.reconstruct_shortest_window {
+            0.5 + SQRT3_4 * self.modulation_limit
+        } else {
+            self.max_duty()
+        }
+    }
+
     /// Low-side conduction around the ADC trigger at the top of the count, on each side of
-    /// it, at the largest duty, s: half of the period's low-side time.
+    /// it, at the largest sampled duty, s: half of the period's low-side time.
     pub fn low_side_half_window_s(&self) -> f32 {
-        (1.0 - self.max_duty()) * self.period_s() * 0.5
+        (1.0 - self.sampled_duty_max()) * self.period_s() * 0.5
     }
 }
+
+/// The phase currents with the one whose duty is the largest, if that duty is above `limit`
+/// (its low-side window too short for a settled sample), replaced by minus the sum of the
+/// other two (the three sum to zero in a star winding). `duties` are those of the period the
+/// samples were taken in. Ties pick the first phase.
+pub fn reconstruct_unsettled(currents: [f32; 3], duties: [f32; 3], limit: f32) -> [f32; 3] {
+    let mut k = 0;
+    for j in 1..3 {
+        if duties[j] > duties[k] {
+            k = j;
+        }
+    }
+    let mut out = currents;
+    if duties[k] > limit {
+        out[k] = 0.0;
+        out[k] = -(out[0] + out[1] + out[2]);
+    }
+    out
+}
+
+/// √3 / 4: the second-largest min-max SVM duty lies at most this times the modulation above 0.5.
+pub const SQRT3_4: f32 = 0.433_012_7;
 
 /// `ticks` timer clocks as the shortest DTG encoding that is not shorter.
 pub const fn encode_dtg(ticks: u32) -> Result<u8, DeadTimeTooLong> {
@@ -752,19 +790,32 @@ impl BoardConfig {
         (if u > cycles { u } else { cycles }) / self.adc.clock_hz()
     }
 
+    /// What the low side must conduct on each side of the ADC trigger, s: dead time plus the
+    /// amplifier's settling before it, the current samples after it.
+    fn needed_half_window_s(&self) -> f32 {
+        let settle = (self.bridge.dead_time_ns + self.current.settle_ns) as f32 * 1e-9;
+        let sample = self.current_sampling_s();
+        if settle > sample {
+            settle
+        } else {
+            sample
+        }
+    }
+
+    /// The duty above which a phase's current sample is not settled: `1 − 2 t / T` with `t`
+    /// the needed half window. The glue reconstructs such a phase from the other two when
+    /// [`Bridge::reconstruct_shortest_window`] is set.
+    pub fn settled_duty_limit(&self) -> f32 {
+        1.0 - 2.0 * self.needed_half_window_s() / self.bridge.period_s()
+    }
+
     fn check_duty_window(&self) -> Result<(), ConfigError> {
         let m = self.bridge.modulation_limit;
         if !(m > 0.0 && m <= 1.0) {
             return Err(ConfigError::ModulationLimit);
         }
         let window_ns = self.bridge.low_side_half_window_s() * 1e9;
-        let settle_ns = (self.bridge.dead_time_ns + self.current.settle_ns) as f32;
-        let sample_ns = self.current_sampling_s() * 1e9;
-        let needed_ns = if settle_ns > sample_ns {
-            settle_ns
-        } else {
-            sample_ns
-        };
+        let needed_ns = self.needed_half_window_s() * 1e9;
         if window_ns >= needed_ns {
             Ok(())
         } else {
@@ -1015,10 +1066,13 @@ impl BoardConfig {
                 driver_delay_mismatch_ns: 25,
                 margin: 1.5,
             },
-            // From the current-sampling window: the low side must conduct for dead time plus
-            // settling (500 + 1300 ns) before the mid-window trigger, so
-            // (1 − d_max) × 50 µs / 2 ≥ 1.8 µs, d_max ≤ 0.928, m ≤ 0.856.
-            modulation_limit: 0.85,
+            // The core's 0.95, made possible by the reconstruction below: the low side must
+            // conduct for dead time plus settling (500 + 1300 ns) before the mid-window
+            // trigger, so a sampled duty may be at most 1 − 2 × 1.8 / 50 = 0.928. The largest
+            // duty, 0.975, is above it and its phase is reconstructed; the second-largest is at
+            // most 0.5 + 0.433 × 0.95 = 0.911. (Without the reconstruction m ≤ 0.856.)
+            modulation_limit: 0.95,
+            reconstruct_shortest_window: true,
             high: [Pin::new('A', 8), Pin::new('A', 9), Pin::new('A', 10)],
             low: [Pin::new('C', 13), Pin::new('A', 12), Pin::new('B', 15)],
         },

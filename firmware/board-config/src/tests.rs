@@ -101,9 +101,10 @@ fn dead_time_too_long_for_the_register_is_refused() {
 
 #[test]
 fn the_old_modulation_limit_leaves_no_window_for_the_current_samples() {
-    // 0.95, the core's default: (1 − 0.975) × 50 µs / 2 = 625 ns < 500 + 1300 ns.
+    // 0.95 sampling all three phases: (1 − 0.975) × 50 µs / 2 = 625 ns < 500 + 1300 ns.
     let mut b = ESC1;
     b.bridge.modulation_limit = 0.95;
+    b.bridge.reconstruct_shortest_window = false;
     match b.validate() {
         Err(ConfigError::DutyWindow {
             window_ns,
@@ -120,9 +121,14 @@ fn the_old_modulation_limit_leaves_no_window_for_the_current_samples() {
 fn duty_window_grows_with_the_dead_time() {
     // A longer dead time needs a lower modulation limit.
     let mut b = ESC1;
-    b.bridge.dead_time_ns = 700;
+    b.bridge.dead_time_ns = 1_000;
     assert!(matches!(b.validate(), Err(ConfigError::DutyWindow { .. })));
-    b.bridge.modulation_limit = 0.82;
+    b.bridge.modulation_limit = 0.9;
+    assert_eq!(b.validate(), Ok(()));
+    // Without the reconstruction the same dead time needs m ≤ 0.816.
+    b.bridge.reconstruct_shortest_window = false;
+    assert!(matches!(b.validate(), Err(ConfigError::DutyWindow { .. })));
+    b.bridge.modulation_limit = 0.81;
     assert_eq!(b.validate(), Ok(()));
 }
 
@@ -380,4 +386,65 @@ fn can_filters_pass_every_frame_the_node_consumes_and_stop_the_rest() {
     assert!(can_filters_accept(id(MessageKind::Heartbeat, 7)));
     assert!(!can_filters_accept(id(MessageKind::Telemetry, 3)));
     assert!(!can_filters_accept(id(MessageKind::ParamAck, 3)));
+}
+
+/// The core's own min-max SVM duties (`vlca_firmware::foc::svm::modulate`) for a vector of `m`
+/// times the inscribed circle at angle `theta`, on a unit bus.
+fn svm_duties(m: f32, theta: f32) -> [f32; 3] {
+    use vlca_firmware::foc::{svm, transforms::Vec2};
+    let r = m * svm::INV_SQRT3;
+    svm::modulate(
+        Vec2 {
+            x: r * theta.cos(),
+            y: r * theta.sin(),
+        },
+        1.0,
+    )
+}
+
+#[test]
+fn the_second_largest_svm_duty_stays_under_its_bound() {
+    for m in [0.5f32, 0.85, 0.95, 1.0] {
+        let (mut max1, mut max2) = (0f32, 0f32);
+        for i in 0..3600 {
+            let mut d = svm_duties(m, i as f32 * core::f32::consts::PI / 1800.0);
+            d.sort_by(|a, b| b.partial_cmp(a).expect("finite"));
+            max1 = max1.max(d[0]);
+            max2 = max2.max(d[1]);
+        }
+        assert!((max1 - (0.5 + 0.5 * m)).abs() < 1e-3, "{m} {max1}");
+        assert!(max2 <= 0.5 + SQRT3_4 * m + 1e-5, "{m} {max2}");
+        assert!(max2 > 0.5 + SQRT3_4 * m - 1e-3, "{m} {max2}");
+    }
+}
+
+#[test]
+fn only_the_largest_duty_is_ever_above_the_settled_limit() {
+    // With the ESC1's data at most one phase needs reconstructing at any angle.
+    let limit = ESC1.settled_duty_limit();
+    assert!((limit - 0.928).abs() < 1e-3, "{limit}");
+    for i in 0..3600 {
+        let d = svm_duties(
+            ESC1.bridge.modulation_limit,
+            i as f32 * core::f32::consts::PI / 1800.0,
+        );
+        assert!(d.iter().filter(|x| **x > limit).count() <= 1, "{d:?}");
+    }
+}
+
+#[test]
+fn the_unsettled_phase_is_rebuilt_from_the_other_two() {
+    let i = [3.0, -1.0, 0.5]; // phase U's sample is wrong (should be 0.5)
+                              // U has the largest duty, above the limit: rebuilt.
+    assert_eq!(
+        reconstruct_unsettled(i, [0.97, 0.5, 0.2], 0.928),
+        [0.5, -1.0, 0.5]
+    );
+    // W largest: W rebuilt from U and V.
+    assert_eq!(
+        reconstruct_unsettled(i, [0.5, 0.2, 0.95], 0.928),
+        [3.0, -1.0, -2.0]
+    );
+    // All below the limit: untouched.
+    assert_eq!(reconstruct_unsettled(i, [0.9, 0.5, 0.1], 0.928), i);
 }

@@ -283,6 +283,11 @@ struct Control {
     zero: ZeroCal,
     /// Longest current-loop interrupt so far, CPU cycles (DWT CYCCNT).
     max_cycles: u32,
+    /// The duties of the period whose samples the next interrupt reads (written now, loaded
+    /// at the next update event, before the next trigger); zero while the bridge is off.
+    last_duty: [f32; 3],
+    /// [`BoardConfig::settled_duty_limit`], computed once.
+    settled_duty_limit: f32,
     motor: Unwrap16,
     deflection: Unwrap16,
     tick: u64,
@@ -371,6 +376,16 @@ impl Control {
         let s = self.parts.scaling;
         let phase = |code: u16, zero: f32| (s.volts(code) - zero) * s.phase_a_per_v;
         let [z_u, z_v, z_w] = zero_v;
+        let mut i_abc = [phase(i_u, z_u), phase(i_v, z_v), phase(i_w, z_w)];
+        if self.board.bridge.reconstruct_shortest_window {
+            // The phase with the shortest low-side window was sampled before its amplifier
+            // settled: rebuild it from the other two.
+            i_abc = vlca_board_config::reconstruct_unsettled(
+                i_abc,
+                self.last_duty,
+                self.settled_duty_limit,
+            );
+        }
         let bus_v = s.volts(bus) * s.bus_v_per_v;
         let motor_counts = self.motor.update(self.parts.motor_encoder.count());
         let now = Instant::from_micros(self.tick.saturating_mul(1_000_000) / self.current_hz);
@@ -378,9 +393,9 @@ impl Control {
         let duties = self.node.current_step(
             now,
             &CurrentSample {
-                i_a_a: phase(i_u, z_u),
-                i_b_a: phase(i_v, z_v),
-                i_c_a: phase(i_w, z_w),
+                i_a_a: i_abc[0],
+                i_b_a: i_abc[1],
+                i_c_a: i_abc[2],
                 bus_v,
                 motor_counts,
             },
@@ -396,6 +411,11 @@ impl Control {
             pwm.set_master_output_enable(enabled);
             self.bridge_on = enabled;
         }
+        self.last_duty = if enabled {
+            [duties.a, duties.b, duties.c].map(|d| d.clamp(0.0, 1.0))
+        } else {
+            [0.0; 3]
+        };
         if self.tick.is_multiple_of(self.force_every) {
             let sample = ForceSample {
                 motor_counts,
@@ -578,6 +598,8 @@ fn start(
         },
         zero: ZeroCal::default(),
         max_cycles: 0,
+        last_duty: [0.0; 3],
+        settled_duty_limit: board.settled_duty_limit(),
         motor: Unwrap16::default(),
         deflection: Unwrap16::default(),
         tick: 0,
