@@ -32,8 +32,10 @@
 //!   arrives: it cannot wait for one before the restart, since a bus-off node hears nothing.
 //! - **Encoders.** The motor quadrature encoder on TIM4 and the elastomer quadrature sensor on
 //!   TIM2, both in encoder mode; the 16-bit counts are extended to `i32` by their deltas.
-//! - **Analog.** Phase currents through the internal OPAMPs in PGA mode, bus voltage, housing
-//!   temperature and the absolute elastomer sensor, with the board's gains in [`AnalogScaling`].
+//! - **Analog.** Phase currents through the internal OPAMPs in the biased PGA mode, each
+//!   phase's zero measured at boot with the bridge off, bus voltage, the board's NTC (fed to the
+//!   core's housing-temperature input) and the absolute elastomer sensor, with the board's gains
+//!   in [`AnalogScaling`].
 //! - **Image check.** At boot the image verifies its own header (chip, protocol hash, length,
 //!   CRC) and the chip's `DBGMCU_IDCODE`; a bad image never enables the bridge and never joins
 //!   the bus.
@@ -180,7 +182,8 @@ pub struct AnalogScaling {
     pub phase_zero_v: f32,
     /// Bus voltage per volt at the ADC (the divider's inverse).
     pub bus_v_per_v: f32,
-    /// Housing temperature at 0 V, °C, and its slope, °C/V (linear thermistor network).
+    /// Board temperature (the power stage's NTC on the PCB, not the motor's) at 0 V, °C
+    /// (linear thermistor network).
     pub temp_c_at_0v: f32,
     /// Slope of the temperature sensor, °C/V.
     pub temp_c_per_v: f32,
@@ -235,7 +238,7 @@ pub struct BoardParts {
     pub motor_encoder: Qei<'static, TIM4>,
     /// Elastomer quadrature deflection sensor (TIM2).
     pub deflection_encoder: Qei<'static, TIM2>,
-    /// ADC1 injected: phase U current, bus voltage, housing temperature, absolute deflection.
+    /// ADC1 injected: phase U current, bus voltage, board temperature, absolute deflection.
     pub adc1: InjectedAdc<'static, ADC1, 4>,
     /// ADC2 injected: phase V current, phase W current.
     pub adc2: InjectedAdc<'static, ADC2, 2>,
@@ -430,6 +433,8 @@ impl Control {
                 joint_abs_counts: 0,
                 // No load cell on the actuator's own board.
                 load_cell_n: 0.0,
+                // The board's NTC stands in for the housing sensor the core expects: it
+                // protects the power stage, not the winding (docs/flashing.md).
                 housing_temp_c: s.temp_c_at_0v + s.volts(temp) * s.temp_c_per_v,
                 bus_v,
             };
