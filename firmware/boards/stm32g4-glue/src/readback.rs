@@ -110,6 +110,15 @@ pub fn report(board: &BoardConfig) -> bool {
             && nbtp.nsjw() as u32 + 1 == t.sjw as u32,
     );
 
+    // FDCAN global filter: non-matching standard and extended frames and remote frames
+    // rejected (ANFS = ANFE = 0b11, RRFS = RRFE = 1), so only the acceptance filters pass.
+    let gfc = pac::FDCAN1.rxgfc().read();
+    defmt::info!("vlca: FDCAN1 RXGFC {=u32:#010x}", gfc.0);
+    check(
+        "FDCAN rejects what no filter accepts",
+        gfc.anfs().to_bits() == 0b11 && gfc.anfe().to_bits() == 0b11 && gfc.rrfs() && gfc.rrfe(),
+    );
+
     // ADC clock prescaler (42.5 MHz) and the slow inputs' sample times.
     let ccr = pac::ADC12_COMMON.ccr().read();
     defmt::info!(
