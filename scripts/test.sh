@@ -37,6 +37,7 @@ stage "boards: every image builds, is sealed and fits its chip; QEMU processor i
 # Board crates are their own workspaces (docs/flashing.md); the script fails if an image does
 # not fit (G431: 128 KiB flash, 32 KiB RAM). The PIL test boots the core in qemu-system-arm.
 cargo build -p vlca-image --target thumbv7em-none-eabihf --release
+cargo build -p vlca-link --target thumbv7em-none-eabihf --release
 firmware/boards/build-all.sh
 cargo test -p vlca-pil --test pil -- --ignored --nocapture
 

@@ -109,12 +109,10 @@ pub struct FlashReport {
 /// The protocol hash this host speaks, as image headers store it (u64, zero-extended).
 pub const PROTOCOL_HASH: u64 = vlca_protocol::PROTOCOL_HASH as u64;
 
-/// Flash origin and erased-flash value of each chip (the boards' `memory.x`).
+/// Flash origin and erased-flash value of each chip ([`ChipId::memory_map`]).
 fn flash_map(chip: ChipId) -> (u32, u8) {
-    match chip {
-        ChipId::Stm32g431cb | ChipId::Stm32g474re => (0x0800_0000, 0xFF),
-        ChipId::Mps2An386 => (0, 0x00),
-    }
+    let map = chip.memory_map();
+    (map.flash_origin, map.fill)
 }
 
 /// Reads the header from the flash contents of an ELF file, trying each chip's flash origin.

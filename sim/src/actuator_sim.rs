@@ -15,16 +15,16 @@
 //! ```
 
 use crate::actuator::{ActuatorParams, ActuatorPlant, ActuatorState, Output};
-use crate::bus::{BusConfig, BusStats, CanBus, Delivery};
+use crate::bus::{BusConfig, CanBus};
 use crate::drivetrain::DrivetrainParams;
 use crate::elastomer::{ElastomerParams, Material};
 use crate::inverter::{BusParams, DcBus, InverterParams};
-use crate::scheduler::{
-    deliver_bus, firmware_config, host_side, HostPort, NodeSlot, Rates, SimError,
-};
+use crate::scheduler::{firmware_config, HostPort, NodeSlot, Rates, SimError};
 use crate::sensors::SensorParams;
+use crate::sensors::Snapshot;
 use crate::thermal::{Cooling, ThermalParams};
-use vlca_firmware::{Config, Instant, Node};
+use crate::world::{ControlCore, Plant, World, WorldSim};
+use vlca_firmware::{Config, Node, PhaseDuties};
 
 /// Which elastomer model the actuator carries.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -99,130 +99,130 @@ impl Default for ActuatorSimConfig {
     }
 }
 
-/// One actuator with its firmware node on a bus with the host.
+/// The world of one actuator: its plant (the full [`ActuatorPlant`] by default) and its own
+/// DC supply.
 #[derive(Clone, Debug)]
-pub struct ActuatorSim {
-    plant: ActuatorPlant,
-    power: DcBus,
-    nodes: Vec<NodeSlot>,
-    bus: CanBus,
-    host: HostPort,
-    rates: Rates,
-    tick: u64,
-    tick_ns: u64,
-    dt_s: f64,
-    force_div: u64,
-    scratch: Vec<Delivery>,
+pub struct OneActuator<P = ActuatorPlant> {
+    /// The plant.
+    pub plant: P,
+    /// Its DC bus and supply.
+    pub power: DcBus,
+}
+
+impl<P: Plant> World for OneActuator<P> {
+    fn snapshot(&mut self, _i: usize, _tick: u64) -> Snapshot {
+        self.plant.snapshot(self.power.bus_v, None)
+    }
+
+    fn set_duties(&mut self, _i: usize, duties: PhaseDuties) {
+        self.plant.set_duties(duties);
+    }
+
+    fn advance(&mut self, dt_s: f64, _tick: u64) {
+        self.plant.step(dt_s, self.power.bus_v);
+        self.power.step(dt_s, self.plant.bus_current_a());
+    }
+}
+
+/// One actuator with its firmware node on a bus with the host.
+pub type ActuatorSim = WorldSim<OneActuator>;
+
+/// Checks `cfg` and builds the plant, its supply and the node's firmware configuration.
+fn actuator_parts(cfg: &ActuatorSimConfig) -> Result<(ActuatorPlant, DcBus, Config), SimError> {
+    cfg.rates.validate()?;
+    match cfg.output {
+        Output::FreeMass { mass_kg, .. } if !(mass_kg >= 1.0 && mass_kg.is_finite()) => {
+            return Err(SimError::InvalidConfig(format!(
+                "free output mass {mass_kg} kg: must be at least 1 kg"
+            )))
+        }
+        Output::External => {
+            return Err(SimError::InvalidConfig(
+                "Output::External is driven by LegSim".into(),
+            ))
+        }
+        _ => {}
+    }
+    let e = cfg.material.params();
+    if !(e.k0_n_per_m > 0.0 && e.k0_n_per_m.is_finite() && e.damping_ns_per_m >= 0.0) {
+        return Err(SimError::InvalidConfig(
+            "elastomer stiffness/damping".into(),
+        ));
+    }
+    if !(cfg.power.supply_v > 0.0 && cfg.power.capacitance_f > 0.0) {
+        return Err(SimError::InvalidConfig("bus supply/capacitance".into()));
+    }
+    let inverter = InverterParams {
+        pwm_hz: f64::from(cfg.rates.current_hz),
+        ..cfg.inverter
+    };
+    let params = ActuatorParams {
+        inverter,
+        drivetrain: cfg.drivetrain,
+        elastomer: e,
+        thermal: cfg.thermal,
+        output: cfg.output,
+        ..ActuatorParams::default()
+    };
+    let fw = cfg
+        .firmware
+        .unwrap_or_else(|| firmware_config(cfg.node_id, cfg.rates));
+    Ok((
+        ActuatorPlant::new(params, cfg.cooling),
+        DcBus::new(cfg.power),
+        fw,
+    ))
 }
 
 impl ActuatorSim {
     /// Builds the simulation; a bad value gives [`SimError::InvalidConfig`].
     pub fn new(cfg: ActuatorSimConfig) -> Result<Self, SimError> {
-        cfg.rates.validate()?;
-        match cfg.output {
-            Output::FreeMass { mass_kg, .. } if !(mass_kg >= 1.0 && mass_kg.is_finite()) => {
-                return Err(SimError::InvalidConfig(format!(
-                    "free output mass {mass_kg} kg: must be at least 1 kg"
-                )))
-            }
-            Output::External => {
-                return Err(SimError::InvalidConfig(
-                    "Output::External is driven by LegSim".into(),
-                ))
-            }
-            _ => {}
-        }
-        let e = cfg.material.params();
-        if !(e.k0_n_per_m > 0.0 && e.k0_n_per_m.is_finite() && e.damping_ns_per_m >= 0.0) {
-            return Err(SimError::InvalidConfig(
-                "elastomer stiffness/damping".into(),
-            ));
-        }
+        let (plant, power, fw) = actuator_parts(&cfg)?;
+        let slot = NodeSlot::new(fw, cfg.sensors, cfg.seed, 1);
+        Self::from_parts(
+            OneActuator { plant, power },
+            vec![slot],
+            CanBus::new(cfg.bus, 2),
+            HostPort::without_tap(),
+            cfg.rates,
+        )
+    }
+}
+
+impl<P: Plant, C: ControlCore> WorldSim<OneActuator<P>, C> {
+    /// One actuator of any plant with any control core, on the bus with the host: `cfg` gives
+    /// the supply, the rates, the bus, the sensors and their seed (its plant fields, node id and
+    /// firmware configuration are the caller's, in `plant` and `core`). The processor-in-the-loop
+    /// harness runs the core in QEMU this way.
+    pub fn with_core(cfg: &ActuatorSimConfig, plant: P, core: C) -> Result<Self, SimError> {
         if !(cfg.power.supply_v > 0.0 && cfg.power.capacitance_f > 0.0) {
             return Err(SimError::InvalidConfig("bus supply/capacitance".into()));
         }
-        let inverter = InverterParams {
-            pwm_hz: f64::from(cfg.rates.current_hz),
-            ..cfg.inverter
-        };
-        let params = ActuatorParams {
-            inverter,
-            drivetrain: cfg.drivetrain,
-            elastomer: e,
-            thermal: cfg.thermal,
-            output: cfg.output,
-            ..ActuatorParams::default()
-        };
-        let fw = cfg
-            .firmware
-            .unwrap_or_else(|| firmware_config(cfg.node_id, cfg.rates));
-        let slot = NodeSlot::new(fw, cfg.sensors, cfg.seed, 1);
-        Ok(Self {
-            plant: ActuatorPlant::new(params, cfg.cooling),
-            power: DcBus::new(cfg.power),
-            nodes: vec![slot],
-            bus: CanBus::new(cfg.bus, 2),
-            host: HostPort::without_tap(),
-            rates: cfg.rates,
-            tick: 0,
-            tick_ns: cfg.rates.tick_ns(),
-            dt_s: cfg.rates.tick_ns() as f64 * 1e-9,
-            force_div: cfg.rates.force_divider(),
-            scratch: Vec::with_capacity(64),
-        })
+        let slot = NodeSlot::with_core(core, cfg.sensors, cfg.seed, 1);
+        Self::from_parts(
+            OneActuator {
+                plant,
+                power: DcBus::new(cfg.power),
+            },
+            vec![slot],
+            CanBus::new(cfg.bus, 2),
+            HostPort::without_tap(),
+            cfg.rates,
+        )
     }
 
-    /// One current-loop tick.
-    pub fn tick(&mut self) {
-        let t_ns = self.tick * self.tick_ns;
-        let now = Instant::from_micros(t_ns / 1000);
-        let bus_v = self.power.bus_v;
-        let snap = self.plant.snapshot(bus_v, None);
-        let slot = &mut self.nodes[0];
-        let duties = slot.current_isr(now, snap);
-        self.plant.set_duties(duties);
-        if self.tick % self.force_div == 0 {
-            slot.force_isr(now, &mut self.bus);
-        }
-        deliver_bus(
-            &mut self.bus,
-            t_ns + self.tick_ns,
-            &mut self.nodes,
-            &mut self.host,
-            &mut self.scratch,
-        );
-        self.plant.step(self.dt_s, bus_v);
-        self.power.step(self.dt_s, self.plant.bus_current_a());
-        self.tick += 1;
-    }
-
-    /// True plant state.
-    pub fn state(&self) -> ActuatorState {
-        self.plant.state()
-    }
-
-    /// DC bus voltage, V.
-    pub fn bus_voltage_v(&self) -> f64 {
-        self.power.bus_v
-    }
-
-    /// The DC bus and supply (fault injection: sag, brake).
-    pub fn power_mut(&mut self) -> &mut DcBus {
-        &mut self.power
-    }
-
-    /// The firmware node.
-    pub fn node(&self) -> &Node {
+    /// The control core.
+    pub fn node(&self) -> &C {
         &self.nodes[0].node
     }
 
-    /// The firmware node, mutable (tests that reconfigure it directly).
-    pub fn node_mut(&mut self) -> &mut Node {
+    /// The control core, mutable (tests that reconfigure it directly).
+    pub fn node_mut(&mut self) -> &mut C {
         &mut self.nodes[0].node
     }
 
     /// The node slot: the last samples the node saw, overflow counters.
-    pub fn slot(&self) -> &NodeSlot {
+    pub fn slot(&self) -> &NodeSlot<C> {
         &self.nodes[0]
     }
 
@@ -231,32 +231,35 @@ impl ActuatorSim {
         &mut self.nodes[0].sensors
     }
 
+    /// DC bus voltage, V.
+    pub fn bus_voltage_v(&self) -> f64 {
+        self.world.power.bus_v
+    }
+
+    /// The DC bus and supply (fault injection: sag, brake).
+    pub fn power_mut(&mut self) -> &mut DcBus {
+        &mut self.world.power
+    }
+
     /// The plant (cooling changes, external force, initial conditions).
-    pub fn plant_mut(&mut self) -> &mut ActuatorPlant {
-        &mut self.plant
+    pub fn plant_mut(&mut self) -> &mut P {
+        &mut self.world.plant
     }
+}
 
-    /// The bus (fault probabilities, bus-off).
-    pub fn bus_mut(&mut self) -> &mut CanBus {
-        &mut self.bus
-    }
-
-    /// Bus counters.
-    pub fn bus_stats(&self) -> BusStats {
-        self.bus.stats()
-    }
-
-    /// Loop rates.
-    pub fn rates(&self) -> Rates {
-        self.rates
+impl<C: ControlCore> WorldSim<OneActuator, C> {
+    /// True plant state.
+    pub fn state(&self) -> ActuatorState {
+        self.world.plant.state()
     }
 
     /// Drops a hammer on the screw end now (`targets.md` §5): `mass_kg` at `speed_m_s`, contact
     /// stiffness `contact_n_per_m`; the load cell then reads the contact force and
     /// `state().ground_force_n` the force on the ground link.
     pub fn strike_hammer(&mut self, mass_kg: f64, speed_m_s: f64, contact_n_per_m: f64) {
-        let x_m = self.plant.state().motor_pos_rad / self.plant.params.drivetrain.n_m_rad_per_m();
-        self.plant.hammer = Some(crate::actuator::Hammer::strike(
+        let plant = &mut self.world.plant;
+        let x_m = plant.state().motor_pos_rad / plant.params.drivetrain.n_m_rad_per_m();
+        plant.hammer = Some(crate::actuator::Hammer::strike(
             mass_kg,
             speed_m_s,
             contact_n_per_m,
@@ -266,27 +269,44 @@ impl ActuatorSim {
 
     /// Sets the external force on a free-mass output, N (push; a hammer is a short pulse).
     pub fn set_external_force_n(&mut self, f_n: f64) {
-        self.plant.external_force_n = f_n;
+        self.world.plant.external_force_n = f_n;
     }
 }
 
-host_side!(ActuatorSim);
+/// The world of N actuators, each with its own plant and supply (their nodes share one bus).
+#[derive(Clone, Debug)]
+pub struct ActuatorBank {
+    /// The plants, in node-slot order.
+    pub plants: Vec<ActuatorPlant>,
+    /// Their supplies.
+    pub power: Vec<DcBus>,
+}
+
+impl World for ActuatorBank {
+    fn snapshot(&mut self, i: usize, _tick: u64) -> Snapshot {
+        match (self.plants.get(i), self.power.get(i)) {
+            (Some(p), Some(s)) => p.snapshot(s.bus_v, None),
+            _ => Snapshot::default(),
+        }
+    }
+
+    fn set_duties(&mut self, i: usize, duties: PhaseDuties) {
+        if let Some(p) = self.plants.get_mut(i) {
+            p.set_duties(duties);
+        }
+    }
+
+    fn advance(&mut self, dt_s: f64, _tick: u64) {
+        for (plant, power) in self.plants.iter_mut().zip(self.power.iter_mut()) {
+            plant.step(dt_s, power.bus_v);
+            power.step(dt_s, plant.bus_current_a());
+        }
+    }
+}
 
 /// N actuators, each with its own firmware node, plant and supply, on one shared CAN bus with
 /// the host (bus-load studies, several actuators at 1 kHz, duplicate node ids).
-#[derive(Clone, Debug)]
-pub struct MultiActuatorSim {
-    plants: Vec<ActuatorPlant>,
-    power: Vec<DcBus>,
-    nodes: Vec<NodeSlot>,
-    bus: CanBus,
-    host: HostPort,
-    tick: u64,
-    tick_ns: u64,
-    dt_s: f64,
-    force_div: u64,
-    scratch: Vec<Delivery>,
-}
+pub type MultiActuatorSim = WorldSim<ActuatorBank>;
 
 impl MultiActuatorSim {
     /// One actuator per entry of `node_ids` (ids may repeat, to test a misconfigured bus), all
@@ -301,98 +321,49 @@ impl MultiActuatorSim {
         let mut plants = Vec::with_capacity(node_ids.len());
         let mut power = Vec::with_capacity(node_ids.len());
         let mut nodes = Vec::with_capacity(node_ids.len());
-        let mut bus_cfg = cfg.bus;
         for (k, &id) in node_ids.iter().enumerate() {
-            let one = ActuatorSim::new(ActuatorSimConfig {
+            let one = ActuatorSimConfig {
                 node_id: id,
                 firmware: None,
                 seed: cfg.seed.wrapping_add(k as u64),
                 ..cfg.clone()
-            })?;
-            bus_cfg = one.bus.config;
-            plants.push(one.plant);
-            power.push(one.power);
-            let mut slot = one
-                .nodes
-                .into_iter()
-                .next()
-                .ok_or_else(|| SimError::InvalidConfig("actuator without a node".into()))?;
-            slot.endpoint = k + 1;
+            };
+            let (plant, supply, fw) = actuator_parts(&one)?;
+            plants.push(plant);
+            power.push(supply);
             // One board per endpoint: its own instance nonce (no frame was sent yet).
+            let mut slot = NodeSlot::new(fw, one.sensors, one.seed, 1);
+            slot.endpoint = k + 1;
             slot.node
                 .set_instance_id(crate::scheduler::sim_instance_id(cfg.seed, k + 1));
             nodes.push(slot);
         }
-        Ok(Self {
-            plants,
-            power,
+        Self::from_parts(
+            ActuatorBank { plants, power },
             nodes,
-            bus: CanBus::new(bus_cfg, node_ids.len() + 1),
-            host: HostPort::without_tap(),
-            tick: 0,
-            tick_ns: cfg.rates.tick_ns(),
-            dt_s: cfg.rates.tick_ns() as f64 * 1e-9,
-            force_div: cfg.rates.force_divider(),
-            scratch: Vec::with_capacity(64),
-        })
-    }
-
-    /// One current-loop tick of every node and plant.
-    pub fn tick(&mut self) {
-        let t_ns = self.tick * self.tick_ns;
-        let now = Instant::from_micros(t_ns / 1000);
-        let force_tick = self.tick % self.force_div == 0;
-        for (i, slot) in self.nodes.iter_mut().enumerate() {
-            let bus_v = self.power[i].bus_v;
-            let duties = slot.current_isr(now, self.plants[i].snapshot(bus_v, None));
-            self.plants[i].set_duties(duties);
-            if force_tick {
-                slot.force_isr(now, &mut self.bus);
-            }
-        }
-        deliver_bus(
-            &mut self.bus,
-            t_ns + self.tick_ns,
-            &mut self.nodes,
-            &mut self.host,
-            &mut self.scratch,
-        );
-        for (plant, power) in self.plants.iter_mut().zip(self.power.iter_mut()) {
-            plant.step(self.dt_s, power.bus_v);
-            power.step(self.dt_s, plant.bus_current_a());
-        }
-        self.tick += 1;
+            CanBus::new(cfg.bus, node_ids.len() + 1),
+            HostPort::without_tap(),
+            cfg.rates,
+        )
     }
 
     /// Number of actuators.
     pub fn len(&self) -> usize {
-        self.plants.len()
+        self.world.plants.len()
     }
 
     /// True when there is no actuator (never: `new` refuses it).
     pub fn is_empty(&self) -> bool {
-        self.plants.is_empty()
+        self.world.plants.is_empty()
     }
 
     /// True state of actuator `i`.
     pub fn state(&self, i: usize) -> Option<ActuatorState> {
-        self.plants.get(i).map(ActuatorPlant::state)
+        self.world.plants.get(i).map(ActuatorPlant::state)
     }
 
     /// Node `i`.
     pub fn node(&self, i: usize) -> Option<&Node> {
         self.nodes.get(i).map(|s| &s.node)
     }
-
-    /// The shared bus (load, faults).
-    pub fn bus_mut(&mut self) -> &mut CanBus {
-        &mut self.bus
-    }
-
-    /// Bus counters.
-    pub fn bus_stats(&self) -> BusStats {
-        self.bus.stats()
-    }
 }
-
-host_side!(MultiActuatorSim);

@@ -8,19 +8,18 @@
 
 use crate::actuator::{ActuatorParams, ActuatorPlant, ActuatorState, Output};
 use crate::actuator_sim::ElastomerChoice;
-use crate::bus::{BusConfig, BusStats, CanBus, Delivery};
+use crate::bus::{BusConfig, CanBus};
 use crate::drivetrain::DrivetrainParams;
 use crate::inverter::{BusParams, DcBus, InverterParams};
 use crate::leg::{JointLimits, LegModel, LegParams, Linkage, UP_DOWN_CENTER_M};
 use crate::osc::{HipRef, Osc, OscGains, Trajectory};
-use crate::scheduler::{
-    deliver_bus, firmware_config, host_side, HostPort, NodeSlot, Rates, SimError,
-};
-use crate::sensors::SensorParams;
+use crate::scheduler::{firmware_config, HostPort, NodeSlot, Rates, SimError};
+use crate::sensors::{SensorParams, Snapshot};
 use crate::thermal::{Cooling, ThermalParams};
+use crate::world::{World, WorldSim};
 use nalgebra::Vector2;
 use vlca_firmware::config::{MomentArm, MOMENT_ARM_POINTS};
-use vlca_firmware::{Config, Instant, Node};
+use vlca_firmware::{Config, Node, PhaseDuties};
 use vlca_protocol::{encode, Message, NmtCommand, NodeId};
 
 /// CAN node id of the ankle actuator (project convention).
@@ -159,21 +158,22 @@ struct Sensed {
     qd: [f64; 2],
 }
 
-/// The simulated leg.
+/// The leg's world: the two-DOF multibody model with an actuator at each joint (slot 0 = ankle,
+/// 1 = knee), their shared DC supply, and the host-side OSC loop that listens and talks on the
+/// bus.
 #[derive(Clone, Debug)]
-pub struct LegSim {
+pub struct LegWorld {
     model: LegModel,
     limits: JointLimits,
     links: [Linkage; 2],
     l0: [f64; 2],
     plants: [ActuatorPlant; 2],
     power: DcBus,
-    nodes: Vec<NodeSlot>,
-    bus: CanBus,
-    host: HostPort,
     q: Vector2<f64>,
     qd: Vector2<f64>,
     tau: Vector2<f64>,
+    /// Moment arms at the start of the tick, m.
+    arms: [f64; 2],
     /// External force on the hip, N (push, hammer); see [`LegSim::apply_hip_force`].
     pub external_force: Vector2<f64>,
     external_until_tick: Option<u64>,
@@ -187,13 +187,12 @@ pub struct LegSim {
     ref_vel_filtered: [Option<Vector2<f64>>; 2],
     /// The nodes' joint-velocity low-pass cutoffs (ankle, knee), Hz.
     node_vel_cutoff_hz: [f64; 2],
-    rates: Rates,
-    tick: u64,
-    tick_ns: u64,
-    dt_s: f64,
-    force_div: u64,
-    scratch: Vec<Delivery>,
+    /// The host loop's rate, Hz (the nodes' force-loop rate).
+    force_hz: u32,
 }
+
+/// The simulated leg.
+pub type LegSim = WorldSim<LegWorld>;
 
 impl LegSim {
     /// Builds the leg at rest at `initial_hip` with the elastomers deflected to hold gravity.
@@ -245,19 +244,17 @@ impl LegSim {
             NodeSlot::new(fw[0], cfg.sensors, cfg.seed, 1),
             NodeSlot::new(fw[1], cfg.sensors, cfg.seed, 2),
         ];
-        Ok(Self {
+        let world = LegWorld {
             model,
             limits: cfg.limits,
             links,
             l0,
             plants,
             power: DcBus::new(cfg.power),
-            nodes,
-            bus: CanBus::new(cfg.bus, 3),
-            host: HostPort::default(),
             q,
             qd: Vector2::zeros(),
             tau: Vector2::zeros(),
+            arms: [0.0; 2],
             external_force: Vector2::zeros(),
             external_until_tick: None,
             host_osc: cfg.host_osc,
@@ -268,55 +265,158 @@ impl LegSim {
             qd_filtered: Vector2::zeros(),
             ref_vel_filtered: [None; 2],
             node_vel_cutoff_hz: fw.map(|c| f64::from(c.joint.velocity_cutoff_hz)),
-            rates: cfg.rates,
-            tick: 0,
-            tick_ns: cfg.rates.tick_ns(),
-            dt_s: cfg.rates.tick_ns() as f64 * 1e-9,
-            force_div: cfg.rates.force_divider(),
-            scratch: Vec::with_capacity(64),
-        })
+            force_hz: cfg.rates.force_hz,
+        };
+        Self::from_parts(
+            world,
+            nodes,
+            CanBus::new(cfg.bus, 3),
+            HostPort::default(),
+            cfg.rates,
+        )
     }
 
-    /// One current-loop tick of both nodes and the plant.
-    #[allow(clippy::needless_range_loop)] // i indexes four parallel arrays
-    pub fn tick(&mut self) {
-        let t_ns = self.tick * self.tick_ns;
-        let now = Instant::from_micros(t_ns / 1000);
-        let bus_v = self.power.bus_v;
-        let mut arms = [0.0; 2];
-        for i in 0..2 {
-            let (len, r) = self.links[i].length_and_arm(self.q[i]);
-            arms[i] = r;
-            let x_o = len - self.l0[i];
-            self.plants[i].set_output(x_o, r * self.qd[i]);
-            let snap = self.plants[i].snapshot(bus_v, Some(self.q[i]));
-            let duties = self.nodes[i].current_isr(now, snap);
-            self.plants[i].set_duties(duties);
+    /// Applies `force_n` at the hip for `duration_s` from now (a push, or a hammer blow as a
+    /// short pulse: e.g. 2000 N for 2 ms is a 4 N·s impulse).
+    pub fn apply_hip_force(&mut self, force_n: Vector2<f64>, duration_s: f64) {
+        self.world.external_force = force_n;
+        let ticks = (duration_s.max(0.0) * 1e9 / self.clock.tick_ns as f64).round() as u64;
+        self.world.external_until_tick = Some(self.clock.tick + ticks.max(1));
+    }
+
+    /// Sends `Enable` to both nodes.
+    pub fn enable_nodes(&mut self) -> Result<(), SimError> {
+        for id in [ANKLE_NODE_ID, KNEE_NODE_ID] {
+            self.send_message(id, &Message::Nmt(NmtCommand::Enable))?;
         }
-        let force_tick = self.tick % self.force_div == 0;
-        if force_tick {
-            for slot in self.nodes.iter_mut() {
-                slot.force_isr(now, &mut self.bus);
-            }
-        }
-        deliver_bus(
-            &mut self.bus,
-            t_ns + self.tick_ns,
-            &mut self.nodes,
-            &mut self.host,
-            &mut self.scratch,
+        Ok(())
+    }
+
+    /// Encodes and queues one message from the host to node `id` (classic framing).
+    pub fn send_message(&mut self, id: u8, msg: &Message) -> Result<(), SimError> {
+        let node = NodeId::new(id)
+            .ok_or_else(|| SimError::InvalidConfig(format!("node id {id} above 15")))?;
+        let frame = encode(node, msg, false)
+            .map_err(|e| SimError::InvalidConfig(format!("cannot encode {msg:?}: {e:?}")))?;
+        self.send(frame)
+    }
+
+    /// True leg state.
+    pub fn state(&self) -> LegState {
+        let arm = Vector2::new(
+            self.world.links[0].moment_arm_m(self.world.q[0]),
+            self.world.links[1].moment_arm_m(self.world.q[1]),
         );
-        if force_tick && self.host_osc.is_some() {
-            self.host_osc_step(t_ns as f64 * 1e-9);
+        LegState {
+            q_rad: self.world.q,
+            qd_rad_s: self.world.qd,
+            hip_m: self.world.model.hip(self.world.q),
+            tau_nm: self.world.tau,
+            joint_power_w: self.world.tau.component_mul(&self.world.qd),
+            arm_m: arm,
+            hip_ref_m: self.world.last_ref.map(|r| r.pos),
+            tau_cmd_nm: self.world.tau_cmd,
         }
+    }
+
+    /// True state of actuator `i` (0 = ankle, 1 = knee).
+    pub fn actuator(&self, i: usize) -> Option<ActuatorState> {
+        self.world.plants.get(i).map(ActuatorPlant::state)
+    }
+
+    /// Actuator plant `i`, mutable (pump failure, elastomer change).
+    pub fn plant_mut(&mut self, i: usize) -> Option<&mut ActuatorPlant> {
+        self.world.plants.get_mut(i)
+    }
+
+    /// Node `i` (0 = ankle, 1 = knee).
+    pub fn node(&self, i: usize) -> Option<&Node> {
+        self.nodes.get(i).map(|s| &s.node)
+    }
+
+    /// Node slot `i` (samples, sensors), mutable.
+    pub fn slot_mut(&mut self, i: usize) -> Option<&mut NodeSlot> {
+        self.nodes.get_mut(i)
+    }
+
+    /// The leg model of the plant.
+    pub fn model(&self) -> &LegModel {
+        &self.world.model
+    }
+
+    /// The linkages (ankle, knee).
+    pub fn linkages(&self) -> [Linkage; 2] {
+        self.world.links
+    }
+
+    /// DC bus voltage, V.
+    pub fn bus_voltage_v(&self) -> f64 {
+        self.world.power.bus_v
+    }
+
+    /// Starts (or replaces) the host OSC loop; its trajectory time starts at the next cycle.
+    pub fn set_host_osc(&mut self, h: Option<HostOsc>) {
+        self.world.host_osc = h;
+        self.world.osc_t0_s = None;
+        self.world.ref_vel_filtered = [None; 2];
+    }
+
+    /// A host OSC loop on this leg's own model with the given trajectory and gains, a 5900 N
+    /// force limit, a 30 Hz low-pass on the telemetry joint velocity and the reference velocity
+    /// passed through the same filters (docs/sim.md "OSC").
+    pub fn osc_for(&self, trajectory: Trajectory, gains: OscGains) -> HostOsc {
+        HostOsc {
+            osc: Osc::new(self.world.model, gains),
+            trajectory,
+            force_limit_n: 5900.0,
+            // Chosen: without it the loop oscillates, with 50 Hz the encoder noise heats the
+            // windings; 5 ms of lag on the 1.7 Hz motion, matched below (`leg_updown`).
+            velocity_filter_hz: Some(30.0),
+            // Chosen: `leg_updown` (docs/sim.md "OSC").
+            match_velocity_lag: true,
+        }
+    }
+}
+
+impl World for LegWorld {
+    fn snapshot(&mut self, i: usize, _tick: u64) -> Snapshot {
+        let (Some(link), Some(plant), Some(arm)) = (
+            self.links.get(i),
+            self.plants.get_mut(i),
+            self.arms.get_mut(i),
+        ) else {
+            return Snapshot::default();
+        };
+        let (len, r) = link.length_and_arm(self.q[i]);
+        *arm = r;
+        let x_o = len - self.l0.get(i).copied().unwrap_or_default();
+        plant.set_output(x_o, r * self.qd[i]);
+        plant.snapshot(self.power.bus_v, Some(self.q[i]))
+    }
+
+    fn set_duties(&mut self, i: usize, duties: PhaseDuties) {
+        if let Some(p) = self.plants.get_mut(i) {
+            p.set_duties(duties);
+        }
+    }
+
+    fn host_step(&mut self, t_ns: u64, force_tick: bool, host: &mut HostPort, bus: &mut CanBus) {
+        if force_tick && self.host_osc.is_some() {
+            self.host_osc_step(t_ns as f64 * 1e-9, host, bus);
+        }
+    }
+
+    #[allow(clippy::needless_range_loop)] // i indexes three parallel arrays
+    fn advance(&mut self, dt_s: f64, tick: u64) {
+        let bus_v = self.power.bus_v;
         let mut load_a = 0.0;
         for i in 0..2 {
-            self.plants[i].step(self.dt_s, bus_v);
+            self.plants[i].step(dt_s, bus_v);
             load_a += self.plants[i].bus_current_a();
-            self.tau[i] = arms[i] * self.plants[i].elastomer_force_n();
+            self.tau[i] = self.arms[i] * self.plants[i].elastomer_force_n();
         }
         if let Some(end) = self.external_until_tick {
-            if self.tick >= end {
+            if tick >= end {
                 self.external_force = Vector2::zeros();
                 self.external_until_tick = None;
             }
@@ -324,16 +424,17 @@ impl LegSim {
         let tau = self.tau + self.limits.torque(self.q, self.qd);
         let (mut q, mut qd) = (self.q, self.qd);
         self.model
-            .rk4_step(&mut q, &mut qd, tau, self.external_force, self.dt_s);
+            .rk4_step(&mut q, &mut qd, tau, self.external_force, dt_s);
         self.q = q;
         self.qd = qd;
-        self.power.step(self.dt_s, load_a);
-        self.tick += 1;
+        self.power.step(dt_s, load_a);
     }
+}
 
-    fn host_osc_step(&mut self, t_s: f64) {
+impl LegWorld {
+    fn host_osc_step(&mut self, t_s: f64, host: &mut HostPort, bus: &mut CanBus) {
         // Telemetry the host heard since the last cycle updates the sensed joint state.
-        for (_, f) in self.host.tap.drain(..) {
+        for (_, f) in host.tap.drain(..) {
             let (node, q, qd) = match vlca_protocol::decode(&f) {
                 Ok((node, Message::Telemetry(tm))) => (node, tm.joint_pos_rad, tm.joint_vel_rad_s),
                 Ok((node, Message::TelemetryFd(tm))) => {
@@ -359,7 +460,7 @@ impl LegSim {
         let r = h.trajectory.sample(t_s - t0);
         let q = Vector2::new(q0, q1);
         let mut qd = Vector2::new(self.sensed.qd[0], self.sensed.qd[1]);
-        let dt = 1.0 / f64::from(self.rates.force_hz);
+        let dt = 1.0 / f64::from(self.force_hz);
         let alpha = |fc: f64| 1.0 - (-2.0 * std::f64::consts::PI * fc * dt).exp();
         if let Some(fc) = h.velocity_filter_hz {
             self.qd_filtered += (qd - self.qd_filtered) * alpha(fc);
@@ -395,127 +496,9 @@ impl LegSim {
             };
             if let Some(node) = NodeId::actuator(id) {
                 if let Ok(frame) = encode(node, &msg, false) {
-                    let _ = self.bus.send(0, frame);
+                    let _ = bus.send(0, frame);
                 }
             }
         }
     }
-
-    /// Applies `force_n` at the hip for `duration_s` from now (a push, or a hammer blow as a
-    /// short pulse: e.g. 2000 N for 2 ms is a 4 N·s impulse).
-    pub fn apply_hip_force(&mut self, force_n: Vector2<f64>, duration_s: f64) {
-        self.external_force = force_n;
-        let ticks = (duration_s.max(0.0) * 1e9 / self.tick_ns as f64).round() as u64;
-        self.external_until_tick = Some(self.tick + ticks.max(1));
-    }
-
-    /// Sends `Enable` to both nodes.
-    pub fn enable_nodes(&mut self) -> Result<(), SimError> {
-        for id in [ANKLE_NODE_ID, KNEE_NODE_ID] {
-            self.send_message(id, &Message::Nmt(NmtCommand::Enable))?;
-        }
-        Ok(())
-    }
-
-    /// Encodes and queues one message from the host to node `id` (classic framing).
-    pub fn send_message(&mut self, id: u8, msg: &Message) -> Result<(), SimError> {
-        let node = NodeId::new(id)
-            .ok_or_else(|| SimError::InvalidConfig(format!("node id {id} above 15")))?;
-        let frame = encode(node, msg, false)
-            .map_err(|e| SimError::InvalidConfig(format!("cannot encode {msg:?}: {e:?}")))?;
-        self.send(frame)
-    }
-
-    /// True leg state.
-    pub fn state(&self) -> LegState {
-        let arm = Vector2::new(
-            self.links[0].moment_arm_m(self.q[0]),
-            self.links[1].moment_arm_m(self.q[1]),
-        );
-        LegState {
-            q_rad: self.q,
-            qd_rad_s: self.qd,
-            hip_m: self.model.hip(self.q),
-            tau_nm: self.tau,
-            joint_power_w: self.tau.component_mul(&self.qd),
-            arm_m: arm,
-            hip_ref_m: self.last_ref.map(|r| r.pos),
-            tau_cmd_nm: self.tau_cmd,
-        }
-    }
-
-    /// True state of actuator `i` (0 = ankle, 1 = knee).
-    pub fn actuator(&self, i: usize) -> Option<ActuatorState> {
-        self.plants.get(i).map(ActuatorPlant::state)
-    }
-
-    /// Actuator plant `i`, mutable (pump failure, elastomer change).
-    pub fn plant_mut(&mut self, i: usize) -> Option<&mut ActuatorPlant> {
-        self.plants.get_mut(i)
-    }
-
-    /// Node `i` (0 = ankle, 1 = knee).
-    pub fn node(&self, i: usize) -> Option<&Node> {
-        self.nodes.get(i).map(|s| &s.node)
-    }
-
-    /// Node slot `i` (samples, sensors), mutable.
-    pub fn slot_mut(&mut self, i: usize) -> Option<&mut NodeSlot> {
-        self.nodes.get_mut(i)
-    }
-
-    /// The leg model of the plant.
-    pub fn model(&self) -> &LegModel {
-        &self.model
-    }
-
-    /// The linkages (ankle, knee).
-    pub fn linkages(&self) -> [Linkage; 2] {
-        self.links
-    }
-
-    /// The bus.
-    pub fn bus_mut(&mut self) -> &mut CanBus {
-        &mut self.bus
-    }
-
-    /// Bus counters.
-    pub fn bus_stats(&self) -> BusStats {
-        self.bus.stats()
-    }
-
-    /// DC bus voltage, V.
-    pub fn bus_voltage_v(&self) -> f64 {
-        self.power.bus_v
-    }
-
-    /// Loop rates.
-    pub fn rates(&self) -> Rates {
-        self.rates
-    }
-
-    /// Starts (or replaces) the host OSC loop; its trajectory time starts at the next cycle.
-    pub fn set_host_osc(&mut self, h: Option<HostOsc>) {
-        self.host_osc = h;
-        self.osc_t0_s = None;
-        self.ref_vel_filtered = [None; 2];
-    }
-
-    /// A host OSC loop on this leg's own model with the given trajectory and gains, a 5900 N
-    /// force limit, a 30 Hz low-pass on the telemetry joint velocity and the reference velocity
-    /// passed through the same filters (docs/sim.md "OSC").
-    pub fn osc_for(&self, trajectory: Trajectory, gains: OscGains) -> HostOsc {
-        HostOsc {
-            osc: Osc::new(self.model, gains),
-            trajectory,
-            force_limit_n: 5900.0,
-            // Chosen: without it the loop oscillates, with 50 Hz the encoder noise heats the
-            // windings; 5 ms of lag on the 1.7 Hz motion, matched below (`leg_updown`).
-            velocity_filter_hz: Some(30.0),
-            // Chosen: `leg_updown` (docs/sim.md "OSC").
-            match_velocity_lag: true,
-        }
-    }
 }
-
-host_side!(LegSim);

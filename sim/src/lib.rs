@@ -11,8 +11,9 @@
 //! - [`leg`]: the two-DOF leg (ankle and knee through posture-dependent linkages) and its
 //!   multibody model; [`osc`]: the host-side operational-space controller.
 //! - [`bus`]: a CAN bus with arbitration, bit timing, load accounting and fault injection.
-//! - [`scheduler`]: calls each `vlca_firmware::Node` as its interrupts would. High-level entry
-//!   points: [`ActuatorSim`] and [`LegSim`].
+//! - [`scheduler`]: calls each `vlca_firmware::Node` as its interrupts would; [`world`]: the one
+//!   generic simulation ([`WorldSim`]) over a world (plants, supply, leg, bus) and a control
+//!   core. High-level entry points: [`ActuatorSim`], [`MultiActuatorSim`] and [`LegSim`].
 //!
 //! Models, equations, parameters and their sources are in `docs/sim.md`.
 //!
@@ -47,11 +48,15 @@ pub mod scheduler;
 pub mod sensors;
 pub mod testbed;
 pub mod thermal;
+pub mod world;
 
 pub use actuator::{ActuatorParams, ActuatorPlant, ActuatorState, Output};
-pub use actuator_sim::{ActuatorSim, ActuatorSimConfig, ElastomerChoice, MultiActuatorSim};
+pub use actuator_sim::{
+    ActuatorBank, ActuatorSim, ActuatorSimConfig, ElastomerChoice, MultiActuatorSim, OneActuator,
+};
 pub use bus::{BusConfig, CanBus, ErrorState};
 pub use elastomer::{ElastomerParams, Material};
-pub use leg_sim::{HostOsc, LegSim, LegSimConfig, LegState, ANKLE_NODE_ID, KNEE_NODE_ID};
+pub use leg_sim::{HostOsc, LegSim, LegSimConfig, LegState, LegWorld, ANKLE_NODE_ID, KNEE_NODE_ID};
 pub use scheduler::{Pacer, Rates, SimError, Simulation};
 pub use thermal::Cooling;
+pub use world::{Clock, ControlCore, Plant, World, WorldSim};

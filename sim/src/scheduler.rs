@@ -21,6 +21,7 @@
 use crate::bus::{BusError, CanBus};
 use crate::rng::SimRng;
 use crate::sensors::{SensorParams, Sensors, Snapshot};
+use crate::world::ControlCore;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant as WallInstant};
 use vlca_firmware::{
@@ -117,11 +118,12 @@ pub fn sim_instance_id(seed: u64, endpoint: usize) -> u16 {
     instance_id_from_uid(&uid)
 }
 
-/// One firmware node with its sensors, as the scheduler drives it.
+/// One board on the bus: its control core (the native [`Node`] by default, any
+/// [`ControlCore`] in general) with its sensors, as the scheduler drives it.
 #[derive(Clone, Debug)]
-pub struct NodeSlot {
+pub struct NodeSlot<C: ControlCore = Node> {
     /// The control core.
-    pub node: Node,
+    pub node: C,
     /// Its sensors.
     pub sensors: Sensors,
     /// Its bus endpoint.
@@ -136,19 +138,33 @@ pub struct NodeSlot {
     /// Bus-off entries reported to the node (`FaultCode::BusOff`).
     pub bus_off_reports: u64,
     bus_off_seen: bool,
+    /// The first error of a fallible core (an emulated one whose link failed). From then on the
+    /// slot calls the core no more and holds the bridge off, like a board that stopped.
+    pub core_error: Option<String>,
+    /// Frames the core made that wait for the next transmit drain (those of a current step go
+    /// out with the next force step, frame or status interrupt, as from the node's own queue).
+    pending_tx: Vec<CanFrame>,
 }
 
 /// Most frames drained from one `poll_tx` burst (guards against a node that never returns None).
 pub const MAX_TX_BURST: usize = 64;
 
-impl NodeSlot {
+impl NodeSlot<Node> {
     /// A node booted with `config`, observing the plant through `sensors`, with the instance
     /// nonce [`sim_instance_id`]`(seed, endpoint)`.
     pub fn new(config: Config, sensors: SensorParams, seed: u64, endpoint: usize) -> Self {
         let mut node = Node::new(config);
         node.set_instance_id(sim_instance_id(seed, endpoint));
+        Self::with_core(node, sensors, seed, endpoint)
+    }
+}
+
+impl<C: ControlCore> NodeSlot<C> {
+    /// A board with the given core (configured and given its instance nonce by the caller),
+    /// observing the plant through `sensors` seeded from `seed` and `endpoint`.
+    pub fn with_core(core: C, sensors: SensorParams, seed: u64, endpoint: usize) -> Self {
         Self {
-            node,
+            node: core,
             sensors: Sensors::new(sensors, seed, 0x5E45 + endpoint as u64),
             endpoint,
             next_duties: PhaseDuties::default(),
@@ -157,7 +173,21 @@ impl NodeSlot {
             tx_overflows: 0,
             bus_off_reports: 0,
             bus_off_seen: false,
+            core_error: None,
+            pending_tx: Vec::with_capacity(MAX_TX_BURST),
         }
+    }
+
+    /// The duties the core computed at its last current step (applied from the next period).
+    pub fn commanded_duties(&self) -> PhaseDuties {
+        self.next_duties
+    }
+
+    fn failed(&mut self, e: C::Error) {
+        if self.core_error.is_none() {
+            self.core_error = Some(e.to_string());
+        }
+        self.next_duties = PhaseDuties::default();
     }
 
     /// Current ISR: returns the duties to apply this period (computed one period ago).
@@ -166,7 +196,12 @@ impl NodeSlot {
         let sample = self.sensors.current_sample();
         self.last_current_sample = sample;
         let applied = self.next_duties;
-        self.next_duties = self.node.current_step(now, &sample);
+        if self.core_error.is_none() {
+            match self.node.current(now, &sample, &mut self.pending_tx) {
+                Ok(d) => self.next_duties = d,
+                Err(e) => self.failed(e),
+            }
+        }
         applied
     }
 
@@ -174,13 +209,21 @@ impl NodeSlot {
     pub fn force_isr(&mut self, now: Instant, bus: &mut CanBus) {
         let sample = self.sensors.force_sample();
         self.last_force_sample = sample;
-        self.node.force_step(now, &sample);
+        if self.core_error.is_none() {
+            if let Err(e) = self.node.force(now, &sample, &mut self.pending_tx) {
+                self.failed(e);
+            }
+        }
         self.drain_tx(bus);
     }
 
     /// CAN receive interrupt.
     pub fn rx_isr(&mut self, now: Instant, frame: &CanFrame, bus: &mut CanBus) {
-        self.node.handle_frame(now, frame);
+        if self.core_error.is_none() {
+            if let Err(e) = self.node.frame(now, frame, &mut self.pending_tx) {
+                self.failed(e);
+            }
+        }
         self.drain_tx(bus);
     }
 
@@ -198,7 +241,14 @@ impl NodeSlot {
         if off && !self.bus_off_seen {
             self.bus_off_seen = true;
             self.bus_off_reports += 1;
-            self.node.report_fault(now, FaultCode::BusOff);
+            if self.core_error.is_none() {
+                if let Err(e) = self
+                    .node
+                    .driver_fault(now, FaultCode::BusOff, &mut self.pending_tx)
+                {
+                    self.failed(e);
+                }
+            }
             self.drain_tx(bus);
             bus.request_recovery(self.endpoint);
         } else if !off {
@@ -206,16 +256,11 @@ impl NodeSlot {
         }
     }
 
-    /// Moves the node's outgoing frames into its bus queue.
+    /// Moves the core's outgoing frames into its bus queue, oldest first.
     pub fn drain_tx(&mut self, bus: &mut CanBus) {
-        for _ in 0..MAX_TX_BURST {
-            match self.node.poll_tx() {
-                Some(f) => {
-                    if bus.send(self.endpoint, f).is_err() {
-                        self.tx_overflows += 1;
-                    }
-                }
-                None => break,
+        for f in self.pending_tx.drain(..) {
+            if bus.send(self.endpoint, f).is_err() {
+                self.tx_overflows += 1;
             }
         }
     }
@@ -283,10 +328,10 @@ impl HostPort {
 /// Runs the bus to `until_ns` and delivers to nodes (by endpoint) and the host (endpoint 0),
 /// each only the frames it received (not its own, none while bus-off); then runs every node's
 /// CAN status interrupt.
-pub fn deliver_bus(
+pub fn deliver_bus<C: ControlCore>(
     bus: &mut CanBus,
     until_ns: u64,
-    nodes: &mut [NodeSlot],
+    nodes: &mut [NodeSlot<C>],
     host: &mut HostPort,
     scratch: &mut Vec<crate::bus::Delivery>,
 ) {
@@ -308,57 +353,6 @@ pub fn deliver_bus(
         slot.can_status_isr(now, bus);
     }
 }
-
-/// The host side and clock that every simulation shares, written once: `step_until`, `time_s`,
-/// `send`, `recv`, `recv_timed` as inherent methods, and [`Simulation`]. The type needs the
-/// fields `tick: u64`, `tick_ns: u64`, `bus: CanBus` (the host is endpoint 0),
-/// `host: HostPort` and a method `tick(&mut self)` that advances one current-loop tick.
-macro_rules! host_side {
-    ($sim:ty) => {
-        impl $sim {
-            /// Runs ticks until the simulated time reaches `t_s`.
-            pub fn step_until(&mut self, t_s: f64) {
-                let target = (t_s * 1e9).max(0.0) as u64;
-                while self.tick * self.tick_ns < target {
-                    self.tick();
-                }
-            }
-
-            /// Simulated time, s.
-            pub fn time_s(&self) -> f64 {
-                (self.tick * self.tick_ns) as f64 * 1e-9
-            }
-
-            /// Queues a frame from the host.
-            pub fn send(
-                &mut self,
-                frame: vlca_protocol::CanFrame,
-            ) -> Result<(), $crate::scheduler::SimError> {
-                Ok(self.bus.send(0, frame)?)
-            }
-
-            /// Next frame the host received, if any.
-            pub fn recv(&mut self) -> Option<vlca_protocol::CanFrame> {
-                self.host.pop()
-            }
-
-            /// Next frame the host received with its arrival time (simulated ns), if any.
-            pub fn recv_timed(&mut self) -> Option<(u64, vlca_protocol::CanFrame)> {
-                self.host.pop_timed()
-            }
-        }
-
-        impl $crate::scheduler::Simulation for $sim {
-            fn time_s(&self) -> f64 {
-                <$sim>::time_s(self)
-            }
-            fn step_until(&mut self, t_s: f64) {
-                <$sim>::step_until(self, t_s);
-            }
-        }
-    };
-}
-pub(crate) use host_side;
 
 /// Something the scheduler can advance (for [`Pacer`] and generic drivers).
 pub trait Simulation {

@@ -2,6 +2,8 @@
    ZBT SSRAM1 at 0x00000000 holds the image (QEMU loads the ELF there and the core boots from it);
    ZBT SSRAM2/3 at 0x20000000 is the RAM. Sizes kept to the STM32G474's so that an image that
    links here also fits the larger board; the G431 limits are checked by build-all.sh. */
+/* Checked against vlca-image's ChipId::memory_map, the one memory map of the tree, by
+   firmware/image/tests/memory_x.rs. */
 MEMORY
 {
   FLASH : ORIGIN = 0x00000000, LENGTH = 512K

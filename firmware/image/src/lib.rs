@@ -120,23 +120,67 @@ impl ChipId {
         }
     }
 
-    /// Flash size in bytes (data sheets DS12589 and DS12288; the MPS2 ZBT SRAM of AN386 is 4 MiB).
-    pub const fn flash_bytes(self) -> u32 {
+    /// Where the chip's flash and RAM lie: the one memory map of the tree. The boards'
+    /// `memory.x` files are checked against it (`tests/memory_x.rs`), and the image tools
+    /// (sealing, size checks, `vlca flash`) read it.
+    pub const fn memory_map(self) -> MemoryMap {
         match self {
-            ChipId::Stm32g431cb => 128 * 1024,
-            ChipId::Stm32g474re => 512 * 1024,
-            ChipId::Mps2An386 => 4 * 1024 * 1024,
+            // DS12589: 128 KiB flash; 32 KiB SRAM as SRAM1 (16 KiB) + SRAM2 (6 KiB) + CCM SRAM
+            // (10 KiB) aliased contiguously from 0x2000_0000 (RM0440 §2.2).
+            ChipId::Stm32g431cb => MemoryMap {
+                flash_origin: 0x0800_0000,
+                flash_len: 128 * 1024,
+                ram_origin: 0x2000_0000,
+                ram_len: 32 * 1024,
+                fill: 0xFF,
+            },
+            // DS12288, single-bank mode: 512 KiB flash; 128 KiB SRAM as SRAM1 (80 KiB) + SRAM2
+            // (16 KiB) + CCM SRAM (32 KiB) aliased contiguously from 0x2000_0000.
+            ChipId::Stm32g474re => MemoryMap {
+                flash_origin: 0x0800_0000,
+                flash_len: 512 * 1024,
+                ram_origin: 0x2000_0000,
+                ram_len: 128 * 1024,
+                fill: 0xFF,
+            },
+            // AN386: the image in ZBT SSRAM1 at 0 (4 MiB), RAM in SSRAM2/3 at 0x2000_0000. The
+            // map keeps the STM32G474's sizes, so that an image that links here also fits the
+            // larger board; QEMU zeroes unwritten memory.
+            ChipId::Mps2An386 => MemoryMap {
+                flash_origin: 0,
+                flash_len: 512 * 1024,
+                ram_origin: 0x2000_0000,
+                ram_len: 128 * 1024,
+                fill: 0x00,
+            },
         }
     }
 
-    /// RAM size in bytes (SRAM1 + SRAM2 + CCM SRAM on the STM32G4; 4 MiB on the MPS2).
-    pub const fn ram_bytes(self) -> u32 {
-        match self {
-            ChipId::Stm32g431cb => 32 * 1024,
-            ChipId::Stm32g474re => 128 * 1024,
-            ChipId::Mps2An386 => 4 * 1024 * 1024,
-        }
+    /// Flash size in bytes, from [`ChipId::memory_map`].
+    pub const fn flash_bytes(self) -> u32 {
+        self.memory_map().flash_len
     }
+
+    /// RAM size in bytes, from [`ChipId::memory_map`].
+    pub const fn ram_bytes(self) -> u32 {
+        self.memory_map().ram_len
+    }
+}
+
+/// A chip's memory map as the linker sees it (the `MEMORY` block of its board's `memory.x`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MemoryMap {
+    /// Flash origin: where the image, and so the vector table, starts.
+    pub flash_origin: u32,
+    /// Flash length, bytes.
+    pub flash_len: u32,
+    /// RAM origin.
+    pub ram_origin: u32,
+    /// RAM length, bytes.
+    pub ram_len: u32,
+    /// What unwritten flash holds (0xFF erased STM32 flash, 0x00 QEMU's zeroed SSRAM): the fill
+    /// of a flat image, so that its CRC matches the chip's contents.
+    pub fill: u8,
 }
 
 impl core::fmt::Display for ChipId {

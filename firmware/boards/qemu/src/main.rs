@@ -1,6 +1,6 @@
 //! The vlca firmware core on QEMU's mps2-an386 (Cortex-M4F), processor in the loop.
 //!
-//! The image boots, checks its own header, and then serves the line protocol of `wire.rs` on
+//! The image boots, checks its own header, and then serves the line protocol of `vlca-link` on
 //! UART0: SLCAN frames go to `Node::handle_frame`, lockstep ticks run `Node::current_step` and
 //! `Node::force_step` with the samples the host's plant sent, and every frame from
 //! `Node::poll_tx` goes back as an SLCAN line. No plant, no clock and no scheduling live here:
@@ -9,16 +9,13 @@
 #![no_main]
 
 mod uart;
-#[path = "../../pil/src/wire.rs"]
-#[allow(dead_code)]
-mod wire;
 
 use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use vlca_firmware::{Config, CurrentSample, ForceSample, Instant, Node};
 use vlca_image::{ChipId, Header, ImageError, HEADER_LEN, HEADER_OFFSET};
-use wire::{HostLine, TargetLine};
+use vlca_link::{HostLine, TargetLine};
 
 /// The protocol hash this image speaks, as the header stores it (u64, zero-extended).
 pub const PROTOCOL_HASH: u64 = vlca_protocol::PROTOCOL_HASH as u64;
@@ -62,7 +59,8 @@ fn check_image() -> Result<Header, ImageError> {
     }
     let header = Header::parse(&hdr)?;
     let len = (header.image_len as usize).min(ChipId::Mps2An386.flash_bytes() as usize);
-    // SAFETY: `len` is clamped to the SSRAM1 alias size; the image is never written at run time.
+    // SAFETY: `len` is clamped to the linked flash length (512 KiB, `ChipId::memory_map`), inside
+    // the 4 MiB SSRAM1 alias; the image is never written at run time.
     let image = unsafe { core::slice::from_raw_parts(IMAGE_ALIAS as *const u8, len) };
     if !header.is_sealed() {
         return Err(ImageError::Unsealed);
@@ -71,7 +69,7 @@ fn check_image() -> Result<Header, ImageError> {
 }
 
 fn send(line: &TargetLine) {
-    uart::write(wire::encode_target(line).as_bytes());
+    uart::write(vlca_link::encode_target(line).as_bytes());
 }
 
 fn drain_tx(node: &mut Node) {
@@ -150,12 +148,12 @@ fn main() -> ! {
     let mut now = Instant::default();
     let mut last_current = CurrentSample::default();
     let mut last_force = ForceSample::default();
-    let mut line = [0u8; wire::MAX_LINE];
+    let mut line = [0u8; vlca_link::MAX_LINE];
     let mut len = 0usize;
     loop {
         let b = uart::read_byte();
         if len == 0 {
-            if let Some(n) = wire::raw_len(b) {
+            if let Some(n) = vlca_link::raw_len(b) {
                 // A binary tick line: the letter, then exactly `n` raw bytes (which may contain
                 // `\r`), then the terminating `\r`.
                 for slot in line.iter_mut().take(n + 1) {
@@ -182,8 +180,8 @@ fn main() -> ! {
             continue;
         }
         let decoded = match line.get(..len) {
-            Some(s) => wire::decode_host(s),
-            None => Err(wire::WireError::BadLength),
+            Some(s) => vlca_link::decode_host(s),
+            None => Err(vlca_link::WireError::BadLength),
         };
         len = 0;
         match decoded {

@@ -5,13 +5,13 @@
 //! instruction counts exact. The closed-loop results do not depend on it: the host owns time and
 //! passes it in every tick, so the run is deterministic however fast the emulator goes.
 
-use crate::wire::{self, HostLine, TargetLine};
 use std::io::{BufRead, BufReader, BufWriter, Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant as WallInstant};
 use vlca_firmware::{CurrentSample, ForceSample, Instant, PhaseDuties};
+use vlca_link::{HostLine, TargetLine};
 use vlca_protocol::CanFrame;
 
 /// Errors talking to the emulator.
@@ -37,7 +37,7 @@ pub enum QemuError {
         /// The raw line.
         line: String,
         /// Why.
-        error: wire::WireError,
+        error: vlca_link::WireError,
     },
     /// The target answered with something other than what the lockstep expects.
     #[error("unexpected answer from target: {0:?}")]
@@ -45,6 +45,9 @@ pub enum QemuError {
     /// The emulator exited with a failure.
     #[error("qemu exited with {0}")]
     Exit(std::process::ExitStatus),
+    /// The link cannot report a fault the board's drivers detect (such as CAN bus-off).
+    #[error("the UART link cannot report {0:?} to the emulated node")]
+    Unsupported(vlca_protocol::FaultCode),
 }
 
 /// The `qemu-system-arm` arguments for an image (without `-serial`).
@@ -120,7 +123,7 @@ impl QemuTarget {
             child,
             reader,
             writer,
-            line: Vec::with_capacity(wire::MAX_LINE),
+            line: Vec::with_capacity(vlca_link::MAX_LINE),
             lines: 0,
         };
         t.send(&HostLine::Open)?;
@@ -129,7 +132,8 @@ impl QemuTarget {
     }
 
     fn send(&mut self, line: &HostLine) -> Result<(), QemuError> {
-        self.writer.write_all(wire::encode_host(line).as_bytes())?;
+        self.writer
+            .write_all(vlca_link::encode_host(line).as_bytes())?;
         self.writer.flush()?;
         self.lines += 1;
         Ok(())
@@ -161,7 +165,7 @@ impl QemuTarget {
             }
         }
         self.lines += 1;
-        wire::decode_target(&self.line).map_err(|error| QemuError::BadLine {
+        vlca_link::decode_target(&self.line).map_err(|error| QemuError::BadLine {
             line: String::from_utf8_lossy(&self.line).into_owned(),
             error,
         })
@@ -267,12 +271,9 @@ pub fn default_image() -> PathBuf {
     boards_dir().join("qemu/vlca-board-qemu.elf")
 }
 
-/// `firmware/boards/`.
+/// `firmware/boards/` (this crate sits at `tests/pil`).
 pub fn boards_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_default()
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../firmware/boards")
 }
 
 /// Builds the QEMU image (`cargo build --release` in its own workspace, with its own target
@@ -294,7 +295,7 @@ pub fn build_image() -> anyhow::Result<PathBuf> {
     anyhow::ensure!(status.success(), "building the QEMU image failed");
     let built = target_dir.join("thumbv7em-none-eabihf/release/vlca-board-qemu");
     let mut elf = std::fs::read(&built)?;
-    let map = crate::size::memory_map(vlca_image::ChipId::Mps2An386);
+    let map = vlca_image::ChipId::Mps2An386.memory_map();
     vlca_image::elf::seal_elf(&mut elf, map.flash_origin, map.flash_len, map.fill)
         .map_err(|e| anyhow::anyhow!("sealing {}: {e}", built.display()))?;
     let out = default_image();

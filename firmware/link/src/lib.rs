@@ -1,5 +1,9 @@
+//! # vlca-link
+//!
 //! The processor-in-the-loop line protocol between a host and the QEMU target: SLCAN (LAWICEL)
-//! for CAN frames, plus three lockstep lines of our own for sensor samples and duties.
+//! for CAN frames, plus three lockstep lines of our own for sensor samples and duties. The QEMU
+//! image (`firmware/boards/qemu`) serves it on the emulated UART; the harness `vlca-pil`
+//! (`tests/pil`) drives it. One crate, so both ends always agree on the bytes.
 //!
 //! Every line ends in `\r`. Hex digits are upper case on output and either case on input.
 //! Floats travel as their IEEE-754 bits, so samples and duties cross bit-exact.
@@ -29,7 +33,17 @@
 //! The lockstep letters (`j k b q J K B`) are ones python-can's `slcan` reader ignores (it only
 //! parses `t T r R x`), so a python-can client can share the line.
 //!
-//! This file is `no_std` and is compiled into both `vlca-pil` and the QEMU image (by path).
+//! `no_std`, no heap, and no panics: every decode returns a [`WireError`].
+//!
+//! ```
+//! use vlca_link::{decode_host, encode_host, HostLine};
+//! let line = encode_host(&HostLine::Bitrate(8));
+//! assert_eq!(line.as_bytes(), b"S8\r");
+//! let text = line.as_bytes().strip_suffix(b"\r").unwrap_or(&[]);
+//! assert_eq!(decode_host(text), Ok(HostLine::Bitrate(8)));
+//! ```
+#![no_std]
+#![forbid(unsafe_code)]
 
 use vlca_firmware::{CurrentSample, ForceSample, Instant, PhaseDuties};
 use vlca_protocol::CanFrame;

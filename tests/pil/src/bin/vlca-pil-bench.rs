@@ -10,7 +10,6 @@
 //! loop overhead is measured with an empty loop of the same length and subtracted. The core is
 //! first run in closed loop against the host plant for 0.3 s so that the timed steps take the
 //! paths of a running actuator.
-use vlca_pil::core::ControlCore;
 use vlca_pil::qemu::{self, QemuTarget, CALIBRATION_INSTRUCTIONS};
 use vlca_pil::scenario::{self, Scenario};
 
@@ -31,7 +30,7 @@ fn main() -> anyhow::Result<()> {
         duration_s: 0.3,
         ..Scenario::default()
     };
-    let trace = scenario::run(&mut target as &mut dyn ControlCore, &warm)?;
+    let trace = scenario::run(&mut target, &warm)?;
     let (empty_c, cal0) = target.bench(2, N_CURRENT)?;
     let (current, cal1) = target.bench(0, N_CURRENT)?;
     // Back in closed loop for a moment, so the force steps start from a fresh command.
@@ -39,7 +38,7 @@ fn main() -> anyhow::Result<()> {
         duration_s: 0.01,
         ..warm
     };
-    scenario::run(&mut target as &mut dyn ControlCore, &again)?;
+    scenario::run(&mut target, &again)?;
     let (empty_f, cal3) = target.bench(2, N_FORCE)?;
     let (force, cal2) = target.bench(1, N_FORCE)?;
     let log = target.quit()?;

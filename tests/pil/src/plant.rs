@@ -1,9 +1,8 @@
-//! The plants the PIL scenario closes the loop around, behind one [`Plant`] trait:
-//!
-//! - [`SimPlant`]: `vlca-sim`'s actuator plant (blocked output, the paper's linear elastomer,
-//!   cooling on) with its seeded sensor models: the reference plant, used by the PIL test;
-//! - [`BlockedActuator`]: a deliberately small model below, kept so that the runner has a plant
-//!   whose every equation is on one page (and that does not move with `vlca-sim`).
+//! The small plant the PIL scenario can close the loop around instead of `vlca-sim`'s full
+//! actuator: [`SmallPlant`], a deliberately small blocked-output model behind `vlca-sim`'s
+//! [`Plant`] trait, kept so that the harness has a plant whose every equation is on one page
+//! (and that does not move with `vlca-sim`). The scenario's reference plant is `vlca-sim`'s own
+//! [`vlca_sim::ActuatorPlant`] (blocked output, the paper's linear elastomer, cooling on).
 //!
 //! The comparison is emulated core against native core on the *same* plant, so the plant's
 //! fidelity does not enter the result; both plants are deterministic (the sensor noise of
@@ -18,94 +17,53 @@
 //! - Drivetrain: `J_m θ̈ = η k_tau i_q - b_m θ̇ - F_k / N_m`, x = θ / N_m, screw mass m_r reflected
 //!   into J (J_m 3.8e-5 kg·m², b_m 2.0e-4 N·m·s, N_m 3316 rad/m, m_r 1.3 kg, η 0.9; targets.md §1).
 //! - Elastomer to ground: `F_k = k_r x + b_r ẋ`, k_r 5.5e6 N/m, b_r 2.0e4 N·s/m (targets.md §1).
-//! - Sensors at the shared resolutions (briefs: 2048 motor counts per revolution, 1 µm absolute
-//!   and 0.1 µm quadrature deflection counts, 14-bit joint counts); no noise, no latency.
+//! - Sensors: `vlca-sim`'s sensor models of the node slot read the [`Snapshot`] this plant gives.
 
-use std::f64::consts::PI;
-use vlca_firmware::{CurrentSample, ForceSample, PhaseDuties};
+use vlca_firmware::PhaseDuties;
+use vlca_sim::sensors::Snapshot;
+use vlca_sim::Plant;
 
-/// What the scenario needs from a plant. Per current-loop tick the scenario calls
-/// [`Plant::sample_current`], then [`Plant::sample_force`] on force ticks, then
-/// [`Plant::advance`] with the duties to hold for the period.
-pub trait Plant {
-    /// Latches this tick's true state into the sensors and returns the current-loop sample.
-    fn sample_current(&mut self) -> CurrentSample;
-    /// The force-loop sample of the same tick.
-    fn sample_force(&mut self) -> ForceSample;
-    /// Holds `duties` for `dt_s`.
-    fn advance(&mut self, duties: &PhaseDuties, dt_s: f64);
-    /// True elastomer force, N.
-    fn force_n(&self) -> f64;
-    /// True q-axis current, A.
-    fn i_q_a(&self) -> f64;
-}
-
-/// `vlca-sim`'s actuator plant and sensors at a fixed 48 V bus.
-pub struct SimPlant {
-    plant: vlca_sim::ActuatorPlant,
-    sensors: vlca_sim::sensors::Sensors,
-}
-
-impl SimPlant {
-    /// Blocked output, the paper's linear elastomer, cooling on, default sensors from `seed`.
-    pub fn new(seed: u64) -> Self {
-        Self {
-            plant: vlca_sim::ActuatorPlant::new(
-                vlca_sim::ActuatorParams::default(),
-                vlca_sim::Cooling::on(),
-            ),
-            sensors: vlca_sim::sensors::Sensors::new(
-                vlca_sim::sensors::SensorParams::default(),
-                seed,
-                0,
-            ),
-        }
-    }
-}
-
-impl Plant for SimPlant {
-    fn sample_current(&mut self) -> CurrentSample {
-        self.sensors.record(self.plant.snapshot(BUS_V, None));
-        self.sensors.current_sample()
-    }
-
-    fn sample_force(&mut self) -> ForceSample {
-        self.sensors.force_sample()
-    }
-
-    fn advance(&mut self, duties: &PhaseDuties, dt_s: f64) {
-        self.plant.set_duties(*duties);
-        self.plant.step(dt_s, BUS_V);
-    }
-
-    fn force_n(&self) -> f64 {
-        self.plant.elastomer_force_n()
-    }
-
-    fn i_q_a(&self) -> f64 {
-        self.plant.state().i_q_a
-    }
-}
-
-/// [`BlockedActuator`] with its integration substeps.
+/// [`BlockedActuator`] with its integration substeps and the duties its bridge holds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SmallPlant {
     /// The state.
     pub actuator: BlockedActuator,
     /// Semi-implicit Euler substeps per current-loop period.
     pub substeps: u32,
+    /// The duties held.
+    pub duties: PhaseDuties,
 }
 
 impl Plant for SmallPlant {
-    fn sample_current(&mut self) -> CurrentSample {
-        self.actuator.current_sample()
+    fn snapshot(&self, bus_v: f64, joint_rad: Option<f64>) -> Snapshot {
+        let a = &self.actuator;
+        Snapshot {
+            motor_pos_rad: a.theta_rad,
+            i_abc_a: a.phase_currents_a(),
+            bus_v,
+            deflection_m: a.deflection_m(),
+            joint_pos_rad: joint_rad.unwrap_or(0.0),
+            load_cell_n: a.force_n(),
+            housing_c: 25.0,
+        }
     }
 
-    fn sample_force(&mut self) -> ForceSample {
-        self.actuator.force_sample()
+    fn set_duties(&mut self, duties: PhaseDuties) {
+        self.duties = duties;
     }
 
-    fn advance(&mut self, duties: &PhaseDuties, dt_s: f64) {
-        self.actuator.step(duties, dt_s, self.substeps);
+    fn step(&mut self, dt_s: f64, bus_v: f64) {
+        self.actuator.step(&self.duties, dt_s, self.substeps, bus_v);
+    }
+
+    fn bus_current_a(&self) -> f64 {
+        // Average model: the bus delivers sum(d_x i_x) while the bridge switches.
+        if !self.duties.enabled {
+            return 0.0;
+        }
+        let d = [self.duties.a, self.duties.b, self.duties.c].map(clamp_duty);
+        let i = self.actuator.phase_currents_a();
+        d.iter().zip(i).map(|(d, i)| d * i).sum()
     }
 
     fn force_n(&self) -> f64 {
@@ -114,6 +72,15 @@ impl Plant for SmallPlant {
 
     fn i_q_a(&self) -> f64 {
         self.actuator.i_q_a
+    }
+}
+
+/// A duty as the bridge applies it: clamped to 0..1, a non-finite one at mid-scale.
+fn clamp_duty(d: f32) -> f64 {
+    if d.is_finite() {
+        (d as f64).clamp(0.0, 1.0)
+    } else {
+        0.5
     }
 }
 
@@ -137,10 +104,6 @@ pub const ETA: f64 = 0.9;
 pub const K_R_N_PER_M: f64 = 5.5e6;
 /// Elastomer damping, N·s/m (targets.md §1).
 pub const B_R_NS_PER_M: f64 = 2.0e4;
-/// Bus voltage, V (the EC-max 40 winding is the 48 V one, targets.md §1).
-pub const BUS_V: f64 = 48.0;
-/// Motor encoder counts per mechanical revolution (shared conventions).
-pub const MOTOR_COUNTS_PER_REV: f64 = 2048.0;
 
 /// State of the blocked-output actuator.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -179,22 +142,16 @@ impl BlockedActuator {
         ]
     }
 
-    /// Advances by `dt_s` with the duties held, in `substeps` semi-implicit Euler steps.
-    pub fn step(&mut self, duties: &PhaseDuties, dt_s: f64, substeps: u32) {
+    /// Advances by `dt_s` with the duties held at the bus voltage `bus_v`, in `substeps`
+    /// semi-implicit Euler steps.
+    pub fn step(&mut self, duties: &PhaseDuties, dt_s: f64, substeps: u32, bus_v: f64) {
         let h = dt_s / substeps.max(1) as f64;
-        let clamp = |d: f32| {
-            if d.is_finite() {
-                (d as f64).clamp(0.0, 1.0)
-            } else {
-                0.5
-            }
-        };
-        let d = [clamp(duties.a), clamp(duties.b), clamp(duties.c)];
+        let d = [duties.a, duties.b, duties.c].map(clamp_duty);
         let mean = (d[0] + d[1] + d[2]) / 3.0;
         let j_eff = J_M_KGM2 + M_R_KG / (N_M_RAD_PER_M * N_M_RAD_PER_M);
         for _ in 0..substeps.max(1) {
             if duties.enabled {
-                let v = d.map(|x| BUS_V * (x - mean));
+                let v = d.map(|x| bus_v * (x - mean));
                 let v_alpha = (2.0 * v[0] - v[1] - v[2]) / 3.0;
                 let v_beta = (v[1] - v[2]) / 3f64.sqrt();
                 let (s, c) = self.theta_rad.sin_cos();
@@ -225,37 +182,6 @@ impl BlockedActuator {
             - self.force_n() / N_M_RAD_PER_M;
         self.omega_rad_s += h * torque / j_eff;
         self.theta_rad += h * self.omega_rad_s;
-    }
-
-    fn motor_counts(&self) -> i32 {
-        (self.theta_rad / (2.0 * PI) * MOTOR_COUNTS_PER_REV).floor() as i32
-    }
-
-    /// The current-loop sample.
-    pub fn current_sample(&self) -> CurrentSample {
-        let [a, b, c] = self.phase_currents_a();
-        CurrentSample {
-            i_a_a: a as f32,
-            i_b_a: b as f32,
-            i_c_a: c as f32,
-            bus_v: BUS_V as f32,
-            motor_counts: self.motor_counts(),
-        }
-    }
-
-    /// The force-loop sample (housing at 25 °C, no load cell offset).
-    pub fn force_sample(&self) -> ForceSample {
-        let x = self.deflection_m();
-        ForceSample {
-            motor_counts: self.motor_counts(),
-            motor_index: false,
-            deflection_abs_counts: (x * 1e6).round() as i32,
-            deflection_quad_counts: (x * 1e7).round() as i32,
-            joint_abs_counts: 0,
-            load_cell_n: self.force_n() as f32,
-            housing_temp_c: 25.0,
-            bus_v: BUS_V as f32,
-        }
     }
 }
 
@@ -290,7 +216,7 @@ mod bridge_tests {
     #[test]
     fn open_bridge_stays_at_rest_and_q_voltage_makes_force() {
         let mut p = BlockedActuator::default();
-        p.step(&PhaseDuties::default(), 50e-6, 10);
+        p.step(&PhaseDuties::default(), 50e-6, 10, 48.0);
         assert_eq!(p, BlockedActuator::default());
         // At theta = 0 the q axis is beta: duty b above c gives positive v_q, positive force.
         let d = PhaseDuties {
@@ -300,7 +226,7 @@ mod bridge_tests {
             enabled: true,
         };
         for _ in 0..200 {
-            p.step(&d, 50e-6, 10);
+            p.step(&d, 50e-6, 10, 48.0);
         }
         assert!(p.i_q_a > 0.0 && p.force_n() > 0.0, "{p:?}");
     }

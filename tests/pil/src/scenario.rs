@@ -1,18 +1,22 @@
 //! The closed-loop force-control scenario run twice by the PIL test: once against the core in
 //! QEMU, once against the same core compiled for the host.
 //!
-//! The host owns time and the schedule, in the order of the boards' interrupt and of
-//! `vlca-sim`'s scheduler: every current-loop period (default 50 µs, 20 kHz) the plant is sampled
-//! and `current_step` runs; on every `force_every`-th period `force_step` follows, with the
-//! sample of the same instant, and then the command frames of that millisecond (enable, force
-//! setpoints) go to `handle_frame`; the duties are held for one period while the plant
-//! integrates.
+//! The scenario is `vlca-sim`'s own simulation ([`WorldSim`], the schedule of
+//! `sim/src/scheduler.rs`) of one blocked actuator with the given core on the simulated CAN bus:
+//! every current-loop period (default 50 µs, 20 kHz) the sensors latch the plant and
+//! `current_step` runs (its duties reach the bridge one period later, as on the boards); on
+//! every `force_every`-th period `force_step` follows, with the sample of the same instant; the
+//! host's command frames of that millisecond (enable, force setpoints) and the node's telemetry
+//! cross the bus; the plant integrates. Only the commands and the records are written here.
 
-use crate::core::ControlCore;
-use crate::plant::{BlockedActuator, Plant, SimPlant, SmallPlant};
-use crate::qemu::QemuError;
-use vlca_firmware::{Instant, PhaseDuties};
+use vlca_firmware::PhaseDuties;
 use vlca_protocol::{encode, CanFrame, Message, NmtCommand, NodeId};
+use vlca_sim::{
+    ActuatorParams, ActuatorPlant, ActuatorSimConfig, ControlCore, Cooling, OneActuator, Plant,
+    Rates, WorldSim,
+};
+
+use crate::plant::{BlockedActuator, SmallPlant};
 
 /// What to run.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -96,7 +100,7 @@ pub struct Record {
 pub struct Trace {
     /// One record per force step.
     pub records: Vec<Record>,
-    /// Every frame the node sent, in order.
+    /// Every frame the host received from the node, in order.
     pub frames: Vec<CanFrame>,
 }
 
@@ -135,52 +139,75 @@ pub fn command_frames(sc: &Scenario, k: u64, setpoint_n: f32) -> Vec<CanFrame> {
     encode(node, &msg, false).into_iter().collect()
 }
 
-/// Runs the scenario against `core`.
-pub fn run(core: &mut dyn ControlCore, sc: &Scenario) -> Result<Trace, QemuError> {
-    match sc.plant {
-        PlantKind::Sim { seed } => run_with(core, sc, &mut SimPlant::new(seed)),
-        PlantKind::Small => run_with(
-            core,
-            sc,
-            &mut SmallPlant {
-                actuator: BlockedActuator::default(),
-                substeps: sc.substeps,
-            },
-        ),
+/// The loop rates of a scenario.
+pub fn rates(sc: &Scenario) -> Rates {
+    let current_hz = (1_000_000 / sc.current_period_us.max(1)) as u32;
+    Rates {
+        current_hz,
+        force_hz: current_hz / sc.force_every.max(1),
     }
 }
 
-/// Runs the scenario against `core` and a given plant.
-pub fn run_with(
-    core: &mut dyn ControlCore,
+/// Runs the scenario against `core` (lent: the caller keeps it, to quit an emulator).
+pub fn run<C: ControlCore>(core: &mut C, sc: &Scenario) -> anyhow::Result<Trace> {
+    let cfg = ActuatorSimConfig {
+        rates: rates(sc),
+        ..ActuatorSimConfig::default()
+    };
+    match sc.plant {
+        PlantKind::Sim { seed } => {
+            let plant = ActuatorPlant::new(ActuatorParams::default(), Cooling::on());
+            let cfg = ActuatorSimConfig { seed, ..cfg };
+            run_with(&mut WorldSim::with_core(&cfg, plant, core)?, sc)
+        }
+        PlantKind::Small => {
+            let plant = SmallPlant {
+                actuator: BlockedActuator::default(),
+                substeps: sc.substeps,
+                duties: PhaseDuties::default(),
+            };
+            run_with(&mut WorldSim::with_core(&cfg, plant, core)?, sc)
+        }
+    }
+}
+
+/// Runs the scenario on a built simulation: queues the host's commands on force steps and
+/// records the plant and the duties.
+pub fn run_with<P: Plant, C: ControlCore>(
+    sim: &mut WorldSim<OneActuator<P>, C>,
     sc: &Scenario,
-    plant: &mut dyn Plant,
-) -> Result<Trace, QemuError> {
+) -> anyhow::Result<Trace> {
     let mut trace = Trace::default();
-    let dt_s = sc.current_period_us as f64 * 1e-6;
-    let n = (sc.duration_s / dt_s).round() as u64;
-    let every = sc.force_every.max(1) as u64;
-    for tick in 0..n {
-        let now = Instant::from_micros(tick * sc.current_period_us);
-        let t_s = now.micros as f64 * 1e-6;
-        let current_sample = plant.sample_current();
-        let duties = core.current(now, &current_sample, &mut trace.frames)?;
-        if tick % every == 0 {
-            let force_sample = plant.sample_force();
-            core.force(now, &force_sample, &mut trace.frames)?;
-            let sp = setpoint_n(sc, t_s);
-            for f in command_frames(sc, tick / every, sp) {
-                core.frame(&f, &mut trace.frames)?;
+    let clock = sim.clock();
+    let n = (sc.duration_s / clock.dt_s()).round() as u64;
+    for _ in 0..n {
+        let clock = sim.clock();
+        let force_tick = clock.is_force_tick();
+        let now = clock.now();
+        let sp = setpoint_n(sc, clock.time_s());
+        // The true state at the start of the tick, as the sensors latch it.
+        let (force_n, i_q_a) = (sim.world().plant.force_n(), sim.world().plant.i_q_a());
+        if force_tick {
+            for f in command_frames(sc, clock.tick / clock.force_div, sp) {
+                sim.send(f)?;
             }
+        }
+        sim.tick();
+        if let Some(e) = &sim.slot().core_error {
+            anyhow::bail!("the core failed at {} µs: {e}", now.micros);
+        }
+        while let Some(f) = sim.recv() {
+            trace.frames.push(f);
+        }
+        if force_tick {
             trace.records.push(Record {
                 t_us: now.micros,
                 setpoint_n: sp,
-                force_n: plant.force_n(),
-                i_q_a: plant.i_q_a(),
-                duties,
+                force_n,
+                i_q_a,
+                duties: sim.slot().commanded_duties(),
             });
         }
-        plant.advance(&duties, dt_s);
     }
     Ok(trace)
 }

@@ -6,42 +6,11 @@
 //! rest of RAM (cortex-m-rt places it at the top).
 
 use vlca_image::elf::{self, ElfError};
-use vlca_image::ChipId;
+use vlca_image::{ChipId, MemoryMap};
 
-/// Memory map of a chip: flash and RAM origin and length.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct MemoryMap {
-    /// Flash origin.
-    pub flash_origin: u32,
-    /// Flash length, bytes.
-    pub flash_len: u32,
-    /// RAM origin.
-    pub ram_origin: u32,
-    /// RAM length, bytes.
-    pub ram_len: u32,
-    /// What unwritten flash holds (0xFF erased STM32 flash, 0x00 QEMU's zeroed SSRAM).
-    pub fill: u8,
-}
-
-/// The memory map each board's `memory.x` uses.
+/// The memory map each board's `memory.x` uses: [`ChipId::memory_map`], the one source.
 pub fn memory_map(chip: ChipId) -> MemoryMap {
-    match chip {
-        ChipId::Stm32g431cb | ChipId::Stm32g474re => MemoryMap {
-            flash_origin: 0x0800_0000,
-            flash_len: chip.flash_bytes(),
-            ram_origin: 0x2000_0000,
-            ram_len: chip.ram_bytes(),
-            fill: 0xFF,
-        },
-        // firmware/boards/qemu/memory.x keeps the G474's sizes.
-        ChipId::Mps2An386 => MemoryMap {
-            flash_origin: 0,
-            flash_len: 512 * 1024,
-            ram_origin: 0x2000_0000,
-            ram_len: 128 * 1024,
-            fill: 0x00,
-        },
-    }
+    chip.memory_map()
 }
 
 /// Measured use of one image.
