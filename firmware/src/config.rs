@@ -9,6 +9,7 @@
 //! [`crate::node::param_live_ok`] (documented in `docs/firmware.md`).
 
 use crate::fastmath;
+use vlca_protocol::ForceController;
 
 /// Number of points in the moment-arm table.
 pub const MOMENT_ARM_POINTS: usize = 16;
@@ -18,20 +19,6 @@ pub const WINDING_MAX_C: f32 = 155.0;
 
 /// Temperature coefficient of copper resistance, 1/K (annealed copper at 20 °C, IEC 60028).
 pub const COPPER_TEMPCO_PER_K: f32 = 0.0039;
-
-/// Which force-loop controller runs (the paper's four, `targets.md` §2).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum ControllerKind {
-    /// P on force error + D on the low-pass differentiated elastomer deflection.
-    PdF,
-    /// P on force error + D on motor velocity.
-    PdM,
-    /// PD_m + integral of the force error.
-    PidM,
-    /// PD_m + disturbance observer (inverse nominal PD_m loop, second-order Q filter).
-    #[default]
-    PdMDob,
-}
 
 /// Loop rates.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -132,8 +119,8 @@ pub struct Drivetrain {
 /// Force-loop gains (`targets.md` §2) and limits.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ForceLoop {
-    /// Controller selected at boot.
-    pub controller: ControllerKind,
+    /// Controller selected at boot (the protocol's enum; the paper's four, `targets.md` §2).
+    pub controller: ForceController,
     /// K_p (4), dimensionless.
     pub kp: f32,
     /// K_d,m (15), N per rad/s of motor velocity.
@@ -407,7 +394,7 @@ impl Default for Config {
                 reflected_damping_ns_per_m: 22_199.0,
             },
             force: ForceLoop {
-                controller: ControllerKind::PdMDob,
+                controller: ForceController::PdMDob,
                 kp: 4.0,
                 kd_m: 15.0,
                 ki: 300.0,

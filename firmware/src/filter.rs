@@ -61,48 +61,91 @@ impl LowPass {
 }
 
 /// Low-pass differentiator `Q_d(s) = s ω_c / (s + ω_c)` (the paper's "low pass derivative
-/// filter"): backward difference followed by [`LowPass`].
+/// filter"): backward difference followed by [`LowPass`]. Coefficients and state together; the
+/// loops that keep configuration apart from state use [`DerivativeCoeffs`] and
+/// [`DerivativeState`], which this wraps.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LowPassDerivative {
-    rate_hz: f32,
-    last: f32,
-    primed: bool,
-    lp: LowPass,
+    c: DerivativeCoeffs,
+    s: DerivativeState,
 }
 
 impl LowPassDerivative {
     /// Derivative filter with cutoff `cutoff_hz` at sample rate `rate_hz`.
     pub fn new(cutoff_hz: f32, rate_hz: f32) -> Self {
         Self {
-            rate_hz,
-            last: 0.0,
-            primed: false,
-            lp: LowPass::new(cutoff_hz, rate_hz),
+            c: DerivativeCoeffs::new(cutoff_hz, rate_hz),
+            s: DerivativeState::default(),
         }
     }
 
     /// Feeds one sample of the signal; returns its filtered derivative (units per second).
     #[inline]
     pub fn step(&mut self, x: f32) -> f32 {
-        let d = if self.primed {
-            (x - self.last) * self.rate_hz
-        } else {
-            0.0
-        };
-        self.last = x;
-        self.primed = true;
-        self.lp.step(d)
+        self.c.step(&mut self.s, x)
     }
 
     /// The last output.
     pub fn value(&self) -> f32 {
-        self.lp.value()
+        self.s.value()
     }
 
     /// Forgets the state.
     pub fn reset(&mut self) {
+        self.s.reset();
+    }
+}
+
+/// The coefficients of a [`LowPassDerivative`]: fixed by the cutoff and the sample rate.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DerivativeCoeffs {
+    rate_hz: f32,
+    alpha: f32,
+}
+
+/// The state of a low-pass differentiator: the last input and the low-pass output.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DerivativeState {
+    last: f32,
+    y: f32,
+    primed: bool,
+}
+
+impl DerivativeCoeffs {
+    /// Cutoff `cutoff_hz` at sample rate `rate_hz` (the [`LowPass`] rules for the cutoff).
+    pub fn new(cutoff_hz: f32, rate_hz: f32) -> Self {
+        Self {
+            rate_hz,
+            alpha: LowPass::new(cutoff_hz, rate_hz).alpha(),
+        }
+    }
+
+    /// Feeds one sample of the signal; returns its filtered derivative (units per second).
+    #[inline]
+    pub fn step(&self, s: &mut DerivativeState, x: f32) -> f32 {
+        // The first sample primes both the difference and the low-pass (its output is 0).
+        if s.primed {
+            let d = (x - s.last) * self.rate_hz;
+            s.y += self.alpha * (d - s.y);
+        } else {
+            s.y = 0.0;
+            s.primed = true;
+        }
+        s.last = x;
+        s.y
+    }
+}
+
+impl DerivativeState {
+    /// The last output.
+    pub fn value(&self) -> f32 {
+        self.y
+    }
+
+    /// Forgets the state; the next sample re-initialises it.
+    pub fn reset(&mut self) {
+        self.y = 0.0;
         self.primed = false;
-        self.lp.reset();
     }
 }
 
@@ -182,12 +225,60 @@ impl BiquadCoeffs {
     }
 }
 
-/// Transposed direct form II biquad state.
+/// A transposed direct form II biquad: coefficients and state together. The loops that keep
+/// configuration apart from state use [`BiquadCoeffs`] with a [`BiquadState`], which this wraps.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Biquad {
     c: BiquadCoeffs,
+    s: BiquadState,
+}
+
+/// The two delay elements of a transposed direct form II biquad.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct BiquadState {
     s1: f32,
     s2: f32,
+}
+
+impl BiquadCoeffs {
+    /// The output the filter would give for input `x` now, without advancing (`b0 x + s1`).
+    #[inline]
+    pub fn peek(&self, s: &BiquadState, x: f32) -> f32 {
+        self.b[0] * x + s.s1
+    }
+
+    /// Filters one sample.
+    #[inline]
+    pub fn step(&self, s: &mut BiquadState, x: f32) -> f32 {
+        let [b0, b1, b2] = self.b;
+        let [a1, a2] = self.a;
+        let y = b0 * x + s.s1;
+        s.s1 = b1 * x - a1 * y + s.s2;
+        s.s2 = b2 * x - a2 * y;
+        y
+    }
+
+    /// Sets `s` to the steady state for a constant input `x` (bumpless start).
+    pub fn settle(&self, s: &mut BiquadState, x: f32) {
+        let [_, b1, b2] = self.b;
+        let [a1, a2] = self.a;
+        let y = self.dc_gain() * x;
+        s.s2 = b2 * x - a2 * y;
+        s.s1 = b1 * x - a1 * y + s.s2;
+    }
+}
+
+impl BiquadState {
+    /// The part of the next output that does not depend on the next input (`s1`).
+    #[inline]
+    pub fn pending(&self) -> f32 {
+        self.s1
+    }
+
+    /// Zeroes the state.
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
 }
 
 impl Biquad {
@@ -195,8 +286,7 @@ impl Biquad {
     pub fn new(c: BiquadCoeffs) -> Self {
         Self {
             c,
-            s1: 0.0,
-            s2: 0.0,
+            s: BiquadState::default(),
         }
     }
 
@@ -208,39 +298,29 @@ impl Biquad {
     /// The output the filter would give for input `x` now, without advancing (`b0 x + s1`).
     #[inline]
     pub fn peek(&self, x: f32) -> f32 {
-        self.c.b[0] * x + self.s1
+        self.c.peek(&self.s, x)
     }
 
     /// The part of the next output that does not depend on the next input (`s1`).
     #[inline]
     pub fn pending(&self) -> f32 {
-        self.s1
+        self.s.pending()
     }
 
     /// Filters one sample.
     #[inline]
     pub fn step(&mut self, x: f32) -> f32 {
-        let [b0, b1, b2] = self.c.b;
-        let [a1, a2] = self.c.a;
-        let y = b0 * x + self.s1;
-        self.s1 = b1 * x - a1 * y + self.s2;
-        self.s2 = b2 * x - a2 * y;
-        y
+        self.c.step(&mut self.s, x)
     }
 
     /// Sets the state to the steady state for a constant input `x` (bumpless start).
     pub fn settle_to(&mut self, x: f32) {
-        let [_, b1, b2] = self.c.b;
-        let [a1, a2] = self.c.a;
-        let y = self.c.dc_gain() * x;
-        self.s2 = b2 * x - a2 * y;
-        self.s1 = b1 * x - a1 * y + self.s2;
+        self.c.settle(&mut self.s, x);
     }
 
     /// Zeroes the state.
     pub fn reset(&mut self) {
-        self.s1 = 0.0;
-        self.s2 = 0.0;
+        self.s.reset();
     }
 }
 

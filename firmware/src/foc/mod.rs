@@ -127,6 +127,14 @@ impl CurrentController {
         self.params = p;
     }
 
+    /// Follows a new configuration: new gains and offset-calibration settings; the integrators
+    /// and the measured offsets are state and stay.
+    pub fn configure(&mut self, c: &Config) {
+        self.params = FocParams::from_config(c);
+        self.offsets
+            .configure(c.current.offset_samples, c.current.offset_max_a);
+    }
+
     /// Zeroes both integrators (bridge off).
     pub fn reset(&mut self) {
         self.pi_d.reset();

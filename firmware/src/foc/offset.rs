@@ -37,6 +37,15 @@ impl OffsetCalibrator {
         }
     }
 
+    /// Takes a new sample count and limit, keeping the offsets in use (they are measured, not
+    /// configured).
+    pub fn configure(&mut self, samples: u32, max_a: f32) {
+        let target = samples.max(1);
+        self.target = target;
+        self.inv_target = 1.0 / target as f32;
+        self.max_a = max_a;
+    }
+
     /// Starts a new calibration (offsets in use are kept until it finishes).
     pub fn start(&mut self) {
         self.sum = [0.0; 3];

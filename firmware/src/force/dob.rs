@@ -19,17 +19,30 @@
 
 use crate::config::Config;
 use crate::fastmath;
-use crate::filter::{Biquad, BiquadCoeffs, ContinuousBiquad};
+use crate::filter::{BiquadCoeffs, BiquadState, ContinuousBiquad};
 
-/// The two filters of the DOB and its state.
+/// The observer's design: its two filters and limits, derived from the [`Config`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Dob {
-    q: Biquad,
-    q_pinv: Biquad,
+    q: BiquadCoeffs,
+    q_pinv: BiquadCoeffs,
     inv_one_minus_b0: f32,
     limit_n: f32,
-    last_y_pinv: f32,
+}
+
+/// The observer's state: the two filters' delay elements and the last estimate.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DobState {
+    q: BiquadState,
+    q_pinv: BiquadState,
     estimate_n: f32,
+}
+
+impl DobState {
+    /// The last disturbance estimate d̂, N (referred to the PD_m reference).
+    pub fn estimate_n(&self) -> f32 {
+        self.estimate_n
+    }
 }
 
 impl Dob {
@@ -56,49 +69,41 @@ impl Dob {
             return None;
         }
         Some(Self {
-            q: Biquad::new(q),
-            q_pinv: Biquad::new(q_pinv),
+            q,
+            q_pinv,
             inv_one_minus_b0: 1.0 / (1.0 - b0),
             limit_n: f.force_max_n,
-            last_y_pinv: 0.0,
-            estimate_n: 0.0,
         })
     }
 
     /// Advances `Q P_c⁻¹` with the new measurement and returns the modified reference F_r'.
     #[inline]
-    pub fn reference(&mut self, f_d_n: f32, f_k_n: f32) -> f32 {
-        let y = self.q_pinv.step(f_k_n);
-        self.last_y_pinv = y;
-        let unclamped = (f_d_n - y + self.q.pending()) * self.inv_one_minus_b0;
+    pub fn reference(&self, s: &mut DobState, f_d_n: f32, f_k_n: f32) -> f32 {
+        let y = self.q_pinv.step(&mut s.q_pinv, f_k_n);
+        let unclamped = (f_d_n - y + s.q.pending()) * self.inv_one_minus_b0;
         // d̂ = y − Q F_r'; limit it to the force range.
-        let d_hat = y - self.q.peek(unclamped);
+        let d_hat = y - self.q.peek(&s.q, unclamped);
         let d_hat = fastmath::clamp_sym(d_hat, self.limit_n);
-        self.estimate_n = d_hat;
+        s.estimate_n = d_hat;
         f_d_n - d_hat
     }
 
     /// Feeds Q with the reference the (possibly saturated) command corresponds to.
     #[inline]
-    pub fn commit(&mut self, effective_reference_n: f32) {
+    pub fn commit(&self, s: &mut DobState, effective_reference_n: f32) {
         let x = fastmath::clamp_sym(effective_reference_n, 4.0 * self.limit_n);
-        self.q.step(x);
-    }
-
-    /// The last disturbance estimate d̂, N (referred to the PD_m reference).
-    pub fn estimate_n(&self) -> f32 {
-        self.estimate_n
+        self.q.step(&mut s.q, x);
     }
 
     /// Bumpless start at a steady force `f_n` with zero disturbance estimate.
-    pub fn settle(&mut self, f_n: f32) {
-        self.q.settle_to(f_n);
-        self.q_pinv.settle_to(f_n);
-        self.estimate_n = 0.0;
+    pub fn settle(&self, s: &mut DobState, f_n: f32) {
+        self.q.settle(&mut s.q, f_n);
+        self.q_pinv.settle(&mut s.q_pinv, f_n);
+        s.estimate_n = 0.0;
     }
 
     /// The designed filters `(Q, Q P_c⁻¹)`, for analysis and tests.
     pub fn filters(&self) -> (BiquadCoeffs, BiquadCoeffs) {
-        (*self.q.coeffs(), *self.q_pinv.coeffs())
+        (self.q, self.q_pinv)
     }
 }

@@ -12,15 +12,25 @@
 //!
 //! u saturates at ±`force_max_n`, then at the [`ceiling`]'s bounds (which keep the measured
 //! force within ±`force_max_n`), then i_q at ± the (thermally derated) current limit.
+//!
+//! Configuration apart from state (as in quartiq's idsp): each controller has its own file with
+//! its configuration, built from the [`Config`], and a `step(&self, state, sample)`
+//! ([`pd_f`], [`pd_m`], [`pid_m`], [`pd_m_dob`]). [`ForceParams`] holds the four
+//! configurations and is rebuilt whenever the configuration changes; [`ForceState`] holds the
+//! selected controller ([`ForceController`], the protocol's enum) and the integrator, the
+//! differentiator and the observer state, and is never rebuilt.
 
 pub mod ceiling;
 pub mod dob;
+pub mod pd_f;
+pub mod pd_m;
+pub mod pd_m_dob;
+pub mod pid_m;
 
-use crate::config::{Config, ControllerKind};
+use crate::config::Config;
 use crate::fastmath;
-use crate::filter::LowPassDerivative;
 use ceiling::MotorForceBounds;
-use dob::Dob;
+pub use vlca_protocol::ForceController;
 
 /// Inputs of one force step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -53,179 +63,198 @@ pub struct ForceOutput {
     pub disturbance_n: f32,
 }
 
-/// Gains derived from the [`Config`].
+/// One step's inputs made finite and limited, as every controller reads them.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ForceParams {
-    kp: f32,
-    kd_m: f32,
-    kd_f: f32,
-    ki_dt: f32,
-    force_max_n: f32,
-    n_per_a: f32,
-    a_per_n: f32,
-    inv_kp1: f32,
+pub struct Sample {
+    /// Reference F_d, clamped to the force limit, N.
+    pub f_d: f32,
+    /// Measured force F_k (0 when not finite), N.
+    pub f_k: f32,
+    /// Motor velocity ω_m (0 when not finite), rad/s.
+    pub w: f32,
+    /// Feed-forward F_ff (0 when not finite), N.
+    pub ff: f32,
+    /// Current limit, A, in `[0, 1000]`.
+    pub i_lim: f32,
+    /// The force ceiling's bounds on u.
+    pub bounds: MotorForceBounds,
 }
 
-impl ForceParams {
-    /// Derives the gains.
-    pub fn from_config(c: &Config) -> Self {
+/// A motor-force command after the saturation chain.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Saturated {
+    /// The command as applied, N.
+    pub u_sat: f32,
+    /// The q current reference, A.
+    pub i_q_ref_a: f32,
+    /// A limit was active.
+    pub saturated: bool,
+}
+
+impl Saturated {
+    /// The step's output, with the observer's disturbance estimate `disturbance_n`.
+    #[inline]
+    pub fn output(self, disturbance_n: f32) -> ForceOutput {
+        ForceOutput {
+            motor_force_n: self.u_sat,
+            i_q_ref_a: self.i_q_ref_a,
+            saturated: self.saturated,
+            disturbance_n,
+        }
+    }
+}
+
+/// What the four controllers share: `K_p` and the saturation chain.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Common {
+    /// K_p, dimensionless.
+    pub kp: f32,
+    /// Motor-force limit, N.
+    pub force_max_n: f32,
+    n_per_a: f32,
+    a_per_n: f32,
+}
+
+impl Common {
+    /// From the configured gain, limit and force constant.
+    pub fn new(c: &Config) -> Self {
         let n = c.force_per_amp();
         Self {
             kp: c.force.kp,
-            kd_m: c.force.kd_m,
-            kd_f: c.force.kd_f,
-            ki_dt: c.force.ki * c.force_dt_s(),
             force_max_n: c.force.force_max_n,
             n_per_a: n,
             a_per_n: 1.0 / n,
-            inv_kp1: 1.0 / (c.force.kp + 1.0),
+        }
+    }
+
+    /// The inputs made finite and limited.
+    #[inline]
+    pub fn sample(&self, x: &ForceInput) -> Sample {
+        Sample {
+            f_d: fastmath::clamp_sym(x.reference_n, self.force_max_n),
+            f_k: fastmath::finite_or(x.measured_n, 0.0),
+            w: fastmath::finite_or(x.motor_velocity_rad_s, 0.0),
+            ff: fastmath::finite_or(x.feed_forward_n, 0.0),
+            i_lim: fastmath::clamp_sym(x.current_limit_a, 1.0e3).abs(),
+            bounds: x.bounds,
+        }
+    }
+
+    /// The PD law `K_p (F_r − F_k) + F_r − damping + F_ff`, N.
+    #[inline]
+    pub fn pd(&self, s: &Sample, f_r: f32, damping_n: f32) -> f32 {
+        self.kp * (f_r - s.f_k) + f_r - damping_n + s.ff
+    }
+
+    /// u limited to ±`force_max_n`, then to the ceiling's bounds, then converted to current and
+    /// limited to the current limit.
+    #[inline]
+    pub fn saturate(&self, s: &Sample, u: f32) -> Saturated {
+        let u_f = s.bounds.clamp(fastmath::clamp_sym(u, self.force_max_n));
+        let i = fastmath::clamp_sym(u_f * self.a_per_n, s.i_lim);
+        let u_sat = i * self.n_per_a;
+        Saturated {
+            u_sat,
+            i_q_ref_a: i,
+            saturated: (u_sat - u).abs() > 1e-3 * (1.0 + u.abs()),
+        }
+    }
+}
+
+/// The four controllers' configurations, derived from the [`Config`] (rebuilt on every change).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ForceParams {
+    common: Common,
+    pd_f: pd_f::PdF,
+    pd_m: pd_m::PdM,
+    pid_m: pid_m::PidM,
+    pd_m_dob: pd_m_dob::PdMDob,
+}
+
+impl ForceParams {
+    /// Derives the gains and designs the observer.
+    pub fn from_config(c: &Config) -> Self {
+        Self {
+            common: Common::new(c),
+            pd_f: pd_f::PdF::new(c),
+            pd_m: pd_m::PdM::new(c),
+            pid_m: pid_m::PidM::new(c),
+            pd_m_dob: pd_m_dob::PdMDob::new(c),
         }
     }
 
     /// PD_f's normalised derivative gain K_d,f = K_d,m N_m / k_r, s.
     pub fn kd_f(&self) -> f32 {
-        self.kd_f
+        self.pd_f.kd_f()
+    }
+
+    /// The shared gain and limits.
+    pub fn common(&self) -> &Common {
+        &self.common
+    }
+
+    /// One force-loop step of the controller `state` selects.
+    #[inline]
+    pub fn step(&self, state: &mut ForceState, x: &ForceInput) -> ForceOutput {
+        let c = &self.common;
+        let s = c.sample(x);
+        match state.controller {
+            ForceController::PdF => self.pd_f.step(c, &mut state.pd_f, &s),
+            ForceController::PdM => self.pd_m.step(c, &s),
+            ForceController::PidM => self.pid_m.step(c, &mut state.pid_m, &s),
+            ForceController::PdMDob => self.pd_m_dob.step(c, &mut state.pd_m_dob, &s),
+        }
     }
 }
 
-/// The force controller with the state of all four variants.
+/// The selected controller and the state of all four (never rebuilt by a configuration change).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ForceController {
-    kind: ControllerKind,
-    p: ForceParams,
-    integ_n: f32,
-    deriv: LowPassDerivative,
-    dob: Option<Dob>,
-    dob_key: [f32; 6],
+pub struct ForceState {
+    controller: ForceController,
+    pd_f: pd_f::State,
+    pid_m: pid_m::State,
+    pd_m_dob: pd_m_dob::State,
 }
 
-/// The configuration values the DOB design depends on.
-fn dob_key(c: &Config) -> [f32; 6] {
-    [
-        c.force.kp,
-        c.force.kd_m,
-        c.force.q_cutoff_hz,
-        c.force.q_zeta,
-        c.force.force_max_n,
-        c.elastomer.stiffness_n_per_m,
-    ]
-}
-
-impl ForceController {
-    /// A controller of the configured kind at rest.
-    pub fn new(c: &Config) -> Self {
+impl ForceState {
+    /// `controller` at rest.
+    pub fn new(controller: ForceController) -> Self {
         Self {
-            kind: c.force.controller,
-            p: ForceParams::from_config(c),
-            integ_n: 0.0,
-            deriv: LowPassDerivative::new(
-                c.force.pd_f_derivative_cutoff_hz,
-                c.rates.force_loop_hz as f32,
-            ),
-            dob: Dob::new(c),
-            dob_key: dob_key(c),
+            controller,
+            pd_f: pd_f::State::default(),
+            pid_m: pid_m::State::default(),
+            pd_m_dob: pd_m_dob::State::default(),
         }
     }
 
-    /// New gains while running: the integrator and derivative state are kept (the integrator
-    /// clamped to the new force limit); the DOB is redesigned, settled at the present force,
-    /// only when a value it depends on changed.
-    pub fn retune(&mut self, c: &Config, present_force_n: f32) {
-        self.p = ForceParams::from_config(c);
-        self.integ_n = fastmath::clamp_sym(self.integ_n, self.p.force_max_n);
-        let key = dob_key(c);
-        if key != self.dob_key {
-            self.dob = Dob::new(c);
-            self.dob_key = key;
-            if let Some(d) = self.dob.as_mut() {
-                d.settle(fastmath::finite_or(present_force_n, 0.0));
-            }
+    /// The running controller.
+    pub fn controller(&self) -> ForceController {
+        self.controller
+    }
+
+    /// Switches controller; the new one starts bumplessly from the present force.
+    pub fn select(&mut self, p: &ForceParams, controller: ForceController, present_force_n: f32) {
+        if controller != self.controller {
+            self.controller = controller;
+            self.reset(p, present_force_n);
         }
     }
 
-    /// The running variant.
-    pub fn kind(&self) -> ControllerKind {
-        self.kind
+    /// Clears the integrator and the differentiator, and settles the observer at the present
+    /// force.
+    pub fn reset(&mut self, p: &ForceParams, present_force_n: f32) {
+        self.pid_m.reset();
+        self.pd_f.reset();
+        p.pd_m_dob.settle(&mut self.pd_m_dob, present_force_n);
     }
 
-    /// The derived gains.
-    pub fn params(&self) -> &ForceParams {
-        &self.p
-    }
-
-    /// Switches variant; the new one starts bumplessly from the present force.
-    pub fn select(&mut self, kind: ControllerKind, present_force_n: f32) {
-        if kind != self.kind {
-            self.kind = kind;
-            self.reset(present_force_n);
-        }
-    }
-
-    /// Re-derives gains and filters after a configuration change, keeping the variant.
-    pub fn reconfigure(&mut self, c: &Config, present_force_n: f32) {
-        let kind = self.kind;
-        *self = Self::new(c);
-        self.kind = kind;
-        self.reset(present_force_n);
-    }
-
-    /// Clears the integrator, derivative and DOB state.
-    pub fn reset(&mut self, present_force_n: f32) {
-        self.integ_n = 0.0;
-        self.deriv.reset();
-        if let Some(d) = self.dob.as_mut() {
-            d.settle(fastmath::finite_or(present_force_n, 0.0));
-        }
-    }
-
-    /// One force-loop step.
-    pub fn step(&mut self, x: &ForceInput) -> ForceOutput {
-        let p = self.p;
-        let f_k = fastmath::finite_or(x.measured_n, 0.0);
-        let w = fastmath::finite_or(x.motor_velocity_rad_s, 0.0);
-        let ff = fastmath::finite_or(x.feed_forward_n, 0.0);
-        let f_d = fastmath::clamp_sym(x.reference_n, p.force_max_n);
-        let i_lim = fastmath::clamp_sym(x.current_limit_a, 1.0e3).abs();
-        let dfk = self.deriv.step(f_k);
-
-        let (f_r, damping) = match self.kind {
-            ControllerKind::PdF => (f_d, p.kd_f * dfk),
-            ControllerKind::PdMDob => match self.dob.as_mut() {
-                Some(d) => (d.reference(f_d, f_k), p.kd_m * w),
-                None => (f_d, p.kd_m * w),
-            },
-            ControllerKind::PdM | ControllerKind::PidM => (f_d, p.kd_m * w),
-        };
-        let e = f_r - f_k;
-        let pd = p.kp * e + f_r - damping + ff;
-        let integ_try = if self.kind == ControllerKind::PidM {
-            fastmath::clamp_sym(self.integ_n + p.ki_dt * (f_d - f_k), p.force_max_n)
-        } else {
-            0.0
-        };
-        let u = pd + integ_try;
-        let u_f = x.bounds.clamp(fastmath::clamp_sym(u, p.force_max_n));
-        let i = fastmath::clamp_sym(u_f * p.a_per_n, i_lim);
-        let u_sat = i * p.n_per_a;
-        let saturated = (u_sat - u).abs() > 1e-3 * (1.0 + u.abs());
-
-        if self.kind == ControllerKind::PidM && (!saturated || (f_d - f_k) * self.integ_n < 0.0) {
-            self.integ_n = integ_try;
-        }
-        let mut disturbance_n = 0.0;
-        if self.kind == ControllerKind::PdMDob {
-            if let Some(d) = self.dob.as_mut() {
-                // The reference that the applied command corresponds to under PD_m.
-                let f_eff = (u_sat - ff + p.kp * f_k + damping) * p.inv_kp1;
-                d.commit(f_eff);
-                disturbance_n = d.estimate_n();
-            }
-        }
-        ForceOutput {
-            motor_force_n: u_sat,
-            i_q_ref_a: i,
-            saturated,
-            disturbance_n,
+    /// Follows new gains while running (from `old` to `new`): the integrator and the
+    /// differentiator are kept, the integrator within the new force limit; the observer is
+    /// settled at the present force only when its design changed.
+    pub fn retune(&mut self, old: &ForceParams, new: &ForceParams, present_force_n: f32) {
+        self.pid_m.limit(new.common.force_max_n);
+        if old.pd_m_dob.dob() != new.pd_m_dob.dob() {
+            new.pd_m_dob.settle(&mut self.pd_m_dob, present_force_n);
         }
     }
 }

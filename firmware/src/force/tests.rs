@@ -11,15 +11,16 @@ struct Plant {
 }
 
 fn simulate(
-    kind: ControllerKind,
+    kind: ForceController,
     ms: usize,
     reference: impl Fn(f32) -> f32,
     disturbance: impl Fn(f32) -> f32,
 ) -> std::vec::Vec<(f32, f32)> {
     let cfg = Config::default();
-    let mut ctl = ForceController::new(&cfg);
-    ctl.select(kind, 0.0);
-    ctl.reset(0.0);
+    let ctl = ForceParams::from_config(&cfg);
+    let mut st = ForceState::new(ForceController::PdMDob);
+    st.select(&ctl, kind, 0.0);
+    st.reset(&ctl, 0.0);
     let (m, b, k) = (
         cfg.drivetrain.reflected_mass_kg,
         cfg.drivetrain.reflected_damping_ns_per_m,
@@ -34,14 +35,17 @@ fn simulate(
     for step in 0..ms {
         let t = step as f32 * 1.0e-3;
         let f_k = k * p.x;
-        let o = ctl.step(&ForceInput {
-            reference_n: reference(t),
-            feed_forward_n: 0.0,
-            measured_n: f_k,
-            motor_velocity_rad_s: nm * p.v,
-            current_limit_a: 31.0,
-            ..ForceInput::default()
-        });
+        let o = ctl.step(
+            &mut st,
+            &ForceInput {
+                reference_n: reference(t),
+                feed_forward_n: 0.0,
+                measured_n: f_k,
+                motor_velocity_rad_s: nm * p.v,
+                current_limit_a: 31.0,
+                ..ForceInput::default()
+            },
+        );
         out.push((t, f_k));
         let d = disturbance(t);
         for _ in 0..sub {
@@ -60,10 +64,10 @@ fn last(trace: &[(f32, f32)]) -> f32 {
 #[test]
 fn pd_m_tracks_a_step_and_keeps_the_analytic_offset_under_disturbance() {
     // No disturbance: (K_p+1) F_r = (K_p+1) F_k at DC, zero steady error.
-    let tr = simulate(ControllerKind::PdM, 1500, |_| 1000.0, |_| 0.0);
+    let tr = simulate(ForceController::PdM, 1500, |_| 1000.0, |_| 0.0);
     assert!((last(&tr) - 1000.0).abs() < 1.0, "{}", last(&tr));
     // Constant disturbance d on the motor force: error d/(K_p+1).
-    let tr = simulate(ControllerKind::PdM, 1500, |_| 1000.0, |_| 500.0);
+    let tr = simulate(ForceController::PdM, 1500, |_| 1000.0, |_| 500.0);
     assert!(
         (last(&tr) - (1000.0 + 500.0 / 5.0)).abs() < 1.0,
         "{}",
@@ -73,13 +77,13 @@ fn pd_m_tracks_a_step_and_keeps_the_analytic_offset_under_disturbance() {
 
 #[test]
 fn pid_m_removes_a_constant_disturbance() {
-    let tr = simulate(ControllerKind::PidM, 3000, |_| 1000.0, |_| 500.0);
+    let tr = simulate(ForceController::PidM, 3000, |_| 1000.0, |_| 500.0);
     assert!((last(&tr) - 1000.0).abs() < 2.0, "{}", last(&tr));
 }
 
 #[test]
 fn dob_cancels_a_constant_disturbance() {
-    let tr = simulate(ControllerKind::PdMDob, 1500, |_| 1000.0, |_| 500.0);
+    let tr = simulate(ForceController::PdMDob, 1500, |_| 1000.0, |_| 500.0);
     assert!((last(&tr) - 1000.0).abs() < 1.0, "{}", last(&tr));
 }
 
@@ -93,8 +97,8 @@ fn dob_attenuates_a_slow_disturbance_far_below_pd_m() {
             .map(|&(_, f)| f.abs())
             .fold(0.0_f32, f32::max)
     };
-    let pd = err(ControllerKind::PdM);
-    let dob = err(ControllerKind::PdMDob);
+    let pd = err(ForceController::PdM);
+    let dob = err(ForceController::PdMDob);
     // PD_m: 800/(K_p+1) = 160 N; DOB with Q at 60 Hz rejects 1 Hz by roughly (1/60)·2ζ.
     assert!((pd - 160.0).abs() < 10.0, "pd {pd}");
     assert!(dob < 0.1 * pd, "dob {dob} vs pd {pd}");
@@ -102,15 +106,15 @@ fn dob_attenuates_a_slow_disturbance_far_below_pd_m() {
 
 #[test]
 fn pd_f_is_stable_and_tracks() {
-    let tr = simulate(ControllerKind::PdF, 2000, |_| 800.0, |_| 0.0);
+    let tr = simulate(ForceController::PdF, 2000, |_| 800.0, |_| 0.0);
     assert!((last(&tr) - 800.0).abs() < 2.0, "{}", last(&tr));
     assert!(tr.iter().all(|&(_, f)| f.abs() < 3000.0));
 }
 
 #[test]
 fn dob_leaves_the_nominal_step_response_close_to_pd_m() {
-    let a = simulate(ControllerKind::PdM, 300, |_| 500.0, |_| 0.0);
-    let b = simulate(ControllerKind::PdMDob, 300, |_| 500.0, |_| 0.0);
+    let a = simulate(ForceController::PdM, 300, |_| 500.0, |_| 0.0);
+    let b = simulate(ForceController::PdMDob, 300, |_| 500.0, |_| 0.0);
     let worst = a
         .iter()
         .zip(&b)
@@ -139,23 +143,27 @@ fn pd_f_derivative_gain_is_normalised() {
 #[test]
 fn saturation_limits_current_and_force() {
     let c = Config::default();
-    let mut ctl = ForceController::new(&c);
+    let ctl = ForceParams::from_config(&c);
+    let mut st = ForceState::new(c.force.controller);
     for kind in [
-        ControllerKind::PdF,
-        ControllerKind::PdM,
-        ControllerKind::PidM,
-        ControllerKind::PdMDob,
+        ForceController::PdF,
+        ForceController::PdM,
+        ForceController::PidM,
+        ForceController::PdMDob,
     ] {
-        ctl.select(kind, 0.0);
+        st.select(&ctl, kind, 0.0);
         for _ in 0..100 {
-            let o = ctl.step(&ForceInput {
-                reference_n: 1e9,
-                feed_forward_n: 0.0,
-                measured_n: 0.0,
-                motor_velocity_rad_s: 0.0,
-                current_limit_a: 10.0,
-                ..ForceInput::default()
-            });
+            let o = ctl.step(
+                &mut st,
+                &ForceInput {
+                    reference_n: 1e9,
+                    feed_forward_n: 0.0,
+                    measured_n: 0.0,
+                    motor_velocity_rad_s: 0.0,
+                    current_limit_a: 10.0,
+                    ..ForceInput::default()
+                },
+            );
             assert!(o.i_q_ref_a.abs() <= 10.0 + 1e-4);
             assert!(o.saturated);
         }
@@ -165,30 +173,37 @@ fn saturation_limits_current_and_force() {
 #[test]
 fn the_ceiling_bounds_are_applied_and_count_as_saturation() {
     let cfg = Config::default();
-    let mut ctl = ForceController::new(&cfg);
-    ctl.select(ControllerKind::PidM, 0.0);
+    let ctl = ForceParams::from_config(&cfg);
+    let mut st = ForceState::new(cfg.force.controller);
+    st.select(&ctl, ForceController::PidM, 0.0);
     let bounds = ceiling::MotorForceBounds {
         min_n: -200.0,
         max_n: 150.0,
     };
     for _ in 0..50 {
-        let o = ctl.step(&ForceInput {
-            reference_n: 3000.0,
-            measured_n: 0.0,
-            current_limit_a: 31.0,
-            bounds,
-            ..ForceInput::default()
-        });
+        let o = ctl.step(
+            &mut st,
+            &ForceInput {
+                reference_n: 3000.0,
+                measured_n: 0.0,
+                current_limit_a: 31.0,
+                bounds,
+                ..ForceInput::default()
+            },
+        );
         assert!((o.motor_force_n - 150.0).abs() < 1e-2, "{o:?}");
         assert!(o.saturated);
     }
     // The integrator did not wind up behind the bound: released, u starts from the PD part.
-    let o = ctl.step(&ForceInput {
-        reference_n: 0.0,
-        measured_n: 0.0,
-        current_limit_a: 31.0,
-        ..ForceInput::default()
-    });
+    let o = ctl.step(
+        &mut st,
+        &ForceInput {
+            reference_n: 0.0,
+            measured_n: 0.0,
+            current_limit_a: 31.0,
+            ..ForceInput::default()
+        },
+    );
     assert!(o.motor_force_n.abs() < 1.0, "{o:?}");
 }
 
@@ -209,11 +224,12 @@ proptest! {
         inputs in proptest::collection::vec((any_f32(), any_f32(), any_f32(), any_f32(), any_f32()), 1..200)
     ) {
         let c = Config::default();
-        let mut ctl = ForceController::new(&c);
-        let kind = [ControllerKind::PdF, ControllerKind::PdM, ControllerKind::PidM, ControllerKind::PdMDob][kind as usize % 4];
-        ctl.select(kind, 0.0);
+        let ctl = ForceParams::from_config(&c);
+        let mut st = ForceState::new(c.force.controller);
+        let kind = [ForceController::PdF, ForceController::PdM, ForceController::PidM, ForceController::PdMDob][kind as usize % 4];
+        st.select(&ctl, kind, 0.0);
         for (r, ff, m, w, lim) in inputs {
-            let o = ctl.step(&ForceInput { reference_n: r, feed_forward_n: ff, measured_n: m, motor_velocity_rad_s: w, current_limit_a: lim, ..ForceInput::default() });
+            let o = ctl.step(&mut st, &ForceInput { reference_n: r, feed_forward_n: ff, measured_n: m, motor_velocity_rad_s: w, current_limit_a: lim, ..ForceInput::default() });
             prop_assert!(o.i_q_ref_a.is_finite() && o.motor_force_n.is_finite() && o.disturbance_n.is_finite());
             prop_assert!(o.motor_force_n.abs() <= c.force.force_max_n + 1e-2);
             let lim_ok = if lim.is_finite() { lim.abs().min(1e3) } else if lim.is_nan() { 0.0 } else { 1e3 };

@@ -4,10 +4,16 @@
 //! firmware then validates the whole changed configuration ([`Config::validate`]) so
 //! cross-parameter rules (soft < hard thermal limit, telemetry rate ≤ force-loop rate, ...)
 //! hold too. A refused write leaves the configuration untouched.
+//!
+//! Applying a configuration rebuilds what derives from it and keeps the state (see
+//! [`super`]): no state is copied out and restored.
 
-use crate::config::Config;
+use super::measure::Measurement;
+use super::{Derived, Node};
+use crate::config::{Config, ConfigError};
 use crate::fastmath;
-use vlca_protocol::ParamId;
+use crate::safety::state::State;
+use vlca_protocol::{ParamId, ParamStatus};
 
 /// The value of `id` in `c`. `offsets_a` supplies the measured current offsets (read-only).
 pub fn read(c: &Config, id: ParamId, offsets_a: [f32; 3]) -> f32 {
@@ -106,6 +112,71 @@ pub fn write(c: &mut Config, id: ParamId, v: f32) -> bool {
         P::CurrentOffsetA | P::CurrentOffsetB => return false,
     }
     true
+}
+
+impl Node {
+    /// The value of a parameter now in force.
+    pub fn read_param(&self, id: ParamId) -> f32 {
+        read(&self.config, id, self.kept.foc.offsets.offsets)
+    }
+
+    /// Writes a parameter under the protocol's range and enable-state rules and the
+    /// configuration's cross-checks. Live-changeable parameters are applied bumplessly.
+    pub fn write_param(&mut self, id: ParamId, value: f32) -> ParamStatus {
+        let enabled = self.state.bridge_active()
+            || self.state == State::Calibrating
+            || (self.state == State::Fault && self.damping);
+        let status = id.check_write(value, self.read_param(id), enabled);
+        if status != ParamStatus::Accepted {
+            return status;
+        }
+        let mut c = self.config;
+        if !write(&mut c, id, value) {
+            return ParamStatus::ReadOnly;
+        }
+        if c.validate().is_err() {
+            return ParamStatus::OutOfRange;
+        }
+        self.apply_config(c, enabled);
+        ParamStatus::Accepted
+    }
+
+    /// Replaces the whole configuration (the board restoring saved parameters, or the
+    /// simulator). Refused while the bridge is enabled; an invalid one is refused with its error.
+    pub fn set_config(&mut self, c: Config) -> Result<(), ConfigError> {
+        c.validate()?;
+        if self.state.bridge_active() || self.state == State::Calibrating {
+            return Err(ConfigError::Safety);
+        }
+        self.apply_config(c, false);
+        Ok(())
+    }
+
+    /// Applies a validated configuration. What derives from it is rebuilt; the kept state
+    /// follows the new parameters (`live`: the bridge is enabled, so only the protocol's
+    /// `Any`/`LowerOnly` parameters can have changed).
+    pub(super) fn apply_config(&mut self, c: Config, live: bool) {
+        let derived = Derived::new(&c);
+        let k = &mut self.kept;
+        k.foc.configure(&c);
+        k.force.retune(
+            &self.derived.control.force,
+            &derived.control.force,
+            self.t.force_n,
+        );
+        k.thermal.configure(&c);
+        self.derived = derived;
+        if live {
+            // A lowered current limit applies at once, not at the next thermal update.
+            self.current_limit_a = self.current_limit_a.min(c.current.i_max_a);
+            self.t.current_limit_a = self.current_limit_a;
+        } else {
+            // Sensor scales, filter cutoffs and loop rates may have changed.
+            self.measure = Measurement::new(&c);
+        }
+        self.watchdog.set_timeout_ms(c.safety.watchdog_timeout_ms);
+        self.config = c;
+    }
 }
 
 #[cfg(test)]

@@ -2,8 +2,14 @@
 //! parameters, telemetry, and a closed force loop on a dq motor + drivetrain + elastomer model.
 
 use super::*;
+use crate::fastmath;
+use crate::io::{CurrentSample, PhaseDuties};
 use proptest::prelude::*;
 use std::vec::Vec;
+use vlca_protocol::{
+    decode, encode, ForceController as WireController, Message, NmtCommand, NodeStatus,
+    TelemetrySnapshot, PARAM_ACK_SAVE_ID, PARAM_SAVE_KEY, PROTOCOL_HASH,
+};
 
 const ME: u8 = 1;
 

@@ -84,6 +84,18 @@ impl ThermalObserver {
         }
     }
 
+    /// Follows a new configuration: every model constant and limit is re-derived from it; the
+    /// estimate is state and stays (the winding does not cool down because a parameter
+    /// changed), with the current limit re-evaluated at the present winding temperature.
+    pub fn configure(&mut self, c: &Config) {
+        *self = Self {
+            primed: self.primed,
+            est: self.est,
+            ..Self::new(c)
+        };
+        self.est.current_limit_a = self.limit_at(self.est.winding_c);
+    }
+
     /// Takes new limits (current, soft, hard) from the configuration, keeping the temperatures.
     pub fn set_limits(&mut self, c: &Config) {
         let t = &c.thermal;

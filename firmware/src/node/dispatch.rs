@@ -1,0 +1,151 @@
+//! Frames in: each received frame decoded and handed to the job it concerns (setpoints and
+//! node management to supervision, parameter requests to [`super::params`], queries to
+//! [`super::publish`]), and the duplicate-node-id check on frames that carry our id.
+
+use super::{mode_of, Node, FIRMWARE_VERSION};
+use crate::io::Instant;
+use crate::modes::Setpoint;
+use vlca_protocol::{
+    decode, group_slot_to_si, CanFrame, FaultCode, Message, ParamId, ParamStatus,
+    PARAM_ACK_SAVE_ID, PARAM_SAVE_KEY, PROTOCOL_HASH,
+};
+
+impl Node {
+    /// Handles one received frame (commands, parameters, node management).
+    pub fn handle_frame(&mut self, now: Instant, frame: &CanFrame) {
+        let (node, msg) = match decode(frame) {
+            Ok(x) => x,
+            Err(_) => {
+                self.t.rx_errors = self.t.rx_errors.saturating_add(1);
+                return;
+            }
+        };
+        let mine = node == self.node_id;
+        match msg {
+            Message::EmergencyStop => self.raise_fault(now, FaultCode::EmergencyStop, 0),
+            Message::GroupSetpoint { group, values } => self.group_setpoint(now, group, values),
+            Message::Nmt(cmd) if mine || node.is_broadcast() => self.nmt(now, cmd),
+            Message::CurrentSetpoint { i_q_a } if mine => {
+                self.command(now, Setpoint::Current { i_q_a })
+            }
+            Message::ForceSetpoint { force_n, ff_n } if mine => self.command(
+                now,
+                Setpoint::Force {
+                    force_n,
+                    feed_forward_n: ff_n,
+                },
+            ),
+            Message::JointPositionSetpoint {
+                pos_rad,
+                vel_rad_s,
+                ff_torque_nm,
+            } if mine => self.command(
+                now,
+                Setpoint::JointPosition {
+                    pos_rad,
+                    vel_rad_s,
+                    torque_ff_nm: ff_torque_nm,
+                },
+            ),
+            Message::MotorPositionSetpoint { pos_rad, vel_rad_s } if mine => self.command(
+                now,
+                Setpoint::MotorPosition {
+                    pos_rad,
+                    vel_rad_s,
+                    current_ff_a: 0.0,
+                },
+            ),
+            Message::JointImpedanceSetpoint {
+                stiffness_nm_per_rad,
+                damping_nms_per_rad,
+                setpoint_rad,
+                ff_torque_nm,
+            } if mine => self.command(
+                now,
+                Setpoint::JointImpedance {
+                    stiffness_nm_per_rad,
+                    damping_nms_per_rad,
+                    pos_rad: setpoint_rad,
+                    vel_rad_s: 0.0,
+                    torque_ff_nm: ff_torque_nm,
+                },
+            ),
+            Message::SelectController { controller } if mine => self.select_controller(controller),
+            Message::ParamRead { id } if mine => {
+                let (status, value) = match ParamId::from_u8(id) {
+                    Some(p) => (ParamStatus::Accepted, self.read_param(p)),
+                    None => (ParamStatus::UnknownId, 0.0),
+                };
+                self.send_ack(id, status, value);
+            }
+            Message::ParamWrite { id, value } if mine => match ParamId::from_u8(id) {
+                Some(p) => {
+                    let status = self.write_param(p, value);
+                    let now_value = if status == ParamStatus::Accepted {
+                        self.read_param(p)
+                    } else {
+                        value
+                    };
+                    self.send_ack(id, status, now_value);
+                }
+                None => self.send_ack(id, ParamStatus::UnknownId, value),
+            },
+            Message::ParamSave { key } if mine => {
+                let status = if key == PARAM_SAVE_KEY {
+                    self.save_requested = true;
+                    ParamStatus::Accepted
+                } else {
+                    ParamStatus::Locked
+                };
+                self.send_ack(PARAM_ACK_SAVE_ID, status, 0.0);
+            }
+            Message::VersionQuery if mine => self.send(
+                &Message::VersionReply {
+                    firmware: FIRMWARE_VERSION,
+                    protocol_hash: PROTOCOL_HASH,
+                },
+                false,
+            ),
+            // A heartbeat with our id and another instance nonce comes from a second node with
+            // our id, whatever its timing or state: bit-identical heartbeats cannot hide it.
+            Message::Heartbeat { instance, .. } if mine && instance != self.instance => {
+                self.raise_fault(now, FaultCode::DuplicateNodeId, 0);
+            }
+            // Our own heartbeat or telemetry echoed by the bus is fine; any other with our id
+            // comes from a second node with the same id (the only check when both nonces are
+            // equal: unset, or a 1-in-65535 collision).
+            Message::Heartbeat { .. } | Message::Telemetry(_) | Message::TelemetryFd(_)
+                if mine && !self.recent_tx.contains(&Some(*frame)) =>
+            {
+                self.raise_fault(now, FaultCode::DuplicateNodeId, 0);
+            }
+            _ => {}
+        }
+    }
+
+    pub(super) fn group_setpoint(&mut self, now: Instant, group: u8, values: [i16; 4]) {
+        let slot = self.config.group_slot;
+        if slot < 0 || group != self.config.group_id {
+            return;
+        }
+        let raw = match values.get(slot as usize) {
+            Some(&r) => r,
+            None => return,
+        };
+        let mode = mode_of(&self.setpoint);
+        let v = match group_slot_to_si(mode, raw) {
+            Some(v) => v,
+            None => return,
+        };
+        let mut sp = self.setpoint;
+        match &mut sp {
+            Setpoint::Idle => return,
+            Setpoint::Current { i_q_a } => *i_q_a = v,
+            Setpoint::Force { force_n, .. } => *force_n = v,
+            Setpoint::JointPosition { pos_rad, .. }
+            | Setpoint::MotorPosition { pos_rad, .. }
+            | Setpoint::JointImpedance { pos_rad, .. } => *pos_rad = v,
+        }
+        self.command(now, sp);
+    }
+}

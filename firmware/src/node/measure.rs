@@ -1,0 +1,82 @@
+//! Measurement: a force-loop sample to physical quantities (the elastomer force and deflection,
+//! the motor and joint angles and velocities, the moment arm, the load cell, temperatures and
+//! bus voltage), written into the telemetry snapshot the other jobs read.
+
+use super::Node;
+use crate::config::Config;
+use crate::fastmath;
+use crate::filter::{LowPass, LowPassDerivative};
+use crate::io::{ForceSample, Instant};
+use crate::sensing::checks::MotorEncoderCheck;
+use crate::sensing::ElastomerSensor;
+
+/// The measurement chain: the elastomer sensor, the velocity filters and the motor-encoder
+/// check. Its scales, cutoffs and rates cannot change while the bridge is enabled, so it is
+/// rebuilt (its filters restart) by a configuration change made with the bridge off, and by a
+/// fault clear.
+#[derive(Clone, Copy, Debug)]
+pub struct Measurement {
+    pub(super) sensor: ElastomerSensor,
+    pub(super) enc_check: MotorEncoderCheck,
+    motor_vel: LowPass,
+    joint_vel: LowPassDerivative,
+    last_motor_counts: Option<i32>,
+}
+
+impl Measurement {
+    /// A chain with no samples yet.
+    pub fn new(c: &Config) -> Self {
+        let rate = c.rates.force_loop_hz as f32;
+        Self {
+            sensor: ElastomerSensor::new(c),
+            enc_check: MotorEncoderCheck::new(c),
+            motor_vel: LowPass::new(c.force.motor_velocity_cutoff_hz, rate),
+            joint_vel: LowPassDerivative::new(c.joint.velocity_cutoff_hz, rate),
+            last_motor_counts: None,
+        }
+    }
+}
+
+impl Node {
+    pub(super) fn measure(&mut self, now: Instant, s: &ForceSample) {
+        let c = &self.config;
+        let rate = c.rates.force_loop_hz as f32;
+        let rad_per_count = fastmath::TAU / c.motor.encoder_counts_per_rev as f32;
+        let dc = match self.measure.last_motor_counts {
+            Some(last) => s.motor_counts.wrapping_sub(last),
+            None => 0,
+        };
+        self.measure.last_motor_counts = Some(s.motor_counts);
+        let w = self
+            .measure
+            .motor_vel
+            .step(dc as f32 * rad_per_count * rate);
+        self.t.motor_vel_rad_s = w;
+        self.t.motor_pos_rad = s.motor_counts as f32 * rad_per_count;
+        let q = s.joint_abs_counts as f32 * (fastmath::TAU / c.joint.encoder_counts_per_rev as f32);
+        self.t.joint_pos_rad = q;
+        self.t.joint_vel_rad_s = self.measure.joint_vel.step(q);
+        self.t.moment_arm_m = self.derived.control.modes.moment_arm().arm_m(q);
+        self.t.load_cell_n = fastmath::finite_or(s.load_cell_n, 0.0);
+        self.t.housing_temp_c = fastmath::finite_or(s.housing_temp_c, self.t.housing_temp_c);
+        self.t.bus_v = fastmath::finite_or(s.bus_v, 0.0);
+        self.t.i_q_a = self.last_foc.i_q_a;
+        self.t.i_d_a = self.last_foc.i_d_a;
+        self.t.duties = self.last_foc.duties;
+        self.t.command_age_s = match self.last_command_us {
+            Some(t) => now.micros.saturating_sub(t) as f32 * 1.0e-6,
+            None => f32::INFINITY,
+        };
+        match self
+            .measure
+            .sensor
+            .step(s.deflection_abs_counts, s.deflection_quad_counts)
+        {
+            Ok(r) => {
+                self.t.force_n = r.force_n;
+                self.t.deflection_m = r.deflection_m;
+            }
+            Err(code) => self.raise_fault(now, code, s.deflection_abs_counts as u16),
+        }
+    }
+}
