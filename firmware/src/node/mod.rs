@@ -216,11 +216,13 @@ const fn mode_of(sp: &Setpoint) -> ControlMode {
 
 /// What derives from the configuration: rebuilt whole from it on every change, live or not.
 #[derive(Clone, Copy, Debug)]
+#[repr(C)]
 struct Derived {
+    /// The electrical and load-cell checks (their persistence counts restart with new limits).
+    /// First: the current loop reads the electrical ones.
+    checks: Checks,
     /// The controller's gains, limits, filter coefficients and observer design.
     control: ControlConfig,
-    /// The electrical and load-cell checks (their persistence counts restart with new limits).
-    checks: Checks,
 }
 
 impl Derived {
@@ -236,7 +238,9 @@ impl Derived {
 /// and measured offsets, the force controllers' selection and state, and the thermal estimate.
 /// A configuration change re-derives only their parameters (`configure`, `retune`).
 #[derive(Clone, Copy, Debug)]
+#[repr(C)]
 struct Kept {
+    /// First: the current loop's.
     foc: CurrentController,
     force: ForceState,
     thermal: ThermalObserver,
@@ -270,33 +274,37 @@ pub fn instance_id_from_uid(uid: &[u8]) -> u16 {
 }
 
 /// One actuator's control core.
+///
+/// `repr(C)` keeps the declared field order as the layout: the current loop's fields come
+/// first, within the Cortex-M4's short load/store offsets (`VLDR` reaches 1020 bytes), so the
+/// 20 kHz step needs no address arithmetic to reach them.
 #[derive(Clone, Debug)]
+#[repr(C)]
 pub struct Node {
-    config: Config,
-    node_id: NodeId,
-    /// Rebuilt from `config` on every change.
-    derived: Derived,
+    // The current loop's fields.
+    state: State,
+    damping: bool,
+    i_q_ref_a: f32,
+    i2_sum: f32,
+    i2_count: u32,
+    last_foc: FocOutput,
     /// Never rebuilt.
     kept: Kept,
-    /// The measurement chain: rebuilt by a change that is refused while enabled, and by a clear.
-    measure: Measurement,
-    state: State,
+    /// Rebuilt from `config` on every change.
+    derived: Derived,
+    t: NodeTelemetry,
+    // The force loop's and the frames' fields.
+    current_limit_a: f32,
     fault: FaultCode,
-    damping: bool,
+    sensors_seen: bool,
+    bus_ok: bool,
+    thermal_tick: u32,
     stop_until_us: u64,
     watchdog: Watchdog,
     setpoint: Setpoint,
     last_command_us: Option<u64>,
-    // Shared between the loops.
-    i_q_ref_a: f32,
-    current_limit_a: f32,
-    last_foc: FocOutput,
-    i2_sum: f32,
-    i2_count: u32,
-    // Force-loop bookkeeping.
-    sensors_seen: bool,
-    bus_ok: bool,
-    thermal_tick: u32,
+    /// The measurement chain: rebuilt by a change that is refused while enabled, and by a clear.
+    measure: Measurement,
     telemetry_tick: u32,
     telemetry_index: u32,
     next_heartbeat_us: u64,
@@ -310,7 +318,8 @@ pub struct Node {
     save_requested: bool,
     tx: TxQueue,
     encode_failures: u32,
-    t: NodeTelemetry,
+    config: Config,
+    node_id: NodeId,
 }
 
 impl Node {
