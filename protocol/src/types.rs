@@ -53,7 +53,7 @@ impl core::fmt::Display for NodeId {
     }
 }
 
-/// Declares a `#[repr(u8)]` wire enum with `ALL`, `NAMES`, `from_u8` and `name`.
+/// Declares a `#[repr(u8)]` wire enum with `ALL`, `NAMES`, `from_u8`, `name` and `from_name`.
 macro_rules! wire_enum {
     (
         $(#[$meta:meta])*
@@ -92,6 +92,12 @@ macro_rules! wire_enum {
             /// A short stable lower-case name.
             pub const fn name(self) -> &'static str {
                 match self { $( $name::$variant => $text ),+ }
+            }
+
+            /// The variant with this [`name`](Self::name) (as the CLI parses it); `None` when
+            /// no variant has it.
+            pub fn from_name(name: &str) -> Option<Self> {
+                Self::ALL.iter().copied().find(|v| v.name() == name)
             }
         }
 
@@ -288,8 +294,10 @@ mod tests {
             assert_eq!(ControlMode::from_u8(m.number()), Some(*m));
         }
         for c in ForceController::ALL {
+            assert_eq!(ForceController::from_name(c.name()), Some(*c));
             assert_eq!(ForceController::from_u8(c.number()), Some(*c));
         }
+        assert_eq!(ForceController::from_name("pd-m"), None);
         assert_eq!(NmtCommand::from_u8(0), None);
         assert_eq!(NmtCommand::NAMES[0], "");
         assert_eq!(ParamStatus::from_u8(7), None);

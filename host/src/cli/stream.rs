@@ -31,29 +31,13 @@ pub enum Mode {
     Impedance,
 }
 
-/// Force-loop controller.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Controller {
-    /// P on force + D on filtered deflection.
-    PdF,
-    /// P on force + D on motor velocity.
-    PdM,
-    /// PD_m + integral.
-    PidM,
-    /// PD_m + disturbance observer.
-    PdMDob,
-}
-
-impl Controller {
-    /// The protocol value.
-    pub fn wire(self) -> ForceController {
-        match self {
-            Controller::PdF => ForceController::PdF,
-            Controller::PdM => ForceController::PdM,
-            Controller::PidM => ForceController::PidM,
-            Controller::PdMDob => ForceController::PdMDob,
-        }
-    }
+/// The clap parser of a force-loop controller: the protocol's names
+/// ([`ForceController::name`]), which `--help` lists.
+fn controller_parser() -> impl clap::builder::TypedValueParser<Value = ForceController> {
+    use clap::builder::{PossibleValuesParser, TypedValueParser};
+    PossibleValuesParser::new(ForceController::ALL.iter().map(|c| c.name())).try_map(|name| {
+        ForceController::from_name(&name).ok_or_else(|| format!("unknown controller {name}"))
+    })
 }
 
 /// Arguments of `vlca stream`.
@@ -66,8 +50,8 @@ pub struct StreamArgs {
     #[arg(long, value_enum, default_value = "force")]
     pub mode: Mode,
     /// Force-loop controller to select before enabling.
-    #[arg(long, value_enum)]
-    pub controller: Option<Controller>,
+    #[arg(long, value_parser = controller_parser())]
+    pub controller: Option<ForceController>,
     /// Waveform: step:AMP[:AT_S[:OFFSET]], ramp:FROM:TO:DURATION_S, sine:AMP:FREQ_HZ[:OFFSET],
     /// chirp:AMP:F0_HZ:F1_HZ:DURATION_S[:OFFSET], square:AMP:FREQ_HZ[:OFFSET].
     #[arg(long, default_value = "sine:100:1")]
@@ -174,12 +158,7 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
     s.wait_for_telemetry(&nodes, Duration::from_secs(3))?;
     if let Some(c) = a.controller {
         for n in &nodes {
-            s.send(
-                *n,
-                &Message::SelectController {
-                    controller: c.wire(),
-                },
-            )?;
+            s.send(*n, &Message::SelectController { controller: c })?;
         }
     }
     let period = Duration::from_secs_f64(1.0 / a.rate_hz);
@@ -264,4 +243,25 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
 
 fn s_json(nodes: &[NodeId], summary: &str) -> serde_json::Value {
     serde_json::json!({"ids": nodes.iter().map(|n| n.raw()).collect::<Vec<_>>(), "last": summary})
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        a: StreamArgs,
+    }
+
+    #[test]
+    fn controller_names_are_the_protocols() {
+        for c in ForceController::ALL {
+            let cli = Cli::try_parse_from(["vlca", "--controller", c.name()]).unwrap();
+            assert_eq!(cli.a.controller, Some(*c));
+        }
+        assert!(Cli::try_parse_from(["vlca", "--controller", "pid"]).is_err());
+    }
 }
