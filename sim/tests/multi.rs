@@ -67,11 +67,11 @@ fn expected_load_band(ids: &[u8]) -> (f64, f64) {
         1,
         vlca_protocol::busload::TelemetryChoice::Fast,
         1000,
-        cfg.heartbeat_hz,
+        cfg.rates.heartbeat_hz,
     )
     .unwrap()
     .heartbeat_len as u32;
-    let hb_per_ms = f64::from(cfg.heartbeat_hz) / 1000.0;
+    let hb_per_ms = f64::from(cfg.rates.heartbeat_hz) / 1000.0;
     let bits = |f: fn(u32) -> u32| {
         ids.len() as f64
             * (f64::from(f(setpoint)) + f64::from(f(telemetry)) + hb_per_ms * f64::from(f(heartbeat)))

@@ -119,7 +119,7 @@ impl Trace {
 /// force step with plausible sensors).
 pub const ENABLE_AT_STEP: u64 = 2;
 /// First force step with a setpoint: after the 64-sample (3.2 ms at 20 kHz) current-offset
-/// calibration that `Enable` starts (`firmware/src/node.rs`).
+/// calibration that `Enable` starts (`firmware/src/node/control.rs`).
 pub const FIRST_SETPOINT_STEP: u64 = ENABLE_AT_STEP + 5;
 
 /// The frames the host sends at force step `k` (millisecond `k` at 1 kHz): `Enable` once, then
