@@ -9,6 +9,8 @@
 //! - [`message`]: the [`Message`] representation and the [`encode`] / [`decode`] entry points.
 //! - [`param`]: typed parameter ids ([`ParamId`]) with ranges and the write check.
 //! - [`scale`]: fixed-point scaling constants (SI units per count) of every field.
+//! - [`table`]: the message table, one entry per message (kind, schema row, field constants,
+//!   the [`Message`] variant, how it writes and reads its fields, golden bytes).
 //! - [`schema`]: the protocol definition as data (drives the codec, the DBC, the docs and
 //!   [`PROTOCOL_HASH`]).
 //! - [`busload`]: worst-case frame lengths with bit stuffing, classic and CAN FD.
@@ -37,6 +39,7 @@ pub mod message;
 pub mod param;
 pub mod scale;
 pub mod schema;
+pub mod table;
 pub mod types;
 
 pub use fault::FaultCode;

@@ -9,12 +9,9 @@
 //! assert_eq!(decode(&frame), Ok((knee, msg)));
 //! ```
 
-use crate::fault::FaultCode;
 use crate::frame::{CanFrame, CanId, MAX_FD_LEN};
-use crate::schema::{fields as f, Addressing, Field, FieldKind, MessageKind};
-use crate::types::{
-    ControlMode, ForceController, FwVersion, NmtCommand, NodeId, NodeState, NodeStatus, ParamStatus,
-};
+use crate::schema::{Addressing, Field, MessageKind};
+use crate::types::{ControlMode, NodeId, NodeStatus};
 
 /// Number of slots the classic telemetry frame rotates through.
 pub const TELEMETRY_SLOT_COUNT: u8 = 11;
@@ -225,154 +222,9 @@ impl TelemetrySnapshot {
     }
 }
 
-/// Every protocol message (the representation; [`encode`] and [`decode`] convert to frames).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Message {
-    /// Emergency stop, broadcast (id 0x000).
-    EmergencyStop,
-    /// Fault frame, sent on the transition into a fault.
-    Fault {
-        /// The fault raised.
-        code: FaultCode,
-        /// State after the transition.
-        state: NodeState,
-        /// Fault-specific detail (e.g. the offending raw value), 0 when unused.
-        detail: u16,
-        /// Uptime at the transition, ms.
-        uptime_ms: u32,
-    },
-    /// Node management.
-    Nmt(NmtCommand),
-    /// Up to four nodes' primary setpoints, raw counts; the scale follows each receiving node's
-    /// mode ([`ControlMode::group_scale`]); [`crate::scale::GROUP_SLOT_EMPTY`] = no setpoint.
-    GroupSetpoint {
-        /// Group number 0..=15 (the low 4 id bits).
-        group: u8,
-        /// Slot values, counts.
-        values: [i16; 4],
-    },
-    /// Current mode: q-axis current, A.
-    CurrentSetpoint {
-        /// q-axis current, A.
-        i_q_a: f32,
-    },
-    /// Force mode: elastomer force, N, with feed-forward, N.
-    ForceSetpoint {
-        /// Elastomer force setpoint, N.
-        force_n: f32,
-        /// Feed-forward force, N.
-        ff_n: f32,
-    },
-    /// Joint-position mode.
-    JointPositionSetpoint {
-        /// Joint position, rad.
-        pos_rad: f32,
-        /// Joint velocity, rad/s.
-        vel_rad_s: f32,
-        /// Feed-forward joint torque, N·m.
-        ff_torque_nm: f32,
-    },
-    /// Motor-position mode.
-    MotorPositionSetpoint {
-        /// Motor position, rad.
-        pos_rad: f32,
-        /// Motor velocity, rad/s.
-        vel_rad_s: f32,
-    },
-    /// Joint-impedance mode.
-    JointImpedanceSetpoint {
-        /// Joint stiffness, N·m/rad.
-        stiffness_nm_per_rad: f32,
-        /// Joint damping, N·m·s/rad.
-        damping_nms_per_rad: f32,
-        /// Joint position setpoint, rad.
-        setpoint_rad: f32,
-        /// Feed-forward joint torque, N·m.
-        ff_torque_nm: f32,
-    },
-    /// Selects the force-loop controller.
-    SelectController {
-        /// The controller.
-        controller: ForceController,
-    },
-    /// Classic fast telemetry.
-    Telemetry(Telemetry),
-    /// All telemetry in one CAN FD frame.
-    TelemetryFd(TelemetrySnapshot),
-    /// Parameter read request.
-    ParamRead {
-        /// Parameter id ([`crate::ParamId`] number; unknown ids are answered `UnknownId`).
-        id: u8,
-    },
-    /// Parameter write request.
-    ParamWrite {
-        /// Parameter id.
-        id: u8,
-        /// Value in the parameter's SI unit (NaN is carried so the node can reject it).
-        value: f32,
-    },
-    /// Save the parameters to persistent storage.
-    ParamSave {
-        /// Must equal [`crate::param::PARAM_SAVE_KEY`].
-        key: u32,
-    },
-    /// Answer to a parameter read, write or save.
-    ParamAck {
-        /// Parameter id ([`crate::param::PARAM_ACK_SAVE_ID`] for a save).
-        id: u8,
-        /// Accepted, or why not.
-        status: ParamStatus,
-        /// The value now in force (the rejected value when refused).
-        value: f32,
-    },
-    /// Periodic heartbeat.
-    Heartbeat {
-        /// State, mode, controller and fault.
-        status: NodeStatus,
-        /// Uptime, ms (wraps after 49.7 days).
-        uptime_ms: u32,
-        /// Per-node instance nonce (a hash of the MCU unique id, 0 = unset): two nodes
-        /// configured with the same id send different values, so each sees the other's
-        /// heartbeats even when state and uptime are equal.
-        instance: u16,
-    },
-    /// Asks for a [`Message::VersionReply`].
-    VersionQuery,
-    /// Firmware version and protocol hash.
-    VersionReply {
-        /// Firmware version.
-        firmware: FwVersion,
-        /// The [`crate::PROTOCOL_HASH`] the firmware was built with.
-        protocol_hash: u32,
-    },
-}
+pub use crate::table::{FieldSink, FieldSource, Message};
 
 impl Message {
-    /// The message kind (high 7 bits of the CAN id).
-    pub const fn kind(&self) -> MessageKind {
-        match self {
-            Message::EmergencyStop => MessageKind::EmergencyStop,
-            Message::Fault { .. } => MessageKind::Fault,
-            Message::Nmt(_) => MessageKind::Nmt,
-            Message::GroupSetpoint { .. } => MessageKind::GroupSetpoint,
-            Message::CurrentSetpoint { .. } => MessageKind::CurrentSetpoint,
-            Message::ForceSetpoint { .. } => MessageKind::ForceSetpoint,
-            Message::JointPositionSetpoint { .. } => MessageKind::JointPositionSetpoint,
-            Message::MotorPositionSetpoint { .. } => MessageKind::MotorPositionSetpoint,
-            Message::JointImpedanceSetpoint { .. } => MessageKind::JointImpedanceSetpoint,
-            Message::SelectController { .. } => MessageKind::SelectController,
-            Message::Telemetry(_) => MessageKind::Telemetry,
-            Message::TelemetryFd(_) => MessageKind::TelemetryFd,
-            Message::ParamRead { .. } => MessageKind::ParamRead,
-            Message::ParamWrite { .. } => MessageKind::ParamWrite,
-            Message::ParamSave { .. } => MessageKind::ParamSave,
-            Message::ParamAck { .. } => MessageKind::ParamAck,
-            Message::Heartbeat { .. } => MessageKind::Heartbeat,
-            Message::VersionQuery => MessageKind::VersionQuery,
-            Message::VersionReply { .. } => MessageKind::VersionReply,
-        }
-    }
-
     /// The message name (the variant).
     pub const fn name(&self) -> &'static str {
         self.kind().def().name
@@ -442,26 +294,23 @@ impl std::error::Error for EncodeError {}
 #[cfg(feature = "std")]
 impl std::error::Error for DecodeError {}
 
+/// The encoder's sink: quantizes and packs each field into the payload.
 struct Writer {
     buf: [u8; MAX_FD_LEN],
 }
 
-impl Writer {
-    fn phys(&mut self, field: &Field, value: f32) -> Result<(), EncodeError> {
+impl FieldSink for Writer {
+    type Error = EncodeError;
+
+    fn phys(&mut self, field: &'static Field, value: f32) -> Result<(), EncodeError> {
         let raw = field.quantize(value)?;
         field.put(&mut self.buf, raw);
         Ok(())
     }
 
-    fn int(&mut self, field: &Field, raw: i64) {
+    fn int(&mut self, field: &'static Field, raw: i64) -> Result<(), EncodeError> {
         field.put(&mut self.buf, raw);
-    }
-
-    fn status(&mut self, fs: [&Field; 4], s: &NodeStatus) {
-        self.int(fs[0], i64::from(s.state.number()));
-        self.int(fs[1], i64::from(s.mode.number()));
-        self.int(fs[2], i64::from(s.controller.number()));
-        self.int(fs[3], i64::from(s.fault.code()));
+        Ok(())
     }
 }
 
@@ -490,131 +339,7 @@ pub fn encode(node: NodeId, msg: &Message, fd: bool) -> Result<CanFrame, EncodeE
     let mut w = Writer {
         buf: [0u8; MAX_FD_LEN],
     };
-    match msg {
-        Message::EmergencyStop | Message::VersionQuery => {}
-        Message::Fault {
-            code,
-            state,
-            detail,
-            uptime_ms,
-        } => {
-            w.int(&f::FAULT_CODE, i64::from(code.code()));
-            w.int(&f::FAULT_STATE, i64::from(state.number()));
-            w.int(&f::FAULT_DETAIL, i64::from(*detail));
-            w.int(&f::FAULT_UPTIME, i64::from(*uptime_ms));
-        }
-        Message::Nmt(cmd) => w.int(&f::NMT_COMMAND, i64::from(cmd.number())),
-        Message::GroupSetpoint { values, .. } => {
-            for (field, v) in f::GROUP_SLOTS.iter().zip(values.iter()) {
-                w.int(field, i64::from(*v));
-            }
-        }
-        Message::CurrentSetpoint { i_q_a } => w.phys(&f::CUR_I_Q, *i_q_a)?,
-        Message::ForceSetpoint { force_n, ff_n } => {
-            w.phys(&f::FORCE_SP, *force_n)?;
-            w.phys(&f::FORCE_FF, *ff_n)?;
-        }
-        Message::JointPositionSetpoint {
-            pos_rad,
-            vel_rad_s,
-            ff_torque_nm,
-        } => {
-            w.phys(&f::JPOS_POS, *pos_rad)?;
-            w.phys(&f::JPOS_VEL, *vel_rad_s)?;
-            w.phys(&f::JPOS_FF, *ff_torque_nm)?;
-        }
-        Message::MotorPositionSetpoint { pos_rad, vel_rad_s } => {
-            w.phys(&f::MPOS_POS, *pos_rad)?;
-            w.phys(&f::MPOS_VEL, *vel_rad_s)?;
-        }
-        Message::JointImpedanceSetpoint {
-            stiffness_nm_per_rad,
-            damping_nms_per_rad,
-            setpoint_rad,
-            ff_torque_nm,
-        } => {
-            w.phys(&f::IMP_K, *stiffness_nm_per_rad)?;
-            w.phys(&f::IMP_B, *damping_nms_per_rad)?;
-            w.phys(&f::IMP_POS, *setpoint_rad)?;
-            w.phys(&f::IMP_FF, *ff_torque_nm)?;
-        }
-        Message::SelectController { controller } => {
-            w.int(&f::SEL_CONTROLLER, i64::from(controller.number()))
-        }
-        Message::Telemetry(t) => {
-            w.phys(&f::TM_FORCE, t.force_n)?;
-            w.phys(&f::TM_JPOS, t.joint_pos_rad)?;
-            w.phys(&f::TM_JVEL, t.joint_vel_rad_s)?;
-            w.int(&f::TM_SLOT, i64::from(t.slot.index()));
-            match t.slot {
-                TelemetrySlot::Status(s) => w.status(
-                    [&f::TM_STATE, &f::TM_MODE, &f::TM_CONTROLLER, &f::TM_FAULT],
-                    &s,
-                ),
-                TelemetrySlot::Sequence(n) => w.int(&f::TM_SEQ, i64::from(n)),
-                TelemetrySlot::LoadCellForce { force_n } => w.phys(&f::TM_LOAD, force_n)?,
-                TelemetrySlot::MotorPosition { pos_rad } => w.phys(&f::TM_MPOS, pos_rad)?,
-                TelemetrySlot::MotorVelocity { vel_rad_s } => w.phys(&f::TM_MVEL, vel_rad_s)?,
-                TelemetrySlot::CurrentQ { i_q_a } => w.phys(&f::TM_IQ, i_q_a)?,
-                TelemetrySlot::BusVoltage { bus_v } => w.phys(&f::TM_BUS, bus_v)?,
-                TelemetrySlot::WindingTemp { temp_c } => w.phys(&f::TM_TW, temp_c)?,
-                TelemetrySlot::HousingTemp { temp_c } => w.phys(&f::TM_TH, temp_c)?,
-                TelemetrySlot::TimeToDerate { time_s } => w.phys(&f::TM_TTD, time_s)?,
-                TelemetrySlot::CommandAge { age_s } => w.phys(&f::TM_AGE, age_s)?,
-            }
-        }
-        Message::TelemetryFd(t) => {
-            w.phys(&f::FD_FORCE, t.force_n)?;
-            w.phys(&f::FD_LOAD, t.load_cell_n)?;
-            w.phys(&f::FD_MPOS, t.motor_pos_rad)?;
-            w.phys(&f::FD_MVEL, t.motor_vel_rad_s)?;
-            w.phys(&f::FD_JPOS, t.joint_pos_rad)?;
-            w.phys(&f::FD_JVEL, t.joint_vel_rad_s)?;
-            w.phys(&f::FD_IQ, t.i_q_a)?;
-            w.phys(&f::FD_BUS, t.bus_v)?;
-            w.phys(&f::FD_TW, t.winding_temp_c)?;
-            w.phys(&f::FD_TH, t.housing_temp_c)?;
-            w.phys(&f::FD_TTD, t.time_to_derate_s)?;
-            w.phys(&f::FD_AGE, t.command_age_s)?;
-            w.int(&f::FD_SEQ, i64::from(t.sequence));
-            w.status(
-                [&f::FD_STATE, &f::FD_MODE, &f::FD_CONTROLLER, &f::FD_FAULT],
-                &t.status,
-            );
-        }
-        Message::ParamRead { id } => w.int(&f::PARAM_ID, i64::from(*id)),
-        Message::ParamWrite { id, value } => {
-            w.int(&f::PARAM_ID, i64::from(*id));
-            w.phys(&f::PARAM_VALUE, *value)?;
-        }
-        Message::ParamSave { key } => w.int(&f::PARAM_KEY, i64::from(*key)),
-        Message::ParamAck { id, status, value } => {
-            w.int(&f::PARAM_ID, i64::from(*id));
-            w.int(&f::ACK_STATUS, i64::from(status.number()));
-            w.phys(&f::ACK_VALUE, *value)?;
-        }
-        Message::Heartbeat {
-            status,
-            uptime_ms,
-            instance,
-        } => {
-            w.status(
-                [&f::HB_STATE, &f::HB_MODE, &f::HB_CONTROLLER, &f::HB_FAULT],
-                status,
-            );
-            w.int(&f::HB_UPTIME, i64::from(*uptime_ms));
-            w.int(&f::HB_INSTANCE, i64::from(*instance));
-        }
-        Message::VersionReply {
-            firmware,
-            protocol_hash,
-        } => {
-            w.int(&f::VER_MAJOR, i64::from(firmware.major));
-            w.int(&f::VER_MINOR, i64::from(firmware.minor));
-            w.int(&f::VER_PATCH, i64::from(firmware.patch));
-            w.int(&f::VER_HASH, i64::from(*protocol_hash));
-        }
-    }
+    msg.write(&mut w)?;
     let id = CanId::new(kind.can_id(low)).ok_or(EncodeError::BadAddress)?;
     let data = w.buf.get(..usize::from(def.len)).unwrap_or(&[]);
     let frame = if fd {
@@ -625,38 +350,24 @@ pub fn encode(node: NodeId, msg: &Message, fd: bool) -> Result<CanFrame, EncodeE
     frame.map_err(|_| EncodeError::NeedsFd)
 }
 
+/// The decoder's source: unpacks each field from the payload.
 struct Reader<'a> {
     data: &'a [u8],
 }
 
-impl Reader<'_> {
-    fn phys(&self, field: &Field) -> f32 {
-        field.value(field.get(self.data))
+impl FieldSource for Reader<'_> {
+    type Error = DecodeError;
+
+    fn phys(&mut self, field: &'static Field) -> Result<f32, DecodeError> {
+        Ok(field.value(field.get(self.data)))
     }
 
-    fn int(&self, field: &Field) -> i64 {
-        field.get(self.data)
+    fn int(&mut self, field: &'static Field) -> Result<i64, DecodeError> {
+        Ok(field.get(self.data))
     }
 
-    fn enum_raw(&self, field: &Field) -> Result<u8, DecodeError> {
-        let raw = field.get(self.data);
-        match field.kind {
-            FieldKind::Enum(names) => match usize::try_from(raw).ok().and_then(|i| names.get(i)) {
-                Some(n) if !n.is_empty() => Ok(raw as u8),
-                _ => Err(DecodeError::OutOfRangeEnum),
-            },
-            _ => u8::try_from(raw).map_err(|_| DecodeError::OutOfRangeEnum),
-        }
-    }
-
-    fn status(&self, fs: [&Field; 4]) -> Result<NodeStatus, DecodeError> {
-        let bad = DecodeError::OutOfRangeEnum;
-        Ok(NodeStatus {
-            state: NodeState::from_u8(self.enum_raw(fs[0])?).ok_or(bad)?,
-            mode: ControlMode::from_u8(self.enum_raw(fs[1])?).ok_or(bad)?,
-            controller: ForceController::from_u8(self.enum_raw(fs[2])?).ok_or(bad)?,
-            fault: FaultCode::from_code(self.enum_raw(fs[3])?).ok_or(bad)?,
-        })
+    fn invalid(&mut self, _field: &'static Field) -> DecodeError {
+        DecodeError::OutOfRangeEnum
     }
 }
 
@@ -684,142 +395,7 @@ pub fn decode(frame: &CanFrame) -> Result<(NodeId, Message), DecodeError> {
     if !def.reserved_bits_clear(data) {
         return Err(DecodeError::ReservedBits);
     }
-    let r = Reader { data };
-    let bad = DecodeError::OutOfRangeEnum;
-    let msg = match kind {
-        MessageKind::EmergencyStop => Message::EmergencyStop,
-        MessageKind::VersionQuery => Message::VersionQuery,
-        MessageKind::Fault => Message::Fault {
-            code: FaultCode::from_code(r.enum_raw(&f::FAULT_CODE)?).ok_or(bad)?,
-            state: NodeState::from_u8(r.enum_raw(&f::FAULT_STATE)?).ok_or(bad)?,
-            detail: r.int(&f::FAULT_DETAIL) as u16,
-            uptime_ms: r.int(&f::FAULT_UPTIME) as u32,
-        },
-        MessageKind::Nmt => {
-            Message::Nmt(NmtCommand::from_u8(r.enum_raw(&f::NMT_COMMAND)?).ok_or(bad)?)
-        }
-        MessageKind::GroupSetpoint => {
-            let mut values = [0i16; 4];
-            for (v, field) in values.iter_mut().zip(f::GROUP_SLOTS.iter()) {
-                *v = r.int(field) as i16;
-            }
-            Message::GroupSetpoint { group: low, values }
-        }
-        MessageKind::CurrentSetpoint => Message::CurrentSetpoint {
-            i_q_a: r.phys(&f::CUR_I_Q),
-        },
-        MessageKind::ForceSetpoint => Message::ForceSetpoint {
-            force_n: r.phys(&f::FORCE_SP),
-            ff_n: r.phys(&f::FORCE_FF),
-        },
-        MessageKind::JointPositionSetpoint => Message::JointPositionSetpoint {
-            pos_rad: r.phys(&f::JPOS_POS),
-            vel_rad_s: r.phys(&f::JPOS_VEL),
-            ff_torque_nm: r.phys(&f::JPOS_FF),
-        },
-        MessageKind::MotorPositionSetpoint => Message::MotorPositionSetpoint {
-            pos_rad: r.phys(&f::MPOS_POS),
-            vel_rad_s: r.phys(&f::MPOS_VEL),
-        },
-        MessageKind::JointImpedanceSetpoint => Message::JointImpedanceSetpoint {
-            stiffness_nm_per_rad: r.phys(&f::IMP_K),
-            damping_nms_per_rad: r.phys(&f::IMP_B),
-            setpoint_rad: r.phys(&f::IMP_POS),
-            ff_torque_nm: r.phys(&f::IMP_FF),
-        },
-        MessageKind::SelectController => Message::SelectController {
-            controller: ForceController::from_u8(r.enum_raw(&f::SEL_CONTROLLER)?).ok_or(bad)?,
-        },
-        MessageKind::Telemetry => {
-            let slot = match r.enum_raw(&f::TM_SLOT)? {
-                0 => TelemetrySlot::Status(r.status([
-                    &f::TM_STATE,
-                    &f::TM_MODE,
-                    &f::TM_CONTROLLER,
-                    &f::TM_FAULT,
-                ])?),
-                1 => TelemetrySlot::Sequence(r.int(&f::TM_SEQ) as u16),
-                2 => TelemetrySlot::LoadCellForce {
-                    force_n: r.phys(&f::TM_LOAD),
-                },
-                3 => TelemetrySlot::MotorPosition {
-                    pos_rad: r.phys(&f::TM_MPOS),
-                },
-                4 => TelemetrySlot::MotorVelocity {
-                    vel_rad_s: r.phys(&f::TM_MVEL),
-                },
-                5 => TelemetrySlot::CurrentQ {
-                    i_q_a: r.phys(&f::TM_IQ),
-                },
-                6 => TelemetrySlot::BusVoltage {
-                    bus_v: r.phys(&f::TM_BUS),
-                },
-                7 => TelemetrySlot::WindingTemp {
-                    temp_c: r.phys(&f::TM_TW),
-                },
-                8 => TelemetrySlot::HousingTemp {
-                    temp_c: r.phys(&f::TM_TH),
-                },
-                9 => TelemetrySlot::TimeToDerate {
-                    time_s: r.phys(&f::TM_TTD),
-                },
-                10 => TelemetrySlot::CommandAge {
-                    age_s: r.phys(&f::TM_AGE),
-                },
-                _ => return Err(bad),
-            };
-            Message::Telemetry(Telemetry {
-                force_n: r.phys(&f::TM_FORCE),
-                joint_pos_rad: r.phys(&f::TM_JPOS),
-                joint_vel_rad_s: r.phys(&f::TM_JVEL),
-                slot,
-            })
-        }
-        MessageKind::TelemetryFd => Message::TelemetryFd(TelemetrySnapshot {
-            force_n: r.phys(&f::FD_FORCE),
-            load_cell_n: r.phys(&f::FD_LOAD),
-            motor_pos_rad: r.phys(&f::FD_MPOS),
-            motor_vel_rad_s: r.phys(&f::FD_MVEL),
-            joint_pos_rad: r.phys(&f::FD_JPOS),
-            joint_vel_rad_s: r.phys(&f::FD_JVEL),
-            i_q_a: r.phys(&f::FD_IQ),
-            bus_v: r.phys(&f::FD_BUS),
-            winding_temp_c: r.phys(&f::FD_TW),
-            housing_temp_c: r.phys(&f::FD_TH),
-            time_to_derate_s: r.phys(&f::FD_TTD),
-            command_age_s: r.phys(&f::FD_AGE),
-            sequence: r.int(&f::FD_SEQ) as u16,
-            status: r.status([&f::FD_STATE, &f::FD_MODE, &f::FD_CONTROLLER, &f::FD_FAULT])?,
-        }),
-        MessageKind::ParamRead => Message::ParamRead {
-            id: r.int(&f::PARAM_ID) as u8,
-        },
-        MessageKind::ParamWrite => Message::ParamWrite {
-            id: r.int(&f::PARAM_ID) as u8,
-            value: r.phys(&f::PARAM_VALUE),
-        },
-        MessageKind::ParamSave => Message::ParamSave {
-            key: r.int(&f::PARAM_KEY) as u32,
-        },
-        MessageKind::ParamAck => Message::ParamAck {
-            id: r.int(&f::PARAM_ID) as u8,
-            status: ParamStatus::from_u8(r.enum_raw(&f::ACK_STATUS)?).ok_or(bad)?,
-            value: r.phys(&f::ACK_VALUE),
-        },
-        MessageKind::Heartbeat => Message::Heartbeat {
-            status: r.status([&f::HB_STATE, &f::HB_MODE, &f::HB_CONTROLLER, &f::HB_FAULT])?,
-            uptime_ms: r.int(&f::HB_UPTIME) as u32,
-            instance: r.int(&f::HB_INSTANCE) as u16,
-        },
-        MessageKind::VersionReply => Message::VersionReply {
-            firmware: FwVersion {
-                major: r.int(&f::VER_MAJOR) as u8,
-                minor: r.int(&f::VER_MINOR) as u8,
-                patch: r.int(&f::VER_PATCH) as u8,
-            },
-            protocol_hash: r.int(&f::VER_HASH) as u32,
-        },
-    };
+    let msg = Message::read(kind, low, &mut Reader { data })?;
     Ok((node, msg))
 }
 
@@ -847,6 +423,7 @@ pub fn group_slot_to_si(mode: ControlMode, raw: i16) -> Option<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::schema::fields as f;
 
     fn node(n: u8) -> NodeId {
         NodeId::actuator(n).unwrap()

@@ -1,0 +1,1100 @@
+//! The message table: one entry per message, and everything else follows from it.
+//!
+//! Each entry of the `messages!` table below gives, in one place:
+//! - the kind number and its documentation (the [`MessageKind`] variant),
+//! - the schema row ([`MessageDef`] in [`MESSAGES`]: length, framing, addressing, direction,
+//!   description) and its field constants (in [`fields`]),
+//! - the [`Message`] variant,
+//! - how the variant writes its fields (`write`) and reads them back (`read`), through the
+//!   [`FieldSink`] / [`FieldSource`] pair that the encoder, the decoder and the Python codec all
+//!   implement,
+//! - its golden bytes (the cases that `docs/protocol.md` lists and the generator test checks).
+//!
+//! A new message is one entry here plus the code that handles it. `docs/architecture.md`
+//! ("Adding a message") shows a real addition.
+//!
+//! The table is `no_std` and heap-free; `read` and `write` call the sink or source once per
+//! field and never index, so no input panics.
+
+use crate::fault::FaultCode;
+use crate::message::{Telemetry, TelemetrySlot, TelemetrySnapshot};
+use crate::scale as s;
+use crate::schema::{Addressing, Direction, Field, MessageDef, FAULT_NAMES, TELEMETRY_SLOT_NAMES};
+use crate::types::{
+    ControlMode, ForceController, FwVersion, NmtCommand, NodeState, NodeStatus, ParamStatus,
+};
+#[cfg(any(test, feature = "std"))]
+use crate::{
+    gen::{tm, GoldenCase, SNAPSHOT, STATUS},
+    param::{ParamId, PARAM_ACK_SAVE_ID, PARAM_SAVE_KEY},
+    types::NodeId,
+};
+
+/// Where [`Message::read`] takes its field values from: the payload bytes (the decoder), or
+/// named values (the Python codec).
+pub trait FieldSource {
+    /// Why a value is not available.
+    type Error;
+    /// The physical value of a scaled or `f32` field.
+    fn phys(&mut self, field: &'static Field) -> Result<f32, Self::Error>;
+    /// The raw value of an integer or enumeration field.
+    fn int(&mut self, field: &'static Field) -> Result<i64, Self::Error>;
+    /// The error for an enumeration number that names no member.
+    fn invalid(&mut self, field: &'static Field) -> Self::Error;
+}
+
+/// Where [`Message::write`] puts its field values: the payload bytes (the encoder), or named
+/// values (the Python codec).
+pub trait FieldSink {
+    /// Why a value cannot be taken.
+    type Error;
+    /// A physical value for a scaled or `f32` field.
+    fn phys(&mut self, field: &'static Field, value: f32) -> Result<(), Self::Error>;
+    /// A raw value for an integer or enumeration field.
+    fn int(&mut self, field: &'static Field, raw: i64) -> Result<(), Self::Error>;
+}
+
+/// Reads an enumeration field and converts it with `from`; a number that names no member is
+/// the source's `invalid` error.
+fn en<S: FieldSource + ?Sized, T>(
+    s: &mut S,
+    field: &'static Field,
+    from: fn(u8) -> Option<T>,
+) -> Result<T, S::Error> {
+    let raw = s.int(field)?;
+    match u8::try_from(raw).ok().and_then(from) {
+        Some(v) => Ok(v),
+        None => Err(s.invalid(field)),
+    }
+}
+
+/// Reads the four status fields (state, mode, controller, fault).
+fn read_status<S: FieldSource + ?Sized>(
+    s: &mut S,
+    [state, mode, controller, fault]: [&'static Field; 4],
+) -> Result<NodeStatus, S::Error> {
+    Ok(NodeStatus {
+        state: en(s, state, NodeState::from_u8)?,
+        mode: en(s, mode, ControlMode::from_u8)?,
+        controller: en(s, controller, ForceController::from_u8)?,
+        fault: en(s, fault, FaultCode::from_code)?,
+    })
+}
+
+/// Writes the four status fields (state, mode, controller, fault).
+fn write_status<S: FieldSink + ?Sized>(
+    s: &mut S,
+    [state, mode, controller, fault]: [&'static Field; 4],
+    st: &NodeStatus,
+) -> Result<(), S::Error> {
+    s.int(state, i64::from(st.state.number()))?;
+    s.int(mode, i64::from(st.mode.number()))?;
+    s.int(controller, i64::from(st.controller.number()))?;
+    s.int(fault, i64::from(st.fault.code()))
+}
+
+/// Defines every message from one entry each (see the module docs for what an entry yields).
+///
+/// An entry reads:
+///
+/// ```text
+/// /// Doc of the kind and the variant.
+/// Name { variant fields } = 0xKIND {
+///     len: 8, classic | fd_only, Node | NodeOrAll | Group | Broadcast, HostToNode | NodeToHost,
+///     doc: "schema description (DBC comment, docs table)",
+///     fields: [NEW_FIELD = Field::integer(..), SHARED_FIELD, ..],
+///     write(sink) Message::Name { .. } => { sink.int(&NEW_FIELD, ..)?; },
+///     read(source, low) Message::Name { .. },
+///     golden: ["label", node 1, classic, 0x0b1, "payload hex" => Message::Name { .. };],
+/// }
+/// ```
+///
+/// A field written `NAME = expr` is defined here (a constant in [`fields`]); a bare `NAME`
+/// reuses one defined by another entry. `low` is the 4-bit low part of the CAN id (the group
+/// of a group message).
+macro_rules! messages {
+    (@fd classic) => { false };
+    (@fd fd_only) => { true };
+    (@field $(#[$m:meta])* $name:ident = $e:expr) => { $(#[$m])* pub const $name: Field = $e; };
+    (@field $(#[$m:meta])* $name:ident) => {};
+    (
+        fields_preamble { $($preamble:item)* }
+        $(
+            $(#[$doc:meta])*
+            $name:ident $( ( $($tuple:tt)* ) )? $( { $($body:tt)* } )? = $kind:literal {
+                len: $len:literal, $framing:ident, $addr:ident, $dir:ident,
+                doc: $mdoc:expr,
+                fields: [ $( $(#[$fdoc:meta])* $fname:ident $(= $fexpr:expr)? ),* $(,)? ],
+                write($w:ident) $wpat:pat => $wbody:block,
+                read($r:ident, $low:ident) $rbody:expr,
+                golden: [ $(
+                    $glabel:literal, node $gnode:literal, $gframing:ident, $gid:literal,
+                    $ghex:expr => $gmsg:expr;
+                )* ],
+            }
+        )*
+    ) => {
+        /// Field constants, one per wire field: the schema rows of [`MESSAGES`], and what
+        /// [`Message::write`] and [`Message::read`] address.
+        pub mod fields {
+            #[allow(unused_imports)]
+            use super::*;
+            $($preamble)*
+            $( $( messages!(@field $(#[$fdoc])* $fname $(= $fexpr)?); )* )*
+        }
+        use fields::*;
+
+        /// The 7-bit message kind: the high bits of the CAN id. Lower kinds win arbitration.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        #[repr(u8)]
+        pub enum MessageKind {
+            $( $(#[$doc])* $name = $kind, )*
+        }
+
+        /// Position of each kind in [`MESSAGES`] (declaration order).
+        #[allow(dead_code)]
+        #[repr(usize)]
+        enum Position {
+            $( $name, )*
+        }
+
+        /// Number of messages.
+        const COUNT: usize = [$( Position::$name ),*].len();
+
+        impl MessageKind {
+            /// Every kind, in id order.
+            pub const ALL: [MessageKind; COUNT] = [$( MessageKind::$name ),*];
+
+            /// The definition of this kind.
+            pub const fn def(self) -> &'static MessageDef {
+                match self {
+                    $( MessageKind::$name => &MESSAGES[Position::$name as usize], )*
+                }
+            }
+        }
+
+        /// Every message definition, in id order (index = position in [`MessageKind::ALL`]).
+        pub static MESSAGES: [MessageDef; COUNT] = [$(
+            MessageDef {
+                kind: MessageKind::$name,
+                name: stringify!($name),
+                len: $len,
+                fd_only: messages!(@fd $framing),
+                addressing: Addressing::$addr,
+                direction: Direction::$dir,
+                fields: &[$( $fname ),*],
+                doc: $mdoc,
+            },
+        )*];
+
+        /// Every protocol message (the representation; [`crate::encode`] and
+        /// [`crate::decode`] convert to frames).
+        #[derive(Clone, Copy, Debug, PartialEq)]
+        pub enum Message {
+            $( $(#[$doc])* $name $( ( $($tuple)* ) )? $( { $($body)* } )?, )*
+        }
+
+        impl Message {
+            /// The message kind (high 7 bits of the CAN id).
+            pub const fn kind(&self) -> MessageKind {
+                match self {
+                    $( Message::$name { .. } => MessageKind::$name, )*
+                }
+            }
+
+            /// Hands every field present in this message to `sink`, in schema order (only the
+            /// carried slot of a multiplexed message).
+            pub fn write<S: FieldSink>(&self, sink: &mut S) -> Result<(), S::Error> {
+                match self {
+                    $( $wpat => {
+                        #[allow(unused_variables)]
+                        let $w = &mut *sink;
+                        $wbody
+                    } )*
+                }
+                Ok(())
+            }
+
+            /// Builds a message of `kind` from the values `source` gives; `low` is the low
+            /// part of the CAN id (the group of a group message).
+            pub fn read<S: FieldSource>(
+                kind: MessageKind,
+                low: u8,
+                source: &mut S,
+            ) -> Result<Message, S::Error> {
+                Ok(match kind {
+                    $( MessageKind::$name => {
+                        #[allow(unused_variables)]
+                        let $r = &mut *source;
+                        #[allow(unused_variables)]
+                        let $low = low;
+                        $rbody
+                    } )*
+                })
+            }
+        }
+
+        /// Every golden case, message by message in id order: at least one per kind.
+        #[cfg(any(test, feature = "std"))]
+        pub fn golden_cases() -> std::vec::Vec<GoldenCase> {
+            std::vec![$( $(
+                GoldenCase {
+                    label: $glabel,
+                    node: NodeId::new($gnode).unwrap_or(NodeId::BROADCAST),
+                    msg: $gmsg,
+                    fd: messages!(@fd $gframing),
+                    id: $gid,
+                    hex: $ghex,
+                },
+            )* )*]
+        }
+    };
+}
+
+messages! {
+    fields_preamble {
+        /// A node-state field (3 bits) at bit `at`.
+        const fn state_at(at: u16) -> Field {
+            Field::enumerated("state", at, 3, &NodeState::NAMES, "node state")
+        }
+        /// A control-mode field (3 bits) at bit `at`.
+        const fn mode_at(at: u16) -> Field {
+            Field::enumerated("mode", at, 3, &ControlMode::NAMES, "active control mode")
+        }
+        /// A force-controller field (2 bits) at bit `at`.
+        const fn controller_at(at: u16) -> Field {
+            Field::enumerated(
+                "controller",
+                at,
+                2,
+                &ForceController::NAMES,
+                "selected force controller",
+            )
+        }
+        /// A latched-fault field (8 bits) at bit `at`.
+        const fn fault_at(at: u16) -> Field {
+            Field::enumerated("fault", at, 8, &FAULT_NAMES, "latched fault code")
+        }
+        /// Group setpoint slots 0..3.
+        pub const GROUP_SLOTS: [Field; 4] = [GROUP_SLOT0, GROUP_SLOT1, GROUP_SLOT2, GROUP_SLOT3];
+    }
+
+    /// Emergency stop (id 0x000, the highest priority).
+    EmergencyStop = 0x00 {
+        len: 0, classic, Broadcast, HostToNode,
+        doc: "every node faults with emergency_stop and switches its bridge off",
+        fields: [],
+        write(w) Message::EmergencyStop => {},
+        read(r, low) Message::EmergencyStop,
+        golden: [
+            "EmergencyStop", node 0, classic, 0x000, "" => Message::EmergencyStop;
+        ],
+    }
+
+    /// Fault frame, sent on the transition into a fault.
+    Fault {
+        /// The fault raised.
+        code: FaultCode,
+        /// State after the transition.
+        state: NodeState,
+        /// Fault-specific detail (e.g. the offending raw value), 0 when unused.
+        detail: u16,
+        /// Uptime at the transition, ms.
+        uptime_ms: u32,
+    } = 0x01 {
+        len: 8, classic, Node, NodeToHost,
+        doc: "sent once on every transition into a fault",
+        fields: [
+            /// Fault: the code.
+            FAULT_CODE = Field::enumerated("code", 0, 8, &FAULT_NAMES, "the fault that was raised"),
+            /// Fault: state after the transition.
+            FAULT_STATE = Field::enumerated(
+                "state",
+                8,
+                8,
+                &NodeState::NAMES,
+                "node state after the transition",
+            ),
+            /// Fault: fault-specific detail.
+            FAULT_DETAIL = Field::integer(
+                "detail",
+                16,
+                16,
+                false,
+                "fault-specific detail (e.g. the offending raw value)",
+            ),
+            /// Fault: uptime at the transition.
+            FAULT_UPTIME = Field::integer("uptime_ms", 32, 32, false, "uptime at the transition, ms"),
+        ],
+        write(w) Message::Fault { code, state, detail, uptime_ms } => {
+            w.int(&FAULT_CODE, i64::from(code.code()))?;
+            w.int(&FAULT_STATE, i64::from(state.number()))?;
+            w.int(&FAULT_DETAIL, i64::from(*detail))?;
+            w.int(&FAULT_UPTIME, i64::from(*uptime_ms))?;
+        },
+        read(r, low) Message::Fault {
+            code: en(r, &FAULT_CODE, FaultCode::from_code)?,
+            state: en(r, &FAULT_STATE, NodeState::from_u8)?,
+            detail: r.int(&FAULT_DETAIL)? as u16,
+            uptime_ms: r.int(&FAULT_UPTIME)? as u32,
+        },
+        golden: [
+            "Fault over_current, state fault, detail 0x1234, 123456 ms", node 1, classic, 0x011,
+            "01 04 34 12 40 e2 01 00" => Message::Fault {
+                code: FaultCode::OverCurrent,
+                state: NodeState::Fault,
+                detail: 0x1234,
+                uptime_ms: 123_456,
+            };
+        ],
+    }
+
+    /// Node management: enable, disable, clear faults.
+    Nmt(NmtCommand) = 0x02 {
+        len: 1, classic, NodeOrAll, HostToNode,
+        doc: "enable, disable or clear faults; node 0 addresses every node",
+        fields: [
+            /// Nmt: the command.
+            NMT_COMMAND = Field::enumerated(
+                "command",
+                0,
+                8,
+                &NmtCommand::NAMES,
+                "node-management command",
+            ),
+        ],
+        write(w) Message::Nmt(cmd) => { w.int(&NMT_COMMAND, i64::from(cmd.number()))?; },
+        read(r, low) Message::Nmt(en(r, &NMT_COMMAND, NmtCommand::from_u8)?),
+        golden: [
+            "Nmt enable", node 1, classic, 0x021, "01" => Message::Nmt(NmtCommand::Enable);
+            "Nmt disable, all nodes", node 0, classic, 0x020, "02"
+                => Message::Nmt(NmtCommand::Disable);
+            "Nmt clear_faults", node 2, classic, 0x022, "03"
+                => Message::Nmt(NmtCommand::ClearFaults);
+        ],
+    }
+
+    /// Up to four nodes' primary setpoints, raw counts; the scale follows each receiving node's
+    /// mode ([`ControlMode::group_scale`]); [`crate::scale::GROUP_SLOT_EMPTY`] = no setpoint.
+    GroupSetpoint {
+        /// Group number 0..=15 (the low 4 id bits).
+        group: u8,
+        /// Slot values, counts.
+        values: [i16; 4],
+    } = 0x03 {
+        len: 8, classic, Group, HostToNode,
+        doc: "primary setpoints of up to four nodes (ParamId::GroupId/GroupSlot); \
+              scale follows each node's mode; -32768 = no setpoint",
+        fields: [
+            /// Group setpoint slot 0.
+            GROUP_SLOT0 = Field::integer("slot0", 0, 16, true, "slot 0 setpoint, counts"),
+            /// Group setpoint slot 1.
+            GROUP_SLOT1 = Field::integer("slot1", 16, 16, true, "slot 1 setpoint, counts"),
+            /// Group setpoint slot 2.
+            GROUP_SLOT2 = Field::integer("slot2", 32, 16, true, "slot 2 setpoint, counts"),
+            /// Group setpoint slot 3.
+            GROUP_SLOT3 = Field::integer("slot3", 48, 16, true, "slot 3 setpoint, counts"),
+        ],
+        write(w) Message::GroupSetpoint { values: [a, b, c, d], .. } => {
+            w.int(&GROUP_SLOT0, i64::from(*a))?;
+            w.int(&GROUP_SLOT1, i64::from(*b))?;
+            w.int(&GROUP_SLOT2, i64::from(*c))?;
+            w.int(&GROUP_SLOT3, i64::from(*d))?;
+        },
+        read(r, low) Message::GroupSetpoint {
+            group: low,
+            values: [
+                r.int(&GROUP_SLOT0)? as i16,
+                r.int(&GROUP_SLOT1)? as i16,
+                r.int(&GROUP_SLOT2)? as i16,
+                r.int(&GROUP_SLOT3)? as i16,
+            ],
+        },
+        golden: [
+            "GroupSetpoint g0 [400, -400, empty, 0]", node 0, classic, 0x030,
+            "90 01 70 fe 00 80 00 00" => Message::GroupSetpoint {
+                group: 0,
+                values: [400, -400, crate::scale::GROUP_SLOT_EMPTY, 0],
+            };
+        ],
+    }
+
+    /// Current mode: q-axis current, A.
+    CurrentSetpoint {
+        /// q-axis current, A.
+        i_q_a: f32,
+    } = 0x04 {
+        len: 2, classic, Node, HostToNode,
+        doc: "current mode: q-axis current",
+        fields: [
+            /// Current setpoint.
+            CUR_I_Q = Field::scaled("i_q_a", 0, 16, true, s::CURRENT_A, "A", "q-axis current"),
+        ],
+        write(w) Message::CurrentSetpoint { i_q_a } => { w.phys(&CUR_I_Q, *i_q_a)?; },
+        read(r, low) Message::CurrentSetpoint { i_q_a: r.phys(&CUR_I_Q)? },
+        golden: [
+            "CurrentSetpoint 2.5 A", node 2, classic, 0x042, "e2 04"
+                => Message::CurrentSetpoint { i_q_a: 2.5 };
+        ],
+    }
+
+    /// Force mode: elastomer force, N, with feed-forward, N.
+    ForceSetpoint {
+        /// Elastomer force setpoint, N.
+        force_n: f32,
+        /// Feed-forward force, N.
+        ff_n: f32,
+    } = 0x05 {
+        len: 4, classic, Node, HostToNode,
+        doc: "force mode: elastomer force with feed-forward",
+        fields: [
+            /// Force setpoint.
+            FORCE_SP = Field::scaled("force_n", 0, 16, true, s::FORCE_N, "N", "elastomer force"),
+            /// Force feed-forward.
+            FORCE_FF = Field::scaled("ff_n", 16, 16, true, s::FORCE_N, "N", "force feed-forward"),
+        ],
+        write(w) Message::ForceSetpoint { force_n, ff_n } => {
+            w.phys(&FORCE_SP, *force_n)?;
+            w.phys(&FORCE_FF, *ff_n)?;
+        },
+        read(r, low) Message::ForceSetpoint {
+            force_n: r.phys(&FORCE_SP)?,
+            ff_n: r.phys(&FORCE_FF)?,
+        },
+        golden: [
+            "ForceSetpoint 120 N, ff 5 N", node 2, classic, 0x052, "e0 01 14 00"
+                => Message::ForceSetpoint { force_n: 120.0, ff_n: 5.0 };
+            "ForceSetpoint 120 N, ff 5 N (FD framing)", node 2, fd_only, 0x052, "e0 01 14 00"
+                => Message::ForceSetpoint { force_n: 120.0, ff_n: 5.0 };
+        ],
+    }
+
+    /// Joint-position mode.
+    JointPositionSetpoint {
+        /// Joint position, rad.
+        pos_rad: f32,
+        /// Joint velocity, rad/s.
+        vel_rad_s: f32,
+        /// Feed-forward joint torque, N·m.
+        ff_torque_nm: f32,
+    } = 0x06 {
+        len: 6, classic, Node, HostToNode,
+        doc: "joint-position mode",
+        fields: [
+            /// Joint position setpoint.
+            JPOS_POS = Field::scaled(
+                "pos_rad", 0, 16, true, s::JOINT_POS_RAD, "rad", "joint position",
+            ),
+            /// Joint velocity setpoint.
+            JPOS_VEL = Field::scaled(
+                "vel_rad_s", 16, 16, true, s::JOINT_VEL_RAD_S, "rad/s", "joint velocity",
+            ),
+            /// Joint feed-forward torque.
+            JPOS_FF = Field::scaled(
+                "ff_torque_nm", 32, 16, true, s::TORQUE_NM, "N.m", "feed-forward joint torque",
+            ),
+        ],
+        write(w) Message::JointPositionSetpoint { pos_rad, vel_rad_s, ff_torque_nm } => {
+            w.phys(&JPOS_POS, *pos_rad)?;
+            w.phys(&JPOS_VEL, *vel_rad_s)?;
+            w.phys(&JPOS_FF, *ff_torque_nm)?;
+        },
+        read(r, low) Message::JointPositionSetpoint {
+            pos_rad: r.phys(&JPOS_POS)?,
+            vel_rad_s: r.phys(&JPOS_VEL)?,
+            ff_torque_nm: r.phys(&JPOS_FF)?,
+        },
+        golden: [
+            "JointPositionSetpoint 0.5 rad, -1 rad/s, 10 N.m", node 1, classic, 0x061,
+            "88 13 18 fc e8 03" => Message::JointPositionSetpoint {
+                pos_rad: 0.5,
+                vel_rad_s: -1.0,
+                ff_torque_nm: 10.0,
+            };
+        ],
+    }
+
+    /// Motor-position mode.
+    MotorPositionSetpoint {
+        /// Motor position, rad.
+        pos_rad: f32,
+        /// Motor velocity, rad/s.
+        vel_rad_s: f32,
+    } = 0x07 {
+        len: 6, classic, Node, HostToNode,
+        doc: "motor-position mode",
+        fields: [
+            /// Motor position setpoint.
+            MPOS_POS = Field::scaled(
+                "pos_rad", 0, 32, true, s::MOTOR_POS_RAD, "rad", "motor position",
+            ),
+            /// Motor velocity setpoint.
+            MPOS_VEL = Field::scaled(
+                "vel_rad_s", 32, 16, true, s::MOTOR_VEL_RAD_S, "rad/s", "motor velocity",
+            ),
+        ],
+        write(w) Message::MotorPositionSetpoint { pos_rad, vel_rad_s } => {
+            w.phys(&MPOS_POS, *pos_rad)?;
+            w.phys(&MPOS_VEL, *vel_rad_s)?;
+        },
+        read(r, low) Message::MotorPositionSetpoint {
+            pos_rad: r.phys(&MPOS_POS)?,
+            vel_rad_s: r.phys(&MPOS_VEL)?,
+        },
+        golden: [
+            "MotorPositionSetpoint 100 rad, 50 rad/s", node 1, classic, 0x071,
+            "40 42 0f 00 e8 03" => Message::MotorPositionSetpoint {
+                pos_rad: 100.0,
+                vel_rad_s: 50.0,
+            };
+        ],
+    }
+
+    /// Joint-impedance mode.
+    JointImpedanceSetpoint {
+        /// Joint stiffness, N·m/rad.
+        stiffness_nm_per_rad: f32,
+        /// Joint damping, N·m·s/rad.
+        damping_nms_per_rad: f32,
+        /// Joint position setpoint, rad.
+        setpoint_rad: f32,
+        /// Feed-forward joint torque, N·m.
+        ff_torque_nm: f32,
+    } = 0x08 {
+        len: 8, classic, Node, HostToNode,
+        doc: "joint-impedance mode",
+        fields: [
+            /// Impedance stiffness.
+            IMP_K = Field::scaled(
+                "stiffness_nm_per_rad", 0, 16, false, s::STIFFNESS_NM_PER_RAD, "N.m/rad",
+                "joint stiffness",
+            ),
+            /// Impedance damping.
+            IMP_B = Field::scaled(
+                "damping_nms_per_rad", 16, 16, false, s::DAMPING_NMS_PER_RAD, "N.m.s/rad",
+                "joint damping",
+            ),
+            /// Impedance setpoint.
+            IMP_POS = Field::scaled(
+                "setpoint_rad", 32, 16, true, s::JOINT_POS_RAD, "rad", "joint position setpoint",
+            ),
+            /// Impedance feed-forward torque.
+            IMP_FF = Field::scaled(
+                "ff_torque_nm", 48, 16, true, s::TORQUE_NM, "N.m", "feed-forward joint torque",
+            ),
+        ],
+        write(w) Message::JointImpedanceSetpoint {
+            stiffness_nm_per_rad,
+            damping_nms_per_rad,
+            setpoint_rad,
+            ff_torque_nm,
+        } => {
+            w.phys(&IMP_K, *stiffness_nm_per_rad)?;
+            w.phys(&IMP_B, *damping_nms_per_rad)?;
+            w.phys(&IMP_POS, *setpoint_rad)?;
+            w.phys(&IMP_FF, *ff_torque_nm)?;
+        },
+        read(r, low) Message::JointImpedanceSetpoint {
+            stiffness_nm_per_rad: r.phys(&IMP_K)?,
+            damping_nms_per_rad: r.phys(&IMP_B)?,
+            setpoint_rad: r.phys(&IMP_POS)?,
+            ff_torque_nm: r.phys(&IMP_FF)?,
+        },
+        golden: [
+            "JointImpedanceSetpoint 200 N.m/rad, 2.5 N.m.s/rad, -0.25 rad, 1.5 N.m", node 2,
+            classic, 0x082, "d0 07 fa 00 3c f6 96 00" => Message::JointImpedanceSetpoint {
+                stiffness_nm_per_rad: 200.0,
+                damping_nms_per_rad: 2.5,
+                setpoint_rad: -0.25,
+                ff_torque_nm: 1.5,
+            };
+        ],
+    }
+
+    /// Selects the force-loop controller.
+    SelectController {
+        /// The controller.
+        controller: ForceController,
+    } = 0x09 {
+        len: 1, classic, NodeOrAll, HostToNode,
+        doc: "selects the force-loop controller",
+        fields: [
+            /// Controller selection.
+            SEL_CONTROLLER = Field::enumerated(
+                "controller", 0, 8, &ForceController::NAMES, "force-loop controller",
+            ),
+        ],
+        write(w) Message::SelectController { controller } => {
+            w.int(&SEL_CONTROLLER, i64::from(controller.number()))?;
+        },
+        read(r, low) Message::SelectController {
+            controller: en(r, &SEL_CONTROLLER, ForceController::from_u8)?,
+        },
+        golden: [
+            "SelectController pd_m_dob", node 1, classic, 0x091, "03"
+                => Message::SelectController { controller: ForceController::PdMDob };
+        ],
+    }
+
+    /// Classic fast telemetry (8 bytes, multiplexed slow slot).
+    Telemetry(Telemetry) = 0x10 {
+        len: 8, classic, Node, NodeToHost,
+        doc: "one per control cycle: fast fields + one rotating slow slot",
+        fields: [
+            /// Fast elastomer force.
+            TM_FORCE = Field::scaled(
+                "force_n", 0, 15, true, s::FORCE_FAST_N, "N", "elastomer force F_k = k_r x_r",
+            ),
+            /// Fast joint position.
+            TM_JPOS = Field::scaled(
+                "joint_pos_rad", 15, 15, true, s::JOINT_POS_FAST_RAD, "rad", "joint position",
+            ),
+            /// Fast joint velocity.
+            TM_JVEL = Field::scaled(
+                "joint_vel_rad_s", 30, 14, true, s::JOINT_VEL_FAST_RAD_S, "rad/s",
+                "joint velocity",
+            ),
+            /// Slot selector.
+            TM_SLOT = Field::enumerated(
+                "slot", 44, 4, &TELEMETRY_SLOT_NAMES,
+                "which slow field bits 48..63 carry; rotates 0..10 every frame",
+            )
+            .as_selector(),
+            /// Slot 0: node state.
+            TM_STATE = state_at(48).in_slot(0),
+            /// Slot 0: control mode.
+            TM_MODE = mode_at(51).in_slot(0),
+            /// Slot 0: force controller.
+            TM_CONTROLLER = controller_at(54).in_slot(0),
+            /// Slot 0: latched fault.
+            TM_FAULT = fault_at(56).in_slot(0),
+            /// Slot 1: sequence counter.
+            TM_SEQ = Field::integer("sequence", 48, 16, false, "telemetry frames sent, wraps")
+                .in_slot(1),
+            /// Slot 2: load cell.
+            TM_LOAD = Field::scaled(
+                "load_cell_n", 48, 16, true, s::FORCE_N, "N", "load-cell force",
+            )
+            .in_slot(2),
+            /// Slot 3: motor position (coarse).
+            TM_MPOS = Field::scaled(
+                "motor_pos_rad", 48, 16, true, s::MOTOR_POS_COARSE_RAD, "rad",
+                "motor position (coarse, saturating)",
+            )
+            .in_slot(3),
+            /// Slot 4: motor velocity.
+            TM_MVEL = Field::scaled(
+                "motor_vel_rad_s", 48, 16, true, s::MOTOR_VEL_RAD_S, "rad/s", "motor velocity",
+            )
+            .in_slot(4),
+            /// Slot 5: q-axis current.
+            TM_IQ = Field::scaled("i_q_a", 48, 16, true, s::CURRENT_A, "A", "q-axis current")
+                .in_slot(5),
+            /// Slot 6: bus voltage.
+            TM_BUS = Field::scaled("bus_v", 48, 16, false, s::BUS_V, "V", "bus voltage")
+                .in_slot(6),
+            /// Slot 7: winding temperature.
+            TM_TW = Field::scaled(
+                "winding_temp_c", 48, 16, true, s::TEMP_C, "degC",
+                "estimated winding temperature",
+            )
+            .in_slot(7),
+            /// Slot 8: housing temperature.
+            TM_TH = Field::scaled(
+                "housing_temp_c", 48, 16, true, s::TEMP_C, "degC", "measured housing temperature",
+            )
+            .in_slot(8),
+            /// Slot 9: time to derate.
+            TM_TTD = Field::inf_max(
+                "time_to_derate_s", 48, 16, s::TIME_TO_DERATE_S, "s",
+                "time left before derating at the present current; max = never",
+            )
+            .in_slot(9),
+            /// Slot 10: command age.
+            TM_AGE = Field::inf_max(
+                "command_age_s", 48, 16, s::COMMAND_AGE_S, "s",
+                "age of the last accepted command; max = none yet",
+            )
+            .in_slot(10),
+        ],
+        write(w) Message::Telemetry(t) => {
+            w.phys(&TM_FORCE, t.force_n)?;
+            w.phys(&TM_JPOS, t.joint_pos_rad)?;
+            w.phys(&TM_JVEL, t.joint_vel_rad_s)?;
+            w.int(&TM_SLOT, i64::from(t.slot.index()))?;
+            match t.slot {
+                TelemetrySlot::Status(st) => {
+                    write_status(w, [&TM_STATE, &TM_MODE, &TM_CONTROLLER, &TM_FAULT], &st)?
+                }
+                TelemetrySlot::Sequence(n) => w.int(&TM_SEQ, i64::from(n))?,
+                TelemetrySlot::LoadCellForce { force_n } => w.phys(&TM_LOAD, force_n)?,
+                TelemetrySlot::MotorPosition { pos_rad } => w.phys(&TM_MPOS, pos_rad)?,
+                TelemetrySlot::MotorVelocity { vel_rad_s } => w.phys(&TM_MVEL, vel_rad_s)?,
+                TelemetrySlot::CurrentQ { i_q_a } => w.phys(&TM_IQ, i_q_a)?,
+                TelemetrySlot::BusVoltage { bus_v } => w.phys(&TM_BUS, bus_v)?,
+                TelemetrySlot::WindingTemp { temp_c } => w.phys(&TM_TW, temp_c)?,
+                TelemetrySlot::HousingTemp { temp_c } => w.phys(&TM_TH, temp_c)?,
+                TelemetrySlot::TimeToDerate { time_s } => w.phys(&TM_TTD, time_s)?,
+                TelemetrySlot::CommandAge { age_s } => w.phys(&TM_AGE, age_s)?,
+            }
+        },
+        read(r, low) {
+            let force_n = r.phys(&TM_FORCE)?;
+            let joint_pos_rad = r.phys(&TM_JPOS)?;
+            let joint_vel_rad_s = r.phys(&TM_JVEL)?;
+            let slot = match r.int(&TM_SLOT)? {
+                0 => TelemetrySlot::Status(read_status(
+                    r,
+                    [&TM_STATE, &TM_MODE, &TM_CONTROLLER, &TM_FAULT],
+                )?),
+                1 => TelemetrySlot::Sequence(r.int(&TM_SEQ)? as u16),
+                2 => TelemetrySlot::LoadCellForce { force_n: r.phys(&TM_LOAD)? },
+                3 => TelemetrySlot::MotorPosition { pos_rad: r.phys(&TM_MPOS)? },
+                4 => TelemetrySlot::MotorVelocity { vel_rad_s: r.phys(&TM_MVEL)? },
+                5 => TelemetrySlot::CurrentQ { i_q_a: r.phys(&TM_IQ)? },
+                6 => TelemetrySlot::BusVoltage { bus_v: r.phys(&TM_BUS)? },
+                7 => TelemetrySlot::WindingTemp { temp_c: r.phys(&TM_TW)? },
+                8 => TelemetrySlot::HousingTemp { temp_c: r.phys(&TM_TH)? },
+                9 => TelemetrySlot::TimeToDerate { time_s: r.phys(&TM_TTD)? },
+                10 => TelemetrySlot::CommandAge { age_s: r.phys(&TM_AGE)? },
+                _ => return Err(r.invalid(&TM_SLOT)),
+            };
+            Message::Telemetry(Telemetry { force_n, joint_pos_rad, joint_vel_rad_s, slot })
+        },
+        golden: [
+            "Telemetry slot 0 status", node 1, classic, 0x101, "b8 06 53 c7 63 0f d2 00" => tm(0);
+            "Telemetry slot 1 sequence", node 1, classic, 0x101, "b8 06 53 c7 63 1f 34 12" => tm(1);
+            "Telemetry slot 2 load cell", node 1, classic, 0x101, "b8 06 53 c7 63 2f 5e 0d" => tm(2);
+            "Telemetry slot 3 motor pos", node 1, classic, 0x101, "b8 06 53 c7 63 3f 1d 18" => tm(3);
+            "Telemetry slot 4 motor vel", node 1, classic, 0x101, "b8 06 53 c7 63 4f 78 ec" => tm(4);
+            "Telemetry slot 5 i_q", node 1, classic, 0x101, "b8 06 53 c7 63 5f b2 0c" => tm(5);
+            "Telemetry slot 6 bus V", node 1, classic, 0x101, "b8 06 53 c7 63 6f d4 12" => tm(6);
+            "Telemetry slot 7 winding", node 1, classic, 0x101, "b8 06 53 c7 63 7f ec 2c" => tm(7);
+            "Telemetry slot 8 housing", node 1, classic, 0x101, "b8 06 53 c7 63 8f 1d 10" => tm(8);
+            "Telemetry slot 9 time to derate", node 1, classic, 0x101, "b8 06 53 c7 63 9f a4 01"
+                => tm(9);
+            "Telemetry slot 10 command age", node 1, classic, 0x101, "b8 06 53 c7 63 af 0c 00"
+                => tm(10);
+        ],
+    }
+
+    /// All telemetry in one CAN FD frame.
+    TelemetryFd(TelemetrySnapshot) = 0x11 {
+        len: 32, fd_only, Node, NodeToHost,
+        doc: "CAN FD only: every telemetry field in one frame",
+        fields: [
+            /// FD: elastomer force.
+            FD_FORCE = Field::scaled("force_n", 0, 16, true, s::FORCE_N, "N", "elastomer force"),
+            /// FD: load-cell force.
+            FD_LOAD = Field::scaled(
+                "load_cell_n", 16, 16, true, s::FORCE_N, "N", "load-cell force",
+            ),
+            /// FD: motor position.
+            FD_MPOS = Field::scaled(
+                "motor_pos_rad", 32, 32, true, s::MOTOR_POS_RAD, "rad", "motor position",
+            ),
+            /// FD: motor velocity.
+            FD_MVEL = Field::scaled(
+                "motor_vel_rad_s", 64, 16, true, s::MOTOR_VEL_RAD_S, "rad/s", "motor velocity",
+            ),
+            /// FD: joint position.
+            FD_JPOS = Field::scaled(
+                "joint_pos_rad", 80, 16, true, s::JOINT_POS_RAD, "rad", "joint position",
+            ),
+            /// FD: joint velocity.
+            FD_JVEL = Field::scaled(
+                "joint_vel_rad_s", 96, 16, true, s::JOINT_VEL_RAD_S, "rad/s", "joint velocity",
+            ),
+            /// FD: q-axis current.
+            FD_IQ = Field::scaled("i_q_a", 112, 16, true, s::CURRENT_A, "A", "q-axis current"),
+            /// FD: bus voltage.
+            FD_BUS = Field::scaled("bus_v", 128, 16, false, s::BUS_V, "V", "bus voltage"),
+            /// FD: winding temperature.
+            FD_TW = Field::scaled(
+                "winding_temp_c", 144, 16, true, s::TEMP_C, "degC",
+                "estimated winding temperature",
+            ),
+            /// FD: housing temperature.
+            FD_TH = Field::scaled(
+                "housing_temp_c", 160, 16, true, s::TEMP_C, "degC", "measured housing temperature",
+            ),
+            /// FD: time to derate.
+            FD_TTD = Field::inf_max(
+                "time_to_derate_s", 176, 16, s::TIME_TO_DERATE_S, "s",
+                "time left before derating; max = never",
+            ),
+            /// FD: command age.
+            FD_AGE = Field::inf_max(
+                "command_age_s", 192, 16, s::COMMAND_AGE_S, "s",
+                "age of the last accepted command; max = none yet",
+            ),
+            /// FD: sequence counter.
+            FD_SEQ = Field::integer("sequence", 208, 16, false, "telemetry frames sent, wraps"),
+            /// FD: node state.
+            FD_STATE = state_at(224),
+            /// FD: control mode.
+            FD_MODE = mode_at(227),
+            /// FD: force controller.
+            FD_CONTROLLER = controller_at(230),
+            /// FD: latched fault.
+            FD_FAULT = fault_at(232),
+        ],
+        write(w) Message::TelemetryFd(t) => {
+            w.phys(&FD_FORCE, t.force_n)?;
+            w.phys(&FD_LOAD, t.load_cell_n)?;
+            w.phys(&FD_MPOS, t.motor_pos_rad)?;
+            w.phys(&FD_MVEL, t.motor_vel_rad_s)?;
+            w.phys(&FD_JPOS, t.joint_pos_rad)?;
+            w.phys(&FD_JVEL, t.joint_vel_rad_s)?;
+            w.phys(&FD_IQ, t.i_q_a)?;
+            w.phys(&FD_BUS, t.bus_v)?;
+            w.phys(&FD_TW, t.winding_temp_c)?;
+            w.phys(&FD_TH, t.housing_temp_c)?;
+            w.phys(&FD_TTD, t.time_to_derate_s)?;
+            w.phys(&FD_AGE, t.command_age_s)?;
+            w.int(&FD_SEQ, i64::from(t.sequence))?;
+            write_status(w, [&FD_STATE, &FD_MODE, &FD_CONTROLLER, &FD_FAULT], &t.status)?;
+        },
+        read(r, low) Message::TelemetryFd(TelemetrySnapshot {
+            force_n: r.phys(&FD_FORCE)?,
+            load_cell_n: r.phys(&FD_LOAD)?,
+            motor_pos_rad: r.phys(&FD_MPOS)?,
+            motor_vel_rad_s: r.phys(&FD_MVEL)?,
+            joint_pos_rad: r.phys(&FD_JPOS)?,
+            joint_vel_rad_s: r.phys(&FD_JVEL)?,
+            i_q_a: r.phys(&FD_IQ)?,
+            bus_v: r.phys(&FD_BUS)?,
+            winding_temp_c: r.phys(&FD_TW)?,
+            housing_temp_c: r.phys(&FD_TH)?,
+            time_to_derate_s: r.phys(&FD_TTD)?,
+            command_age_s: r.phys(&FD_AGE)?,
+            sequence: r.int(&FD_SEQ)? as u16,
+            status: read_status(r, [&FD_STATE, &FD_MODE, &FD_CONTROLLER, &FD_FAULT])?,
+        }),
+        golden: [
+            "TelemetryFd (FD, 32 bytes)", node 1, fd_only, 0x111,
+            "70 0d 5e 0d 87 d6 12 00 78 ec 4c 1d 3c f6 b2 0c \
+             d4 12 ec 2c 1d 10 a4 01 0c 00 34 12 d2 00 00 00" => Message::TelemetryFd(SNAPSHOT);
+        ],
+    }
+
+    /// Parameter read request.
+    ParamRead {
+        /// Parameter id ([`crate::ParamId`] number; unknown ids are answered `UnknownId`).
+        id: u8,
+    } = 0x20 {
+        len: 1, classic, Node, HostToNode,
+        doc: "read a parameter; answered by ParamAck",
+        fields: [
+            /// Parameter id.
+            PARAM_ID = Field::integer("id", 0, 8, false, "parameter id (ParamId)"),
+        ],
+        write(w) Message::ParamRead { id } => { w.int(&PARAM_ID, i64::from(*id))?; },
+        read(r, low) Message::ParamRead { id: r.int(&PARAM_ID)? as u8 },
+        golden: [
+            "ParamRead force_kp", node 1, classic, 0x201, "01"
+                => Message::ParamRead { id: ParamId::ForceKp.number() };
+        ],
+    }
+
+    /// Parameter write request.
+    ParamWrite {
+        /// Parameter id.
+        id: u8,
+        /// Value in the parameter's SI unit (NaN is carried so the node can reject it).
+        value: f32,
+    } = 0x21 {
+        len: 5, classic, Node, HostToNode,
+        doc: "write a parameter (RAM); answered by ParamAck",
+        fields: [
+            PARAM_ID,
+            /// Parameter value (write).
+            PARAM_VALUE = Field::float32("value", 8, "", "value in the parameter's SI unit"),
+        ],
+        write(w) Message::ParamWrite { id, value } => {
+            w.int(&PARAM_ID, i64::from(*id))?;
+            w.phys(&PARAM_VALUE, *value)?;
+        },
+        read(r, low) Message::ParamWrite {
+            id: r.int(&PARAM_ID)? as u8,
+            value: r.phys(&PARAM_VALUE)?,
+        },
+        golden: [
+            "ParamWrite dob_q_cutoff_hz 60", node 1, classic, 0x211, "05 00 00 70 42"
+                => Message::ParamWrite { id: ParamId::DobQCutoffHz.number(), value: 60.0 };
+        ],
+    }
+
+    /// Save the parameters to persistent storage (needs the unlock key).
+    ParamSave {
+        /// Must equal [`crate::param::PARAM_SAVE_KEY`].
+        key: u32,
+    } = 0x22 {
+        len: 4, classic, Node, HostToNode,
+        doc: "save parameters to flash; answered by ParamAck with id 255",
+        fields: [
+            /// Save unlock key.
+            PARAM_KEY = Field::integer("key", 0, 32, false, "unlock key, must equal PARAM_SAVE_KEY"),
+        ],
+        write(w) Message::ParamSave { key } => { w.int(&PARAM_KEY, i64::from(*key))?; },
+        read(r, low) Message::ParamSave { key: r.int(&PARAM_KEY)? as u32 },
+        golden: [
+            "ParamSave with the unlock key", node 1, classic, 0x221, "53 41 56 45"
+                => Message::ParamSave { key: PARAM_SAVE_KEY };
+        ],
+    }
+
+    /// Answer to a parameter read, write or save.
+    ParamAck {
+        /// Parameter id ([`crate::param::PARAM_ACK_SAVE_ID`] for a save).
+        id: u8,
+        /// Accepted, or why not.
+        status: ParamStatus,
+        /// The value now in force (the rejected value when refused).
+        value: f32,
+    } = 0x23 {
+        len: 6, classic, Node, NodeToHost,
+        doc: "answer to ParamRead, ParamWrite and ParamSave",
+        fields: [
+            PARAM_ID,
+            /// Ack status.
+            ACK_STATUS = Field::enumerated(
+                "status", 8, 8, &ParamStatus::NAMES, "accepted, or why not",
+            ),
+            /// Ack value.
+            ACK_VALUE = Field::float32(
+                "value", 16, "", "value now in force (or the rejected value)",
+            ),
+        ],
+        write(w) Message::ParamAck { id, status, value } => {
+            w.int(&PARAM_ID, i64::from(*id))?;
+            w.int(&ACK_STATUS, i64::from(status.number()))?;
+            w.phys(&ACK_VALUE, *value)?;
+        },
+        read(r, low) Message::ParamAck {
+            id: r.int(&PARAM_ID)? as u8,
+            status: en(r, &ACK_STATUS, ParamStatus::from_u8)?,
+            value: r.phys(&ACK_VALUE)?,
+        },
+        golden: [
+            "ParamAck force_kp accepted 4", node 1, classic, 0x231, "01 00 00 00 80 40"
+                => Message::ParamAck {
+                    id: ParamId::ForceKp.number(),
+                    status: ParamStatus::Accepted,
+                    value: 4.0,
+                };
+            "ParamAck save locked", node 1, classic, 0x231, "ff 04 00 00 00 00"
+                => Message::ParamAck {
+                    id: PARAM_ACK_SAVE_ID,
+                    status: ParamStatus::Locked,
+                    value: 0.0,
+                };
+        ],
+    }
+
+    /// Periodic heartbeat: state, fault, uptime, instance nonce.
+    Heartbeat {
+        /// State, mode, controller and fault.
+        status: NodeStatus,
+        /// Uptime, ms (wraps after 49.7 days).
+        uptime_ms: u32,
+        /// Per-node instance nonce (a hash of the MCU unique id, 0 = unset): two nodes
+        /// configured with the same id send different values, so each sees the other's
+        /// heartbeats even when state and uptime are equal.
+        instance: u16,
+    } = 0x30 {
+        len: 8, classic, Node, NodeToHost,
+        doc: "periodic (ParamId::HeartbeatRateHz): state, fault, uptime, instance nonce",
+        fields: [
+            /// Heartbeat: node state.
+            HB_STATE = state_at(0),
+            /// Heartbeat: control mode.
+            HB_MODE = mode_at(3),
+            /// Heartbeat: force controller.
+            HB_CONTROLLER = controller_at(6),
+            /// Heartbeat: latched fault.
+            HB_FAULT = fault_at(8),
+            /// Heartbeat uptime.
+            HB_UPTIME = Field::integer("uptime_ms", 16, 32, false, "uptime, ms (wraps)"),
+            /// Heartbeat instance nonce: tells two nodes with the same id apart even when every
+            /// other bit of their heartbeats is equal.
+            HB_INSTANCE = Field::integer(
+                "instance", 48, 16, false, "instance nonce (hash of the MCU unique id, 0 = unset)",
+            ),
+        ],
+        write(w) Message::Heartbeat { status, uptime_ms, instance } => {
+            write_status(w, [&HB_STATE, &HB_MODE, &HB_CONTROLLER, &HB_FAULT], status)?;
+            w.int(&HB_UPTIME, i64::from(*uptime_ms))?;
+            w.int(&HB_INSTANCE, i64::from(*instance))?;
+        },
+        read(r, low) Message::Heartbeat {
+            status: read_status(r, [&HB_STATE, &HB_MODE, &HB_CONTROLLER, &HB_FAULT])?,
+            uptime_ms: r.int(&HB_UPTIME)? as u32,
+            instance: r.int(&HB_INSTANCE)? as u16,
+        },
+        golden: [
+            "Heartbeat enabled/force/pd_m_dob, 1000 ms, instance 0xbeef", node 1, classic, 0x301,
+            "d2 00 e8 03 00 00 ef be" => Message::Heartbeat {
+                status: STATUS,
+                uptime_ms: 1000,
+                instance: 0xbeef,
+            };
+        ],
+    }
+
+    /// Asks for a [`Message::VersionReply`].
+    VersionQuery = 0x31 {
+        len: 0, classic, NodeOrAll, HostToNode,
+        doc: "asks for VersionReply; node 0 asks every node",
+        fields: [],
+        write(w) Message::VersionQuery => {},
+        read(r, low) Message::VersionQuery,
+        golden: [
+            "VersionQuery, all nodes", node 0, classic, 0x310, "" => Message::VersionQuery;
+        ],
+    }
+
+    /// Firmware version and protocol hash.
+    VersionReply {
+        /// Firmware version.
+        firmware: FwVersion,
+        /// The [`crate::PROTOCOL_HASH`] the firmware was built with.
+        protocol_hash: u32,
+    } = 0x32 {
+        len: 8, classic, Node, NodeToHost,
+        doc: "firmware version and protocol hash",
+        fields: [
+            /// Firmware major version.
+            VER_MAJOR = Field::integer("fw_major", 0, 8, false, "firmware major"),
+            /// Firmware minor version.
+            VER_MINOR = Field::integer("fw_minor", 8, 8, false, "firmware minor"),
+            /// Firmware patch version.
+            VER_PATCH = Field::integer("fw_patch", 16, 8, false, "firmware patch"),
+            /// Protocol hash.
+            VER_HASH = Field::integer(
+                "protocol_hash", 32, 32, false, "PROTOCOL_HASH the firmware was built with",
+            ),
+        ],
+        write(w) Message::VersionReply { firmware, protocol_hash } => {
+            w.int(&VER_MAJOR, i64::from(firmware.major))?;
+            w.int(&VER_MINOR, i64::from(firmware.minor))?;
+            w.int(&VER_PATCH, i64::from(firmware.patch))?;
+            w.int(&VER_HASH, i64::from(*protocol_hash))?;
+        },
+        read(r, low) Message::VersionReply {
+            firmware: FwVersion {
+                major: r.int(&VER_MAJOR)? as u8,
+                minor: r.int(&VER_MINOR)? as u8,
+                patch: r.int(&VER_PATCH)? as u8,
+            },
+            protocol_hash: r.int(&VER_HASH)? as u32,
+        },
+        golden: [
+            "VersionReply 0.1.0, hash 0xdeadbeef", node 1, classic, 0x321,
+            "00 01 00 00 ef be ad de" => Message::VersionReply {
+                firmware: FwVersion { major: 0, minor: 1, patch: 0 },
+                protocol_hash: 0xdead_beef,
+            };
+        ],
+    }
+}
