@@ -77,18 +77,7 @@ pub fn message_json(frame: &CanFrame) -> Option<(u8, &'static MessageDef, Value)
     let data = frame.data();
     let mut obj = Map::new();
     obj.insert("node".into(), Value::from(node.raw()));
-    let selector = def
-        .fields
-        .iter()
-        .find(|f| f.mux == Mux::Selector)
-        .map(|f| f.get(data));
-    for f in def.fields {
-        if let Mux::Slot(s) = f.mux {
-            if selector != Some(i64::from(s)) {
-                continue;
-            }
-        }
-        let raw = f.get(data);
+    for (f, raw) in def.fields_in(data) {
         let v = match f.kind {
             FieldKind::Enum(names) => usize::try_from(raw)
                 .ok()

@@ -305,6 +305,13 @@ fn every_message() -> Vec<(NodeId, Message, bool)> {
             false,
         ));
     }
+    // Every message's golden cases too, so a new table entry is round-tripped without a
+    // hand-written sample here.
+    v.extend(
+        vlca_protocol::gen::golden_cases()
+            .into_iter()
+            .map(|c| (c.node, c.msg, c.fd)),
+    );
     v
 }
 

@@ -1,20 +1,31 @@
 //! Messages as named fields: the bridge between `vlca_protocol::Message` and Python keyword
 //! arguments and dictionaries.
 //!
-//! Decoding always goes through `vlca_protocol::decode` (so Python rejects exactly the frames the
-//! Rust tools reject); the resulting `Message` is then flattened into `(field name, value)` pairs.
-//! Encoding builds a `Message` from named fields and calls `vlca_protocol::encode`. The field
-//! names are the signal names of `vlca_protocol::schema` (and so of the generated DBC): nested
-//! structures are flattened (`NodeStatus` becomes `state`, `mode`, `controller`, `fault`; the
-//! classic telemetry slot becomes `slot` plus the one slow field it carries). A unit test checks
-//! every message's names against the schema.
+//! Nothing here knows a message by hand. The field names are the signal names of
+//! `vlca_protocol::schema` (and so of the generated DBC), and the mapping between a `Message`
+//! variant and its fields is the one the protocol's message table defines:
+//! - a received frame is checked with `vlca_protocol::decode` (so Python rejects exactly the
+//!   frames the Rust tools reject), then read field by field with the schema's mux-aware walker
+//!   [`MessageDef::fields_in`] ([`frame_fields`]);
+//! - a `Message` becomes named fields through `Message::write` ([`message_to_fields`]);
+//! - named fields become a `Message` through `Message::read` ([`message_from_fields`]), then
+//!   `vlca_protocol::encode` makes the frame.
+//!
+//! Nested structures come out flat (`NodeStatus` becomes `state`, `mode`, `controller`,
+//! `fault`; the classic telemetry slot becomes `slot` plus the one slow field it carries), and
+//! `GroupSetpoint` also carries `group`, the low id bits.
 
 use std::collections::HashMap;
 
-use vlca_protocol::schema::{MessageKind, TELEMETRY_SLOT_NAMES};
+use std::convert::Infallible;
+
+use vlca_protocol::schema::{
+    Addressing, Field, FieldKind, MessageDef, MessageKind, TELEMETRY_SLOT_NAMES,
+};
+use vlca_protocol::table::{FieldSink, FieldSource};
 use vlca_protocol::{
-    ControlMode, FaultCode, ForceController, FwVersion, Message, NmtCommand, NodeState, NodeStatus,
-    ParamStatus, Telemetry, TelemetrySlot, TelemetrySnapshot,
+    CanFrame, ControlMode, FaultCode, ForceController, Message, NmtCommand, NodeState, ParamStatus,
+    TelemetrySnapshot,
 };
 
 /// The enumerations a field can hold; Python maps each to its `IntEnum` class of the same name.
@@ -96,6 +107,16 @@ impl EnumType {
         }
     }
 
+    /// The enumeration behind an enum field, found by its name table.
+    pub fn of_names(names: &[&str]) -> Option<EnumType> {
+        EnumType::ALL.into_iter().find(|t| {
+            let m = t.members();
+            m.len() == names.iter().filter(|n| !n.is_empty()).count()
+                && m.iter()
+                    .all(|(n, v)| names.get(usize::from(*v)).is_some_and(|x| x == n))
+        })
+    }
+
     /// The number of a member given by its lower-case name (or upper-case Python member name).
     pub fn number_of(self, name: &str) -> Option<u8> {
         let lower = name.to_ascii_lowercase();
@@ -164,153 +185,68 @@ pub enum FieldError {
     },
 }
 
-fn status_fields(s: &NodeStatus) -> [(&'static str, Value); 4] {
-    [
-        ("state", Value::Enum(EnumType::NodeState, s.state.number())),
-        ("mode", Value::Enum(EnumType::ControlMode, s.mode.number())),
-        (
-            "controller",
-            Value::Enum(EnumType::ForceController, s.controller.number()),
-        ),
-        ("fault", Value::Enum(EnumType::FaultCode, s.fault.code())),
-    ]
+/// The snapshot's fields, in schema order: those of the `TelemetryFd` message that carries it.
+pub fn snapshot_fields(t: &TelemetrySnapshot) -> Vec<(&'static str, Value)> {
+    message_to_fields(&Message::TelemetryFd(*t))
 }
 
-fn slot_fields(slot: &TelemetrySlot) -> Vec<(&'static str, Value)> {
-    use Value::Float as F;
-    let mut v = vec![("slot", Value::Enum(EnumType::TelemetrySlot, slot.index()))];
-    match *slot {
-        TelemetrySlot::Status(s) => v.extend(status_fields(&s)),
-        TelemetrySlot::Sequence(n) => v.push(("sequence", Value::Int(i64::from(n)))),
-        TelemetrySlot::LoadCellForce { force_n } => v.push(("load_cell_n", F(force_n))),
-        TelemetrySlot::MotorPosition { pos_rad } => v.push(("motor_pos_rad", F(pos_rad))),
-        TelemetrySlot::MotorVelocity { vel_rad_s } => v.push(("motor_vel_rad_s", F(vel_rad_s))),
-        TelemetrySlot::CurrentQ { i_q_a } => v.push(("i_q_a", F(i_q_a))),
-        TelemetrySlot::BusVoltage { bus_v } => v.push(("bus_v", F(bus_v))),
-        TelemetrySlot::WindingTemp { temp_c } => v.push(("winding_temp_c", F(temp_c))),
-        TelemetrySlot::HousingTemp { temp_c } => v.push(("housing_temp_c", F(temp_c))),
-        TelemetrySlot::TimeToDerate { time_s } => v.push(("time_to_derate_s", F(time_s))),
-        TelemetrySlot::CommandAge { age_s } => v.push(("command_age_s", F(age_s))),
+/// A field's value as Python sees it: enumerations by member, integers as integers, the rest
+/// as the physical f32.
+fn field_value(f: &Field, raw: i64, phys: f32) -> Value {
+    match f.kind {
+        FieldKind::Enum(names) => match (EnumType::of_names(names), u8::try_from(raw)) {
+            (Some(t), Ok(n)) => Value::Enum(t, n),
+            _ => Value::Int(raw),
+        },
+        FieldKind::Integer => Value::Int(raw),
+        FieldKind::Scaled | FieldKind::ScaledInfMax | FieldKind::Float32 => Value::Float(phys),
+    }
+}
+
+/// The `group` pseudo-field of a group message (the low id bits).
+const GROUP: &str = "group";
+
+/// The fields of a frame that `vlca_protocol::decode` accepted as a `def` message, read with
+/// the schema's walker (only the slot the selector chooses), with the schema's signal names.
+pub fn frame_fields(def: &'static MessageDef, frame: &CanFrame) -> Vec<(&'static str, Value)> {
+    let mut v = Vec::new();
+    if def.addressing == Addressing::Group {
+        v.push((GROUP, Value::Int(i64::from(frame.id().raw() & 0x0F))));
+    }
+    for (f, raw) in def.fields_in(frame.data()) {
+        v.push((f.name, field_value(f, raw, f.value(raw))));
     }
     v
 }
 
-/// The snapshot's fields, in schema order.
-pub fn snapshot_fields(t: &TelemetrySnapshot) -> Vec<(&'static str, Value)> {
-    use Value::Float as F;
-    let mut v = vec![
-        ("force_n", F(t.force_n)),
-        ("load_cell_n", F(t.load_cell_n)),
-        ("motor_pos_rad", F(t.motor_pos_rad)),
-        ("motor_vel_rad_s", F(t.motor_vel_rad_s)),
-        ("joint_pos_rad", F(t.joint_pos_rad)),
-        ("joint_vel_rad_s", F(t.joint_vel_rad_s)),
-        ("i_q_a", F(t.i_q_a)),
-        ("bus_v", F(t.bus_v)),
-        ("winding_temp_c", F(t.winding_temp_c)),
-        ("housing_temp_c", F(t.housing_temp_c)),
-        ("time_to_derate_s", F(t.time_to_derate_s)),
-        ("command_age_s", F(t.command_age_s)),
-        ("sequence", Value::Int(i64::from(t.sequence))),
-    ];
-    v.extend(status_fields(&t.status));
-    v
+/// Collects what `Message::write` hands out as named values (exact f32s, not quantized).
+struct Collect(Vec<(&'static str, Value)>);
+
+impl FieldSink for Collect {
+    type Error = Infallible;
+
+    fn phys(&mut self, field: &'static Field, value: f32) -> Result<(), Infallible> {
+        self.0.push((field.name, field_value(field, 0, value)));
+        Ok(())
+    }
+
+    fn int(&mut self, field: &'static Field, raw: i64) -> Result<(), Infallible> {
+        self.0.push((field.name, field_value(field, raw, 0.0)));
+        Ok(())
+    }
 }
 
 /// Flattens a message into `(field name, value)` pairs with the schema's signal names.
 ///
 /// `GroupSetpoint` also carries `group` (the low id bits, not a payload field).
 pub fn message_to_fields(msg: &Message) -> Vec<(&'static str, Value)> {
-    use Value::{Enum as E, Float as F, Int as I};
-    match msg {
-        Message::EmergencyStop | Message::VersionQuery => vec![],
-        Message::Fault {
-            code,
-            state,
-            detail,
-            uptime_ms,
-        } => vec![
-            ("code", E(EnumType::FaultCode, code.code())),
-            ("state", E(EnumType::NodeState, state.number())),
-            ("detail", I(i64::from(*detail))),
-            ("uptime_ms", I(i64::from(*uptime_ms))),
-        ],
-        Message::Nmt(cmd) => vec![("command", E(EnumType::NmtCommand, cmd.number()))],
-        Message::GroupSetpoint { group, values } => {
-            let mut v = vec![("group", I(i64::from(*group)))];
-            for (name, x) in ["slot0", "slot1", "slot2", "slot3"].iter().zip(values) {
-                v.push((name, I(i64::from(*x))));
-            }
-            v
-        }
-        Message::CurrentSetpoint { i_q_a } => vec![("i_q_a", F(*i_q_a))],
-        Message::ForceSetpoint { force_n, ff_n } => {
-            vec![("force_n", F(*force_n)), ("ff_n", F(*ff_n))]
-        }
-        Message::JointPositionSetpoint {
-            pos_rad,
-            vel_rad_s,
-            ff_torque_nm,
-        } => vec![
-            ("pos_rad", F(*pos_rad)),
-            ("vel_rad_s", F(*vel_rad_s)),
-            ("ff_torque_nm", F(*ff_torque_nm)),
-        ],
-        Message::MotorPositionSetpoint { pos_rad, vel_rad_s } => {
-            vec![("pos_rad", F(*pos_rad)), ("vel_rad_s", F(*vel_rad_s))]
-        }
-        Message::JointImpedanceSetpoint {
-            stiffness_nm_per_rad,
-            damping_nms_per_rad,
-            setpoint_rad,
-            ff_torque_nm,
-        } => vec![
-            ("stiffness_nm_per_rad", F(*stiffness_nm_per_rad)),
-            ("damping_nms_per_rad", F(*damping_nms_per_rad)),
-            ("setpoint_rad", F(*setpoint_rad)),
-            ("ff_torque_nm", F(*ff_torque_nm)),
-        ],
-        Message::SelectController { controller } => vec![(
-            "controller",
-            E(EnumType::ForceController, controller.number()),
-        )],
-        Message::Telemetry(t) => {
-            let mut v = vec![
-                ("force_n", F(t.force_n)),
-                ("joint_pos_rad", F(t.joint_pos_rad)),
-                ("joint_vel_rad_s", F(t.joint_vel_rad_s)),
-            ];
-            v.extend(slot_fields(&t.slot));
-            v
-        }
-        Message::TelemetryFd(t) => snapshot_fields(t),
-        Message::ParamRead { id } => vec![("id", I(i64::from(*id)))],
-        Message::ParamWrite { id, value } => vec![("id", I(i64::from(*id))), ("value", F(*value))],
-        Message::ParamSave { key } => vec![("key", I(i64::from(*key)))],
-        Message::ParamAck { id, status, value } => vec![
-            ("id", I(i64::from(*id))),
-            ("status", E(EnumType::ParamStatus, status.number())),
-            ("value", F(*value)),
-        ],
-        Message::Heartbeat {
-            status,
-            uptime_ms,
-            instance,
-        } => {
-            let mut v = status_fields(status).to_vec();
-            v.push(("uptime_ms", I(i64::from(*uptime_ms))));
-            v.push(("instance", I(i64::from(*instance))));
-            v
-        }
-        Message::VersionReply {
-            firmware,
-            protocol_hash,
-        } => vec![
-            ("fw_major", I(i64::from(firmware.major))),
-            ("fw_minor", I(i64::from(firmware.minor))),
-            ("fw_patch", I(i64::from(firmware.patch))),
-            ("protocol_hash", I(i64::from(*protocol_hash))),
-        ],
+    let mut c = Collect(Vec::new());
+    if let Message::GroupSetpoint { group, .. } = msg {
+        c.0.push((GROUP, Value::Int(i64::from(*group))));
+    }
+    match msg.write(&mut c) {
+        Ok(()) => c.0,
+        Err(never) => match never {},
     }
 }
 
@@ -360,23 +296,21 @@ impl Fields<'_> {
         }
     }
 
-    fn int<T: TryFrom<i64>>(&mut self, field: &'static str) -> Result<T, FieldError> {
-        match self.get(field)?.cloned() {
-            Some(Input::Int(i)) => T::try_from(i).map_err(|_| {
-                self.bad(
-                    field,
-                    format!(
-                        "{i} does not fit the field's {} range",
-                        std::any::type_name::<T>()
-                    ),
-                )
-            }),
-            Some(Input::Float(x)) if x.fract() == 0.0 && x.abs() < 9.0e15 => {
-                let i = x as i64;
-                T::try_from(i).map_err(|_| self.bad(field, format!("{i} out of range")))
-            }
-            Some(_) => Err(self.bad(field, "expected an integer")),
-            None => Err(self.missing(field)),
+    /// An integer within `lo..=hi`; a float with no fractional part is taken too.
+    fn int_in(&mut self, field: &'static str, lo: i64, hi: i64) -> Result<i64, FieldError> {
+        let i = match self.get(field)?.cloned() {
+            Some(Input::Int(i)) => i,
+            Some(Input::Float(x)) if x.fract() == 0.0 && x.abs() < 9.0e15 => x as i64,
+            Some(_) => return Err(self.bad(field, "expected an integer")),
+            None => return Err(self.missing(field)),
+        };
+        if (lo..=hi).contains(&i) {
+            Ok(i)
+        } else {
+            Err(self.bad(
+                field,
+                format!("{i} does not fit the field's range {lo}..={hi}"),
+            ))
         }
     }
 
@@ -390,21 +324,6 @@ impl Fields<'_> {
         number
             .filter(|n| ty.members().iter().any(|(_, v)| v == n))
             .ok_or_else(|| self.bad(field, format!("not a {} member", ty.name())))
-    }
-
-    fn status(&mut self) -> Result<NodeStatus, FieldError> {
-        let bad = |s: &Self, f: &'static str| s.bad(f, "invalid");
-        let state = self.enumerated("state", EnumType::NodeState)?;
-        let mode = self.enumerated("mode", EnumType::ControlMode)?;
-        let controller = self.enumerated("controller", EnumType::ForceController)?;
-        let fault = self.enumerated("fault", EnumType::FaultCode)?;
-        Ok(NodeStatus {
-            state: NodeState::from_u8(state).ok_or_else(|| bad(self, "state"))?,
-            mode: ControlMode::from_u8(mode).ok_or_else(|| bad(self, "mode"))?,
-            controller: ForceController::from_u8(controller)
-                .ok_or_else(|| bad(self, "controller"))?,
-            fault: FaultCode::from_code(fault).ok_or_else(|| bad(self, "fault"))?,
-        })
     }
 
     fn finish(self) -> Result<(), FieldError> {
@@ -430,6 +349,36 @@ impl Fields<'_> {
     }
 }
 
+/// Feed-forward fields and setpoint velocities may be left out (they default to 0).
+fn optional(field: &Field) -> bool {
+    field.name.starts_with("ff_") || field.name == "vel_rad_s"
+}
+
+impl FieldSource for Fields<'_> {
+    type Error = FieldError;
+
+    fn phys(&mut self, field: &'static Field) -> Result<f32, FieldError> {
+        self.float(field.name, optional(field).then_some(0.0))
+    }
+
+    fn int(&mut self, field: &'static Field) -> Result<i64, FieldError> {
+        match field.kind {
+            FieldKind::Enum(names) => match EnumType::of_names(names) {
+                Some(ty) => self.enumerated(field.name, ty).map(i64::from),
+                None => Err(self.bad(field.name, "unknown enumeration")),
+            },
+            _ => {
+                let (lo, hi) = field.raw_range();
+                self.int_in(field.name, lo, hi)
+            }
+        }
+    }
+
+    fn invalid(&mut self, field: &'static Field) -> FieldError {
+        self.bad(field.name, "invalid")
+    }
+}
+
 /// Builds the message `kind` from named fields.
 ///
 /// Feed-forward fields (`ff_n`, `ff_torque_nm`) and setpoint velocities default to 0; every other
@@ -445,149 +394,11 @@ pub fn message_from_fields(
         map,
         used: Vec::new(),
     };
-    let zero = Some(0.0);
-    let msg = match k {
-        MessageKind::EmergencyStop => Message::EmergencyStop,
-        MessageKind::VersionQuery => Message::VersionQuery,
-        MessageKind::Fault => {
-            let code = f.enumerated("code", EnumType::FaultCode)?;
-            let state = f.enumerated("state", EnumType::NodeState)?;
-            Message::Fault {
-                code: FaultCode::from_code(code).ok_or_else(|| f.bad("code", "invalid"))?,
-                state: NodeState::from_u8(state).ok_or_else(|| f.bad("state", "invalid"))?,
-                detail: f.int("detail")?,
-                uptime_ms: f.int("uptime_ms")?,
-            }
-        }
-        MessageKind::Nmt => {
-            let c = f.enumerated("command", EnumType::NmtCommand)?;
-            Message::Nmt(NmtCommand::from_u8(c).ok_or_else(|| f.bad("command", "invalid"))?)
-        }
-        MessageKind::GroupSetpoint => Message::GroupSetpoint {
-            group: f.int("group")?,
-            values: [
-                f.int("slot0")?,
-                f.int("slot1")?,
-                f.int("slot2")?,
-                f.int("slot3")?,
-            ],
-        },
-        MessageKind::CurrentSetpoint => Message::CurrentSetpoint {
-            i_q_a: f.float("i_q_a", None)?,
-        },
-        MessageKind::ForceSetpoint => Message::ForceSetpoint {
-            force_n: f.float("force_n", None)?,
-            ff_n: f.float("ff_n", zero)?,
-        },
-        MessageKind::JointPositionSetpoint => Message::JointPositionSetpoint {
-            pos_rad: f.float("pos_rad", None)?,
-            vel_rad_s: f.float("vel_rad_s", zero)?,
-            ff_torque_nm: f.float("ff_torque_nm", zero)?,
-        },
-        MessageKind::MotorPositionSetpoint => Message::MotorPositionSetpoint {
-            pos_rad: f.float("pos_rad", None)?,
-            vel_rad_s: f.float("vel_rad_s", zero)?,
-        },
-        MessageKind::JointImpedanceSetpoint => Message::JointImpedanceSetpoint {
-            stiffness_nm_per_rad: f.float("stiffness_nm_per_rad", None)?,
-            damping_nms_per_rad: f.float("damping_nms_per_rad", None)?,
-            setpoint_rad: f.float("setpoint_rad", None)?,
-            ff_torque_nm: f.float("ff_torque_nm", zero)?,
-        },
-        MessageKind::SelectController => {
-            let c = f.enumerated("controller", EnumType::ForceController)?;
-            Message::SelectController {
-                controller: ForceController::from_u8(c)
-                    .ok_or_else(|| f.bad("controller", "invalid"))?,
-            }
-        }
-        MessageKind::Telemetry => {
-            let force_n = f.float("force_n", None)?;
-            let joint_pos_rad = f.float("joint_pos_rad", None)?;
-            let joint_vel_rad_s = f.float("joint_vel_rad_s", None)?;
-            let slot = match f.enumerated("slot", EnumType::TelemetrySlot)? {
-                0 => TelemetrySlot::Status(f.status()?),
-                1 => TelemetrySlot::Sequence(f.int("sequence")?),
-                2 => TelemetrySlot::LoadCellForce {
-                    force_n: f.float("load_cell_n", None)?,
-                },
-                3 => TelemetrySlot::MotorPosition {
-                    pos_rad: f.float("motor_pos_rad", None)?,
-                },
-                4 => TelemetrySlot::MotorVelocity {
-                    vel_rad_s: f.float("motor_vel_rad_s", None)?,
-                },
-                5 => TelemetrySlot::CurrentQ {
-                    i_q_a: f.float("i_q_a", None)?,
-                },
-                6 => TelemetrySlot::BusVoltage {
-                    bus_v: f.float("bus_v", None)?,
-                },
-                7 => TelemetrySlot::WindingTemp {
-                    temp_c: f.float("winding_temp_c", None)?,
-                },
-                8 => TelemetrySlot::HousingTemp {
-                    temp_c: f.float("housing_temp_c", None)?,
-                },
-                9 => TelemetrySlot::TimeToDerate {
-                    time_s: f.float("time_to_derate_s", None)?,
-                },
-                _ => TelemetrySlot::CommandAge {
-                    age_s: f.float("command_age_s", None)?,
-                },
-            };
-            Message::Telemetry(Telemetry {
-                force_n,
-                joint_pos_rad,
-                joint_vel_rad_s,
-                slot,
-            })
-        }
-        MessageKind::TelemetryFd => Message::TelemetryFd(TelemetrySnapshot {
-            force_n: f.float("force_n", None)?,
-            load_cell_n: f.float("load_cell_n", None)?,
-            motor_pos_rad: f.float("motor_pos_rad", None)?,
-            motor_vel_rad_s: f.float("motor_vel_rad_s", None)?,
-            joint_pos_rad: f.float("joint_pos_rad", None)?,
-            joint_vel_rad_s: f.float("joint_vel_rad_s", None)?,
-            i_q_a: f.float("i_q_a", None)?,
-            bus_v: f.float("bus_v", None)?,
-            winding_temp_c: f.float("winding_temp_c", None)?,
-            housing_temp_c: f.float("housing_temp_c", None)?,
-            time_to_derate_s: f.float("time_to_derate_s", None)?,
-            command_age_s: f.float("command_age_s", None)?,
-            sequence: f.int("sequence")?,
-            status: f.status()?,
-        }),
-        MessageKind::ParamRead => Message::ParamRead { id: f.int("id")? },
-        MessageKind::ParamWrite => Message::ParamWrite {
-            id: f.int("id")?,
-            value: f.float("value", None)?,
-        },
-        MessageKind::ParamSave => Message::ParamSave { key: f.int("key")? },
-        MessageKind::ParamAck => {
-            let id = f.int("id")?;
-            let s = f.enumerated("status", EnumType::ParamStatus)?;
-            Message::ParamAck {
-                id,
-                status: ParamStatus::from_u8(s).ok_or_else(|| f.bad("status", "invalid"))?,
-                value: f.float("value", None)?,
-            }
-        }
-        MessageKind::Heartbeat => Message::Heartbeat {
-            status: f.status()?,
-            uptime_ms: f.int("uptime_ms")?,
-            instance: f.int("instance")?,
-        },
-        MessageKind::VersionReply => Message::VersionReply {
-            firmware: FwVersion {
-                major: f.int("fw_major")?,
-                minor: f.int("fw_minor")?,
-                patch: f.int("fw_patch")?,
-            },
-            protocol_hash: f.int("protocol_hash")?,
-        },
+    let low = match k.def().addressing {
+        Addressing::Group => f.int_in(GROUP, 0, i64::from(u8::MAX))? as u8,
+        _ => 0,
     };
+    let msg = Message::read(k, low, &mut f)?;
     f.finish()?;
     Ok(msg)
 }
@@ -595,8 +406,8 @@ pub fn message_from_fields(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use vlca_protocol::schema::{FieldKind, Mux};
-    use vlca_protocol::{decode, encode, NodeId};
+    use vlca_protocol::schema::Mux;
+    use vlca_protocol::{decode, encode, FwVersion, NodeId, NodeStatus, Telemetry};
 
     fn samples() -> Vec<Message> {
         let status = NodeStatus {
@@ -686,6 +497,13 @@ mod tests {
         for i in 0..u32::from(vlca_protocol::TELEMETRY_SLOT_COUNT) {
             v.push(Message::Telemetry(Telemetry::from_snapshot(&snap, i)));
         }
+        // Every message's golden cases too, so a new table entry is covered without a
+        // hand-written sample here.
+        v.extend(
+            vlca_protocol::gen::golden_cases()
+                .into_iter()
+                .map(|c| c.msg),
+        );
         v
     }
 

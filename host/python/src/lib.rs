@@ -88,7 +88,7 @@ fn decode_frame<'py>(
             data.len()
         ))
     })?;
-    let fields = codec::message_to_fields(&msg);
+    let fields = codec::frame_fields(msg.kind().def(), &f);
     Ok((msg.name(), node.raw(), fields_to_py(py, &fields)?))
 }
 

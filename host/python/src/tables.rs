@@ -27,12 +27,7 @@ fn direction(d: Direction) -> &'static str {
 
 /// The enumeration behind an enum field, found by its name table.
 fn enum_of(names: &[&str]) -> Option<EnumType> {
-    EnumType::ALL.into_iter().find(|t| {
-        let m = t.members();
-        m.len() == names.iter().filter(|n| !n.is_empty()).count()
-            && m.iter()
-                .all(|(n, v)| names.get(usize::from(*v)).is_some_and(|x| x == n))
-    })
+    EnumType::of_names(names)
 }
 
 /// `[{name, kind, id_base, len, fd_only, addressing, direction, doc, fields: [...]}, ...]`.
