@@ -665,13 +665,24 @@ impl Node {
                 };
                 self.send_ack(PARAM_ACK_SAVE_ID, status, 0.0);
             }
-            Message::VersionQuery if mine => self.send(
-                &Message::VersionReply {
-                    firmware: FIRMWARE_VERSION,
-                    protocol_hash: PROTOCOL_HASH,
-                },
-                false,
-            ),
+            Message::VersionQuery if mine => {
+                self.send(
+                    &Message::VersionReply {
+                        firmware: FIRMWARE_VERSION,
+                        protocol_hash: PROTOCOL_HASH,
+                    },
+                    false,
+                );
+                let tx_dropped = self.tx.dropped().saturating_add(self.encode_failures);
+                let rx_errors = self.t.rx_errors;
+                self.send(
+                    &Message::BusStats {
+                        rx_errors,
+                        tx_dropped,
+                    },
+                    false,
+                );
+            }
             // A heartbeat with our id and another instance nonce comes from a second node with
             // our id, whatever its timing or state: bit-identical heartbeats cannot hide it.
             Message::Heartbeat { instance, .. } if mine && instance != self.instance => {

@@ -1042,10 +1042,10 @@ messages! {
         ],
     }
 
-    /// Asks for a [`Message::VersionReply`].
+    /// Asks for a [`Message::VersionReply`] and a [`Message::BusStats`].
     VersionQuery = 0x31 {
         len: 0, classic, NodeOrAll, HostToNode,
-        doc: "asks for VersionReply; node 0 asks every node",
+        doc: "asks for VersionReply and BusStats; node 0 asks every node",
         fields: [],
         write(w) Message::VersionQuery => {},
         read(r, low) Message::VersionQuery,
@@ -1095,6 +1095,41 @@ messages! {
                 firmware: FwVersion { major: 0, minor: 1, patch: 0 },
                 protocol_hash: 0xdead_beef,
             };
+        ],
+    }
+
+    /// Bus error counters since reset, sent after the [`Message::VersionReply`] that answers a
+    /// [`Message::VersionQuery`], so the host can see a node that is losing frames.
+    BusStats {
+        /// Frames the node's decoder refused (saturating).
+        rx_errors: u32,
+        /// Messages lost to a full transmit queue or refused by the encoder (saturating).
+        tx_dropped: u32,
+    } = 0x33 {
+        len: 8, classic, Node, NodeToHost,
+        doc: "bus error counters since reset, sent after VersionReply",
+        fields: [
+            /// Frames the node's decoder refused.
+            STATS_RX_ERRORS = Field::integer(
+                "rx_errors", 0, 32, false, "frames the decoder refused (saturating)",
+            ),
+            /// Messages the node could not send.
+            STATS_TX_DROPPED = Field::integer(
+                "tx_dropped", 32, 32, false,
+                "messages lost to a full transmit queue or refused by the encoder (saturating)",
+            ),
+        ],
+        write(w) Message::BusStats { rx_errors, tx_dropped } => {
+            w.int(&STATS_RX_ERRORS, i64::from(*rx_errors))?;
+            w.int(&STATS_TX_DROPPED, i64::from(*tx_dropped))?;
+        },
+        read(r, low) Message::BusStats {
+            rx_errors: r.int(&STATS_RX_ERRORS)? as u32,
+            tx_dropped: r.int(&STATS_TX_DROPPED)? as u32,
+        },
+        golden: [
+            "BusStats 3 rx errors, 70000 tx dropped", node 1, classic, 0x331,
+            "03 00 00 00 70 11 01 00" => Message::BusStats { rx_errors: 3, tx_dropped: 70_000 };
         ],
     }
 }
