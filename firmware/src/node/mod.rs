@@ -12,7 +12,7 @@
 //! multiplexed [`vlca_protocol::Telemetry`] or one [`Message::TelemetryFd`]), a heartbeat at
 //! `heartbeat_hz` and on every state change, a `Fault` frame on every transition into a fault
 //! (and on a watchdog expiry), a `ParamAck` for every parameter read, write and save, and a
-//! `VersionReply` to a `VersionQuery`.
+//! `VersionReply` and `BusStats` to a `VersionQuery`.
 //!
 //! [`Node::telemetry`] is a read-only snapshot of everything the node knows, for tests and the
 //! simulator.
