@@ -12,6 +12,7 @@
 //! - [`schema`]: the protocol definition as data (drives the codec, the DBC, the docs and
 //!   [`PROTOCOL_HASH`]).
 //! - [`busload`]: worst-case frame lengths with bit stuffing, classic and CAN FD.
+//! - [`fnv`]: the FNV-1a hash behind [`PROTOCOL_HASH`] (and the firmware's instance nonce).
 //!
 //! The wire layout is documented in `docs/protocol.md`.
 //!
@@ -30,6 +31,7 @@ extern crate std;
 
 pub mod busload;
 pub mod fault;
+pub mod fnv;
 pub mod frame;
 #[cfg(any(test, feature = "std"))]
 pub mod gen;
@@ -38,6 +40,7 @@ pub mod param;
 pub mod scale;
 pub mod schema;
 pub mod types;
+mod version;
 
 pub use fault::FaultCode;
 pub use frame::{CanFrame, CanId, FrameError};

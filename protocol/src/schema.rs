@@ -1141,37 +1141,7 @@ pub static MESSAGES: [MessageDef; 19] = [
     },
 ];
 
-const FNV_OFFSET: u32 = 0x811c_9dc5;
-const FNV_PRIME: u32 = 0x0100_0193;
-
-const fn fnv_bytes(mut h: u32, b: &[u8]) -> u32 {
-    let mut i = 0;
-    while i < b.len() {
-        h ^= b[i] as u32;
-        h = h.wrapping_mul(FNV_PRIME);
-        i += 1;
-    }
-    h
-}
-
-const fn fnv_u32(h: u32, v: u32) -> u32 {
-    fnv_bytes(h, &v.to_le_bytes())
-}
-
-const fn fnv_str(h: u32, s: &str) -> u32 {
-    // The length separates adjacent strings ("ab","c" != "a","bc").
-    fnv_bytes(fnv_u32(h, s.len() as u32), s.as_bytes())
-}
-
-const fn fnv_names(mut h: u32, names: &[&str]) -> u32 {
-    h = fnv_u32(h, names.len() as u32);
-    let mut i = 0;
-    while i < names.len() {
-        h = fnv_str(h, names[i]);
-        i += 1;
-    }
-    h
-}
+use crate::fnv::{fnv_names, fnv_str, fnv_u32, FNV_OFFSET};
 
 const fn hash_field(mut h: u32, f: &Field) -> u32 {
     h = fnv_str(h, f.name);

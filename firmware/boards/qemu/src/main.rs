@@ -29,24 +29,16 @@ pub const PROTOCOL_HASH: u64 = vlca_protocol::PROTOCOL_HASH as u64;
 static IMAGE_HEADER: [u8; HEADER_LEN] = Header::unsealed(
     ChipId::Mps2An386,
     PROTOCOL_HASH,
-    [
-        parse_u8(env!("CARGO_PKG_VERSION_MAJOR")),
-        parse_u8(env!("CARGO_PKG_VERSION_MINOR")),
-        parse_u8(env!("CARGO_PKG_VERSION_PATCH")),
-    ],
+    [VERSION.major, VERSION.minor, VERSION.patch],
 )
 .to_bytes();
 
-const fn parse_u8(s: &str) -> u8 {
-    let b = s.as_bytes();
-    let mut v: u8 = 0;
-    let mut i = 0;
-    while i < b.len() {
-        v = v.wrapping_mul(10).wrapping_add(b[i].wrapping_sub(b'0'));
-        i += 1;
-    }
-    v
-}
+/// This image's version (from the crate version).
+const VERSION: vlca_protocol::FwVersion = vlca_protocol::FwVersion::from_cargo(
+    env!("CARGO_PKG_VERSION_MAJOR"),
+    env!("CARGO_PKG_VERSION_MINOR"),
+    env!("CARGO_PKG_VERSION_PATCH"),
+);
 
 /// QEMU aliases ZBT SSRAM1 (the image, at 0x0) at 0x0040_0000; reading through the alias avoids
 /// forming a slice at address 0.
