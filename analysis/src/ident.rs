@@ -1,5 +1,8 @@
-//! Frequency-response identification from time series, and the paper's second-order fit.
+//! Frequency-response identification from time series, and the fits of the actuator's model.
 //!
+//! - [`dft_at`], [`fourier_at`]: the Fourier transform of a record at one frequency, by a
+//!   rotating phasor (single bins at chosen frequencies, which an FFT's fixed grid does not
+//!   give).
 //! - [`ExpChirp`]: the exponential (logarithmic) sine sweep the paper uses (targets.md §6: "an
 //!   exponential chirp ... with a second-order fit").
 //! - [`frf`]: the frequency response `Y/U` at chosen frequencies, as an H1 estimate
@@ -9,8 +12,14 @@
 //! - [`fit_second_order`]: `H(s) = g e^{-sτ} / (a s² + b s + 1)` by Sanathanan–Koerner
 //!   iterations on the linearised (Levy) equations, with the pure delay `τ` found by a scalar
 //!   search. For the blocked actuator `g = N`, `a = M/k_r`, `b = B/k_r` (targets.md §1).
+//! - [`frequency_response`] and [`fit_plant`] (what `vlca sysid` runs): single-bin responses
+//!   of a recorded input/output pair, and a fit of the blocked actuator's physical model
+//!   `x_r / i_q = N e^{-sτ} / (M s² + B s + k_r)` with the force per amp `N` known (η k_τ N_m,
+//!   from the data sheet), so that the coefficients of `1/H` give `k_r`, `B` and `M`
+//!   separately; the delay `τ` by search over a grid.
 
-use crate::complex::Complex;
+use crate::complex::{Complex, ComplexExt};
+use crate::search::golden_section_min;
 use core::f64::consts::PI;
 
 /// An exponential chirp `sin(φ(t))` whose instantaneous frequency rises from `f0_hz` to
@@ -53,21 +62,47 @@ impl ExpChirp {
     }
 }
 
-/// `Σ x[n] e^{-jω n dt} dt`: the Fourier transform of a sampled record at one frequency.
-pub fn fourier_at(x: &[f64], dt_s: f64, hz: f64) -> Complex {
+/// `Σ (x[n] - offset) e^{-jω n dt}`: the discrete Fourier transform of a sampled record at one
+/// frequency `hz`, with `offset` (a mean, a baseline) removed from every sample.
+pub fn dft_at(x: &[f64], offset: f64, dt_s: f64, hz: f64) -> Complex {
     let w = 2.0 * PI * hz * dt_s;
-    // Rotating phasor, renormalised every 1024 samples to keep |rot| = 1 in f64.
+    // Rotating phasor (a recurrence instead of sin/cos per sample), renormalised every 1024
+    // samples to keep |rot| = 1 in f64.
     let step = Complex::from_polar(1.0, -w);
     let mut rot = Complex::real(1.0);
     let mut acc = Complex::default();
     for (n, &v) in x.iter().enumerate() {
-        acc = acc + rot * v;
+        acc = acc + rot * (v - offset);
         rot = rot * step;
         if n % 1024 == 1023 {
             rot = Complex::from_polar(1.0, -w * (n + 1) as f64);
         }
     }
-    acc * dt_s
+    acc
+}
+
+/// `Σ x[n] e^{-jω n dt} dt`: the Fourier transform of a sampled record at one frequency.
+pub fn fourier_at(x: &[f64], dt_s: f64, hz: f64) -> Complex {
+    dft_at(x, 0.0, dt_s, hz) * dt_s
+}
+
+/// Log-spaced frequencies, `n` points from `f0` to `f1`.
+pub fn log_space(f0: f64, f1: f64, n: usize) -> Vec<f64> {
+    if n < 2 {
+        return vec![f0];
+    }
+    (0..n)
+        .map(|i| f0 * (f1 / f0).powf(i as f64 / (n - 1) as f64))
+        .collect()
+}
+
+/// A logarithmic frequency grid in Hz, `per_decade` points per decade, both ends included.
+pub fn log_grid_hz(from_hz: f64, to_hz: f64, per_decade: usize) -> Vec<f64> {
+    let decades = (to_hz / from_hz).log10();
+    let n = ((decades * per_decade as f64).ceil() as usize).max(1);
+    (0..=n)
+        .map(|k| from_hz * 10f64.powf(decades * k as f64 / n as f64))
+        .collect()
 }
 
 /// One estimated point of a frequency response.
@@ -212,7 +247,7 @@ pub fn fit_fixed_delay(
                 Complex::new(1.0 - model.a * w * w, model.b * w)
             };
             // Weight: 1/|H · den_prev| gives the relative error of the model (SK).
-            let weight = 1.0 / (h.abs() * den.abs()).max(1e-300);
+            let weight = 1.0 / (h.norm() * den.norm()).max(1e-300);
             let cols = [Complex::real(1.0), h * (w * w), h * Complex::new(0.0, -w)];
             let rhs = h;
             for part in 0..2 {
@@ -244,7 +279,7 @@ pub fn fit_fixed_delay(
         .iter()
         .map(|p| {
             let m = model.eval(Complex::jw(2.0 * PI * p.hz));
-            ((p.h - m).abs() / p.h.abs()).powi(2)
+            ((p.h - m).norm() / p.h.norm()).powi(2)
         })
         .sum::<f64>();
     Some((model, cost))
@@ -271,27 +306,8 @@ pub fn fit_second_order(points: &[FrfPoint], max_delay_s: f64) -> Option<SecondO
         .map(|d| (d, cost(d)))
         .min_by(|a, b| a.1.total_cmp(&b.1))?
         .0;
-    let g = (5f64.sqrt() - 1.0) / 2.0;
-    let (mut lo, mut hi) = (best - step, best + step);
-    let mut x1 = hi - g * (hi - lo);
-    let mut x2 = lo + g * (hi - lo);
-    let (mut c1, mut c2) = (cost(x1), cost(x2));
-    for _ in 0..50 {
-        if c1 < c2 {
-            hi = x2;
-            x2 = x1;
-            c2 = c1;
-            x1 = hi - g * (hi - lo);
-            c1 = cost(x1);
-        } else {
-            lo = x1;
-            x1 = x2;
-            c1 = c2;
-            x2 = lo + g * (hi - lo);
-            c2 = cost(x2);
-        }
-    }
-    fit_fixed_delay(points, 0.5 * (lo + hi), SK_ITERATIONS).map(|m| m.0)
+    let delay = golden_section_min(cost, best - step, best + step, 50);
+    fit_fixed_delay(points, delay, SK_ITERATIONS).map(|m| m.0)
 }
 
 /// Largest magnitude (dB) and phase (degrees) differences between a measured response and a
@@ -340,10 +356,178 @@ pub fn simulate_second_order(model: &SecondOrder, u: &[f64], dt_s: f64) -> Vec<f
     out
 }
 
+/// One point of a measured frequency response, as `vlca sysid` reports it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+pub struct FreqPoint {
+    /// Frequency, Hz.
+    pub f_hz: f64,
+    /// Y(f) / U(f).
+    #[cfg_attr(
+        feature = "serde",
+        serde(serialize_with = "crate::complex::serialize_re_im")
+    )]
+    pub h: Complex,
+    /// Magnitude, dB.
+    pub mag_db: f64,
+    /// Phase, degrees.
+    pub phase_deg: f64,
+}
+
+impl FreqPoint {
+    /// The point of response `h` at `f_hz`.
+    pub fn new(f_hz: f64, h: Complex) -> Self {
+        Self {
+            f_hz,
+            h,
+            mag_db: h.db(),
+            phase_deg: h.arg().to_degrees(),
+        }
+    }
+}
+
+/// The frequency response `Y/U` of uniformly sampled `u`, `y` (period `dt_s`) at `freqs`,
+/// by single-bin DFTs over the whole record (means removed).
+pub fn frequency_response(u: &[f64], y: &[f64], dt_s: f64, freqs: &[f64]) -> Vec<FreqPoint> {
+    let n = u.len().min(y.len());
+    let (u, y) = (&u[..n], &y[..n]);
+    let mu = u.iter().sum::<f64>() / n.max(1) as f64;
+    let my = y.iter().sum::<f64>() / n.max(1) as f64;
+    freqs
+        .iter()
+        .map(|&f| FreqPoint::new(f, dft_at(y, my, dt_s, f) / dft_at(u, mu, dt_s, f)))
+        .collect()
+}
+
+/// The identified physical model of the blocked actuator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+pub struct PlantFit {
+    /// Elastomer stiffness k_r, N/m.
+    pub k_r_n_per_m: f64,
+    /// Total damping B = b_m N_m^2 + b_r, N s/m.
+    pub damping_total_ns_per_m: f64,
+    /// Elastomer damping b_r = B - b_m N_m^2, N s/m.
+    pub b_r_ns_per_m: f64,
+    /// Reflected mass M = J_m N_m^2 + m_r, kg.
+    pub reflected_mass_kg: f64,
+    /// Natural frequency sqrt(k_r/M) / 2 pi, Hz.
+    pub natural_hz: f64,
+    /// Damping ratio B / (2 sqrt(k_r M)).
+    pub damping_ratio: f64,
+    /// Fitted pure delay, s.
+    pub delay_s: f64,
+    /// The force per amp used, N/A.
+    pub force_per_amp_n_per_a: f64,
+    /// RMS relative error of the fitted response over the fit points.
+    pub rms_relative_error: f64,
+}
+
+impl PlantFit {
+    /// The model's response at `f_hz` (deflection per amp, m/A), with the delay.
+    pub fn response(&self, f_hz: f64) -> Complex {
+        let w = 2.0 * PI * f_hz;
+        let p = Complex::new(
+            self.k_r_n_per_m - self.reflected_mass_kg * w * w,
+            self.damping_total_ns_per_m * w,
+        );
+        Complex::real(self.force_per_amp_n_per_a) / p * Complex::from_polar(1.0, -w * self.delay_s)
+    }
+}
+
+/// Why a fit failed.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum FitError {
+    /// Too few points.
+    #[error("need at least 4 frequency points, got {0}")]
+    TooFewPoints(usize),
+    /// The fit gave a non-physical model (negative mass, stiffness or damping).
+    #[error(
+        "fit is not physical (k_r {k:.3e}, B {b:.3e}, M {m:.3e}): is the input exciting the plant?"
+    )]
+    NotPhysical {
+        /// Stiffness.
+        k: f64,
+        /// Damping.
+        b: f64,
+        /// Mass.
+        m: f64,
+    },
+}
+
+/// Fits `x/i = N e^{-s tau} / (M s^2 + B s + k)` to deflection-per-amp points, the delay on a
+/// grid of 25 µs steps up to 3 ms. `b_m_reflected` (b_m N_m^2, N s/m) splits B into drivetrain
+/// and elastomer damping.
+pub fn fit_plant(
+    points: &[FreqPoint],
+    force_per_amp: f64,
+    b_m_reflected: f64,
+) -> Result<PlantFit, FitError> {
+    if points.len() < 4 {
+        return Err(FitError::TooFewPoints(points.len()));
+    }
+    let mut best: Option<(f64, f64, f64, f64, f64)> = None; // (resid, tau, c0, c1, c2)
+    for step in 0..=120 {
+        let tau = step as f64 * 25e-6; // 0 .. 3 ms
+                                       // Z = N / (H e^{j w tau}) = c0 - c2 w^2 + j c1 w, weighted by 1/|Z| (relative error).
+        let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut s_ww, mut s_wi) = (0.0, 0.0);
+        let mut zs = Vec::with_capacity(points.len());
+        for p in points {
+            let w = 2.0 * PI * p.f_hz;
+            let z = Complex::real(force_per_amp) / (p.h * Complex::from_polar(1.0, w * tau));
+            let wt = 1.0 / z.norm().max(1e-30);
+            let (r1, r2) = (wt, -w * w * wt);
+            a11 += r1 * r1;
+            a12 += r1 * r2;
+            a22 += r2 * r2;
+            b1 += r1 * z.re * wt;
+            b2 += r2 * z.re * wt;
+            s_ww += (w * wt) * (w * wt);
+            s_wi += (w * wt) * (z.im * wt);
+            zs.push((w, z, wt));
+        }
+        let det = a11 * a22 - a12 * a12;
+        if det.abs() < 1e-300 || s_ww <= 0.0 {
+            continue;
+        }
+        let c0 = (b1 * a22 - b2 * a12) / det;
+        let c2 = (a11 * b2 - a12 * b1) / det;
+        let c1 = s_wi / s_ww;
+        let resid: f64 = zs
+            .iter()
+            .map(|(w, z, wt)| {
+                let er = (c0 - c2 * w * w - z.re) * wt;
+                let ei = (c1 * w - z.im) * wt;
+                er * er + ei * ei
+            })
+            .sum();
+        if best.is_none_or(|b| resid < b.0) {
+            best = Some((resid, tau, c0, c1, c2));
+        }
+    }
+    let Some((resid, tau, k, b, m)) = best else {
+        return Err(FitError::TooFewPoints(points.len()));
+    };
+    if !(k > 0.0 && b > 0.0 && m > 0.0) {
+        return Err(FitError::NotPhysical { k, b, m });
+    }
+    Ok(PlantFit {
+        k_r_n_per_m: k,
+        damping_total_ns_per_m: b,
+        b_r_ns_per_m: b - b_m_reflected,
+        reflected_mass_kg: m,
+        natural_hz: (k / m).sqrt() / (2.0 * PI),
+        damping_ratio: b / (2.0 * (k * m).sqrt()),
+        delay_s: tau,
+        force_per_amp_n_per_a: force_per_amp,
+        rms_relative_error: (resid / points.len() as f64).sqrt(),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::freq::log_grid_hz;
 
     #[test]
     fn chirp_sweeps_its_band() {

@@ -17,6 +17,8 @@ pub mod transport;
 
 pub use error::{HostError, Result};
 pub mod plot;
+// Needs the simulator: feature `sim`.
+#[cfg(feature = "sim")]
 pub mod serve;
 pub mod session;
 pub mod sysid;

@@ -196,11 +196,10 @@ impl LegModel {
         (m2l, m2ll, p.m2_kg + p.payload_kg)
     }
 
-    /// Joint-space inertia A(q).
-    pub fn mass_matrix(&self, q: Vector2<f64>) -> Matrix2<f64> {
+    /// The entries (a11, a12, a22) of A(q), which depends on q only through `cos q1`.
+    fn mass_entries(&self, c1: f64) -> (f64, f64, f64) {
         let p = &self.p;
         let (m2l, m2ll, m2tot) = self.terms();
-        let c1 = q[1].cos();
         let a22 = m2ll;
         let a12 = m2ll + p.l1_m * m2l * c1;
         let a11 = p.m1_kg * p.lc1_m * p.lc1_m
@@ -208,6 +207,21 @@ impl LegModel {
             + m2tot * p.l1_m * p.l1_m
             + m2ll
             + 2.0 * p.l1_m * m2l * c1;
+        (a11, a12, a22)
+    }
+
+    /// Gravity torques (g0, g1) without the springs, from `cos q0` and `cos(q0 + q1)`.
+    fn gravity_entries(&self, c0: f64, c01: f64) -> (f64, f64) {
+        let p = &self.p;
+        let (m2l, _, m2tot) = self.terms();
+        let g1 = m2l * GRAVITY * c01;
+        let g0 = (p.m1_kg * p.lc1_m + m2tot * p.l1_m) * GRAVITY * c0 + g1;
+        (g0, g1)
+    }
+
+    /// Joint-space inertia A(q).
+    pub fn mass_matrix(&self, q: Vector2<f64>) -> Matrix2<f64> {
+        let (a11, a12, a22) = self.mass_entries(q[1].cos());
         Matrix2::new(a11, a12, a12, a22)
     }
 
@@ -224,11 +238,7 @@ impl LegModel {
     /// Potential torques g(q): gravity plus the parallel springs' `k (q - q_rest)`.
     pub fn gravity(&self, q: Vector2<f64>) -> Vector2<f64> {
         let p = &self.p;
-        let (m2l, _, m2tot) = self.terms();
-        let c0 = q[0].cos();
-        let c01 = (q[0] + q[1]).cos();
-        let g1 = m2l * GRAVITY * c01;
-        let g0 = (p.m1_kg * p.lc1_m + m2tot * p.l1_m) * GRAVITY * c0 + g1;
+        let (g0, g1) = self.gravity_entries(q[0].cos(), (q[0] + q[1]).cos());
         Vector2::new(
             g0 - p.springs[0].torque_nm(q[0]),
             g1 - p.springs[1].torque_nm(q[1]),
@@ -238,7 +248,8 @@ impl LegModel {
     /// Joint accelerations for torques `tau` and a force `f_ext` at the hip.
     ///
     /// The same expressions as [`Self::mass_matrix`], [`Self::coriolis`] and [`Self::gravity`]
-    /// with the three sines and cosines computed once (this is the inner loop of the leg).
+    /// with the three sines and cosines computed once (this is the inner loop of the leg
+    /// plant).
     pub fn forward_dynamics(
         &self,
         q: Vector2<f64>,
@@ -247,24 +258,17 @@ impl LegModel {
         f_ext: Vector2<f64>,
     ) -> Vector2<f64> {
         let p = &self.p;
-        let (m2l, m2ll, m2tot) = self.terms();
+        let (m2l, _, _) = self.terms();
         let (s0, c0) = q[0].sin_cos();
         let (s1, c1) = q[1].sin_cos();
         // sin/cos(q0 + q1) from the angle sums.
         let s01 = s0 * c1 + c0 * s1;
         let c01 = c0 * c1 - s0 * s1;
-        let a22 = m2ll;
-        let a12 = m2ll + p.l1_m * m2l * c1;
-        let a11 = p.m1_kg * p.lc1_m * p.lc1_m
-            + p.i1_kg_m2
-            + m2tot * p.l1_m * p.l1_m
-            + m2ll
-            + 2.0 * p.l1_m * m2l * c1;
+        let (a11, a12, a22) = self.mass_entries(c1);
         let h = p.l1_m * m2l * s1;
         let b0 = -h * (2.0 * qd[0] * qd[1] + qd[1] * qd[1]);
         let b1 = h * qd[0] * qd[0];
-        let g1 = m2l * GRAVITY * c01;
-        let g0 = (p.m1_kg * p.lc1_m + m2tot * p.l1_m) * GRAVITY * c0 + g1;
+        let (g0, g1) = self.gravity_entries(c0, c01);
         let mut r0 = tau[0] - b0 - g0 - p.joint_damping_nms * qd[0] + p.springs[0].torque_nm(q[0]);
         let mut r1 = tau[1] - b1 - g1 - p.joint_damping_nms * qd[1] + p.springs[1].torque_nm(q[1]);
         if f_ext[0] != 0.0 || f_ext[1] != 0.0 {
@@ -430,7 +434,7 @@ pub struct JointLimits {
 impl Default for JointLimits {
     fn default() -> Self {
         Self {
-            // Inside the moment-arm tables (`leg_sim::TABLE_RANGE_RAD`), around the motions'
+            // Inside the moment-arm tables (`vlca_sim::leg_sim::TABLE_RANGE_RAD`), around the motions'
             // ranges (ankle 124°..171°, knee -109°..-39°; `leg_geometry`).
             lower: [95f64.to_radians(), -150f64.to_radians()],
             upper: [190f64.to_radians(), -32f64.to_radians()],

@@ -6,14 +6,11 @@
 //!
 //! with hip trajectories that are 2nd-order (quadratic, C¹) uniform B-splines or sinusoids.
 //!
-//! It lives in `vlca-sim` rather than in `vlca-host` because it is pure host-side math on the
-//! leg model that this crate already owns (A, b, g, J, J̇ in [`crate::leg`]), and three users
-//! need the same code without pulling in the host's transports: the plant-in-the-loop tests,
-//! the CLI (`vlca demo`, which depends on the simulator anyway), and the Python bindings. The
-//! controller never reads the true plant state: its inputs are the joint positions and
-//! velocities decoded from the nodes' telemetry.
+//! It is pure math on the leg model of [`crate::model`] (A, b, g, J, J̇). The controller never
+//! reads the true plant state: its inputs are the joint positions and velocities decoded from
+//! the nodes' telemetry; [`crate::osc_loop`] turns them into screw-force setpoints.
 
-use crate::leg::LegModel;
+use crate::model::LegModel;
 use nalgebra::{Matrix2, Vector2};
 
 /// A hip reference sample.
@@ -50,6 +47,20 @@ pub enum Trajectory {
         points: Vec<Vector2<f64>>,
         /// Duration of one segment, s.
         segment_s: f64,
+    },
+    /// Hold `center` for `hold_s`, then `motion` (its time starting at `hold_s`) with its
+    /// offset from `center` faded in by a smoothstep over `fade_in_s`, so that the reference's
+    /// velocity and acceleration stay continuous at the start: `x = c + s(t) d(t)`,
+    /// `v = s' d + s d'`, `a = s'' d + 2 s' d' + s d''` with `d = motion - c`.
+    FadeIn {
+        /// Held point and centre of the fade, m.
+        center: Vector2<f64>,
+        /// Hold time before the motion, s.
+        hold_s: f64,
+        /// Fade-in time of the motion's amplitude, s (> 0).
+        fade_in_s: f64,
+        /// The motion.
+        motion: Box<Trajectory>,
     },
 }
 
@@ -116,6 +127,37 @@ impl Trajectory {
                     (p0 - p1 * 2.0 + p2) / (segment_s * segment_s)
                 };
                 HipRef { pos, vel, acc }
+            }
+            Trajectory::FadeIn {
+                center,
+                hold_s,
+                fade_in_s,
+                motion,
+            } => {
+                if t_s < *hold_s {
+                    return HipRef {
+                        pos: *center,
+                        ..HipRef::default()
+                    };
+                }
+                let m = motion.sample(t_s - hold_s);
+                let fade = *fade_in_s;
+                let x = ((t_s - hold_s) / fade).min(1.0);
+                let (s, ds, dds) = if x < 1.0 {
+                    (
+                        x * x * (3.0 - 2.0 * x),
+                        6.0 * x * (1.0 - x) / fade,
+                        (6.0 - 12.0 * x) / (fade * fade),
+                    )
+                } else {
+                    (1.0, 0.0, 0.0)
+                };
+                let d = m.pos - center;
+                HipRef {
+                    pos: center + d * s,
+                    vel: d * ds + m.vel * s,
+                    acc: d * dds + m.vel * (2.0 * ds) + m.acc * s,
+                }
             }
         }
     }
@@ -229,7 +271,7 @@ pub fn task_inertia(model: &LegModel, q: Vector2<f64>) -> Option<Matrix2<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::leg::{LegModel, LegParams};
+    use crate::model::{LegModel, LegParams};
 
     #[test]
     fn bspline_is_continuous_and_consistent() {

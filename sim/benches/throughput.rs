@@ -13,11 +13,11 @@
 use std::hint::black_box;
 use std::time::Instant;
 use vlca_firmware::Instant as FwInstant;
+use vlca_leg::osc::{OscGains, Trajectory};
 use vlca_protocol::{encode, Message, NmtCommand, NodeId};
 use vlca_sim::actuator::{ActuatorParams, ActuatorPlant};
 use vlca_sim::bus::{BusConfig, CanBus};
 use vlca_sim::leg_sim::{LegSim, LegSimConfig};
-use vlca_sim::osc::{OscGains, Trajectory};
 use vlca_sim::scheduler::{firmware_config, NodeSlot, Rates};
 use vlca_sim::sensors::SensorParams;
 use vlca_sim::thermal::Cooling;

@@ -8,9 +8,9 @@
 //! `cargo run -p vlca-sim --release --example leg_design_sweep`
 
 use nalgebra::Vector2;
+use vlca_leg::model::{LegModel, LegParams, Linkage, UP_DOWN_CENTER_M};
+use vlca_leg::osc::Trajectory;
 use vlca_sim::drivetrain::DrivetrainParams;
-use vlca_sim::leg::{LegModel, LegParams, Linkage, UP_DOWN_CENTER_M};
-use vlca_sim::osc::Trajectory;
 
 /// Joint angles, speeds and torques along one period.
 struct Path {

@@ -5,8 +5,8 @@
 //! `cargo run -p vlca-sim --example leg_geometry`
 
 use nalgebra::Vector2;
+use vlca_leg::model::{LegModel, LegParams, Linkage, UP_DOWN_CENTER_M};
 use vlca_sim::drivetrain::DrivetrainParams;
-use vlca_sim::leg::{LegModel, LegParams, Linkage, UP_DOWN_CENTER_M};
 
 fn main() {
     let d = DrivetrainParams::default();

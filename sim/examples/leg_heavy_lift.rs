@@ -6,9 +6,9 @@
 //! (`VLCA_SPRINGS=1`: with `JointSpring::tuned_for_up_down`)
 
 use nalgebra::Vector2;
-use vlca_sim::leg::{JointSpring, LegModel, LegParams, UP_DOWN_CENTER_M};
+use vlca_leg::model::{JointSpring, LegModel, LegParams, UP_DOWN_CENTER_M};
+use vlca_leg::osc::{OscGains, Trajectory};
 use vlca_sim::leg_sim::{LegSim, LegSimConfig};
-use vlca_sim::osc::{OscGains, Trajectory};
 
 fn main() {
     let payload_kg = std::env::args()
@@ -37,10 +37,7 @@ fn main() {
     })
     .expect("leg");
     let gains = OscGains::tracking();
-    let h = sim.osc_for(Trajectory::Hold(center), gains);
-    sim.set_host_osc(Some(h));
-    sim.step_until(0.02);
-    sim.enable_nodes().expect("enable");
+    sim.hold_and_enable(center, gains).expect("enable");
     sim.step_until(1.0);
     let bottom = Vector2::new(center[0], 0.47);
     let top = Vector2::new(center[0], 0.77);

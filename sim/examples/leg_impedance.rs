@@ -7,10 +7,10 @@
 //! `cargo run -p vlca-sim --release --example leg_impedance`
 
 use nalgebra::{Matrix2, Vector2};
+use vlca_leg::model::UP_DOWN_CENTER_M;
+use vlca_leg::osc::{task_inertia, OscGains, Trajectory};
 use vlca_protocol::{decode, Message};
-use vlca_sim::leg::UP_DOWN_CENTER_M;
 use vlca_sim::leg_sim::{LegSim, LegSimConfig};
-use vlca_sim::osc::{task_inertia, OscGains, Trajectory};
 
 fn faults(sim: &mut LegSim) -> usize {
     let mut n = 0;
@@ -40,10 +40,7 @@ fn main() {
     let center = Vector2::new(UP_DOWN_CENTER_M[0], UP_DOWN_CENTER_M[1]);
     let mut sim = LegSim::new(LegSimConfig::default()).expect("leg");
     let gains = OscGains::compliant_x_stiff_y();
-    let h = sim.osc_for(Trajectory::Hold(center), gains);
-    sim.set_host_osc(Some(h));
-    sim.step_until(0.02);
-    sim.enable_nodes().expect("enable");
+    sim.hold_and_enable(center, gains).expect("enable");
     sim.step_until(1.0);
     let mut n_faults = faults(&mut sim);
     let lam = task_inertia(sim.model(), sim.state().q_rad).expect("regular");

@@ -8,12 +8,12 @@
 //! `cargo run -p vlca-sim --release --example leg_inverse_dynamics`
 
 use nalgebra::Vector2;
-use vlca_sim::drivetrain::DrivetrainParams;
-use vlca_sim::leg::{
+use vlca_leg::model::{
     JointSpring, LegModel, LegParams, Linkage, TUNED_SPRING_NM_PER_RAD, UP_DOWN_CENTER_M,
 };
+use vlca_leg::osc::Trajectory;
+use vlca_sim::drivetrain::DrivetrainParams;
 use vlca_sim::motor::MotorParams;
-use vlca_sim::osc::Trajectory;
 use vlca_sim::thermal::{Cooling, Thermal, ThermalParams};
 
 /// Seconds from 25 °C until a constant `i_q` brings the cooled winding to 140 °C (capped at 1 h).

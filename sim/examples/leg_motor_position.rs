@@ -7,11 +7,11 @@
 //! `cargo run -p vlca-sim --release --example leg_motor_position [-- <cycles>]`
 
 use nalgebra::Vector2;
+use vlca_leg::model::UP_DOWN_CENTER_M;
+use vlca_leg::osc::{OscGains, Trajectory};
 use vlca_protocol::{decode, Message, TelemetrySlot};
 use vlca_sim::drivetrain::DrivetrainParams;
-use vlca_sim::leg::UP_DOWN_CENTER_M;
 use vlca_sim::leg_sim::{LegSim, LegSimConfig, ANKLE_NODE_ID, KNEE_NODE_ID};
-use vlca_sim::osc::{OscGains, Trajectory};
 
 fn main() {
     let cycles: usize = std::env::args()
@@ -21,10 +21,8 @@ fn main() {
     let (freq, travel) = (2.0, 0.32);
     let center = Vector2::new(UP_DOWN_CENTER_M[0], UP_DOWN_CENTER_M[1]);
     let mut sim = LegSim::new(LegSimConfig::default()).expect("leg");
-    let h = sim.osc_for(Trajectory::Hold(center), OscGains::tracking());
-    sim.set_host_osc(Some(h));
-    sim.step_until(0.02);
-    sim.enable_nodes().expect("enable");
+    sim.hold_and_enable(center, OscGains::tracking())
+        .expect("enable");
     sim.step_until(1.0);
     // Motor positions from telemetry.
     let mut theta0 = [None, None];

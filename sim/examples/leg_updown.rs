@@ -5,9 +5,18 @@
 //! (environment: `VLCA_SECONDS` duration, default 6; `VLCA_OSC_HZ` gains ω = 2π f, ζ = 1)
 
 use nalgebra::Vector2;
-use vlca_sim::leg::{JointSpring, LegModel, LegParams, UP_DOWN_CENTER_M};
+use vlca_leg::model::{JointSpring, LegModel, LegParams, UP_DOWN_CENTER_M};
+use vlca_leg::osc::{OscGains, Trajectory};
 use vlca_sim::leg_sim::{LegSim, LegSimConfig};
-use vlca_sim::osc::{OscGains, Trajectory};
+
+/// The q currents and elastomer forces of both actuators, for the progress lines.
+fn actuators(sim: &LegSim) -> String {
+    let (a, b) = (sim.actuator(0).expect("a"), sim.actuator(1).expect("b"));
+    format!(
+        "iq {:.2} {:.2} F {:.0} {:.0}",
+        a.i_q_a, b.i_q_a, a.elastomer_force_n, b.elastomer_force_n
+    )
+}
 
 fn main() {
     // `--springs`: the leg with the parallel springs tuned for this motion (beyond the paper).
@@ -31,21 +40,14 @@ fn main() {
     .expect("leg");
     let center = Vector2::new(UP_DOWN_CENTER_M[0], UP_DOWN_CENTER_M[1]);
     // Hold first, then move.
-    let hold = sim.osc_for(Trajectory::Hold(sim.state().hip_m), OscGains::tracking());
-    sim.set_host_osc(Some(hold));
-    sim.step_until(0.02);
-    sim.enable_nodes().expect("enable");
+    sim.hold_and_enable(sim.state().hip_m, OscGains::tracking())
+        .expect("enable");
     for k in 1..=10 {
         sim.step_until(0.02 + 0.1 * k as f64);
         let s = sim.state();
-        let a = sim.actuator(0).expect("a");
-        let b = sim.actuator(1).expect("b");
         println!(
-            "hold iq {:.2} {:.2} F {:.0} {:.0} tau {:.1} {:.1} cmd {:.1} {:.1} hip {:.4} {:.4}",
-            a.i_q_a,
-            b.i_q_a,
-            a.elastomer_force_n,
-            b.elastomer_force_n,
+            "hold {} tau {:.1} {:.1} cmd {:.1} {:.1} hip {:.4} {:.4}",
+            actuators(&sim),
             s.tau_nm[0],
             s.tau_nm[1],
             s.tau_cmd_nm[0],
@@ -131,14 +133,10 @@ fn main() {
         }
         k += 1;
         if k % 100 == 0 && sim.time_s() < t0 + 1.0 {
-            let a = sim.actuator(0).expect("a");
-            let b = sim.actuator(1).expect("b");
+            let (a, b) = (sim.actuator(0).expect("a"), sim.actuator(1).expect("b"));
             println!(
-                "   iq {:.1} {:.1} F {:.0} {:.0} defl {:.2} {:.2} mm bus {:.1} V q {:.3} {:.3}",
-                a.i_q_a,
-                b.i_q_a,
-                a.elastomer_force_n,
-                b.elastomer_force_n,
+                "   {} defl {:.2} {:.2} mm bus {:.1} V q {:.3} {:.3}",
+                actuators(&sim),
                 a.deflection_m * 1e3,
                 b.deflection_m * 1e3,
                 sim.bus_voltage_v(),

@@ -1,10 +1,11 @@
 //! [`LegSim`]: the two-DOF leg with an actuator and a firmware node at each joint (ankle = node
 //! 1, knee = node 2), one shared CAN bus and DC supply, and optionally the host-side OSC
-//! controller closing the loop through the real protocol at the force-loop rate.
+//! loop ([`vlca_leg::osc_loop`]) closing the loop through the real protocol at the force-loop
+//! rate.
 //!
-//! The host controller reads only what the nodes report (joint position and velocity from
-//! their classic or CAN FD telemetry frames), computes the OSC torques, divides by the moment arm at the sensed
-//! angle and sends `ForceSetpoint` frames. The true state is available for assertions.
+//! The host loop reads only what the nodes report (joint position and velocity from their
+//! classic or CAN FD telemetry frames) and sends the loop's screw forces as `ForceSetpoint`
+//! frames. The true state is available for assertions.
 
 use crate::actuator::{ActuatorParams, ActuatorPlant, ActuatorState, Output};
 use crate::actuator_sim::ElastomerChoice;
@@ -12,7 +13,7 @@ use crate::bus::{BusConfig, BusStats, CanBus, Delivery};
 use crate::drivetrain::DrivetrainParams;
 use crate::inverter::{BusParams, DcBus, InverterParams};
 use crate::leg::{JointLimits, LegModel, LegParams, Linkage, UP_DOWN_CENTER_M};
-use crate::osc::{HipRef, Osc, OscGains, Trajectory};
+use crate::osc::{HipRef, OscGains, OscLoop, OscLoopState, Trajectory};
 use crate::scheduler::{
     deliver_bus, firmware_config, host_side, HostPort, NodeSlot, Rates, SimError,
 };
@@ -35,22 +36,8 @@ pub const TABLE_RANGE_RAD: [(f64, f64); 2] = [
     (-2.652_900, -std::f64::consts::FRAC_PI_6),
 ];
 
-/// The host-side OSC loop.
-#[derive(Clone, Debug, PartialEq)]
-pub struct HostOsc {
-    /// Controller (its model may differ from the plant).
-    pub osc: Osc,
-    /// Hip trajectory, time measured from when the loop starts.
-    pub trajectory: Trajectory,
-    /// Largest screw force the host commands, N (5900, `targets.md` §4).
-    pub force_limit_n: f64,
-    /// Cutoff of a first-order low-pass on the commanded joint velocity used by the OSC, Hz
-    /// (`None` = the telemetry velocity as is).
-    pub velocity_filter_hz: Option<f64>,
-    /// Pass the reference velocity through the same low-pass filters as the sensed velocity
-    /// (the nodes' joint-velocity filter and `velocity_filter_hz`) before the velocity error.
-    pub match_velocity_lag: bool,
-}
+/// The host-side OSC loop (the one [`OscLoop`] of `vlca-leg`; the name kept for callers).
+pub type HostOsc = OscLoop;
 
 /// Everything that defines the simulated leg.
 #[derive(Clone, Debug)]
@@ -178,13 +165,10 @@ pub struct LegSim {
     pub external_force: Vector2<f64>,
     external_until_tick: Option<u64>,
     host_osc: Option<HostOsc>,
-    osc_t0_s: Option<f64>,
+    osc_state: OscLoopState,
     sensed: Sensed,
     last_ref: Option<HipRef>,
     tau_cmd: Vector2<f64>,
-    qd_filtered: Vector2<f64>,
-    /// Reference velocity through the nodes' filter, then through the host's.
-    ref_vel_filtered: [Option<Vector2<f64>>; 2],
     /// The nodes' joint-velocity low-pass cutoffs (ankle, knee), Hz.
     node_vel_cutoff_hz: [f64; 2],
     rates: Rates,
@@ -261,12 +245,10 @@ impl LegSim {
             external_force: Vector2::zeros(),
             external_until_tick: None,
             host_osc: cfg.host_osc,
-            osc_t0_s: None,
+            osc_state: OscLoopState::default(),
             sensed: Sensed::default(),
             last_ref: None,
             tau_cmd: Vector2::zeros(),
-            qd_filtered: Vector2::zeros(),
-            ref_vel_filtered: [None; 2],
             node_vel_cutoff_hz: fw.map(|c| f64::from(c.joint.velocity_cutoff_hz)),
             rates: cfg.rates,
             tick: 0,
@@ -355,40 +337,12 @@ impl LegSim {
         let Some(h) = self.host_osc.as_ref() else {
             return;
         };
-        let t0 = *self.osc_t0_s.get_or_insert(t_s);
-        let r = h.trajectory.sample(t_s - t0);
         let q = Vector2::new(q0, q1);
-        let mut qd = Vector2::new(self.sensed.qd[0], self.sensed.qd[1]);
-        let dt = 1.0 / f64::from(self.rates.force_hz);
-        let alpha = |fc: f64| 1.0 - (-2.0 * std::f64::consts::PI * fc * dt).exp();
-        if let Some(fc) = h.velocity_filter_hz {
-            self.qd_filtered += (qd - self.qd_filtered) * alpha(fc);
-            qd = self.qd_filtered;
-        }
-        let vel_ref = if h.match_velocity_lag {
-            // The nodes filter each joint; at the hip the same first-order filter applies to
-            // J q̇ up to the slow change of J over the filter's few milliseconds.
-            let a_node = alpha(0.5 * (self.node_vel_cutoff_hz[0] + self.node_vel_cutoff_hz[1]));
-            let v1 = match self.ref_vel_filtered[0] {
-                Some(v) => v + (r.vel - v) * a_node,
-                None => r.vel,
-            };
-            let v2 = match (self.ref_vel_filtered[1], h.velocity_filter_hz) {
-                (Some(v), Some(fc)) => v + (v1 - v) * alpha(fc),
-                _ => v1,
-            };
-            self.ref_vel_filtered = [Some(v1), Some(v2)];
-            v2
-        } else {
-            r.vel
-        };
-        let out = h.osc.torques_with_velocity_ref(q, qd, &r, vel_ref);
-        let limit = h.force_limit_n;
-        self.last_ref = Some(r);
-        self.tau_cmd = out.tau_nm;
-        for (i, id) in [ANKLE_NODE_ID, KNEE_NODE_ID].into_iter().enumerate() {
-            let arm = self.links[i].moment_arm_m(q[i]);
-            let f = (out.tau_nm[i] / arm).clamp(-limit, limit);
+        let qd = Vector2::new(self.sensed.qd[0], self.sensed.qd[1]);
+        let cmd = h.step(&mut self.osc_state, t_s, q, qd);
+        self.last_ref = Some(cmd.reference);
+        self.tau_cmd = cmd.tau_nm;
+        for (f, id) in cmd.force_n.into_iter().zip([ANKLE_NODE_ID, KNEE_NODE_ID]) {
             let msg = Message::ForceSetpoint {
                 force_n: f as f32,
                 ff_n: 0.0,
@@ -407,6 +361,20 @@ impl LegSim {
         self.external_force = force_n;
         let ticks = (duration_s.max(0.0) * 1e9 / self.tick_ns as f64).round() as u64;
         self.external_until_tick = Some(self.tick + ticks.max(1));
+    }
+
+    /// How a leg run starts, at time 0: the host OSC loop holds the hip at `hip_m` with
+    /// `gains`, 20 ms pass so that the loop has heard both nodes and sends setpoints, then both
+    /// nodes are enabled.
+    pub fn hold_and_enable(
+        &mut self,
+        hip_m: Vector2<f64>,
+        gains: OscGains,
+    ) -> Result<(), SimError> {
+        let hold = self.osc_for(Trajectory::Hold(hip_m), gains);
+        self.set_host_osc(Some(hold));
+        self.step_until(0.02);
+        self.enable_nodes()
     }
 
     /// Sends `Enable` to both nodes.
@@ -497,24 +465,22 @@ impl LegSim {
     /// Starts (or replaces) the host OSC loop; its trajectory time starts at the next cycle.
     pub fn set_host_osc(&mut self, h: Option<HostOsc>) {
         self.host_osc = h;
-        self.osc_t0_s = None;
-        self.ref_vel_filtered = [None; 2];
+        self.osc_state.restart();
     }
 
-    /// A host OSC loop on this leg's own model with the given trajectory and gains, a 5900 N
-    /// force limit, a 30 Hz low-pass on the telemetry joint velocity and the reference velocity
-    /// passed through the same filters (docs/sim.md "OSC").
+    /// A host OSC loop on this leg's own model, linkages, force-loop rate and nodes' velocity
+    /// filters, with the given trajectory and gains and the defaults of [`OscLoop::new`] (a
+    /// 5900 N force limit, a 30 Hz low-pass on the telemetry joint velocity and the reference
+    /// velocity passed through the same filters; docs/sim.md "OSC").
     pub fn osc_for(&self, trajectory: Trajectory, gains: OscGains) -> HostOsc {
-        HostOsc {
-            osc: Osc::new(self.model, gains),
+        OscLoop::new(
+            self.model,
+            self.links,
             trajectory,
-            force_limit_n: 5900.0,
-            // Chosen: without it the loop oscillates, with 50 Hz the encoder noise heats the
-            // windings; 5 ms of lag on the 1.7 Hz motion, matched below (`leg_updown`).
-            velocity_filter_hz: Some(30.0),
-            // Chosen: `leg_updown` (docs/sim.md "OSC").
-            match_velocity_lag: true,
-        }
+            gains,
+            f64::from(self.rates.force_hz),
+            self.node_vel_cutoff_hz,
+        )
     }
 }
 

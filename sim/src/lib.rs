@@ -8,8 +8,9 @@
 //!   [`sensors`] (seeded noise, resolution, latency), [`actuator`] (the assembled VLCA).
 //! - [`testbed`]: the paper's virtual material testbed (linearity, relaxation, compression set,
 //!   frequency response).
-//! - [`leg`]: the two-DOF leg (ankle and knee through posture-dependent linkages) and its
-//!   multibody model; [`osc`]: the host-side operational-space controller.
+//! - [`leg`], [`osc`]: the two-DOF leg's model and the host's operational-space controller,
+//!   re-exported from `vlca-leg`; [`LegSim`] integrates the model as the plant and runs the
+//!   controller's loop on the simulated bus.
 //! - [`bus`]: a CAN bus with arbitration, bit timing, load accounting and fault injection.
 //! - [`scheduler`]: calls each `vlca_firmware::Node` as its interrupts would. High-level entry
 //!   points: [`ActuatorSim`] and [`LegSim`].
@@ -18,7 +19,7 @@
 //!
 //! ```
 //! use nalgebra::Vector2;
-//! use vlca_sim::osc::{OscGains, Trajectory};
+//! use vlca_leg::osc::{OscGains, Trajectory};
 //! use vlca_sim::{LegSim, LegSimConfig};
 //!
 //! // The leg with 10 kg, the host OSC loop holding the hip, both firmware nodes enabled.

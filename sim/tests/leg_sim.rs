@@ -5,10 +5,10 @@ fn center() -> Vector2<f64> {
 }
 
 use nalgebra::Vector2;
+use vlca_leg::model::{JointSpring, LegModel, LegParams, UP_DOWN_CENTER_M};
+use vlca_leg::osc::{OscGains, Trajectory};
 use vlca_protocol::{decode, Message};
-use vlca_sim::leg::{JointSpring, LegModel, LegParams, UP_DOWN_CENTER_M};
 use vlca_sim::leg_sim::{LegSim, LegSimConfig};
-use vlca_sim::osc::{OscGains, Trajectory};
 
 #[test]
 fn starts_in_static_equilibrium_and_stays_finite() {
@@ -66,7 +66,7 @@ fn hip_impulse_changes_momentum_by_its_impulse() {
     let after = sim.state();
     let v = sim.model().jacobian(after.q_rad) * after.qd_rad_s - j0;
     // Effective mass seen at the hip in x: Λ_xx from the task-space inertia.
-    let lam = vlca_sim::osc::task_inertia(sim.model(), after.q_rad).unwrap();
+    let lam = vlca_leg::osc::task_inertia(sim.model(), after.q_rad).unwrap();
     let dp = (lam * v)[0];
     assert!(
         (dp - 3.0).abs() < 0.3,
@@ -124,10 +124,7 @@ fn up_down_run(
     seconds: f64,
 ) -> (f64, f64, Vec<vlca_protocol::FaultCode>, [f64; 2], f64) {
     let mut sim = LegSim::new(cfg).unwrap();
-    let hold = sim.osc_for(Trajectory::Hold(center()), OscGains::tracking());
-    sim.set_host_osc(Some(hold));
-    sim.step_until(0.02);
-    sim.enable_nodes().unwrap();
+    sim.hold_and_enable(center(), OscGains::tracking()).unwrap();
     sim.step_until(0.5);
     let h = sim.osc_for(
         Trajectory::up_down(center(), 0.3, 1.7),

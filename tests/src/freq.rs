@@ -4,20 +4,14 @@
 //! logarithmic grid, then refine each crossing by bisection. Phases are unwrapped along the grid
 //! from the lowest frequency, so a loop with a delay `e^{-Ts}` gets its true phase below -180°.
 
-use crate::complex::Complex;
+use crate::complex::{Complex, ComplexExt};
 use core::f64::consts::PI;
+
+pub use vlca_analysis::complex::unwrap_near;
+pub use vlca_analysis::ident::log_grid_hz;
 
 /// Points per decade of the search grid.
 const GRID_PER_DECADE: usize = 400;
-
-/// A logarithmic frequency grid in Hz, `per_decade` points per decade, both ends included.
-pub fn log_grid_hz(from_hz: f64, to_hz: f64, per_decade: usize) -> Vec<f64> {
-    let decades = (to_hz / from_hz).log10();
-    let n = ((decades * per_decade as f64).ceil() as usize).max(1);
-    (0..=n)
-        .map(|k| from_hz * 10f64.powf(decades * k as f64 / n as f64))
-        .collect()
-}
 
 /// Angular frequency of `hz`.
 pub fn rad_s(hz: f64) -> f64 {
@@ -54,11 +48,6 @@ pub fn bode(h: impl Fn(f64) -> Complex, grid_hz: &[f64]) -> Vec<Point> {
         });
     }
     out
-}
-
-/// `raw` (degrees) shifted by a multiple of 360 to lie within 180 of `reference`.
-pub fn unwrap_near(raw: f64, reference: f64) -> f64 {
-    raw - 360.0 * ((raw - reference) / 360.0).round()
 }
 
 /// Stability margins of a loop gain.

@@ -8,7 +8,7 @@
 //! `P_x = x_r / i_m = N / (M s² + B s + k_r)`, and the sensed-force return path carries the loop
 //! delay `e^{-Ts}`.
 
-use crate::complex::Complex;
+use crate::complex::{Complex, ComplexExt};
 
 /// The actuator parameters of the paper's Table "Actuator Parameters" (targets.md §1).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -290,7 +290,7 @@ mod tests {
         let path =
             f.plant.p_x(s) * (s * (f.kd_m * f.plant.n_m_rad_per_m) + f.plant.k_r_n_per_m * f.kp);
         let a = f.plant.force_per_current(s) * (f.kp + 1.0);
-        let t = a / ((n + e * path) * (1.0 - q) + a * e * f.p_c(s).recip() * q);
+        let t = a / ((n + e * path) * (1.0 - q) + a * e * (Complex::real(1.0) / f.p_c(s)) * q);
         assert!((t - f.closed_loop(Controller::PdMDob, s)).abs() < 1e-9);
     }
 }

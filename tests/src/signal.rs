@@ -3,6 +3,7 @@
 
 use crate::complex::Complex;
 use core::f64::consts::PI;
+use vlca_analysis::search::golden_section_min;
 
 /// Solves `a x = b` for square `a` (Gaussian elimination, partial pivoting); `None` if singular.
 pub fn solve(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
@@ -124,28 +125,8 @@ pub fn fit_first_order_step(
             .sum::<f64>();
         Some((x[1], x[0], cost))
     };
-    let g = (5f64.sqrt() - 1.0) / 2.0;
-    let (mut lo, mut hi) = (tau_min.ln(), tau_max.ln());
     let cost = |l: f64| fit(l.exp()).map_or(f64::INFINITY, |f| f.2);
-    let mut x1 = hi - g * (hi - lo);
-    let mut x2 = lo + g * (hi - lo);
-    let (mut c1, mut c2) = (cost(x1), cost(x2));
-    for _ in 0..80 {
-        if c1 < c2 {
-            hi = x2;
-            x2 = x1;
-            c2 = c1;
-            x1 = hi - g * (hi - lo);
-            c1 = cost(x1);
-        } else {
-            lo = x1;
-            x1 = x2;
-            c1 = c2;
-            x2 = lo + g * (hi - lo);
-            c2 = cost(x2);
-        }
-    }
-    let tau = (0.5 * (lo + hi)).exp();
+    let tau = golden_section_min(cost, tau_min.ln(), tau_max.ln(), 80).exp();
     let (gain, y0, _) = fit(tau)?;
     Some((gain, tau, y0))
 }

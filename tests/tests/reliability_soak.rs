@@ -22,10 +22,10 @@ use nalgebra::Vector2;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
+use vlca_leg::model::UP_DOWN_CENTER_M;
+use vlca_leg::osc::{OscGains, Trajectory};
 use vlca_protocol::{decode, CanFrame, Message};
-use vlca_sim::leg::UP_DOWN_CENTER_M;
 use vlca_sim::leg_sim::{LegSim, LegSimConfig};
-use vlca_sim::osc::{OscGains, Trajectory};
 
 /// Mean force offset over one window: Σ(F_node − F_true) / n per actuator.
 #[derive(Default, Clone, Copy)]
@@ -129,10 +129,8 @@ fn soak_leg_2hz_10kg() {
     })
     .expect("leg");
     let center = Vector2::new(UP_DOWN_CENTER_M[0], UP_DOWN_CENTER_M[1]);
-    let hold = sim.osc_for(Trajectory::Hold(sim.state().hip_m), OscGains::tracking());
-    sim.set_host_osc(Some(hold));
-    sim.step_until(0.02);
-    sim.enable_nodes().expect("enable");
+    sim.hold_and_enable(sim.state().hip_m, OscGains::tracking())
+        .expect("enable");
     sim.step_until(1.0);
     let motion = sim.osc_for(Trajectory::up_down(center, 0.3, 2.0), OscGains::tracking());
     sim.set_host_osc(Some(motion));

@@ -12,8 +12,8 @@ use std::collections::{HashMap, VecDeque};
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use vlca_leg::model::Linkage;
 use vlca_protocol::{CanFrame, Message, TelemetrySnapshot};
-use vlca_sim::leg::Linkage;
 use vlca_sim::leg_sim::{leg_firmware_config, TABLE_RANGE_RAD};
 use vlca_sim::scheduler::firmware_config;
 use vlca_sim::{

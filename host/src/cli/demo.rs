@@ -1,6 +1,7 @@
 //! `vlca demo`: the README's main job. Starts the simulated two-DOF leg with a 10 kg payload on
 //! a private iceoryx2 bus (a `vlca sim` serve loop on a thread of this process), then runs the
-//! operational-space controller on the host at 1 kHz: joint positions and velocities come in as
+//! operational-space controller on the host at 1 kHz (the one OSC loop of `vlca-leg`, with its
+//! velocity filtering and reference lag matching): joint positions and velocities come in as
 //! telemetry frames, screw-force setpoints go out as protocol frames. The hip follows the
 //! paper's 1.7 Hz, 0.3 m up-down motion (targets.md section 7). Everything is recorded to MCAP;
 //! the hip tracking error and the peak winding temperatures are printed, and plots written.
@@ -21,10 +22,11 @@ use vlca_host::serve::{self, ServeOptions, SimKind, SimSetup};
 use vlca_host::session::Session;
 use vlca_host::transport::iceoryx::IceoryxBus;
 use vlca_host::HostError;
+use vlca_leg::model::{LegModel, LegParams, Linkage, UP_DOWN_CENTER_M};
+use vlca_leg::osc::{OscGains, Trajectory};
+use vlca_leg::osc_loop::{OscLoop, OscLoopState};
 use vlca_protocol::{Message, NmtCommand, NodeId};
-use vlca_sim::leg::{LegModel, LegParams, Linkage};
-use vlca_sim::osc::{HipRef, Osc, OscGains, Trajectory};
-use vlca_sim::{ANKLE_NODE_ID, KNEE_NODE_ID};
+use vlca_sim::{Rates, ANKLE_NODE_ID, KNEE_NODE_ID};
 
 use super::{print_json, Ctx};
 
@@ -52,12 +54,12 @@ pub struct DemoArgs {
 }
 
 /// The hip centre of the motion: the simulator's initial hip, where both joints share the load
-/// (`vlca_sim::leg::UP_DOWN_CENTER_M`, chosen by the sim's leg design sweep).
-const CENTER_M: [f64; 2] = vlca_sim::leg::UP_DOWN_CENTER_M;
+/// (`vlca_leg::model::UP_DOWN_CENTER_M`, chosen by the sim's leg design sweep).
+const CENTER_M: [f64; 2] = UP_DOWN_CENTER_M;
 /// Hold before the motion starts, s.
 const HOLD_S: f64 = 0.5;
-/// Screw-force limit the host commands, N (5900 N, targets.md section 4).
-const FORCE_LIMIT_N: f64 = 5900.0;
+/// Rate of the host's OSC loop, Hz (the nodes' force-loop rate).
+const LOOP_HZ: f64 = 1000.0;
 /// The error statistics skip the fade-in, s.
 const SKIP_S: f64 = FADE_IN_S;
 
@@ -227,34 +229,6 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
 /// reference's velocity and acceleration stay continuous at the start).
 const FADE_IN_S: f64 = 0.6;
 
-/// Hold at `center` until [`HOLD_S`], then the motion with its amplitude faded in:
-/// `x = c + s(t) d(t)`, `v = s' d + s d'`, `a = s'' d + 2 s' d' + s d''`.
-fn reference(motion: &Trajectory, center: Vector2<f64>, t: f64) -> HipRef {
-    if t < HOLD_S {
-        return HipRef {
-            pos: center,
-            ..HipRef::default()
-        };
-    }
-    let m = motion.sample(t - HOLD_S);
-    let x = ((t - HOLD_S) / FADE_IN_S).min(1.0);
-    let (s, ds, dds) = if x < 1.0 {
-        (
-            x * x * (3.0 - 2.0 * x),
-            6.0 * x * (1.0 - x) / FADE_IN_S,
-            (6.0 - 12.0 * x) / (FADE_IN_S * FADE_IN_S),
-        )
-    } else {
-        (1.0, 0.0, 0.0)
-    };
-    let d = m.pos - center;
-    HipRef {
-        pos: center + d * s,
-        vel: d * ds + m.vel * s,
-        acc: d * dds + m.vel * (2.0 * ds) + m.acc * s,
-    }
-}
-
 struct Sample {
     t_s: f64,
     ref_m: Vector2<f64>,
@@ -283,10 +257,31 @@ fn drive(ctx: &Ctx, a: &DemoArgs, s: &mut Session) -> Result<RunOut, HostError> 
         payload_kg: a.payload_kg,
         ..LegParams::default()
     });
-    let links = [Linkage::ankle(), Linkage::knee()];
-    let osc = Osc::new(model, OscGains::tracking());
     let center = Vector2::new(CENTER_M[0], CENTER_M[1]);
-    let motion = Trajectory::up_down(center, a.travel_m, a.freq_hz);
+    let trajectory = Trajectory::FadeIn {
+        center,
+        hold_s: HOLD_S,
+        fade_in_s: FADE_IN_S,
+        motion: Box::new(Trajectory::up_down(center, a.travel_m, a.freq_hz)),
+    };
+    // The simulated nodes run the default firmware configuration: its joint-velocity filter is
+    // the one the loop matches the reference's lag to.
+    let node_cutoff_hz = ids.map(|id| {
+        f64::from(
+            vlca_sim::scheduler::firmware_config(id, Rates::default())
+                .joint
+                .velocity_cutoff_hz,
+        )
+    });
+    let osc = OscLoop::new(
+        model,
+        [Linkage::ankle(), Linkage::knee()],
+        trajectory,
+        OscGains::tracking(),
+        LOOP_HZ,
+        node_cutoff_hz,
+    );
+    let mut osc_state = OscLoopState::default();
     let total = HOLD_S + a.duration;
     let pb = if ctx.json {
         ProgressBar::hidden()
@@ -296,7 +291,7 @@ fn drive(ctx: &Ctx, a: &DemoArgs, s: &mut Session) -> Result<RunOut, HostError> 
     let mut samples = Vec::with_capacity((total * 1000.0) as usize);
     let wall = Instant::now();
     let pacing = s.run_paced(
-        Duration::from_millis(1),
+        Duration::from_secs_f64(1.0 / LOOP_HZ),
         Duration::from_secs_f64(total),
         &ctx.stop,
         |s, k, t| {
@@ -304,19 +299,10 @@ fn drive(ctx: &Ctx, a: &DemoArgs, s: &mut Session) -> Result<RunOut, HostError> 
             let (a0, a1) = (snap(0), snap(1));
             let q = Vector2::new(f64::from(a0.joint_pos_rad), f64::from(a1.joint_pos_rad));
             let qd = Vector2::new(f64::from(a0.joint_vel_rad_s), f64::from(a1.joint_vel_rad_s));
-            let r = reference(&motion, center, t);
-            let out = osc.torques(q, qd, &r);
-            let mut cmd = [0.0; 2];
-            for i in 0..2 {
-                let arm = links[i].moment_arm_m(q[i]);
-                let f = if arm.abs() > 1e-4 {
-                    (out.tau_nm[i] / arm).clamp(-FORCE_LIMIT_N, FORCE_LIMIT_N)
-                } else {
-                    0.0
-                };
-                cmd[i] = f;
+            let out = osc.step(&mut osc_state, t, q, qd);
+            for (node, f) in nodes.iter().zip(out.force_n) {
                 s.send(
-                    nodes[i],
+                    *node,
                     &Message::ForceSetpoint {
                         force_n: f as f32,
                         ff_n: 0.0,
@@ -328,9 +314,9 @@ fn drive(ctx: &Ctx, a: &DemoArgs, s: &mut Session) -> Result<RunOut, HostError> 
             }
             samples.push(Sample {
                 t_s: t,
-                ref_m: r.pos,
+                ref_m: out.reference.pos,
                 hip_m: out.hip,
-                cmd_n: cmd,
+                cmd_n: out.force_n,
                 force_n: [f64::from(a0.force_n), f64::from(a1.force_n)],
                 winding_c: [f64::from(a0.winding_temp_c), f64::from(a1.winding_temp_c)],
             });

@@ -1,5 +1,6 @@
 //! Command-line definitions and dispatch.
 
+#[cfg(feature = "sim")]
 mod demo;
 mod monitor;
 mod nmt;
@@ -8,6 +9,7 @@ mod plot;
 mod record;
 mod replay;
 mod scan;
+#[cfg(feature = "sim")]
 mod sim;
 mod stream;
 mod sysid;
@@ -60,8 +62,10 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// The main demo: simulated 2-DOF leg with 10 kg, 1.7 Hz / 0.3 m up-down via OSC at 1 kHz.
+    #[cfg(feature = "sim")]
     Demo(demo::DemoArgs),
     /// Serve simulated actuators (one actuator or the 2-DOF leg) on the virtual bus.
+    #[cfg(feature = "sim")]
     Sim(sim::SimArgs),
     /// Stream setpoints at a fixed rate to one or more nodes.
     Stream(stream::StreamArgs),
@@ -149,7 +153,9 @@ pub fn run(cli: Cli) -> Result<i32> {
         stop,
     };
     match cli.command {
+        #[cfg(feature = "sim")]
         Command::Demo(a) => demo::run(&ctx, a),
+        #[cfg(feature = "sim")]
         Command::Sim(a) => sim::run(&ctx, a),
         Command::Stream(a) => stream::run(&ctx, a),
         Command::Monitor(a) => monitor::run(&ctx, a),

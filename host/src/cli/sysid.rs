@@ -143,18 +143,7 @@ pub fn run(ctx: &Ctx, a: SysidArgs) -> Result<i32> {
     let fit = fit_plant(&pts, a.force_per_amp, a.b_m_reflected)
         .map_err(|e| HostError::Check(e.to_string()))?;
     // Plot force per amp (N/A): what the node reports, k_cal times deflection.
-    let to_force = |f_hz: f64, h: vlca_host::sysid::Complex| {
-        let h = vlca_host::sysid::Complex {
-            re: h.re * k_cal,
-            im: h.im * k_cal,
-        };
-        FreqPoint {
-            f_hz,
-            h,
-            mag_db: 20.0 * h.abs().log10(),
-            phase_deg: h.arg().to_degrees(),
-        }
-    };
+    let to_force = |f_hz: f64, h: vlca_host::sysid::Complex| FreqPoint::new(f_hz, h * k_cal);
     let measured: Vec<FreqPoint> = pts.iter().map(|p| to_force(p.f_hz, p.h)).collect();
     let model: Vec<FreqPoint> = log_space(freqs[0], freqs[freqs.len() - 1], 200)
         .into_iter()

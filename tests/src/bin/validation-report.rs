@@ -45,10 +45,10 @@ fn main() -> Result<()> {
 
 /// Bode plots of experiments 1 and 2 into `docs/img/`.
 fn plots(dir: &std::path::Path) -> Result<()> {
-    use vlca_tests::complex::Complex;
+    use vlca_tests::complex::{Complex, ComplexExt};
     use vlca_tests::experiments::{closed_loop, exp01_open_loop_fr, exp02_closed_loop_fr};
     use vlca_tests::paper_model::{ActuatorParams, Controller};
-    use vlca_tests::plot::{bode_png, Curve};
+    use vlca_tests::plot::{bode_png, Curve, Style};
     std::fs::create_dir_all(dir)?;
     let w = |hz: f64| Complex::jw(2.0 * std::f64::consts::PI * hz);
     let id = exp01_open_loop_fr::identify()?;
@@ -64,13 +64,13 @@ fn plots(dir: &std::path::Path) -> Result<()> {
         &[
             Curve {
                 name: "measured (chirp, firmware telemetry)".into(),
-                model: false,
+                style: Style::Measured,
                 color: 0,
                 points: measured,
             },
             Curve {
                 name: "paper model k_r N / (M s^2 + B s + k_r)".into(),
-                model: true,
+                style: Style::Model,
                 color: 1,
                 points: model,
             },
@@ -89,13 +89,13 @@ fn plots(dir: &std::path::Path) -> Result<()> {
         if let Ok(pts) = closed_loop::measured(c) {
             curves.push(Curve {
                 name: format!("{} measured", m.name()),
-                model: false,
+                style: Style::Measured,
                 color: k,
                 points: pts.iter().map(|x| (x.hz, x.h)).collect(),
             });
             curves.push(Curve {
                 name: format!("{} analytic", m.name()),
-                model: true,
+                style: Style::Model,
                 color: k,
                 points: closed_loop::grid()
                     .into_iter()

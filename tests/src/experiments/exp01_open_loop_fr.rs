@@ -18,7 +18,7 @@
 //!    `b_r = B - b_m N_m²` then separates the elastomer's damping from the drivetrain's: in the
 //!    blocked test alone only their sum `B` is identifiable.
 
-use crate::complex::Complex;
+use crate::complex::{Complex, ComplexExt};
 use crate::freq::log_grid_hz;
 use crate::ident::{fit_second_order, frf, max_deviation, ExpChirp, FrfPoint, SecondOrder};
 use crate::paper_model::ActuatorParams;

@@ -9,7 +9,7 @@
 //! own T = 1 ms is reported beside it.
 
 use super::closed_loop::{measured, CHIRP};
-use crate::complex::Complex;
+use crate::complex::{Complex, ComplexExt};
 use crate::freq::{bandwidth_hz, resonant_peak};
 use crate::ident::{max_deviation, FrfPoint};
 use crate::paper_model::{Controller, ForceLoop};

@@ -7,7 +7,7 @@
 //! about 29° for PD_m with the 1 ms delay and about 45° without (targets.md §2), so the gate is
 //! the paper's ordering, and the numbers are reported.
 
-use crate::complex::Complex;
+use crate::complex::{Complex, ComplexExt};
 use crate::freq::{margins, unstable_closed_loop_poles, Margins};
 use crate::paper_model::{Controller, ForceLoop};
 use crate::report::{fmt, ExperimentResult, Row};

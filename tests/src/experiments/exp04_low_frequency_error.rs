@@ -85,7 +85,7 @@ pub fn errors(c: ForceController, disturbed: bool) -> Result<Vec<f64>, RigError>
         }
         let (ea, _) = sine_fit(&t, &e, hz).ok_or(RigError::Timeout("sine fit"))?;
         let (ra, _) = sine_fit(&t, &r, hz).ok_or(RigError::Timeout("sine fit"))?;
-        out.push(ea.abs() / ra.abs());
+        out.push(ea.norm() / ra.norm());
     }
     rig.check_no_fault()?;
     Ok(out)

@@ -10,7 +10,7 @@
 use super::leg::{leg_holding, run_osc, LegSample};
 use crate::report::{fmt, ExperimentResult, Row};
 use nalgebra::Vector2;
-use vlca_sim::osc::{OscGains, Trajectory};
+use vlca_leg::osc::{OscGains, Trajectory};
 
 /// Seed of the run.
 pub const SEED: u64 = 10;

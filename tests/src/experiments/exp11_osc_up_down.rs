@@ -8,7 +8,7 @@
 use super::leg::{hip_error, leg_holding, run_osc};
 use crate::report::{fmt, ExperimentResult, Row};
 use nalgebra::Vector2;
-use vlca_sim::osc::{OscGains, Trajectory};
+use vlca_leg::osc::{OscGains, Trajectory};
 
 /// Seed of the run.
 pub const SEED: u64 = 11;
@@ -24,7 +24,7 @@ pub const DURATION_S: f64 = 5.0;
 pub fn up_down(gains: OscGains) -> Result<(f64, f64, f64, usize, [f64; 2]), String> {
     let mut sim = leg_holding(PAYLOAD_KG, SEED, gains).map_err(|e| e.to_string())?;
     // The simulator's up-down centre for its leg geometry (docs/sim.md).
-    let c = vlca_sim::leg::UP_DOWN_CENTER_M;
+    let c = vlca_leg::model::UP_DOWN_CENTER_M;
     let center = Vector2::new(c[0], c[1]);
     let (s, faults) = run_osc(
         &mut sim,

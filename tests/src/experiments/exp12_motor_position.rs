@@ -13,9 +13,9 @@
 use super::leg::{drain_faults, leg_holding, LegSample};
 use crate::report::{fmt, ExperimentResult, Row};
 use nalgebra::Vector2;
+use vlca_leg::osc::OscGains;
 use vlca_protocol::{decode, Message, TelemetrySlot};
 use vlca_sim::leg_sim::{LegSim, ANKLE_NODE_ID, KNEE_NODE_ID};
-use vlca_sim::osc::OscGains;
 
 /// Seed of the run.
 pub const SEED: u64 = 12;

@@ -9,7 +9,7 @@
 use super::leg::{leg_holding, run_osc};
 use crate::report::{fmt, ExperimentResult, Row};
 use nalgebra::Vector2;
-use vlca_sim::osc::{OscGains, Trajectory};
+use vlca_leg::osc::{OscGains, Trajectory};
 
 /// Seed of the run.
 pub const SEED: u64 = 13;

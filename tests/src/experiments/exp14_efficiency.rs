@@ -12,8 +12,8 @@ use super::exp13_heavy_lift::lift_trajectory;
 use super::leg::{leg_holding, run_osc};
 use crate::report::{fmt, ExperimentResult, Row};
 use nalgebra::Vector2;
+use vlca_leg::osc::{OscGains, Trajectory};
 use vlca_sim::drivetrain::{DrivetrainParams, Efficiency};
-use vlca_sim::osc::{OscGains, Trajectory};
 
 /// Seed of the runs.
 pub const SEED: u64 = 14;

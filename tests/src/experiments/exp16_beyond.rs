@@ -12,7 +12,7 @@
 
 use super::closed_loop::{CHIRP, CHIRP_N, PRELOAD_N};
 use super::exp02_closed_loop_fr::measured_bandwidth_hz;
-use crate::complex::Complex;
+use crate::complex::{Complex, ComplexExt};
 use crate::freq::{bandwidth_hz, log_grid_hz, margins, resonant_peak};
 use crate::ident::{frf, max_deviation, FrfPoint};
 use crate::paper_model::{Controller, ForceLoop};
@@ -146,7 +146,7 @@ pub fn measured_phase_margin(f: &ForceLoop, pts: &[FrfPoint]) -> Option<f64> {
         .collect();
     let w = l
         .windows(2)
-        .find(|w| w[0].1.abs() >= 1.0 && w[1].1.abs() < 1.0)?;
+        .find(|w| w[0].1.norm() >= 1.0 && w[1].1.norm() < 1.0)?;
     let (a, b) = (w[0].1.db(), w[1].1.db());
     let t = a / (a - b);
     let ph = w[0].1.arg()

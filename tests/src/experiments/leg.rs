@@ -4,9 +4,9 @@
 //! the nodes' telemetry frames).
 
 use nalgebra::Vector2;
+use vlca_leg::osc::{OscGains, Trajectory};
 use vlca_protocol::{decode, FaultCode, Message};
 use vlca_sim::leg_sim::{LegSim, LegSimConfig, LegState};
-use vlca_sim::osc::{OscGains, Trajectory};
 use vlca_sim::{ActuatorState, SimError};
 
 /// One sample per force period.
@@ -47,10 +47,7 @@ pub fn leg_holding(payload_kg: f64, seed: u64, gains: OscGains) -> Result<LegSim
         seed,
         ..LegSimConfig::default()
     })?;
-    let hold = sim.osc_for(Trajectory::Hold(sim.state().hip_m), gains);
-    sim.set_host_osc(Some(hold));
-    sim.step_until(0.02);
-    sim.enable_nodes()?;
+    sim.hold_and_enable(sim.state().hip_m, gains)?;
     sim.step_until(1.0);
     Ok(sim)
 }

@@ -15,12 +15,12 @@ use super::harness::{Bench, BenchError, StateChange, WINDING_CEILING_C};
 use vlca_firmware::modes::Setpoint;
 use vlca_firmware::safety::state::State;
 use vlca_firmware::safety::{reaction, FaultReaction};
+use vlca_leg::model::Linkage;
 use vlca_protocol::{FaultCode, Message, NmtCommand, NodeState, ParamId, ParamStatus, PARAMS};
 use vlca_sim::actuator::ActuatorPlant;
 use vlca_sim::bus::{
     BUS_IDLE_BITS, BUS_OFF_LIMIT, ERROR_FRAME_BITS, ERROR_PASSIVE_LIMIT, RECOVERY_OCCURRENCES,
 };
-use vlca_sim::leg::Linkage;
 use vlca_sim::leg_sim::{leg_firmware_config, LegSim, LegSimConfig, TABLE_RANGE_RAD};
 use vlca_sim::{ActuatorSimConfig, BusConfig, Output, Rates, SimError};
 
