@@ -8,7 +8,7 @@
 
 use nalgebra::{Matrix2, Vector2};
 use vlca_leg::model::UP_DOWN_CENTER_M;
-use vlca_leg::osc::{task_inertia, OscGains, Trajectory};
+use vlca_leg::osc::{task_inertia, OscGains};
 use vlca_protocol::{decode, Message};
 use vlca_sim::leg_sim::{LegSim, LegSimConfig};
 

@@ -8,7 +8,7 @@
 
 use nalgebra::Vector2;
 use vlca_leg::model::UP_DOWN_CENTER_M;
-use vlca_leg::osc::{OscGains, Trajectory};
+use vlca_leg::osc::OscGains;
 use vlca_protocol::{decode, Message, TelemetrySlot};
 use vlca_sim::drivetrain::DrivetrainParams;
 use vlca_sim::leg_sim::{LegSim, LegSimConfig, ANKLE_NODE_ID, KNEE_NODE_ID};

@@ -264,7 +264,7 @@ mod tests {
         let f = ForceLoop::PAPER_EXPERIMENT;
         for c in Controller::ALL {
             let t = f.closed_loop(c, Complex::jw(1e-4));
-            assert!((t - 1.0).abs() < 1e-3, "{}: {t:?}", c.name());
+            assert!((t - 1.0).norm() < 1e-3, "{}: {t:?}", c.name());
         }
     }
 
@@ -276,7 +276,7 @@ mod tests {
         let l = f.open_loop(Controller::PdM, s);
         let n = f.plant.n_force_per_amp();
         let t = f.plant.force_per_current(s) * (f.kp + 1.0) / n / (1.0 + l);
-        assert!((t - f.closed_loop(Controller::PdM, s)).abs() < 1e-12);
+        assert!((t - f.closed_loop(Controller::PdM, s)).norm() < 1e-12);
     }
 
     #[test]
@@ -291,6 +291,6 @@ mod tests {
             f.plant.p_x(s) * (s * (f.kd_m * f.plant.n_m_rad_per_m) + f.plant.k_r_n_per_m * f.kp);
         let a = f.plant.force_per_current(s) * (f.kp + 1.0);
         let t = a / ((n + e * path) * (1.0 - q) + a * e * (Complex::real(1.0) / f.p_c(s)) * q);
-        assert!((t - f.closed_loop(Controller::PdMDob, s)).abs() < 1e-9);
+        assert!((t - f.closed_loop(Controller::PdMDob, s)).norm() < 1e-9);
     }
 }

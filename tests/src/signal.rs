@@ -154,7 +154,7 @@ mod tests {
             .collect();
         let (a, c) = sine_fit(&t, &y, 4.0).unwrap_or_default();
         assert!(
-            (a.abs() - 2.0).abs() < 1e-9 && (a.arg() - 0.5).abs() < 1e-9 && (c - 3.0).abs() < 1e-9
+            (a.norm() - 2.0).abs() < 1e-9 && (a.arg() - 0.5).abs() < 1e-9 && (c - 3.0).abs() < 1e-9
         );
     }
 
