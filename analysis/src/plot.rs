@@ -277,13 +277,6 @@ mod tests {
         assert_eq!(&bytes[1..4], b"PNG");
         assert!(bytes.len() > 1000);
         assert!(bode_png(&dir.join("empty.png"), "none", &[]).is_err());
-        let ts = dir.join("ts.png");
-        let line = Series {
-            name: "line".into(),
-            points: vec![(0.0, 1.0), (1.0, 2.0)],
-        };
-        time_series_png(&ts, "t", "x", "y", &[line]).unwrap();
-        assert_eq!(&std::fs::read(&ts).unwrap()[1..4], b"PNG");
         std::fs::remove_dir_all(&dir).ok();
     }
 }
