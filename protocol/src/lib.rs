@@ -14,6 +14,7 @@
 //! - [`schema`]: the protocol definition as data (drives the codec, the DBC, the docs and
 //!   [`PROTOCOL_HASH`]).
 //! - [`busload`]: worst-case frame lengths with bit stuffing, classic and CAN FD.
+//! - [`fnv`]: the FNV-1a hash behind [`PROTOCOL_HASH`] (and the firmware's instance nonce).
 //!
 //! The wire layout is documented in `docs/protocol.md`.
 //!
@@ -32,6 +33,7 @@ extern crate std;
 
 pub mod busload;
 pub mod fault;
+pub mod fnv;
 pub mod frame;
 #[cfg(any(test, feature = "std"))]
 pub mod gen;
@@ -41,6 +43,7 @@ pub mod scale;
 pub mod schema;
 pub mod table;
 pub mod types;
+mod version;
 
 pub use fault::FaultCode;
 pub use frame::{CanFrame, CanId, FrameError};
