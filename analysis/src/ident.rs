@@ -72,8 +72,8 @@ pub fn dft_at(x: &[f64], offset: f64, dt_s: f64, hz: f64) -> Complex {
     let mut rot = Complex::real(1.0);
     let mut acc = Complex::default();
     for (n, &v) in x.iter().enumerate() {
-        acc = acc + rot * (v - offset);
-        rot = rot * step;
+        acc += rot * (v - offset);
+        rot *= step;
         if n % 1024 == 1023 {
             rot = Complex::from_polar(1.0, -w * (n + 1) as f64);
         }
@@ -143,7 +143,7 @@ pub fn frf(
                 let f = hz * (1.0 + rel_width * x);
                 let uf = fourier_at(u, dt_s, f);
                 let yf = fourier_at(y, dt_s, f);
-                yu = yu + yf * uf.conj();
+                yu += yf * uf.conj();
                 uu += uf.norm_sqr();
                 yy += yf.norm_sqr();
             }

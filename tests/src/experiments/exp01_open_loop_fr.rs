@@ -152,7 +152,7 @@ pub fn identify() -> Result<Identified, RigError> {
     // Remove the probe's window response sinc(ωT/2).
     for p in &mut points {
         let x = core::f64::consts::PI * p.hz * dt;
-        p.h = p.h * (x.sin() / x);
+        p.h *= x.sin() / x;
     }
     let points_commanded = frf(&u_cmd, &y, dt, &grid, 3, 0.005);
     let fit = fit_second_order(&points, 1e-3).ok_or(RigError::Timeout("second-order fit"))?;
