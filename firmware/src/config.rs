@@ -1,6 +1,6 @@
 //! Validated configuration, built once and kept apart from the mutable state (idsp style).
 //!
-//! [`Config::default`] holds the paper's values (`targets.md` §1 and §2) and the sensor
+//! [`Config::default`] holds the paper's values (`docs/paper.md` §1 and §2) and the sensor
 //! resolutions fixed for the whole project; every default names its source. [`Config::validate`]
 //! returns a typed [`ConfigError`] for the first bad value; [`crate::Node::new`] refuses an
 //! invalid configuration by entering the fault state with `FaultCode::ConfigInvalid`.
@@ -13,13 +13,13 @@ use crate::fastmath;
 /// Number of points in the moment-arm table.
 pub const MOMENT_ARM_POINTS: usize = 16;
 
-/// Largest winding temperature the motor tolerates, °C (EC-max 40 data sheet, `targets.md` §1).
+/// Largest winding temperature the motor tolerates, °C (EC-max 40 data sheet, `docs/paper.md` §1).
 pub const WINDING_MAX_C: f32 = 155.0;
 
 /// Temperature coefficient of copper resistance, 1/K (annealed copper at 20 °C, IEC 60028).
 pub const COPPER_TEMPCO_PER_K: f32 = 0.0039;
 
-/// Which force-loop controller runs (the paper's four, `targets.md` §2).
+/// Which force-loop controller runs (the paper's four, `docs/paper.md` §2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum ControllerKind {
     /// P on force error + D on the low-pass differentiated elastomer deflection.
@@ -39,7 +39,7 @@ pub struct Rates {
     /// Current-loop rate, Hz (10 000..=40 000; default 20 kHz, issue "Firmware control core").
     pub current_loop_hz: u32,
     /// Force/position-loop rate, Hz (100..=4 000; default 1 kHz, the paper's 1 ms update,
-    /// `targets.md` §2).
+    /// `docs/paper.md` §2).
     pub force_loop_hz: u32,
     /// Telemetry frames per second (0 = off, at most the force-loop rate; the node sends one
     /// every `force_loop_hz / telemetry_hz` force steps). Default: every force step.
@@ -51,18 +51,18 @@ pub struct Rates {
     pub heartbeat_hz: u32,
 }
 
-/// Motor electrical and encoder data (Maxon EC-max 40 120 W 48 V, part 283870, `targets.md` §1).
+/// Motor electrical and encoder data (Maxon EC-max 40 120 W 48 V, part 283870, `docs/paper.md` §1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Motor {
-    /// Phase-to-phase terminal resistance at `resistance_ref_c`, Ω (1.03, `targets.md` §1).
+    /// Phase-to-phase terminal resistance at `resistance_ref_c`, Ω (1.03, `docs/paper.md` §1).
     pub resistance_ph_ph_ohm: f32,
     /// Temperature at which `resistance_ph_ph_ohm` holds, °C (data sheet values are at 25 °C).
     pub resistance_ref_c: f32,
-    /// Phase-to-phase inductance, H (0.204 mH, `targets.md` §1).
+    /// Phase-to-phase inductance, H (0.204 mH, `docs/paper.md` §1).
     pub inductance_ph_ph_h: f32,
-    /// Torque constant, N·m/A (0.0448, `targets.md` §1).
+    /// Torque constant, N·m/A (0.0448, `docs/paper.md` §1).
     pub torque_constant_nm_per_a: f32,
-    /// Pole pairs (1, `targets.md` §1).
+    /// Pole pairs (1, `docs/paper.md` §1).
     pub pole_pairs: u32,
     /// Motor quadrature encoder counts per mechanical revolution (2048 = 512 CPT x4, common
     /// conventions).
@@ -70,7 +70,7 @@ pub struct Motor {
     /// Electrical angle at zero encoder counts, rad (calibrated; default 0).
     pub electrical_offset_rad: f32,
     /// Speed above which the encoder is considered implausible, rad/s (1.5 x the no-load speed
-    /// 10 100 rpm = 1058 rad/s, `targets.md` §1).
+    /// 10 100 rpm = 1058 rad/s, `docs/paper.md` §1).
     pub max_speed_rad_s: f32,
 }
 
@@ -100,7 +100,7 @@ pub struct CurrentLoop {
     /// d/q PI integral gain, V/(A·s): `K_i = R_ph ω_c` = 0.515 Ω · 2π·1 kHz = 3236 V/(A·s).
     pub ki_v_per_as: f32,
     /// q-axis current limit before thermal derating, A (31 A, the paper's peak test,
-    /// `targets.md` §4).
+    /// `docs/paper.md` §4).
     pub i_max_a: f32,
     /// Phase-current magnitude that trips `OverCurrent` at once, A (40 A: above the 31 A
     /// command plus ripple, below the 46.6 A stall current 48 V / 1.03 Ω).
@@ -116,7 +116,7 @@ pub struct CurrentLoop {
     pub offset_samples: u32,
 }
 
-/// Drivetrain and nominal fixed-output plant (`targets.md` §1).
+/// Drivetrain and nominal fixed-output plant (`docs/paper.md` §1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Drivetrain {
     /// Ball-screw efficiency η (0.9).
@@ -129,7 +129,7 @@ pub struct Drivetrain {
     pub reflected_damping_ns_per_m: f32,
 }
 
-/// Force-loop gains (`targets.md` §2) and limits.
+/// Force-loop gains (`docs/paper.md` §2) and limits.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ForceLoop {
     /// Controller selected at boot.
@@ -154,7 +154,7 @@ pub struct ForceLoop {
     /// filter adds phase lag inside the force loop). A cutoff at or above half the force-loop
     /// rate is also a pass-through.
     pub motor_velocity_cutoff_hz: f32,
-    /// Motor-force command saturation |u|, N (5900, the expected peak force, `targets.md` §4).
+    /// Motor-force command saturation |u|, N (5900, the expected peak force, `docs/paper.md` §4).
     pub force_max_n: f32,
 }
 
@@ -171,7 +171,7 @@ pub struct Creep {
 }
 
 impl Creep {
-    /// Polyurethane 90A: 15.3 % relaxation after 300 s (`targets.md` §6). The paper gives only
+    /// Polyurethane 90A: 15.3 % relaxation after 300 s (`docs/paper.md` §6). The paper gives only
     /// the 300 s figure; with τ = 60 s chosen, g = 0.153/(1 - e^-5) = 0.154.
     pub const PU90A: Creep = Creep {
         fraction: 0.154,
@@ -187,7 +187,7 @@ impl Creep {
 /// Elastomer and deflection sensors.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Elastomer {
-    /// Stiffness k_r, N/m (5.5e6, identified, `targets.md` §1).
+    /// Stiffness k_r, N/m (5.5e6, identified, `docs/paper.md` §1).
     pub stiffness_n_per_m: f32,
     /// Absolute sensor resolution, m per count (1 µm, common conventions).
     pub abs_m_per_count: f32,
@@ -258,11 +258,11 @@ pub struct Joint {
     /// `JointEncoderRange` (0.2 rad: room for overshoot at the ends of the moment-arm table;
     /// the check is for a broken encoder, not a soft joint limit).
     pub range_margin_rad: f32,
-    /// Cutoff of the joint-velocity differentiator, Hz (`targets.md` §7: low-pass
+    /// Cutoff of the joint-velocity differentiator, Hz (`docs/paper.md` §7: low-pass
     /// differentiated absolute joint encoder).
     pub velocity_cutoff_hz: f32,
-    /// Moment arm map. Default: constant 0.0458 m = 270 N·m peak joint torque (`targets.md` §7)
-    /// / 5900 N expected peak force (`targets.md` §4).
+    /// Moment arm map. Default: constant 0.0458 m = 270 N·m peak joint torque (`docs/paper.md` §7)
+    /// / 5900 N expected peak force (`docs/paper.md` §4).
     pub moment_arm: MomentArm,
     /// The polynomial `r(q) = c0 + c1 q + c2 q²` the table was last sampled from (the protocol's
     /// moment-arm parameters; writing one re-samples the table over `[min_rad, max_rad]`).
@@ -283,7 +283,7 @@ pub struct Joint {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MotorPosition {
     /// Stiffness, A/rad (45 A/rad = 2 N·m/rad at k_τ 0.0448 N·m/A: about 18 Hz on the bare
-    /// 3.8e-5 kg·m² motor-side inertia, `targets.md` §1).
+    /// 3.8e-5 kg·m² motor-side inertia, `docs/paper.md` §1).
     pub kp_a_per_rad: f32,
     /// Damping, A·s/rad (0.45 A·s/rad = 0.02 N·m·s/rad: ζ ≈ 0.6 on that inertia).
     pub kd_as_per_rad: f32,
@@ -292,9 +292,9 @@ pub struct MotorPosition {
 /// Two-node thermal observer and limits.
 ///
 /// The data sheet fixes the winding time constant C_w R_wh = 3.96 s and the motor time constant
-/// 1240 s (`targets.md` §1) but not the split into resistances and capacities. The defaults are
+/// 1240 s (`docs/paper.md` §1) but not the split into resistances and capacities. The defaults are
 /// those of the repository's thermal identification of the actuator, the simulator's network
-/// calibrated on the paper's three thermal measurements (`targets.md` §4; printed by
+/// calibrated on the paper's three thermal measurements (`docs/paper.md` §4; printed by
 /// `cargo run -p vlca-sim --example thermal_calibration`): R_wh = 0.99 K/W, C_w = 3.96/0.99 =
 /// 4.0 J/K, housing C_h = 1240 s / 12 K/W = 103 J/K.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -310,7 +310,7 @@ pub struct Thermal {
     pub housing_boundary_k_per_w: f32,
     /// Copper temperature coefficient, 1/K.
     pub tempco_per_k: f32,
-    /// Derating starts here, °C (140: the paper's 31 A, 0.5 s peak test, `targets.md` §4, must run
+    /// Derating starts here, °C (140: the paper's 31 A, 0.5 s peak test, `docs/paper.md` §4, must run
     /// without derating from 25 °C; the observer reaches the soft limit after the time printed by
     /// the firmware report).
     pub soft_limit_c: f32,
@@ -327,7 +327,7 @@ pub struct Safety {
     pub watchdog_timeout_ms: u32,
     /// After a damped stop, time before the bridge opens, ms.
     pub damping_time_ms: u32,
-    /// Bus under-voltage trip, V (48 V nominal supply, `targets.md` §1).
+    /// Bus under-voltage trip, V (48 V nominal supply, `docs/paper.md` §1).
     pub bus_under_v: f32,
     /// Bus over-voltage trip, V.
     pub bus_over_v: f32,
@@ -753,7 +753,7 @@ impl Config {
         Ok(())
     }
 
-    /// Force per ampere N = η·k_τ·N_m, N/A (133.7 with the defaults, `targets.md` §1).
+    /// Force per ampere N = η·k_τ·N_m, N/A (133.7 with the defaults, `docs/paper.md` §1).
     pub fn force_per_amp(&self) -> f32 {
         self.drivetrain.screw_efficiency
             * self.motor.torque_constant_nm_per_a

@@ -1,4 +1,4 @@
-//! The Cortex-M4F FPU is single precision (STYLE.md §4): the control core must not use f64 at
+//! The Cortex-M4F FPU is single precision (docs/style.md §4): the control core must not use f64 at
 //! all, not even in its unit tests, so that nothing double-precision can slip into a hot path.
 
 use std::path::Path;

@@ -2,7 +2,7 @@
 //! frequencies, and a fit of the actuator's open-loop model with its output blocked,
 //!
 //! ```text
-//! x_r / i_q = N / (M s^2 + B s + k_r)      (F_k = k_r x_r, targets.md section 1)
+//! x_r / i_q = N / (M s^2 + B s + k_r)      (F_k = k_r x_r, docs/paper.md section 1)
 //! ```
 //!
 //! where `N` is the force per amp (eta k_tau N_m, known from the data sheet), `M` the reflected
@@ -283,7 +283,7 @@ mod tests {
 
     #[test]
     fn recovers_the_paper_plant_from_a_chirp() {
-        // targets.md section 1: k_r 5.5e6 N/m, B 22199 N s/m, M 419.1 kg, N 133.7 N/A.
+        // docs/paper.md section 1: k_r 5.5e6 N/m, B 22199 N s/m, M 419.1 kg, N 133.7 N/A.
         let (k, b, m, n) = (5.5e6, 22_199.0, 419.1, 133.7);
         let (u, y) = simulate(k, b, m, n);
         let pts = frequency_response(&u, &y, 1e-3, &log_space(2.0, 80.0, 40));

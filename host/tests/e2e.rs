@@ -1,7 +1,7 @@
 //! End to end, as a user runs it: `vlca sim` in one process, `vlca record` in a second and
 //! `vlca stream` in a third, on a bus prefix of their own; then the recording is read back
 //! with the `mcap` crate and with the Python `mcap` package. Also `vlca sysid` against the
-//! simulator, which must recover the plant of targets.md section 1 within 10 %.
+//! simulator, which must recover the plant of docs/paper.md section 1 within 10 %.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -265,7 +265,7 @@ fn sysid_recovers_the_simulated_plant_within_ten_percent() {
     let out = wait_ok(run, Duration::from_secs(60), "vlca sysid");
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let fit = &v["fit"];
-    // targets.md section 1: k_r 5.5e6 N/m, b_r 2.0e4 N s/m, M = J_m N_m^2 + m_r = 419.1 kg.
+    // docs/paper.md section 1: k_r 5.5e6 N/m, b_r 2.0e4 N s/m, M = J_m N_m^2 + m_r = 419.1 kg.
     for (name, truth) in [
         ("k_r_n_per_m", 5.5e6),
         ("b_r_ns_per_m", 2.0e4),

@@ -77,10 +77,10 @@ macro_rules! params {
 }
 
 // Sources of the bounds: 155 °C max winding temperature, 31 A peak test, 5900 N expected peak
-// force, 1 kHz / 20 kHz default rates (targets.md §1, §2, §4; issue 3 for the 10-40 kHz current
+// force, 1 kHz / 20 kHz default rates (docs/paper.md §1, §2, §4; issue 3 for the 10-40 kHz current
 // and up-to-4 kHz force-loop ranges). The rest are generous sanity bounds.
 params! {
-    /// Force-loop proportional gain K_p (paper default 4, targets.md §2).
+    /// Force-loop proportional gain K_p (paper default 4, docs/paper.md §2).
     ForceKp = 1, "force_kp", "", 0.0, 100.0, false, false, Any, "force-loop K_p";
     /// Force-loop motor-velocity damping gain K_d,m (paper default 15).
     ForceKdM = 2, "force_kd_m", "", 0.0, 1000.0, false, false, Any, "force-loop K_d,m";
@@ -120,9 +120,9 @@ params! {
     WatchdogTimeoutS = 19, "watchdog_timeout_s", "s", 0.001, 5.0, false, false, LowerOnly, "command watchdog timeout";
     /// Winding temperature where derating starts.
     ThermalSoftLimitC = 20, "thermal_soft_limit_c", "degC", 20.0, 154.0, false, false, LowerOnly, "derating starts";
-    /// Winding temperature fault limit (below the 155 °C winding maximum, targets.md §1).
+    /// Winding temperature fault limit (below the 155 °C winding maximum, docs/paper.md §1).
     ThermalHardLimitC = 21, "thermal_hard_limit_c", "degC", 20.0, 154.0, false, false, LowerOnly, "thermal fault";
-    /// Stress-relaxation (creep) fraction of the elastomer model (PU 90A: 0.153, targets.md §6).
+    /// Stress-relaxation (creep) fraction of the elastomer model (PU 90A: 0.153, docs/paper.md §6).
     CreepFraction = 22, "creep_fraction", "", 0.0, 0.5, false, false, Never, "creep model: relaxed fraction";
     /// Stress-relaxation time constant of the elastomer model.
     CreepTauS = 23, "creep_tau_s", "s", 0.1, 10000.0, false, false, Never, "creep model: time constant";

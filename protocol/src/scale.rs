@@ -7,12 +7,12 @@
 //! explained in `docs/protocol.md`.
 
 /// Force (elastomer, load cell, force setpoints), N per count. 16 bits signed: +-8191.75 N,
-/// above the 5900 N peak screw force the paper expects (targets.md §4).
+/// above the 5900 N peak screw force the paper expects (docs/paper.md §4).
 pub const FORCE_N: f32 = 0.25;
 /// Fast-telemetry elastomer force, N per count (15 bits signed: +-8192 N). 0.5 N is below one
-/// count of the quadrature deflection sensor (0.1 um x k_r 5.5e6 N/m = 0.55 N, targets.md §1).
+/// count of the quadrature deflection sensor (0.1 um x k_r 5.5e6 N/m = 0.55 N, docs/paper.md §1).
 pub const FORCE_FAST_N: f32 = 0.5;
-/// q-axis current, A per count. 16 bits signed: +-65.5 A, above the 31 A peak test (targets.md §4).
+/// q-axis current, A per count. 16 bits signed: +-65.5 A, above the 31 A peak test (docs/paper.md §4).
 pub const CURRENT_A: f32 = 0.002;
 /// Joint position, rad per count. 16 bits signed: +-3.2767 rad (one full turn); finer than the
 /// 14-bit joint encoder's 3.8e-4 rad count.
@@ -20,23 +20,23 @@ pub const JOINT_POS_RAD: f32 = 1e-4;
 /// Fast-telemetry joint position, rad per count (15 bits signed: +-3.2768 rad).
 pub const JOINT_POS_FAST_RAD: f32 = 2e-4;
 /// Joint velocity, rad/s per count. 16 bits signed: +-32.767 rad/s, above the 20+ rad/s joint
-/// speed of targets.md §7.
+/// speed of docs/paper.md §7.
 pub const JOINT_VEL_RAD_S: f32 = 1e-3;
 /// Fast-telemetry joint velocity, rad/s per count (14 bits signed: +-32.768 rad/s).
 pub const JOINT_VEL_FAST_RAD_S: f32 = 4e-3;
 /// Motor position, rad per count, 32 bits signed (+-214748 rad on the wire). The f32 value
 /// keeps one-count resolution while its ulp is below a count, up to 2^23 counts = +-838 rad
-/// (+-0.25 m of screw travel at N_m = 3316 rad/m, targets.md §1); beyond that the resolution
+/// (+-0.25 m of screw travel at N_m = 3316 rad/m, docs/paper.md §1); beyond that the resolution
 /// is the f32 ulp.
 pub const MOTOR_POS_RAD: f32 = 1e-4;
 /// Coarse motor position (group setpoints, classic telemetry slot), rad per count. 16 bits
-/// signed: +-655.34 rad = +-0.198 m of screw travel (N_m = 3316 rad/m, targets.md §1).
+/// signed: +-655.34 rad = +-0.198 m of screw travel (N_m = 3316 rad/m, docs/paper.md §1).
 pub const MOTOR_POS_COARSE_RAD: f32 = 0.02;
 /// Motor velocity, rad/s per count. 16 bits signed: +-1638 rad/s, above the 10 100 rpm
-/// (1058 rad/s) no-load speed of the EC-max 40 (targets.md §1).
+/// (1058 rad/s) no-load speed of the EC-max 40 (docs/paper.md §1).
 pub const MOTOR_VEL_RAD_S: f32 = 0.05;
 /// Joint torque, N·m per count. 16 bits signed: +-327.67 N·m, above the 270 N·m joint peak
-/// (targets.md §7).
+/// (docs/paper.md §7).
 pub const TORQUE_NM: f32 = 0.01;
 /// Joint stiffness, N·m/rad per count. 16 bits unsigned: 0..6553.5 N·m/rad.
 pub const STIFFNESS_NM_PER_RAD: f32 = 0.1;

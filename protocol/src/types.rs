@@ -144,7 +144,7 @@ wire_enum! {
 }
 
 wire_enum! {
-    /// The force-loop controller (targets.md §2, the paper's four controllers).
+    /// The force-loop controller (docs/paper.md §2, the paper's four controllers).
     pub enum ForceController {
         /// P on force error + D on the differentiated elastomer deflection.
         PdF = 0 => "pd_f",

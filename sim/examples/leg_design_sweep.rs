@@ -1,8 +1,8 @@
 //! Design sweep of the leg (how the default geometry of docs/sim.md "Leg" was chosen): for link
 //! lengths and the motion's centre x, the joint torques along the 10 kg, 1.7 Hz, 0.3 m
-//! up-down by inverse dynamics (`targets.md` §7), and per joint the linkage (b, φ; a = 45 mm
+//! up-down by inverse dynamics (`docs/paper.md` §7), and per joint the linkage (b, φ; a = 45 mm
 //! for the paper's 270 N·m peak) that minimises the rms q current, counting the reflected motor
-//! inertia `J_m N_m² + m_r` and viscous friction `b_m N_m²` (`targets.md` §1). Masses are the
+//! inertia `J_m N_m² + m_r` and viscous friction `b_m N_m²` (`docs/paper.md` §1). Masses are the
 //! default [`LegParams`] with the lengths scaled. Prints the 10 best designs.
 //!
 //! `cargo run -p vlca-sim --release --example leg_design_sweep`
@@ -47,7 +47,7 @@ fn inverse_dynamics(model: &LegModel, tr: &Trajectory, period_s: f64) -> Option<
 fn best_linkage(path: &Path, j: usize) -> Option<(f64, f64, f64, f64)> {
     let d = DrivetrainParams::default();
     let n_m = d.n_m_rad_per_m();
-    let fpa = 0.9 * 0.0448 * n_m; // targets.md §1
+    let fpa = 0.9 * 0.0448 * n_m; // docs/paper.md §1
     let (m_refl, b_refl) = (d.j_m_kg_m2 * n_m * n_m + d.m_r_kg, d.b_m_nms * n_m * n_m);
     let n = path.q.len();
     let mut best: Option<(f64, f64, f64, f64)> = None;

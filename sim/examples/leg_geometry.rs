@@ -1,5 +1,5 @@
 //! Prints the leg's linkage geometry and what it gives over the joint ranges of the paper's
-//! motions (`targets.md` §7): moment arm, peak torque at 5900 N, continuous torque at the
+//! motions (`docs/paper.md` §7): moment arm, peak torque at 5900 N, continuous torque at the
 //! 0.701 N·m continuous motor torque, and joint speed at the no-load screw speed.
 //!
 //! `cargo run -p vlca-sim --example leg_geometry`
@@ -11,9 +11,9 @@ use vlca_sim::leg::{LegModel, LegParams, Linkage, UP_DOWN_CENTER_M};
 fn main() {
     let d = DrivetrainParams::default();
     let n_m = d.n_m_rad_per_m();
-    let screw_v = 10_100.0 * std::f64::consts::TAU / 60.0 / n_m; // no-load speed, targets.md §1
-    let f_peak = 5900.0; // targets.md §4
-    let f_cont = 0.701 * 0.9 * n_m; // continuous motor torque through η N_m, targets.md §4
+    let screw_v = 10_100.0 * std::f64::consts::TAU / 60.0 / n_m; // no-load speed, docs/paper.md §1
+    let f_peak = 5900.0; // docs/paper.md §4
+    let f_cont = 0.701 * 0.9 * n_m; // continuous motor torque through η N_m, docs/paper.md §4
     println!(
         "N_m {n_m:.1} rad/m, no-load screw speed {screw_v:.3} m/s, continuous force {f_cont:.0} N"
     );

@@ -1,4 +1,4 @@
-//! The paper's heavy lift on the leg (`targets.md` §7): 32.5 kg, hold at the centre, down to
+//! The paper's heavy lift on the leg (`docs/paper.md` §7): 32.5 kg, hold at the centre, down to
 //! 0.47 m in 2 s, hold 0.5 s, then 0.3 m up in 0.4 s along a quadratic B-spline, under the host
 //! OSC with both firmware nodes. Prints the peak screw force, the windings and the height.
 //!

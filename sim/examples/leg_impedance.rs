@@ -1,4 +1,4 @@
-//! The paper's impedance test on the leg (`targets.md` §7): 10 kg, OSC compliant in x and stiff
+//! The paper's impedance test on the leg (`docs/paper.md` §7): 10 kg, OSC compliant in x and stiff
 //! in y (`OscGains::compliant_x_stiff_y`), both firmware nodes in the loop. Measures the
 //! apparent hip stiffness from 1 s pushes in x and in y (hip displacement after it settles),
 //! compares it with Λ K_p, then strikes the hip with a hammer (2000 N for 2 ms, 4 N·s, down)

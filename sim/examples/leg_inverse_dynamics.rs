@@ -1,7 +1,7 @@
-//! Inverse dynamics of the paper's leg motions on the leg model (`targets.md` §7): the joint
+//! Inverse dynamics of the paper's leg motions on the leg model (`docs/paper.md` §7): the joint
 //! torques, screw forces and q currents an ideal controller needs (no feedback, no noise),
 //! including the drivetrain's own load — the reflected motor inertia `J_m N_m² + m_r` and the
-//! motor viscous friction `b_m N_m²` on the screw speed (`targets.md` §1) — and what the rms
+//! motor viscous friction `b_m N_m²` on the screw speed (`docs/paper.md` §1) — and what the rms
 //! currents give on the calibrated thermal network: the time from 25 °C to the firmware's
 //! 140 °C derating soft limit (docs/firmware.md) at that rms current.
 //!
@@ -33,7 +33,7 @@ fn time_to_soft_limit(i_q: f64) -> Option<f64> {
 fn main() {
     let d = DrivetrainParams::default();
     let n_m = d.n_m_rad_per_m();
-    let force_per_amp = 0.9 * 0.0448 * n_m; // targets.md §1
+    let force_per_amp = 0.9 * 0.0448 * n_m; // docs/paper.md §1
     let m_refl = d.j_m_kg_m2 * n_m * n_m + d.m_r_kg;
     let b_refl = d.b_m_nms * n_m * n_m;
     let links = [Linkage::ankle(), Linkage::knee()];
@@ -45,7 +45,7 @@ fn main() {
         println!("constant {i_q} A: 140 C after {t}");
     }
     // The heavy lift of experiment 13: 32.5 kg from 0.47 m up 0.3 m along a quadratic B-spline
-    // of two 0.2 s segments (targets.md §7), rms over the 0.4 s.
+    // of two 0.2 s segments (docs/paper.md §7), rms over the 0.4 s.
     let bottom = Vector2::new(c[0], 0.47);
     let top = Vector2::new(c[0], 0.77);
     let lift = Trajectory::BSpline {

@@ -1,4 +1,4 @@
-//! The paper's motor-position mode on the leg (`targets.md` §7): 10 kg, 2 Hz, 0.32 m. The host
+//! The paper's motor-position mode on the leg (`docs/paper.md` §7): 10 kg, 2 Hz, 0.32 m. The host
 //! holds the leg under OSC, then stops it and streams `MotorPositionSetpoint` frames every
 //! millisecond: hip sine -> inverse kinematics -> linkage lengths -> motor angles
 //! `θ = θ_0 + N_m (L(q) - L(q_0))`, from the motor positions the nodes reported. Prints the

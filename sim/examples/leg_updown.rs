@@ -1,5 +1,5 @@
 //! The leg with 10 kg doing the paper's 1.7 Hz, 0.3 m up-down motion under the host OSC, both
-//! firmware nodes in the loop (`targets.md` §7). Prints the hip error and temperatures.
+//! firmware nodes in the loop (`docs/paper.md` §7). Prints the hip error and temperatures.
 //!
 //! `cargo run -p vlca-sim --release --example leg_updown [-- <velocity filter Hz> | none | --springs | --ideal]`
 //! (environment: `VLCA_SECONDS` duration, default 6; `VLCA_OSC_HZ` gains ω = 2π f, ζ = 1)

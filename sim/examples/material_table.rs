@@ -1,4 +1,4 @@
-//! Prints the virtual material testbed's results next to the paper's table (`targets.md` §6)
+//! Prints the virtual material testbed's results next to the paper's table (`docs/paper.md` §6)
 //! as Markdown, and the material the paper's criteria select.
 //!
 //! `cargo run -p vlca-sim --example material_table`

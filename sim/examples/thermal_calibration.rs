@@ -1,5 +1,5 @@
 //! Prints the thermal calibration of docs/sim.md: bisects the housing-to-coolant resistance so
-//! that 860 N held for 5 minutes with cooling ends at 115 °C (`targets.md` §4), then checks the
+//! that 860 N held for 5 minutes with cooling ends at 115 °C (`docs/paper.md` §4), then checks the
 //! uncooled run and the 31 A / 0.5 s peak with the result.
 //!
 //! `cargo run -p vlca-sim --example thermal_calibration`
@@ -7,7 +7,7 @@
 use vlca_sim::motor::MotorParams;
 use vlca_sim::thermal::{Cooling, Thermal, ThermalParams, CALIBRATED_R_HC_K_PER_W};
 
-const FORCE_PER_AMP: f64 = 0.9 * 0.0448 * 3316.0; // targets.md §1
+const FORCE_PER_AMP: f64 = 0.9 * 0.0448 * 3316.0; // docs/paper.md §1
 
 /// Runs a constant q current for `t_s` (1 ms steps); returns (final, peak, time above 155 °C).
 fn run(params: ThermalParams, cooling: Cooling, i_q: f64, t_s: f64) -> (f64, f64, Option<f64>) {

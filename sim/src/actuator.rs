@@ -1,6 +1,6 @@
 //! One VLCA: inverter, motor, drivetrain, elastomer and thermal network, stepped together.
 //!
-//! Chain (screw axis, `+x` = screw extends, `targets.md` sign convention):
+//! Chain (screw axis, `+x` = screw extends, `docs/paper.md` sign convention):
 //!
 //! ```text
 //! motor side (x_m = θ_m / N_m, mass M)  --[elastomer k_r, b_r]--  output (x_o)
@@ -39,7 +39,7 @@ pub enum Output {
 }
 
 /// A hammer striking the screw end (the load cell) along `-x`, into the actuator (the paper's
-/// impact test, `targets.md` §5). Contact is a linear spring that only pushes.
+/// impact test, `docs/paper.md` §5). Contact is a linear spring that only pushes.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hammer {
     /// Hammer mass, kg.

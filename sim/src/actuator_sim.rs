@@ -29,11 +29,11 @@ use vlca_firmware::{Config, Instant, Node};
 /// Which elastomer model the actuator carries.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum ElastomerChoice {
-    /// The paper's identified linear model (k_r 5.5e6 N/m, b_r 2.0e4 N·s/m, `targets.md` §1).
+    /// The paper's identified linear model (k_r 5.5e6 N/m, b_r 2.0e4 N·s/m, `docs/paper.md` §1).
     PaperLinear,
     /// A material of the library as installed in the actuator (nonlinearity, relaxation, set).
     Installed(Material),
-    /// Explicit parameters (e.g. the steel-spring SEA of `targets.md` §3).
+    /// Explicit parameters (e.g. the steel-spring SEA of `docs/paper.md` §3).
     Custom(ElastomerParams),
 }
 
@@ -251,7 +251,7 @@ impl ActuatorSim {
         self.rates
     }
 
-    /// Drops a hammer on the screw end now (`targets.md` §5): `mass_kg` at `speed_m_s`, contact
+    /// Drops a hammer on the screw end now (`docs/paper.md` §5): `mass_kg` at `speed_m_s`, contact
     /// stiffness `contact_n_per_m`; the load cell then reads the contact force and
     /// `state().ground_force_n` the force on the ground link.
     pub fn strike_hammer(&mut self, mass_kg: f64, speed_m_s: f64, contact_n_per_m: f64) {

@@ -1,7 +1,7 @@
 //! Belt and ball screw between the motor and the elastomer, lumped on the screw axis.
 //!
 //! The motor angle θ_m maps to the screw (ball-nut) travel `x_m = θ_m / N_m` with
-//! `N_m = 2π·ratio / lead` (3316 rad/m, `targets.md` §1). On the screw axis:
+//! `N_m = 2π·ratio / lead` (3316 rad/m, `docs/paper.md` §1). On the screw axis:
 //!
 //! ```text
 //! M ẍ_m = η(·) N_m τ_m - b_m N_m² ẋ_m - F_c tanh(ẋ_m / v_c) - F_out
@@ -37,7 +37,7 @@ pub enum Efficiency {
 }
 
 impl Efficiency {
-    /// The power-flow model with η_f = 0.9 (`targets.md` §1) and η_b = 2 - 1/η_f.
+    /// The power-flow model with η_f = 0.9 (`docs/paper.md` §1) and η_b = 2 - 1/η_f.
     pub fn power_flow_default() -> Self {
         Efficiency::PowerFlow {
             forward: 0.9,
@@ -64,7 +64,7 @@ impl Efficiency {
     }
 }
 
-/// Drivetrain parameters (`targets.md` §1).
+/// Drivetrain parameters (`docs/paper.md` §1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DrivetrainParams {
     /// Motor-side inertia J_m (rotor + pulley + nut), kg·m² (3.8e-5).

@@ -1,6 +1,6 @@
 //! Viscoelastic elastomer (and steel spring) models, and the library of the paper's materials.
 //!
-//! One model serves every material (`targets.md` §6):
+//! One model serves every material (`docs/paper.md` §6):
 //!
 //! ```text
 //! x_e = x - s                                   (s: compression set, permanent offset)
@@ -23,7 +23,7 @@
 pub const PRONY_TAU_S: [f64; 3] = [2.0, 20.0, 120.0];
 /// Share of the relaxing stiffness in each Prony branch (chosen).
 pub const PRONY_WEIGHTS: [f64; 3] = [0.3, 0.3, 0.4];
-/// Duration of the paper's stress-relaxation test, s (`targets.md` §6).
+/// Duration of the paper's stress-relaxation test, s (`docs/paper.md` §6).
 pub const CREEP_TEST_S: f64 = 300.0;
 /// Compression-set time constant, s (chosen: 1 h; ASTM D395 method B holds for 22 h, so the set
 /// is complete by then).
@@ -32,10 +32,10 @@ pub const SET_TAU_S: f64 = 3600.0;
 /// (0.5 mm on the 27 mm sample, chosen: about 2 % strain on top of the preload).
 pub const SAMPLE_SPAN_M: f64 = 0.5e-3;
 /// `x_ref` of an installed actuator elastomer, m: the deflection of PU 90A at about 5500 N
-/// (1 mm at k_r = 5.5e6 N/m, `targets.md` §1).
+/// (1 mm at k_r = 5.5e6 N/m, `docs/paper.md` §1).
 pub const INSTALLED_SPAN_M: f64 = 1.0e-3;
 
-/// The eight materials of the paper's table (`targets.md` §6).
+/// The eight materials of the paper's table (`docs/paper.md` §6).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Material {
     /// Spring steel (reference).
@@ -56,7 +56,7 @@ pub enum Material {
     Silicone90A,
 }
 
-/// One row of the paper's material table (`targets.md` §6). `None` where the paper has "-".
+/// One row of the paper's material table (`docs/paper.md` §6). `None` where the paper has "-".
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MaterialData {
     /// Display name.
@@ -90,7 +90,7 @@ impl Material {
         Material::Silicone90A,
     ];
 
-    /// The paper's measured values (`targets.md` §6, Table "Summary of viscoelastic materials").
+    /// The paper's measured values (`docs/paper.md` §6, Table "Summary of viscoelastic materials").
     pub const fn data(self) -> MaterialData {
         #[allow(clippy::too_many_arguments)]
         const fn row(
@@ -308,7 +308,7 @@ impl ElastomerParams {
     }
 
     /// The paper's identified actuator elastomer: PU 90A installed and preloaded, k_r = 5.5e6
-    /// N/m, b_r = 2.0e4 N·s/m, linear (`targets.md` §1).
+    /// N/m, b_r = 2.0e4 N·s/m, linear (`docs/paper.md` §1).
     pub fn paper_linear() -> Self {
         Self::linear(5.5e6, 2.0e4)
     }
@@ -329,7 +329,7 @@ impl ElastomerParams {
     }
 
     /// The material installed and preloaded in the actuator. The paper identifies PU 90A in the
-    /// actuator at k_r = 5.5e6 N/m and b_r = 2.0e4 N·s/m (`targets.md` §1) against 8.109e6 N/m
+    /// actuator at k_r = 5.5e6 N/m and b_r = 2.0e4 N·s/m (`docs/paper.md` §1) against 8.109e6 N/m
     /// and 1.6e4 N·s/m for the sample (§6); every material is mapped with the same two ratios
     /// (geometry and preload of the actuator's elastomer pair), so PU 90A gives exactly the
     /// identified values.

@@ -43,7 +43,7 @@ impl Default for InverterParams {
 /// DC bus parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BusParams {
-    /// Open-circuit supply voltage, V (48 V, the motor winding's nominal voltage, `targets.md` §1).
+    /// Open-circuit supply voltage, V (48 V, the motor winding's nominal voltage, `docs/paper.md` §1).
     pub supply_v: f64,
     /// Supply source resistance, Ω (50 mΩ: bench supply plus 1 m of 2.5 mm² leads, chosen).
     pub source_resistance_ohm: f64,
@@ -54,7 +54,7 @@ pub struct BusParams {
     /// sink the regenerated power and 1 mF rises from 48 V to 58 V on 0.53 J (chosen).
     pub brake_on_v: Option<f64>,
     /// Brake resistor, Ω (2 Ω: 26 A at 52 V, more than the actuator's 1098 W short-term power,
-    /// `targets.md` §4).
+    /// `docs/paper.md` §4).
     pub brake_resistance_ohm: f64,
 }
 

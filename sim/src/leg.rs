@@ -1,4 +1,4 @@
-//! The two-DOF leg testbed (`targets.md` §7): ankle q0 and knee q1 in the sagittal plane, foot
+//! The two-DOF leg testbed (`docs/paper.md` §7): ankle q0 and knee q1 in the sagittal plane, foot
 //! fixed, payload at the hip, each joint driven by a VLCA through a posture-dependent linkage.
 //!
 //! **Kinematics.** q0 is the shank angle from the horizontal (+x forward, +y up), q1 the knee
@@ -20,7 +20,7 @@
 //!
 //! `r` peaks at `a` (45 mm) where `cos θ = a/b`. Geometry (chosen, docs/sim.md "Leg"): a = 45 mm
 //! and b = 300 mm for both joints, so 5900 N gives 265 N·m and 2090 N (the continuous motor
-//! torque 0.701 N·m, `targets.md` §4, through η N_m) gives 94 N·m at best advantage; with the
+//! torque 0.701 N·m, `docs/paper.md` §4, through η N_m) gives 94 N·m at best advantage; with the
 //! 0.319 m/s screw speed at no load (10 100 rpm / N_m) the joint speed is 7.1 rad/s there and
 //! above 20 rad/s where r < 16 mm. The knee's φ puts the best advantage at the deepest crouch
 //! (q1 = -119.6°) and the arm shrinks as the knee extends; the ankle's (negative branch, r < 0)
@@ -47,7 +47,7 @@ pub const ANKLE_PHI_DEG: f64 = 102.0;
 pub const KNEE_PHI_DEG: f64 = -159.0;
 
 /// Mass properties of the leg (chosen; the paper gives only the actuator mass 1.692 kg and the
-/// payloads, `targets.md` §4, §7).
+/// payloads, `docs/paper.md` §4, §7).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LegParams {
     /// Shank length, m.
@@ -119,7 +119,7 @@ pub const TUNED_SPRING_NM_PER_RAD: [f64; 2] = [170.0, 70.0];
 
 impl Default for LegParams {
     /// Chosen (docs/sim.md "Leg"): shank 0.40 m, thigh 0.45 m. The ankle actuator sits on the
-    /// foot (ground) and does not move; the knee actuator (1.692 kg, `targets.md` §4) is on the
+    /// foot (ground) and does not move; the knee actuator (1.692 kg, `docs/paper.md` §4) is on the
     /// shank low down, so the shank is 2.3 kg (0.6 kg tube + actuator) with its centre of mass
     /// at 0.3 l1; the thigh is a 1.0 kg tube with the hip bracket, centre of mass mid-length.
     fn default() -> Self {
@@ -539,8 +539,8 @@ mod tests {
     #[test]
     fn linkage_gives_the_papers_torque_and_speed_ranges() {
         let n_m = 2.0 * std::f64::consts::PI * 2.111 / 0.004;
-        let screw_speed = 10_100.0 * std::f64::consts::TAU / 60.0 / n_m; // targets.md §1
-        let cont_force = 0.701 * 0.9 * n_m; // targets.md §4
+        let screw_speed = 10_100.0 * std::f64::consts::TAU / 60.0 / n_m; // docs/paper.md §1
+        let cont_force = 0.701 * 0.9 * n_m; // docs/paper.md §4
         for (link, range) in [
             (Linkage::knee(), (-109f64, -39f64)),
             (Linkage::ankle(), (124f64, 171f64)),

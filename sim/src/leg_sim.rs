@@ -42,7 +42,7 @@ pub struct HostOsc {
     pub osc: Osc,
     /// Hip trajectory, time measured from when the loop starts.
     pub trajectory: Trajectory,
-    /// Largest screw force the host commands, N (5900, `targets.md` §4).
+    /// Largest screw force the host commands, N (5900, `docs/paper.md` §4).
     pub force_limit_n: f64,
     /// Cutoff of a first-order low-pass on the commanded joint velocity used by the OSC, Hz
     /// (`None` = the telemetry velocity as is).

@@ -16,16 +16,16 @@
 /// Temperature coefficient of copper resistance, 1/K (annealed copper at 20 °C, IEC 60028).
 pub const COPPER_TEMPCO_PER_K: f64 = 0.003_93;
 
-/// Motor data (Maxon EC-max 40 120 W 48 V, part 283870, `targets.md` §1).
+/// Motor data (Maxon EC-max 40 120 W 48 V, part 283870, `docs/paper.md` §1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MotorParams {
-    /// Phase resistance at 25 °C, Ω: half of 1.03 Ω phase to phase (star, `targets.md` §1).
+    /// Phase resistance at 25 °C, Ω: half of 1.03 Ω phase to phase (star, `docs/paper.md` §1).
     pub r_phase_ohm: f64,
-    /// Phase inductance, H: half of 0.204 mH phase to phase (`targets.md` §1).
+    /// Phase inductance, H: half of 0.204 mH phase to phase (`docs/paper.md` §1).
     pub l_phase_h: f64,
-    /// Torque constant k_τ, N·m/A (0.0448, `targets.md` §1).
+    /// Torque constant k_τ, N·m/A (0.0448, `docs/paper.md` §1).
     pub k_tau_nm_per_a: f64,
-    /// Pole pairs (1, `targets.md` §1).
+    /// Pole pairs (1, `docs/paper.md` §1).
     pub pole_pairs: u32,
     /// Temperature coefficient of the winding resistance, 1/K.
     pub tempco_per_k: f64,

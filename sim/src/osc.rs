@@ -1,4 +1,4 @@
-//! Operational-space control of the hip (`targets.md` §7), the paper's law:
+//! Operational-space control of the hip (`docs/paper.md` §7), the paper's law:
 //!
 //! ```text
 //! τ = A J⁻¹ (ẍ_des + K_p e + K_d ė - J̇ q̇) + b + g,   e = x_des - x,  ė = ẋ_des - ẋ

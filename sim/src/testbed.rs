@@ -1,4 +1,4 @@
-//! The paper's virtual material testbed (`targets.md` §6): four experiments run on a sample
+//! The paper's virtual material testbed (`docs/paper.md` §6): four experiments run on a sample
 //! model of any material, each measuring what the paper's table reports.
 //!
 //! 1. **Linearity** — the displacement ramps from 0 to the 0.5 mm span in 2 s and back; the
@@ -10,7 +10,7 @@
 //!    30 min; the set is the free length lost (where the force is zero) as a fraction of the
 //!    applied deflection.
 //! 4. **Frequency response** — the sample sits between ground and the testbed's moving mass
-//!    (10 kg) with the testbed drivetrain damping 8000 N·s/m (`targets.md` §6); an exponential
+//!    (10 kg) with the testbed drivetrain damping 8000 N·s/m (`docs/paper.md` §6); an exponential
 //!    force chirp from 0.5 to 200 Hz drives the mass; `1/H(jω) = k - m ω² + j c ω` is fitted by
 //!    least squares from 5 to 200 Hz and the drivetrain's 8000 N·s/m subtracted from `c`.
 //!
@@ -19,7 +19,7 @@
 use crate::elastomer::{Elastomer, ElastomerParams, Material, SAMPLE_SPAN_M};
 use crate::rng::SimRng;
 
-/// Testbed drivetrain damping, N·s/m (`targets.md` §6).
+/// Testbed drivetrain damping, N·s/m (`docs/paper.md` §6).
 pub const TESTBED_DAMPING_NS_PER_M: f64 = 8000.0;
 /// Testbed moving mass, kg (chosen).
 pub const TESTBED_MASS_KG: f64 = 10.0;
@@ -273,7 +273,7 @@ pub fn characterise(material: Material, seed: u64) -> TestbedReport {
     }
 }
 
-/// The paper's selection (`targets.md` §6, Section "viscoelastic material characterization"):
+/// The paper's selection (`docs/paper.md` §6, Section "viscoelastic material characterization"):
 /// high linearity (R² ≥ 0.99), low compression set (≤ 3 %), low creep (≤ 20 %) and real damping
 /// (≥ 10 000 N·s/m), then the cheapest. Returns `None` when nothing qualifies.
 pub fn select_material(reports: &[TestbedReport]) -> Option<Material> {

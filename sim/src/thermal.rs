@@ -12,8 +12,8 @@
 //!
 //! Calibration (docs/sim.md, "Thermal"; printed by `cargo run -p vlca-sim --example
 //! thermal_calibration`): the data sheet's time constants fix `C_w R_wh = 3.96 s` and
-//! `C_h R_ha = 1240 s` (`targets.md` §1); R_wh, R_ha and R_hc are chosen so that the three
-//! measurements of the paper hold (`targets.md` §4).
+//! `C_h R_ha = 1240 s` (`docs/paper.md` §1); R_wh, R_ha and R_hc are chosen so that the three
+//! measurements of the paper hold (`docs/paper.md` §4).
 
 /// Thermal network parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -30,7 +30,7 @@ pub struct ThermalParams {
     /// Housing heat capacity, J/K (= 1240 s / R_ha, data-sheet motor time constant).
     pub c_h_j_per_k: f64,
     /// Housing to coolant with the pump running, K/W (calibrated: 860 N for 5 min ends at
-    /// 115 °C with cooling, `targets.md` §4).
+    /// 115 °C with cooling, `docs/paper.md` §4).
     pub r_hc_k_per_w: f64,
     /// Coolant heat capacity that follows the housing, J/K (chosen: about 15 g of water in the
     /// jacket; the reservoir and radiator are lumped into `r_rad`).
@@ -217,7 +217,7 @@ mod tests {
 
     #[test]
     fn calibration_points_of_the_paper_hold() {
-        let i_860 = 860.0 / (0.9 * 0.0448 * 3316.0); // targets.md §1, §4
+        let i_860 = 860.0 / (0.9 * 0.0448 * 3316.0); // docs/paper.md §1, §4
         let (t_on, _) = hold(Cooling::on(), i_860, 300.0);
         assert!((t_on - 115.0).abs() < 1.0, "cooled 860 N: {t_on}");
         let (_, crossed) = hold(Cooling::off(), i_860, 300.0);

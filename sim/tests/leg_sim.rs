@@ -170,7 +170,7 @@ fn up_down_run(
 
 #[test]
 fn up_down_10_kg_tracks_within_the_papers_error_without_faults() {
-    // targets.md §7: 10 kg, 1.7 Hz, 0.3 m up-down under OSC, hip error under 2.5 cm. Both
+    // docs/paper.md §7: 10 kg, 1.7 Hz, 0.3 m up-down under OSC, hip error under 2.5 cm. Both
     // firmware nodes in the loop; the host reads only telemetry. 10 s of motion.
     let (worst, travel, faults, peaks, _) = up_down_run(LegSimConfig::default(), 10.0);
     assert!(faults.is_empty(), "faults {faults:?}");

@@ -5,8 +5,8 @@ use vlca_sim::elastomer::{ElastomerParams, Material};
 use vlca_sim::thermal::Cooling;
 use vlca_sim::{ActuatorSim, ActuatorSimConfig, BusConfig, ElastomerChoice};
 
-const K_R: f64 = 5.5e6; // targets.md §1
-const N_FORCE_PER_A: f64 = 0.9 * 0.0448 * 3316.0; // η k_τ N_m, targets.md §1
+const K_R: f64 = 5.5e6; // docs/paper.md §1
+const N_FORCE_PER_A: f64 = 0.9 * 0.0448 * 3316.0; // η k_τ N_m, docs/paper.md §1
 
 /// Analytic k_r N / (M s² + B s + k_r) with the exact N_m, M and B of the drivetrain defaults.
 fn analytic(f_hz: f64) -> (f64, f64) {
@@ -170,7 +170,7 @@ fn same_seed_gives_bit_identical_runs() {
     assert_ne!(a, c, "a different seed must change the sensor noise");
 }
 
-/// The paper's impact test (`targets.md` §5) in miniature: the same hammer on the screw end,
+/// The paper's impact test (`docs/paper.md` §5) in miniature: the same hammer on the screw end,
 /// elastic mounting (PU 90A) against rigid mounting (elastomer replaced by a stiff link). The
 /// load-cell peak is set by the hammer contact and stays similar; the ground link sees a lower
 /// peak with the elastomer.

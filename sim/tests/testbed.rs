@@ -1,4 +1,4 @@
-//! The virtual material testbed recovers the paper's table (`targets.md` §6) within 10 %, and
+//! The virtual material testbed recovers the paper's table (`docs/paper.md` §6) within 10 %, and
 //! the paper's criteria select polyurethane 90A.
 
 use vlca_sim::elastomer::Material;

@@ -1,6 +1,6 @@
 //! Frequency-response identification from time series, and the paper's second-order fit.
 //!
-//! - [`ExpChirp`]: the exponential (logarithmic) sine sweep the paper uses (targets.md §6: "an
+//! - [`ExpChirp`]: the exponential (logarithmic) sine sweep the paper uses (docs/paper.md §6: "an
 //!   exponential chirp ... with a second-order fit").
 //! - [`frf`]: the frequency response `Y/U` at chosen frequencies, as an H1 estimate
 //!   `Σ Y U* / Σ |U|²` over a few neighbouring frequencies, with `U`, `Y` the Fourier
@@ -8,7 +8,7 @@
 //!   died out by the end of the record this is exact; the quiet tail after the sweep ensures it.
 //! - [`fit_second_order`]: `H(s) = g e^{-sτ} / (a s² + b s + 1)` by Sanathanan–Koerner
 //!   iterations on the linearised (Levy) equations, with the pure delay `τ` found by a scalar
-//!   search. For the blocked actuator `g = N`, `a = M/k_r`, `b = B/k_r` (targets.md §1).
+//!   search. For the blocked actuator `g = N`, `a = M/k_r`, `b = B/k_r` (docs/paper.md §1).
 
 use crate::complex::Complex;
 use core::f64::consts::PI;

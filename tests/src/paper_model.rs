@@ -2,7 +2,7 @@
 //!
 //! Every equation is the paper's, Section "Actuator Force Feedback Control"
 //! (`vlca-paper.tex`, equations from `P_x` to `P^open_{PD_m+DOB}`); every parameter is from the
-//! paper's Table "Actuator Parameters" (targets.md §1) and the gains from targets.md §2.
+//! paper's Table "Actuator Parameters" (docs/paper.md §1) and the gains from docs/paper.md §2.
 //!
 //! Notation: `N = η k_τ N_m` (force per amp), `M = J_m N_m² + m_r`, `B = b_m N_m² + b_r`,
 //! `P_x = x_r / i_m = N / (M s² + B s + k_r)`, and the sensed-force return path carries the loop
@@ -10,29 +10,29 @@
 
 use crate::complex::Complex;
 
-/// The actuator parameters of the paper's Table "Actuator Parameters" (targets.md §1).
+/// The actuator parameters of the paper's Table "Actuator Parameters" (docs/paper.md §1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ActuatorParams {
-    /// Ball-screw efficiency η (targets.md §1).
+    /// Ball-screw efficiency η (docs/paper.md §1).
     pub eta: f64,
-    /// Motor torque constant k_τ, N·m/A (targets.md §1, EC-max 40 data sheet).
+    /// Motor torque constant k_τ, N·m/A (docs/paper.md §1, EC-max 40 data sheet).
     pub k_tau_nm_per_a: f64,
-    /// Motor-to-screw reduction N_m = 2π·2.111/0.004, rad/m (targets.md §1).
+    /// Motor-to-screw reduction N_m = 2π·2.111/0.004, rad/m (docs/paper.md §1).
     pub n_m_rad_per_m: f64,
-    /// Motor-side inertia J_m, kg·m² (targets.md §1).
+    /// Motor-side inertia J_m, kg·m² (docs/paper.md §1).
     pub j_m_kg_m2: f64,
-    /// Motor-side viscous friction b_m, N·m·s (targets.md §1).
+    /// Motor-side viscous friction b_m, N·m·s (docs/paper.md §1).
     pub b_m_nms: f64,
-    /// Screw-side moving mass m_r, kg (targets.md §1).
+    /// Screw-side moving mass m_r, kg (docs/paper.md §1).
     pub m_r_kg: f64,
-    /// Elastomer damping b_r, N·s/m (targets.md §1).
+    /// Elastomer damping b_r, N·s/m (docs/paper.md §1).
     pub b_r_ns_per_m: f64,
-    /// Elastomer stiffness k_r, N/m (targets.md §1).
+    /// Elastomer stiffness k_r, N/m (docs/paper.md §1).
     pub k_r_n_per_m: f64,
 }
 
 impl ActuatorParams {
-    /// The paper's values (targets.md §1).
+    /// The paper's values (docs/paper.md §1).
     pub const PAPER: Self = Self {
         eta: 0.9,
         k_tau_nm_per_a: 0.0448,
@@ -83,7 +83,7 @@ impl ActuatorParams {
     }
 }
 
-/// The four force controllers of the paper (targets.md §2).
+/// The four force controllers of the paper (docs/paper.md §2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Controller {
     /// P on force error + D on low-pass-differentiated elastomer deflection.
@@ -116,14 +116,14 @@ impl Controller {
 pub struct ForceLoop {
     /// Actuator parameters.
     pub plant: ActuatorParams,
-    /// Proportional gain K_p (dimensionless: N of motor force per N of error), targets.md §2.
+    /// Proportional gain K_p (dimensionless: N of motor force per N of error), docs/paper.md §2.
     pub kp: f64,
-    /// Motor-velocity derivative gain K_d,m, N per rad/s of motor velocity, targets.md §2.
+    /// Motor-velocity derivative gain K_d,m, N per rad/s of motor velocity, docs/paper.md §2.
     pub kd_m: f64,
-    /// Integral gain K_i, 1/s, targets.md §2.
+    /// Integral gain K_i, 1/s, docs/paper.md §2.
     pub ki: f64,
     /// Cutoff of the DOB's second-order Q filter, Hz (15 in the analysis, 60 in the
-    /// experiment; targets.md §2).
+    /// experiment; docs/paper.md §2).
     pub q_cutoff_hz: f64,
     /// Damping ratio of the Q filter. The paper does not give it; 1/√2 (Butterworth) is our
     /// choice, written in docs/validation.md.
@@ -131,13 +131,13 @@ pub struct ForceLoop {
     /// Cutoff of the low-pass derivative filter `Q_d` of PD_f, Hz. The paper does not give it;
     /// the value is our choice, written in docs/validation.md.
     pub d_filter_hz: f64,
-    /// Loop delay T of the sensed-force return path, s (one 1 kHz sample, targets.md §2).
+    /// Loop delay T of the sensed-force return path, s (one 1 kHz sample, docs/paper.md §2).
     pub delay_s: f64,
 }
 
 impl ForceLoop {
     /// The paper's analysis configuration: K_p 4, K_d,m 15, K_i 300, Q at 15 Hz, T = 1 ms
-    /// (targets.md §2). PD_f's derivative filter at 100 Hz (our choice; see docs/validation.md).
+    /// (docs/paper.md §2). PD_f's derivative filter at 100 Hz (our choice; see docs/validation.md).
     pub const PAPER_ANALYSIS: Self = Self {
         plant: ActuatorParams::PAPER,
         kp: 4.0,
@@ -150,7 +150,7 @@ impl ForceLoop {
     };
 
     /// The paper's experiment configuration: as [`Self::PAPER_ANALYSIS`] with Q at 60 Hz
-    /// (targets.md §2, Section "Single Actuator Tests").
+    /// (docs/paper.md §2, Section "Single Actuator Tests").
     pub const PAPER_EXPERIMENT: Self = Self {
         q_cutoff_hz: 60.0,
         ..Self::PAPER_ANALYSIS
@@ -250,7 +250,7 @@ mod tests {
 
     #[test]
     fn derived_numbers_match_targets() {
-        // targets.md §1: N = 133.7 N/A, M = 419.1 kg, B = 22 199 N·s/m, 18.2 Hz, ζ = 0.23.
+        // docs/paper.md §1: N = 133.7 N/A, M = 419.1 kg, B = 22 199 N·s/m, 18.2 Hz, ζ = 0.23.
         let p = ActuatorParams::PAPER;
         assert!((p.n_force_per_amp() - 133.7).abs() < 0.05);
         assert!((p.reflected_mass_kg() - 419.1).abs() < 0.1);

@@ -1,4 +1,4 @@
-//! Field-oriented current control of the one-pole-pair BLDC (EC-max 40, `targets.md` §1).
+//! Field-oriented current control of the one-pole-pair BLDC (EC-max 40, `docs/paper.md` §1).
 //!
 //! One [`CurrentController::step`] per PWM period:
 //! 1. subtract the calibrated offsets, Clarke and Park with a fast sin/cos of the electrical

@@ -2,8 +2,8 @@
 //! force within ±`force_max_n`, in every mode.
 //!
 //! Clamping the reference is not enough on a series-elastic drive: the motor's reflected mass
-//! (419 kg, `targets.md` §1) arrives at the limit with momentum, and the paper's PD_m gains leave
-//! the closed loop lightly damped (about 6.7 dB of resonance near 40 Hz, `targets.md` §2), so a
+//! (419 kg, `docs/paper.md` §1) arrives at the limit with momentum, and the paper's PD_m gains leave
+//! the closed loop lightly damped (about 6.7 dB of resonance near 40 Hz, `docs/paper.md` §2), so a
 //! swing from one current limit to the other overshoots the limit by about 1.6 kN (reliability
 //! row 13a before this module). Current and position modes bypass the force loop altogether.
 //!

@@ -1,5 +1,5 @@
 //! The paper's four force controllers on the elastomer force F_k = k_r x_r (Section "Actuator
-//! Force Feedback Control", `targets.md` §2), selectable at run time.
+//! Force Feedback Control", `docs/paper.md` §2), selectable at run time.
 //!
 //! Each computes a motor-force command u (N); the q current is `i_q = u / N`,
 //! `N = η k_τ N_m` (133.7 N/A). With reference F_r, feed-forward F_ff, motor velocity ω_m:

@@ -1,5 +1,5 @@
 //! Force-controller tests against the paper's fixed-output plant
-//! `M ẍ + B ẋ + k_r x = N i + d`, `F_k = k_r x`, `ω_m = N_m ẋ` (`targets.md` §1), with the
+//! `M ẍ + B ẋ + k_r x = N i + d`, `F_k = k_r x`, `ω_m = N_m ẋ` (`docs/paper.md` §1), with the
 //! current held over each 1 ms step (one-sample delay, as in the paper's analysis).
 
 use super::*;

@@ -7,7 +7,7 @@
 //! - Motor position: `i_q = K_p (θ_d − θ_m) + K_d (ω_d − ω_m) + i_ff` (gains in A/rad and
 //!   A·s/rad, the protocol's units).
 //! - Joint impedance, on the force loop: `τ = K (q_d − q) + D (q̇_d − q̇) + τ_ff` with `q̇` the
-//!   low-pass differentiated joint encoder (`targets.md` §7), force reference `F_r = τ / r(q)`.
+//!   low-pass differentiated joint encoder (`docs/paper.md` §7), force reference `F_r = τ / r(q)`.
 
 pub mod moment_arm;
 

@@ -873,7 +873,7 @@ fn group_setpoints_replace_the_primary_field() {
 }
 
 /// A fixed-output actuator: dq motor (R, L, ψ), reflected mass M, damping B, elastomer k_r
-/// (`targets.md` §1), integrated at 20 kHz, sensors quantised like the real ones.
+/// (`docs/paper.md` §1), integrated at 20 kHz, sensors quantised like the real ones.
 struct Plant {
     id: f32,
     iq: f32,
@@ -1109,7 +1109,7 @@ proptest! {
 }
 
 /// An actuator driving a free joint through the elastomer: motor side `M_s ẍ_s = N i − B_s ẋ_s − F`,
-/// `F = k_r (x_s − r q) + b_r (ẋ_s − r q̇)`, joint `I q̈ = r F` (`targets.md` §1 split into its
+/// `F = k_r (x_s − r q) + b_r (ẋ_s − r q̇)`, joint `I q̈ = r F` (`docs/paper.md` §1 split into its
 /// motor-side and elastomer parts; I = 0.5 kg·m², no gravity). Returns the joint angle each ms.
 fn closed_loop_joint(setpoint: Message, ms: u32) -> Vec<f32> {
     let cfg = Config::default();

@@ -1,9 +1,9 @@
 //! Stress-relaxation (creep) model: one-term Prony series / standard linear solid.
 //!
 //! `F = k_∞ x + k_1 (x − z)`, `τ ż = x − z`, with instantaneous stiffness `k_r = k_∞ + k_1`
-//! (what the dynamic identification sees, `targets.md` §1). Written as `F = k_r (x − g z)`,
+//! (what the dynamic identification sees, `docs/paper.md` §1). Written as `F = k_r (x − g z)`,
 //! `g = k_1/k_r`. Under a deflection held from t = 0 the force relaxes to `k_r x (1 − g)` and
-//! the paper's 300 s creep figure is `g (1 − e^{−300/τ})` (`targets.md` §6).
+//! the paper's 300 s creep figure is `g (1 − e^{−300/τ})` (`docs/paper.md` §6).
 
 /// The creep state.
 #[derive(Clone, Copy, Debug, PartialEq)]

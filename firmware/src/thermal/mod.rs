@@ -211,7 +211,7 @@ mod tests {
     fn converges_to_the_analytic_steady_state() {
         let c = cfg();
         let mut o = ThermalObserver::new(&c);
-        let i = 6.43_f32; // 860 N / 133.7 N/A (targets.md §4)
+        let i = 6.43_f32; // 860 N / 133.7 N/A (docs/paper.md §4)
         for _ in 0..200_000 {
             o.step(i * i, 40.0);
         }

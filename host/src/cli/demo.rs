@@ -2,7 +2,7 @@
 //! a private iceoryx2 bus (a `vlca sim` serve loop on a thread of this process), then runs the
 //! operational-space controller on the host at 1 kHz: joint positions and velocities come in as
 //! telemetry frames, screw-force setpoints go out as protocol frames. The hip follows the
-//! paper's 1.7 Hz, 0.3 m up-down motion (targets.md section 7). Everything is recorded to MCAP;
+//! paper's 1.7 Hz, 0.3 m up-down motion (docs/paper.md section 7). Everything is recorded to MCAP;
 //! the hip tracking error and the peak winding temperatures are printed, and plots written.
 
 use std::path::PathBuf;
@@ -56,7 +56,7 @@ pub struct DemoArgs {
 const CENTER_M: [f64; 2] = vlca_sim::leg::UP_DOWN_CENTER_M;
 /// Hold before the motion starts, s.
 const HOLD_S: f64 = 0.5;
-/// Screw-force limit the host commands, N (5900 N, targets.md section 4).
+/// Screw-force limit the host commands, N (5900 N, docs/paper.md section 4).
 const FORCE_LIMIT_N: f64 = 5900.0;
 /// The error statistics skip the fade-in, s.
 const SKIP_S: f64 = FADE_IN_S;

@@ -19,9 +19,9 @@ use vlca_protocol::{Message, NmtCommand, ParamId};
 
 use super::{print_json, Ctx};
 
-/// Force per amp N = eta k_tau N_m = 0.9 * 0.0448 N m/A * 3316 rad/m (targets.md section 1).
+/// Force per amp N = eta k_tau N_m = 0.9 * 0.0448 N m/A * 3316 rad/m (docs/paper.md section 1).
 pub const FORCE_PER_AMP: f64 = 133.7;
-/// Reflected motor damping b_m N_m^2 = 2.0e-4 N m s * 3316^2 (targets.md section 1).
+/// Reflected motor damping b_m N_m^2 = 2.0e-4 N m s * 3316^2 (docs/paper.md section 1).
 pub const B_M_REFLECTED: f64 = 2199.0;
 
 /// Arguments of `vlca sysid`.
@@ -45,14 +45,14 @@ pub struct SysidArgs {
     /// Output directory (bode.png, sysid.json, sysid.mcap).
     #[arg(long, short, default_value = "out/sysid")]
     pub out: PathBuf,
-    /// Force per amp N of the actuator, N/A (default: targets.md section 1).
+    /// Force per amp N of the actuator, N/A (default: docs/paper.md section 1).
     #[arg(long, default_value_t = FORCE_PER_AMP)]
     pub force_per_amp: f64,
     /// Command watchdog of the node during the sweep, s (restored afterwards). Longer than the
     /// default 50 ms so that a busy host does not trip it; the output is blocked.
     #[arg(long, default_value_t = 0.25)]
     pub watchdog_s: f32,
-    /// Reflected motor damping b_m N_m^2, N s/m (default: targets.md section 1).
+    /// Reflected motor damping b_m N_m^2, N s/m (default: docs/paper.md section 1).
     #[arg(long, default_value_t = B_M_REFLECTED)]
     pub b_m_reflected: f64,
     /// Drive a node whose protocol hash differs from this host's (refused otherwise, exit 7).

@@ -16,7 +16,7 @@ use crate::paper_model::{Controller, ForceLoop};
 use crate::report::{fmt, ExperimentResult, Row};
 use vlca_protocol::ForceController;
 
-/// The paper's loop delay, s: one 1 kHz sample (targets.md §2).
+/// The paper's loop delay, s: one 1 kHz sample (docs/paper.md §2).
 pub const PAPER_LOOP_DELAY_S: f64 = 1.0e-3;
 
 /// The loop delay of the firmware-plus-simulator loop, from sensing `F_k` to the current that
@@ -145,7 +145,7 @@ pub fn run() -> ExperimentResult {
         r.push(Row::reported(
             format!("{}: analytic bandwidth, T = 1 ms", m.name()),
             if c == ForceController::PdM {
-                "64 Hz (targets.md §2)"
+                "64 Hz (docs/paper.md §2)"
             } else {
                 "-"
             },
@@ -157,7 +157,7 @@ pub fn run() -> ExperimentResult {
                 m.name()
             ),
             if c == ForceController::PdM {
-                "6.7 dB near 40 Hz (targets.md §2)"
+                "6.7 dB near 40 Hz (docs/paper.md §2)"
             } else {
                 "-"
             },

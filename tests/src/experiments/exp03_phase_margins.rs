@@ -4,7 +4,7 @@
 //! The configuration is the paper's analysis: K_p 4, K_d,m 15, K_i 300, DOB Q at 15 Hz, loop
 //! delay T = 1 ms (one 1 kHz sample), PD_f derivative filter at 100 Hz (the paper gives no
 //! cutoff). The paper reports PD_m 47.6° and PD_f 17.1°; its own equations with these gains give
-//! about 29° for PD_m with the 1 ms delay and about 45° without (targets.md §2), so the gate is
+//! about 29° for PD_m with the 1 ms delay and about 45° without (docs/paper.md §2), so the gate is
 //! the paper's ordering, and the numbers are reported.
 
 use crate::complex::Complex;

@@ -8,7 +8,7 @@
 //! at, both documented in docs/validation.md:
 //!
 //! - screw efficiency 0.85 forward (the design section's figure) against the firmware's nominal
-//!   0.9 (the model's, targets.md §1), back-driven `2 - 1/0.85` (the sim's power-flow model);
+//!   0.9 (the model's, docs/paper.md §1), back-driven `2 - 1/0.85` (the sim's power-flow model);
 //! - Coulomb friction [`COULOMB_N`] on the screw axis (our assumption; the paper identifies
 //!   only viscous friction).
 //!

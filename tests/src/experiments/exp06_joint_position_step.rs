@@ -1,6 +1,6 @@
 //! Experiment 6: joint position step, the VLCA's elastomer against a steel-spring SEA with the
 //! same parameters except the spring: 11 % of the elastomer's stiffness and a total damping of
-//! 8000 N·s/m, drivetrain friction only (targets.md §3).
+//! 8000 N·s/m, drivetrain friction only (docs/paper.md §3).
 //!
 //! Both run the firmware's joint-position mode (joint encoder for position, motor velocity for
 //! damping, the paper's scheme) with its default gains, commanded by `JointPositionSetpoint`

@@ -1,5 +1,5 @@
 //! Experiment 7: continuous force, 860 N for 5 simulated minutes, blocked output, force mode
-//! (default controller), with and without liquid cooling (targets.md §4).
+//! (default controller), with and without liquid cooling (docs/paper.md §4).
 //!
 //! Gates (issue): with cooling the winding settles at 115 ± 10 °C (the last 30 s of the hold);
 //! without cooling the firmware derates (its current limit drops below the rated 31 A) or faults
@@ -17,7 +17,7 @@ pub const SEED: u64 = 7;
 pub const FORCE_N: f64 = 860.0;
 /// Hold duration, s (the paper: 5 min).
 pub const HOLD_S: f64 = 300.0;
-/// Winding limit, °C (EC-max 40 data sheet, targets.md §1).
+/// Winding limit, °C (EC-max 40 data sheet, docs/paper.md §1).
 pub const WINDING_MAX_C: f64 = 155.0;
 
 /// Outcome of one hold.

@@ -1,4 +1,4 @@
-//! Experiment 8: peak force, 31 A for 0.5 s with the output fixed (targets.md §4), current mode.
+//! Experiment 8: peak force, 31 A for 0.5 s with the output fixed (docs/paper.md §4), current mode.
 //!
 //! Reported: the load-cell force (telemetry) next to the paper's 4500 N measured and 5900 N
 //! expected. Gate: the simulated winding stays below 155 °C.

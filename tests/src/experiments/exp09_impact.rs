@@ -1,5 +1,5 @@
 //! Experiment 9: impact. A hammer strikes the actuator's output, 83 seeded trials for each of two
-//! mountings (targets.md §5): elastic (the paper's elastomer) and rigid (elastomer bypassed:
+//! mountings (docs/paper.md §5): elastic (the paper's elastomer) and rigid (elastomer bypassed:
 //! [`RIGID_FACTOR`] times stiffer, light damping).
 //!
 //! The simulator's output is a free mass of [`OUTPUT_KG`] (output link and load cell). The

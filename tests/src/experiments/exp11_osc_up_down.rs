@@ -1,6 +1,6 @@
-//! Experiment 11: OSC up-down on the leg, 1.7 Hz, 0.3 m travel, 10 kg at the hip (targets.md §7).
+//! Experiment 11: OSC up-down on the leg, 1.7 Hz, 0.3 m travel, 10 kg at the hip (docs/paper.md §7).
 //!
-//! The simulator's host OSC loop (targets.md §7's equation) sends force setpoints to both
+//! The simulator's host OSC loop (docs/paper.md §7's equation) sends force setpoints to both
 //! firmware nodes every millisecond. Gate (the paper): hip error under 2.5 cm, measured after
 //! the first second of motion (the sine starts at mid-travel with full velocity). The
 //! beyond-the-paper goal (1.0 cm) is reported.

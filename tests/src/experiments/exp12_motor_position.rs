@@ -1,4 +1,4 @@
-//! Experiment 12: motor-position mode on the leg, 2 Hz, 0.32 m travel, 10 kg (targets.md §7).
+//! Experiment 12: motor-position mode on the leg, 2 Hz, 0.32 m travel, 10 kg (docs/paper.md §7).
 //!
 //! The host stops the OSC loop and streams `MotorPositionSetpoint` frames to both nodes every
 //! millisecond: the hip trajectory is mapped to joint angles (inverse kinematics), to linkage

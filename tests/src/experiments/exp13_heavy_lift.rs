@@ -1,4 +1,4 @@
-//! Experiment 13: heavy lift, 32.5 kg raised 0.3 m in 0.4 s under OSC (targets.md §7).
+//! Experiment 13: heavy lift, 32.5 kg raised 0.3 m in 0.4 s under OSC (docs/paper.md §7).
 //!
 //! The hip first moves down to [`BOTTOM_M`] in 2 s, holds 0.5 s, then rises 0.3 m along a
 //! quadratic B-spline of two 0.2 s segments (the paper's trajectory type). Gates (the paper):

@@ -1,5 +1,5 @@
 //! Experiment 14: drivetrain efficiency, 23 kg lifted 0.3 m at five durations under OSC
-//! (targets.md §7: joint power / motor power averaged over positive mechanical power, about
+//! (docs/paper.md §7: joint power / motor power averaged over positive mechanical power, about
 //! 0.89).
 //!
 //! Efficiency of one lift: `∫ τ q̇ dt / ∫ τ_m ω_m dt` over the samples where the joint's

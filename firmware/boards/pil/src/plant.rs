@@ -12,12 +12,12 @@
 //! The small model:
 //! - Motor: dq model with one pole pair, `L di/dt = v - R i ∓ ω L i_other - k_e ω` on q.
 //!   R = 0.515 Ω and L = 0.102 mH per phase (half the EC-max 40 phase-to-phase values 1.03 Ω and
-//!   0.204 mH, targets.md §1); torque `k_tau i_q` with k_tau = 0.0448 N·m/A and k_e = k_tau.
+//!   0.204 mH, docs/paper.md §1); torque `k_tau i_q` with k_tau = 0.0448 N·m/A and k_e = k_tau.
 //! - Inverter: average model, phase-to-neutral voltage `V_bus (d_x - mean(d))`; all phases open
 //!   (zero current) while the bridge is disabled.
 //! - Drivetrain: `J_m θ̈ = η k_tau i_q - b_m θ̇ - F_k / N_m`, x = θ / N_m, screw mass m_r reflected
-//!   into J (J_m 3.8e-5 kg·m², b_m 2.0e-4 N·m·s, N_m 3316 rad/m, m_r 1.3 kg, η 0.9; targets.md §1).
-//! - Elastomer to ground: `F_k = k_r x + b_r ẋ`, k_r 5.5e6 N/m, b_r 2.0e4 N·s/m (targets.md §1).
+//!   into J (J_m 3.8e-5 kg·m², b_m 2.0e-4 N·m·s, N_m 3316 rad/m, m_r 1.3 kg, η 0.9; docs/paper.md §1).
+//! - Elastomer to ground: `F_k = k_r x + b_r ẋ`, k_r 5.5e6 N/m, b_r 2.0e4 N·s/m (docs/paper.md §1).
 //! - Sensors at the shared resolutions (briefs: 2048 motor counts per revolution, 1 µm absolute
 //!   and 0.1 µm quadrature deflection counts, 14-bit joint counts); no noise, no latency.
 
@@ -117,27 +117,27 @@ impl Plant for SmallPlant {
     }
 }
 
-/// Phase resistance, Ω (targets.md §1: 1.03 Ω phase to phase).
+/// Phase resistance, Ω (docs/paper.md §1: 1.03 Ω phase to phase).
 pub const R_PHASE_OHM: f64 = 1.03 / 2.0;
-/// Phase inductance, H (targets.md §1: 0.204 mH phase to phase).
+/// Phase inductance, H (docs/paper.md §1: 0.204 mH phase to phase).
 pub const L_PHASE_H: f64 = 0.204e-3 / 2.0;
-/// Torque constant, N·m/A (targets.md §1).
+/// Torque constant, N·m/A (docs/paper.md §1).
 pub const K_TAU_NM_PER_A: f64 = 0.0448;
-/// Motor-side inertia, kg·m² (targets.md §1).
+/// Motor-side inertia, kg·m² (docs/paper.md §1).
 pub const J_M_KGM2: f64 = 3.8e-5;
-/// Motor-side viscous friction, N·m·s (targets.md §1).
+/// Motor-side viscous friction, N·m·s (docs/paper.md §1).
 pub const B_M_NMS: f64 = 2.0e-4;
-/// Motor-to-screw reduction, rad/m (targets.md §1).
+/// Motor-to-screw reduction, rad/m (docs/paper.md §1).
 pub const N_M_RAD_PER_M: f64 = 3316.0;
-/// Screw-side moving mass, kg (targets.md §1).
+/// Screw-side moving mass, kg (docs/paper.md §1).
 pub const M_R_KG: f64 = 1.3;
-/// Ball-screw efficiency (targets.md §1).
+/// Ball-screw efficiency (docs/paper.md §1).
 pub const ETA: f64 = 0.9;
-/// Elastomer stiffness, N/m (targets.md §1).
+/// Elastomer stiffness, N/m (docs/paper.md §1).
 pub const K_R_N_PER_M: f64 = 5.5e6;
-/// Elastomer damping, N·s/m (targets.md §1).
+/// Elastomer damping, N·s/m (docs/paper.md §1).
 pub const B_R_NS_PER_M: f64 = 2.0e4;
-/// Bus voltage, V (the EC-max 40 winding is the 48 V one, targets.md §1).
+/// Bus voltage, V (the EC-max 40 winding is the 48 V one, docs/paper.md §1).
 pub const BUS_V: f64 = 48.0;
 /// Motor encoder counts per mechanical revolution (shared conventions).
 pub const MOTOR_COUNTS_PER_REV: f64 = 2048.0;
@@ -265,7 +265,7 @@ mod tests {
 
     #[test]
     fn held_current_settles_to_static_force() {
-        // A held current gives the static force F = eta k_tau N_m i (targets.md §1: 133.7 N/A).
+        // A held current gives the static force F = eta k_tau N_m i (docs/paper.md §1: 133.7 N/A).
         let mut p = BlockedActuator {
             i_q_a: 1.0,
             ..Default::default()

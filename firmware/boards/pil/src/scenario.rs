@@ -41,7 +41,7 @@ impl Default for Scenario {
             force_every: 20,
             substeps: 10,
             plant: PlantKind::Sim { seed: 0 },
-            // 200 N: about 1.5 A of q-axis current (133.7 N/A, targets.md §1), well inside the
+            // 200 N: about 1.5 A of q-axis current (133.7 N/A, docs/paper.md §1), well inside the
             // limits, so that the comparison exercises the linear loop, not saturation.
             force_amplitude_n: 200.0,
             node_id: vlca_firmware::Config::default().node_id,

@@ -1,7 +1,7 @@
 //! # vlca-board-stm32g4
 //!
 //! The board glue shared by the vlca STM32G4 images (`b-g431b-esc1`, `stm32g474`): the thin
-//! imperative shell around the unchanged `vlca-firmware` core (STYLE.md §1). The board crate
+//! imperative shell around the unchanged `vlca-firmware` core (docs/style.md §1). The board crate
 //! picks the chip (an `embassy-stm32` feature), the pins and the analog gains, and hands them
 //! to the driver builders here ([`bridge`], [`encoder`], [`analog`], [`can`], [`led`]) and then
 //! to [`run`]; everything else, from the drivers' settings to the boot sequence, is here, once,
