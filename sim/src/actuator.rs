@@ -1,6 +1,6 @@
 //! One VLCA: inverter, motor, drivetrain, elastomer and thermal network, stepped together.
 //!
-//! Chain (screw axis, `+x` = screw extends, `docs/paper.md` sign convention):
+//! Chain (screw axis, `+x` = screw extends, the convention of docs/sim.md, "Sign convention and chain"):
 //!
 //! ```text
 //! motor side (x_m = θ_m / N_m, mass M)  --[elastomer k_r, b_r]--  output (x_o)

@@ -1,7 +1,7 @@
 //! The paper's linear actuator model and force controllers, as transfer functions in `s`.
 //!
 //! Every equation is the paper's, Section "Actuator Force Feedback Control"
-//! (`vlca-paper.tex`, equations from `P_x` to `P^open_{PD_m+DOB}`); every parameter is from the
+//! (Eqs. 1 to 10 as docs/paper.md numbers them, from `P_x` to `P^open_{PD_m+DOB}`); every parameter is from the
 //! paper's Table "Actuator Parameters" (docs/paper.md §1) and the gains from docs/paper.md §2.
 //!
 //! Notation: `N = η k_τ N_m` (force per amp), `M = J_m N_m² + m_r`, `B = b_m N_m² + b_r`,

@@ -914,7 +914,7 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
     let mut o = Outcome::new("9", desc("9"));
     let mut b = bench(110, Output::Blocked)?;
     o.check("enables", b.enable(force(860.0))?);
-    // Five minutes of the 860 N hold with cooling (docs/paper.md: settles near 115 C).
+    // Five minutes of the 860 N hold with cooling (docs/paper.md §4: settles near 115 C).
     b.run(300.0, force(860.0))?;
     let before = b.sim.state().winding_c;
     let inj = b.now_us();
