@@ -36,7 +36,7 @@ pub enum ControllerKind {
 /// Loop rates.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Rates {
-    /// Current-loop rate, Hz (10 000..=40 000; default 20 kHz, issue "Firmware control core").
+    /// Current-loop rate, Hz (10 000..=40 000; default 20 kHz, docs/firmware.md "Loops and rates").
     pub current_loop_hz: u32,
     /// Force/position-loop rate, Hz (100..=4 000; default 1 kHz, the paper's 1 ms update,
     /// `docs/paper.md` §2).

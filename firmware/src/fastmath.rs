@@ -1,8 +1,9 @@
 //! f32 numerics without libm, sized for the Cortex-M4F hot path.
 //!
 //! `core` has no `sqrt`, `sin` or `ln` for `f32` in `no_std`, and a generic series would blow the
-//! current loop's instruction budget (about 425 instructions at 40 kHz, issue "Target boards").
-//! These are short polynomials and bit tricks whose accuracy is pinned by the tests below.
+//! current loop's instruction budget (about 425 instructions at 40 kHz, docs/flashing.md
+//! "Instruction counts"). These are short polynomials and bit tricks whose accuracy is pinned by
+//! the tests below.
 
 /// 2π.
 pub const TAU: f32 = core::f32::consts::TAU;

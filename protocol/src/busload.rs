@@ -237,7 +237,8 @@ mod tests {
 
     #[test]
     fn goals_met_with_real_frame_sizes() {
-        // Issue 2: >= 4 actuators at 1 kHz on classic 1 Mbit/s under 80 %, >= 8 on FD 5 Mbit/s.
+        // docs/protocol.md "Bus load": >= 4 actuators at 1 kHz on classic 1 Mbit/s under 80 %, >= 8
+        // on FD 5 Mbit/s.
         let c4 = cycle_load(&CLASSIC_1M, 4, TelemetryChoice::Fast, 1000, 10).unwrap();
         assert_eq!((c4.group_len, c4.telemetry_len), (8, 8));
         assert_eq!(c4.group_frames, 1);

@@ -77,8 +77,9 @@ macro_rules! params {
 }
 
 // Sources of the bounds: 155 °C max winding temperature, 31 A peak test, 5900 N expected peak
-// force, 1 kHz / 20 kHz default rates (docs/paper.md §1, §2, §4; issue 3 for the 10-40 kHz current
-// and up-to-4 kHz force-loop ranges). The rest are generous sanity bounds.
+// force, 1 kHz / 20 kHz default rates (docs/paper.md §1, §2, §4; docs/firmware.md "Loops and rates"
+// for the 10-40 kHz current and up-to-4 kHz force-loop ranges). The rest are generous sanity
+// bounds.
 params! {
     /// Force-loop proportional gain K_p (paper default 4, docs/paper.md §2).
     ForceKp = 1, "force_kp", "", 0.0, 100.0, false, false, Any, "force-loop K_p";

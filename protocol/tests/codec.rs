@@ -1,5 +1,6 @@
-//! Round trips of every message and property tests of the codec (issue 2: encoding then decoding
-//! is the identity within resolution; decoding arbitrary frames never panics).
+//! Round trips of every message and property tests of the codec (docs/protocol.md, "Encoding
+//! rules": encoding then decoding is the identity within resolution; decoding arbitrary frames
+//! never panics).
 
 use proptest::prelude::*;
 use vlca_protocol::frame::FD_LENGTHS;

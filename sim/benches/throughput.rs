@@ -8,7 +8,7 @@
 //!   mechanics) at the same 50 µs step, and the ratio;
 //! - where one actuator tick's time goes (each part timed alone).
 //!
-//! Goals (issue "Simulator"): at least 200x real time for one actuator, 50x for the leg.
+//! Goals (docs/sim.md "Throughput"): at least 200x real time for one actuator, 50x for the leg.
 
 use std::hint::black_box;
 use std::time::Instant;

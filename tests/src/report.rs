@@ -64,7 +64,7 @@ impl Row {
 /// The result of one experiment.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ExperimentResult {
-    /// Experiment number in issue "Plant-in-the-loop validation" (1 to 15).
+    /// Experiment number in `docs/validation.md` (1 to 15).
     pub id: u8,
     /// Short title.
     pub title: String,

@@ -10,8 +10,8 @@
 //! [`Sample`] pairs the telemetry of step `k` with the setpoint that step used and the true
 //! state at `t_k`.
 //!
-//! Adapter note (for the lead): this is the smallest layer the experiments need on top of
-//! `ActuatorSim`; it lives here so that no other crate is edited.
+//! This is the smallest layer the experiments need on top of `ActuatorSim`, and it belongs to
+//! the test crate alone.
 
 use vlca_protocol::{
     decode, encode, ControlMode, EncodeError, FaultCode, ForceController, Message, NmtCommand,

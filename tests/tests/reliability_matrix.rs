@@ -1,5 +1,5 @@
-//! The fault matrix of issue 9 (`docs/reliability.md`): every scenario passes, and the committed
-//! table equals a fresh run.
+//! The fault matrix (`docs/reliability.md`, "Fault matrix"): every scenario passes, and the
+//! committed table equals a fresh run.
 //!
 //! `cargo test -p vlca-tests --test reliability_matrix -- --nocapture` runs the fast rows;
 //! `VLCA_SLOW=1` adds the slow ones (CI sets it); `VLCA_SCENARIO=<row>` runs one row only.

@@ -1,6 +1,7 @@
-//! Property test of issue 9: random command sequences — valid and invalid frames, NaN/inf
-//! setpoints through the driver API, parameter writes, enable/disable/clear/emergency stop and
-//! time gaps, interleaved with current and force steps — never break the core's invariants:
+//! Property test (`docs/reliability.md`, "Property test"): random command sequences — valid and
+//! invalid frames, NaN/inf setpoints through the driver API, parameter writes,
+//! enable/disable/clear/emergency stop and time gaps, interleaved with current and force steps —
+//! never break the core's invariants:
 //!
 //! - every duty is finite and in `[0, 1]`, and zero when the bridge is off;
 //! - `|i_q_ref|` stays within the present (derated) current limit;

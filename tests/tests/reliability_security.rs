@@ -1,4 +1,4 @@
-//! Security checks of issue 9, through real frames into the firmware node:
+//! Security checks (`docs/reliability.md`, "Security"), through real frames into the firmware node:
 //!
 //! - every parameter write is range-checked: a value just outside the protocol range, NaN and
 //!   the infinities are refused with `OutOfRange` and change nothing; read-only parameters

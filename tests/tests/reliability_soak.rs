@@ -1,9 +1,9 @@
-//! Soak (issue 9): the two-DOF leg with 10 kg doing the 2 Hz, 0.3 m up-down motion under the
-//! host OSC, centred at the simulator's `UP_DOWN_CENTER_M`, both firmware nodes in the loop,
-//! telemetry recorded to MCAP. It must finish with no
-//! fault, a bounded winding temperature (below the 155 °C ceiling at every step, and no higher in
-//! the last window than in the rest of the run) and no drift of the force offset (the node's
-//! elastomer force minus the true one, mean of the first and last 10 s windows, within 2 N).
+//! Soak (`docs/reliability.md`, "Soak"): the two-DOF leg with 10 kg doing the 2 Hz, 0.3 m up-down
+//! motion under the host OSC, centred at the simulator's `UP_DOWN_CENTER_M`, both firmware nodes in
+//! the loop, telemetry recorded to MCAP. It must finish with no fault, a bounded winding
+//! temperature (below the 155 °C ceiling at every step, and no higher in the last window than in
+//! the rest of the run) and no drift of the force offset (the node's elastomer force minus the true
+//! one, mean of the first and last 10 s windows, within 2 N).
 //!
 //! Known limit (docs/reliability.md, docs/validation.md experiment 11): at 2 Hz with 10 kg the
 //! joints are asked for more than their continuous force, so the firmware derates both and the

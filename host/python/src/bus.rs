@@ -17,7 +17,7 @@ use crate::errors::BusError;
 use crate::frame::{frame_from_parts, frame_to_tuple, FrameTuple};
 
 /// A wait first spins this long: a busy poll of iceoryx2 answers in microseconds, a sleep costs
-/// tens of microseconds (`vlca_host::transport::SPIN_BEFORE_SLEEP`, issue 6).
+/// tens of microseconds (`vlca_host::transport::SPIN_BEFORE_SLEEP`, docs/host.md).
 const SPIN: Duration = vlca_host::transport::SPIN_BEFORE_SLEEP;
 /// Then it polls at this period, for up to [`FAST_POLL_WINDOW`] of waiting.
 const FAST_POLL: Duration = vlca_host::transport::POLL_SLEEP;

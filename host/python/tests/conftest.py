@@ -20,7 +20,7 @@ REPO = Path(__file__).resolve().parents[3]
 
 @pytest.fixture(autouse=True, scope="session")
 def _private_bus_prefix() -> Iterator[str]:
-    """Give the whole run its own iceoryx2 service prefix, so parallel runs cannot meet (issue 6).
+    """Give the run its own iceoryx2 service prefix, so parallel runs cannot meet (docs/host.md).
 
     Set before any bus is opened; subprocesses (``vlca sim``, ``can.logger``) inherit it.
     """

@@ -24,7 +24,7 @@ pub const DEFAULT_BUS_NAME: &str = "vlca";
 /// sleep between polls.
 ///
 /// Measured on the project's 2-core VMs: a busy poll of the iceoryx2 bus answers in about 2 us
-/// p99, a sleep-and-wake costs about 80 us, so the first 200 us of a wait spin (issue 6).
+/// p99, a sleep-and-wake costs about 80 us, so the first 200 us of a wait spin (docs/host.md).
 pub const SPIN_BEFORE_SLEEP: Duration = Duration::from_micros(200);
 
 /// Sleep between polls once the spin phase of a wait is over.

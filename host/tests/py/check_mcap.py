@@ -1,7 +1,7 @@
 """Checks a vlca MCAP recording with the Python `mcap` package (CRCs and summary included).
 
 Usage: python check_mcap.py FILE MIN_FRAMES
-Also collected by pytest (test_check_mcap_module) so the lead can wire it as a pytest stage.
+Also collected by pytest (test_check_mcap_module) so a pytest run checks it too.
 """
 
 import json

@@ -39,8 +39,9 @@ pub const CHIRP_A: f64 = 3.0;
 pub const CHIRP_RISE_HZ: f64 = 30.0;
 /// Largest chirp amplitude, A (4 A preload + 12 A stays below the 31 A limit).
 pub const CHIRP_MAX_A: f64 = 12.0;
-/// The sweep (issue: 0.1 to 200 Hz). It runs on to 250 Hz so that 200 Hz lies inside the
-/// band, not in the fade-out of its last cycles; the response is evaluated from 0.5 to 200 Hz.
+/// The sweep (docs/validation.md, experiment 1: 0.1 to 200 Hz). It runs on to 250 Hz so that 200 Hz
+/// lies inside the band, not in the fade-out of its last cycles; the response is evaluated from 0.5
+/// to 200 Hz.
 pub const CHIRP: ExpChirp = ExpChirp {
     f0_hz: 0.1,
     f1_hz: 250.0,

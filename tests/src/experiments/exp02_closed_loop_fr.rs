@@ -2,11 +2,11 @@
 //! by chirp with the firmware in the loop, against the paper's analytic closed-loop transfer
 //! functions with the loop delay.
 //!
-//! Gates (issue): PD_m -3 dB bandwidth ≥ 60 Hz; measured within 2 dB of the analytic closed loop
-//! up to 100 Hz for each controller. The analytic loops use the paper's gains, the DOB's Q at
-//! 60 Hz (the experiment's value), and the loop delay of this implementation,
-//! [`implementation_loop_delay_s`], computed from the configuration (not fitted). The paper's
-//! own T = 1 ms is reported beside it.
+//! Gates (docs/validation.md, experiment 2): PD_m -3 dB bandwidth ≥ 60 Hz; measured within 2 dB of
+//! the analytic closed loop up to 100 Hz for each controller. The analytic loops use the paper's
+//! gains, the DOB's Q at 60 Hz (the experiment's value), and the loop delay of this implementation,
+//! [`implementation_loop_delay_s`], computed from the configuration (not fitted). The paper's own
+//! T = 1 ms is reported beside it.
 
 use super::closed_loop::{measured, CHIRP};
 use crate::complex::Complex;

@@ -24,7 +24,7 @@ use vlca_sim::{ActuatorSimConfig, Output};
 
 /// Seed of the runs.
 pub const SEED: u64 = 4;
-/// Dwell frequencies, Hz (the issue: below 5 Hz).
+/// Dwell frequencies, Hz (docs/validation.md, experiment 4: below 5 Hz).
 pub const FREQS_HZ: [f64; 4] = [0.5, 1.0, 2.0, 4.0];
 /// Coulomb friction on the screw axis, N (assumed: a ball-nut drag torque of about 0.03 N·m
 /// reflected through N_m = 3316 rad/m gives 100 N; we take half).

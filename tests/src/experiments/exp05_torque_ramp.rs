@@ -5,8 +5,8 @@
 //! The host converts joint torque to screw force with the moment arm the firmware is configured
 //! with (`τ = r F`, a constant 0.0458 m by default: 270 N·m / 5900 N, docs/paper.md §7 and §4) and
 //! sends `ForceSetpoint` frames every force period; the sensed torque is `r F_k` from telemetry.
-//! Error metrics run over the ramp and the 0.5 s hold after it; the gate is the issue's: after
-//! the ramp the error stays under 5 % of the final value.
+//! Error metrics run over the ramp and the 0.5 s hold after it; the gate (docs/validation.md):
+//! after the ramp the error stays under 5 % of the final value.
 
 use crate::report::{fmt, ExperimentResult, Row};
 use crate::rig::{Rig, RigError};

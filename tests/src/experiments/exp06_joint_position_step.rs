@@ -8,8 +8,8 @@
 //! leg with 10 kg (the paper: 1500 to 2500 kg depending on posture); the joint angle is
 //! `x_o / r` with the firmware's moment arm `r`.
 //!
-//! Gate (issue): the elastomer version has both less overshoot and a shorter settling time
-//! (to within 5 % of the step).
+//! Gate (docs/validation.md): the elastomer version has both less overshoot and a shorter settling
+//! time (to within 5 % of the step).
 
 use crate::report::{fmt, ExperimentResult, Row};
 use crate::rig::{Rig, RigError};

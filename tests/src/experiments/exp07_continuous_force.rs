@@ -1,10 +1,10 @@
 //! Experiment 7: continuous force, 860 N for 5 simulated minutes, blocked output, force mode
 //! (default controller), with and without liquid cooling (docs/paper.md §4).
 //!
-//! Gates (issue): with cooling the winding settles at 115 ± 10 °C (the last 30 s of the hold);
-//! without cooling the firmware derates (its current limit drops below the rated 31 A) or faults
-//! before the winding reaches 155 °C, and the simulated winding never exceeds 155 °C. The winding
-//! temperature is the simulator's truth; the firmware's estimate is reported beside it.
+//! Gates (docs/validation.md): with cooling the winding settles at 115 ± 10 °C (the last 30 s of
+//! the hold); without cooling the firmware derates (its current limit drops below the rated 31 A)
+//! or faults before the winding reaches 155 °C, and the simulated winding never exceeds 155 °C. The
+//! winding temperature is the simulator's truth; the firmware's estimate is reported beside it.
 
 use crate::report::{fmt, ExperimentResult, Row};
 use crate::rig::{Rig, RigError};

@@ -11,9 +11,10 @@
 //! [`PRELOAD_N`] force setpoint (force mode, default controller) with its stiffness parameter
 //! set to the mounting's.
 //!
-//! Gates (issue): the load-cell peak is similar (mean of the two within 25 %; the contact is
-//! dominated by the hammer and the output mass, not by what is behind them), and the impulse
-//! reaching the ground link over the contact window ([`WINDOW_S`]) is lower with the elastomer.
+//! Gates (docs/validation.md): the load-cell peak is similar (mean of the two within 25 %; the
+//! contact is dominated by the hammer and the output mass, not by what is behind them), and the
+//! impulse reaching the ground link over the contact window ([`WINDOW_S`]) is lower with the
+//! elastomer.
 
 use crate::report::{fmt, ExperimentResult, Row};
 use crate::rig::{Rig, RigError};

@@ -1,4 +1,4 @@
-//! One module per experiment of issue "Plant-in-the-loop validation". Each `run` is
+//! One module per experiment of `docs/validation.md` (1 to 15). Each `run` is
 //! deterministic (seeded) and returns an [`ExperimentResult`]; the integration tests in
 //! `tests/tests/` assert on it and `validation-report` writes it into `docs/validation.md`.
 
@@ -27,7 +27,7 @@ pub mod leg;
 /// An experiment of the registry.
 #[derive(Clone, Copy, Debug)]
 pub struct Experiment {
-    /// Number in the issue (1 to 15).
+    /// Number in `docs/validation.md` (1 to 15).
     pub id: u8,
     /// Runs only with `VLCA_SLOW=1` (CI sets it).
     pub slow: bool,
@@ -35,7 +35,7 @@ pub struct Experiment {
     pub run: fn() -> ExperimentResult,
 }
 
-/// Every experiment, in the issue's order.
+/// Every experiment, in the order of `docs/validation.md`.
 pub const ALL: &[Experiment] = &[
     Experiment {
         id: 1,

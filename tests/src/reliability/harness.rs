@@ -17,7 +17,7 @@ use vlca_protocol::{
 use vlca_sim::{ActuatorSim, ActuatorSimConfig, SimError};
 
 /// The winding ceiling no scenario may exceed, °C (the EC-max 40 insulation class limit the
-/// firmware's hard limit sits below; `docs/paper.md` §5, issue 9).
+/// firmware's hard limit sits below; `docs/paper.md` §1, `docs/reliability.md`).
 pub const WINDING_CEILING_C: f64 = 155.0;
 
 /// Errors of the bench.

@@ -1,5 +1,5 @@
-//! The fault matrix of issue 9: sixteen scenarios, each a plant-in-the-loop run of the real
-//! firmware core against `vlca-sim`, driven through protocol frames.
+//! The fault matrix of `docs/reliability.md`: sixteen scenarios, each a plant-in-the-loop run of
+//! the real firmware core against `vlca-sim`, driven through protocol frames.
 //!
 //! Every scenario returns an [`Outcome`]: the detection time against the limit the firmware's
 //! configuration implies, the reaction observed, the peak simulated winding temperature and the

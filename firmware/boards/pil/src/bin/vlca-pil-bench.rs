@@ -16,7 +16,8 @@ use vlca_pil::scenario::{self, Scenario};
 
 /// STM32G431/G474 maximum core clock, Hz (data sheets DS12589, DS12288).
 const CORE_HZ: f64 = 170e6;
-/// Goals from the boards issue: 10 % of a 40 kHz budget for the current step, 2000 for force.
+/// Goals (docs/flashing.md, "Instruction counts"): 10 % of a 40 kHz budget for the current step,
+/// 2000 for force.
 const CURRENT_GOAL: f64 = 425.0;
 const FORCE_GOAL: f64 = 2000.0;
 /// Steps timed per loop: both runs stay inside the node's 50 ms command watchdog
