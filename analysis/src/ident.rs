@@ -3,7 +3,7 @@
 //! - [`dft_at`], [`fourier_at`]: the Fourier transform of a record at one frequency, by a
 //!   rotating phasor (single bins at chosen frequencies, which an FFT's fixed grid does not
 //!   give).
-//! - [`ExpChirp`]: the exponential (logarithmic) sine sweep the paper uses (targets.md §6: "an
+//! - [`ExpChirp`]: the exponential (logarithmic) sine sweep the paper uses (docs/paper.md §6: "an
 //!   exponential chirp ... with a second-order fit").
 //! - [`frf`]: the frequency response `Y/U` at chosen frequencies, as an H1 estimate
 //!   `Σ Y U* / Σ |U|²` over a few neighbouring frequencies, with `U`, `Y` the Fourier
@@ -11,7 +11,7 @@
 //!   died out by the end of the record this is exact; the quiet tail after the sweep ensures it.
 //! - [`fit_second_order`]: `H(s) = g e^{-sτ} / (a s² + b s + 1)` by Sanathanan–Koerner
 //!   iterations on the linearised (Levy) equations, with the pure delay `τ` found by a scalar
-//!   search. For the blocked actuator `g = N`, `a = M/k_r`, `b = B/k_r` (targets.md §1).
+//!   search. For the blocked actuator `g = N`, `a = M/k_r`, `b = B/k_r` (docs/paper.md §1).
 //! - [`frequency_response`] and [`fit_plant`] (what `vlca sysid` runs): single-bin responses
 //!   of a recorded input/output pair, and a fit of the blocked actuator's physical model
 //!   `x_r / i_q = N e^{-sτ} / (M s² + B s + k_r)` with the force per amp `N` known (η k_τ N_m,

@@ -6,7 +6,7 @@
 //! The simulator's `LegSim` runs it on the telemetry frames it taps from its bus, `vlca demo`
 //! on the telemetry it receives over a transport; both send the [`OscCommand::force_n`] as
 //! `ForceSetpoint` frames. Configuration ([`OscLoop`]) is apart from state ([`OscLoopState`]),
-//! as in `STYLE.md` point 3: a new trajectory replaces the configuration and restarts the
+//! as in docs/style.md §3: a new trajectory replaces the configuration and restarts the
 //! reference, while the velocity filter keeps its state because the joints keep moving.
 //!
 //! **Why the filters** (docs/sim.md "OSC"). The nodes' joint velocity is a low-pass derivative
@@ -44,7 +44,7 @@ use crate::osc::{HipRef, Osc, OscGains, Trajectory};
 use nalgebra::Vector2;
 
 /// Largest screw force the host commands by default, N (the actuator's peak force 5900 N,
-/// `targets.md` §4).
+/// `docs/paper.md` §4).
 pub const FORCE_LIMIT_N: f64 = 5900.0;
 
 /// Default cutoff of the host's low-pass on the reported joint velocity, Hz. Chosen: without it

@@ -46,7 +46,10 @@ fn four_actuators_hold_their_forces_and_share_the_bus() {
     // bits (`busload::classic_frame_bits`). A lost or doubled frame stream falls outside it.
     let (lo, hi) = expected_load_band(&ids);
     println!("expected band {lo:.3} ..= {hi:.3}");
-    assert!(load >= lo && load <= hi, "bus load {load} outside {lo}..={hi}");
+    assert!(
+        load >= lo && load <= hi,
+        "bus load {load} outside {lo}..={hi}"
+    );
     assert_eq!(sim.bus_stats().queue_overflows, 0);
 }
 
@@ -74,8 +77,13 @@ fn expected_load_band(ids: &[u8]) -> (f64, f64) {
     let hb_per_ms = f64::from(cfg.rates.heartbeat_hz) / 1000.0;
     let bits = |f: fn(u32) -> u32| {
         ids.len() as f64
-            * (f64::from(f(setpoint)) + f64::from(f(telemetry)) + hb_per_ms * f64::from(f(heartbeat)))
+            * (f64::from(f(setpoint))
+                + f64::from(f(telemetry))
+                + hb_per_ms * f64::from(f(heartbeat)))
     };
     // 1 Mbit/s: one bit is 1 us, the window is 1000 us.
-    (bits(|n| 8 * n + 47) / 1000.0, bits(classic_frame_bits) / 1000.0)
+    (
+        bits(|n| 8 * n + 47) / 1000.0,
+        bits(classic_frame_bits) / 1000.0,
+    )
 }

@@ -3,7 +3,7 @@
 //! operational-space controller on the host at 1 kHz (the one OSC loop of `vlca-leg`, with its
 //! velocity filtering and reference lag matching): joint positions and velocities come in as
 //! telemetry frames, screw-force setpoints go out as protocol frames. The hip follows the
-//! paper's 1.7 Hz, 0.3 m up-down motion (targets.md section 7). Everything is recorded to MCAP;
+//! paper's 1.7 Hz, 0.3 m up-down motion (docs/paper.md section 7). Everything is recorded to MCAP;
 //! the hip tracking error and the peak winding temperatures are printed, and plots written.
 
 use std::path::PathBuf;

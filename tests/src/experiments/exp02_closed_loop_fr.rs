@@ -2,11 +2,11 @@
 //! by chirp with the firmware in the loop, against the paper's analytic closed-loop transfer
 //! functions with the loop delay.
 //!
-//! Gates (issue): PD_m -3 dB bandwidth ≥ 60 Hz; measured within 2 dB of the analytic closed loop
-//! up to 100 Hz for each controller. The analytic loops use the paper's gains, the DOB's Q at
-//! 60 Hz (the experiment's value), and the loop delay of this implementation,
-//! [`implementation_loop_delay_s`], computed from the configuration (not fitted). The paper's
-//! own T = 1 ms is reported beside it.
+//! Gates (docs/validation.md, experiment 2): PD_m -3 dB bandwidth ≥ 60 Hz; measured within 2 dB of
+//! the analytic closed loop up to 100 Hz for each controller. The analytic loops use the paper's
+//! gains, the DOB's Q at 60 Hz (the experiment's value), and the loop delay of this implementation,
+//! [`implementation_loop_delay_s`], computed from the configuration (not fitted). The paper's own
+//! T = 1 ms is reported beside it.
 
 use super::closed_loop::{measured, CHIRP};
 use crate::complex::{Complex, ComplexExt};
@@ -16,7 +16,7 @@ use crate::paper_model::{Controller, ForceLoop};
 use crate::report::{fmt, ExperimentResult, Row};
 use vlca_protocol::ForceController;
 
-/// The paper's loop delay, s: one 1 kHz sample (targets.md §2).
+/// The paper's loop delay, s: one 1 kHz sample (docs/paper.md §2).
 pub const PAPER_LOOP_DELAY_S: f64 = 1.0e-3;
 
 /// The loop delay of the firmware-plus-simulator loop, from sensing `F_k` to the current that
@@ -145,7 +145,7 @@ pub fn run() -> ExperimentResult {
         r.push(Row::reported(
             format!("{}: analytic bandwidth, T = 1 ms", m.name()),
             if c == ForceController::PdM {
-                "64 Hz (targets.md §2)"
+                "64 Hz (docs/paper.md §2)"
             } else {
                 "-"
             },
@@ -157,7 +157,7 @@ pub fn run() -> ExperimentResult {
                 m.name()
             ),
             if c == ForceController::PdM {
-                "6.7 dB near 40 Hz (targets.md §2)"
+                "6.7 dB near 40 Hz (docs/paper.md §2)"
             } else {
                 "-"
             },

@@ -1,6 +1,6 @@
 //! Experiment 6: joint position step, the VLCA's elastomer against a steel-spring SEA with the
 //! same parameters except the spring: 11 % of the elastomer's stiffness and a total damping of
-//! 8000 N·s/m, drivetrain friction only (targets.md §3).
+//! 8000 N·s/m, drivetrain friction only (docs/paper.md §3).
 //!
 //! Both run the firmware's joint-position mode (joint encoder for position, motor velocity for
 //! damping, the paper's scheme) with its default gains, commanded by `JointPositionSetpoint`
@@ -8,8 +8,8 @@
 //! leg with 10 kg (the paper: 1500 to 2500 kg depending on posture); the joint angle is
 //! `x_o / r` with the firmware's moment arm `r`.
 //!
-//! Gate (issue): the elastomer version has both less overshoot and a shorter settling time
-//! (to within 5 % of the step).
+//! Gate (docs/validation.md): the elastomer version has both less overshoot and a shorter settling
+//! time (to within 5 % of the step).
 
 use crate::report::{fmt, ExperimentResult, Row};
 use crate::rig::{Rig, RigError};

@@ -1,10 +1,10 @@
 //! Experiment 7: continuous force, 860 N for 5 simulated minutes, blocked output, force mode
-//! (default controller), with and without liquid cooling (targets.md §4).
+//! (default controller), with and without liquid cooling (docs/paper.md §4).
 //!
-//! Gates (issue): with cooling the winding settles at 115 ± 10 °C (the last 30 s of the hold);
-//! without cooling the firmware derates (its current limit drops below the rated 31 A) or faults
-//! before the winding reaches 155 °C, and the simulated winding never exceeds 155 °C. The winding
-//! temperature is the simulator's truth; the firmware's estimate is reported beside it.
+//! Gates (docs/validation.md): with cooling the winding settles at 115 ± 10 °C (the last 30 s of
+//! the hold); without cooling the firmware derates (its current limit drops below the rated 31 A)
+//! or faults before the winding reaches 155 °C, and the simulated winding never exceeds 155 °C. The
+//! winding temperature is the simulator's truth; the firmware's estimate is reported beside it.
 
 use crate::report::{fmt, ExperimentResult, Row};
 use crate::rig::{Rig, RigError};
@@ -17,7 +17,7 @@ pub const SEED: u64 = 7;
 pub const FORCE_N: f64 = 860.0;
 /// Hold duration, s (the paper: 5 min).
 pub const HOLD_S: f64 = 300.0;
-/// Winding limit, °C (EC-max 40 data sheet, targets.md §1).
+/// Winding limit, °C (EC-max 40 data sheet, docs/paper.md §1).
 pub const WINDING_MAX_C: f64 = 155.0;
 
 /// Outcome of one hold.
@@ -91,13 +91,16 @@ pub fn run() -> ExperimentResult {
     let mut r = ExperimentResult::new(7, "Continuous force 860 N for 5 min");
     match hold(Cooling::on()) {
         Ok(h) => {
-            r.push(Row::gated(
-                "cooled: winding, mean of the last 30 s",
-                "115 °C",
-                format!("{} °C", fmt(h.settled_c, 1)),
-                "115 ± 10 °C",
-                (h.settled_c - 115.0).abs() <= 10.0,
-            ).calibration());
+            r.push(
+                Row::gated(
+                    "cooled: winding, mean of the last 30 s",
+                    "115 °C",
+                    format!("{} °C", fmt(h.settled_c, 1)),
+                    "115 ± 10 °C",
+                    (h.settled_c - 115.0).abs() <= 10.0,
+                )
+                .calibration(),
+            );
             r.push(Row::reported(
                 "cooled: firmware winding estimate at 5 min / force held",
                 "-",

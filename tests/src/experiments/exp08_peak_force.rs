@@ -1,4 +1,4 @@
-//! Experiment 8: peak force, 31 A for 0.5 s with the output fixed (targets.md §4), current mode.
+//! Experiment 8: peak force, 31 A for 0.5 s with the output fixed (docs/paper.md §4), current mode.
 //!
 //! Reported: the load-cell force (telemetry) next to the paper's 4500 N measured and 5900 N
 //! expected. Gate: the simulated winding stays below 155 °C.
@@ -71,13 +71,16 @@ pub fn run() -> ExperimentResult {
                 "31 A",
                 format!("{} A", fmt(i, 1)),
             ));
-            r.push(Row::gated(
-                "peak simulated winding (pulse and 2 s after)",
-                "> 107 °C estimated, < 155 °C",
-                format!("{} °C", fmt(w, 1)),
-                "< 155 °C",
-                w < 155.0,
-            ).calibration());
+            r.push(
+                Row::gated(
+                    "peak simulated winding (pulse and 2 s after)",
+                    "> 107 °C estimated, < 155 °C",
+                    format!("{} °C", fmt(w, 1)),
+                    "< 155 °C",
+                    w < 155.0,
+                )
+                .calibration(),
+            );
             r.push(Row::reported(
                 "firmware winding estimate at the end of the pulse",
                 "> 107 °C",

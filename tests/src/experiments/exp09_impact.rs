@@ -1,5 +1,5 @@
 //! Experiment 9: impact. A hammer strikes the actuator's output, 83 seeded trials for each of two
-//! mountings (targets.md §5): elastic (the paper's elastomer) and rigid (elastomer bypassed:
+//! mountings (docs/paper.md §5): elastic (the paper's elastomer) and rigid (elastomer bypassed:
 //! [`RIGID_FACTOR`] times stiffer, light damping).
 //!
 //! The simulator's output is a free mass of [`OUTPUT_KG`] (output link and load cell). The
@@ -11,9 +11,10 @@
 //! [`PRELOAD_N`] force setpoint (force mode, default controller) with its stiffness parameter
 //! set to the mounting's.
 //!
-//! Gates (issue): the load-cell peak is similar (mean of the two within 25 %; the contact is
-//! dominated by the hammer and the output mass, not by what is behind them), and the impulse
-//! reaching the ground link over the contact window ([`WINDOW_S`]) is lower with the elastomer.
+//! Gates (docs/validation.md): the load-cell peak is similar (mean of the two within 25 %; the
+//! contact is dominated by the hammer and the output mass, not by what is behind them), and the
+//! impulse reaching the ground link over the contact window ([`WINDOW_S`]) is lower with the
+//! elastomer.
 
 use crate::report::{fmt, ExperimentResult, Row};
 use crate::rig::{Rig, RigError};

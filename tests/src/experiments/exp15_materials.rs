@@ -91,27 +91,30 @@ pub fn run() -> ExperimentResult {
             ok &= close(t.compression_set_pct, c, 0.10, 0.5);
         }
         let opt = |x: Option<f64>| x.map_or("-".to_string(), |v| fmt(v, 1));
-        r.push(Row::gated(
-            format!("{}: set % / R² / k N/mm / b N·s/m / creep %", d.name),
-            format!(
-                "{} / {} / {} / {} / {}",
-                opt(d.compression_set_pct),
-                fmt(d.linearity_r2, 3),
-                fmt(d.stiffness_n_per_m / 1e3, 0),
-                fmt(d.damping_ns_per_m, 0),
-                opt(d.creep_pct)
-            ),
-            format!(
-                "{} / {} / {} / {} / {}",
-                fmt(t.compression_set_pct, 1),
-                fmt(t.linearity_r2, 3),
-                fmt(t.stiffness_n_per_m / 1e3, 0),
-                fmt(t.damping_ns_per_m, 0),
-                fmt(t.creep_pct, 1)
-            ),
-            "10 % (R² ±0.005)",
-            ok,
-        ).calibration());
+        r.push(
+            Row::gated(
+                format!("{}: set % / R² / k N/mm / b N·s/m / creep %", d.name),
+                format!(
+                    "{} / {} / {} / {} / {}",
+                    opt(d.compression_set_pct),
+                    fmt(d.linearity_r2, 3),
+                    fmt(d.stiffness_n_per_m / 1e3, 0),
+                    fmt(d.damping_ns_per_m, 0),
+                    opt(d.creep_pct)
+                ),
+                format!(
+                    "{} / {} / {} / {} / {}",
+                    fmt(t.compression_set_pct, 1),
+                    fmt(t.linearity_r2, 3),
+                    fmt(t.stiffness_n_per_m / 1e3, 0),
+                    fmt(t.damping_ns_per_m, 0),
+                    fmt(t.creep_pct, 1)
+                ),
+                "10 % (R² ±0.005)",
+                ok,
+            )
+            .calibration(),
+        );
     }
     let chosen = select(&reports);
     r.push(Row::gated(

@@ -1,5 +1,5 @@
-//! The fault matrix of issue 9: sixteen scenarios, each a plant-in-the-loop run of the real
-//! firmware core against `vlca-sim`, driven through protocol frames.
+//! The fault matrix of `docs/reliability.md`: sixteen scenarios, each a plant-in-the-loop run of
+//! the real firmware core against `vlca-sim`, driven through protocol frames.
 //!
 //! Every scenario returns an [`Outcome`]: the detection time against the limit the firmware's
 //! configuration implies, the reaction observed, the peak simulated winding temperature and the
@@ -930,7 +930,7 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
     let mut o = Outcome::new("9", desc("9"));
     let mut b = bench(110, Output::Blocked)?;
     o.check("enables", b.enable(force(860.0))?);
-    // Five minutes of the 860 N hold with cooling (targets.md: settles near 115 C).
+    // Five minutes of the 860 N hold with cooling (docs/paper.md §4: settles near 115 C).
     b.run(300.0, force(860.0))?;
     let before = b.sim.state().winding_c;
     let inj = b.now_us();
