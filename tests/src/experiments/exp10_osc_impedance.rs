@@ -22,6 +22,9 @@ pub const PUSH_S: f64 = 2.0;
 pub const HAMMER_N: f64 = 1000.0;
 /// Hammer duration, s.
 pub const HAMMER_S: f64 = 0.005;
+/// Relative band of the measured stiffness ratio around the one the gains ask for (chosen:
+/// the ideal plant gives +5 %, docs/validation.md experiment 10).
+pub const RATIO_TOLERANCE: f64 = 0.25;
 
 fn mean_disp(s: &[LegSample], from: f64, to: f64, hold: Vector2<f64>) -> Vector2<f64> {
     let v: Vec<Vector2<f64>> = s
@@ -70,12 +73,24 @@ pub fn run() -> ExperimentResult {
         "compliant x, stiff y",
         format!("{} / {} N/m", fmt(kx, 0), fmt(ky, 0)),
     ));
+    // The gains ask for (6 Hz / 1 Hz)² = 36 per unit task mass; the leg's task-space inertia
+    // is not isotropic and the force loops are not infinitely stiff, hence the band. A ratio
+    // outside it means the OSC or the force loop under it no longer does what it was told.
+    let designed = gains.kp[1] / gains.kp[0];
+    let ratio = ky / kx;
     r.push(Row::gated(
-        "stiffness ratio k_y / k_x",
+        format!(
+            "stiffness ratio k_y / k_x (gains ask for {})",
+            fmt(designed, 0)
+        ),
         "stiff y (ratio > 1)",
-        fmt(ky / kx, 1),
-        "> 1",
-        ky > kx,
+        fmt(ratio, 1),
+        format!(
+            "{} ± {} %",
+            fmt(designed, 0),
+            fmt(100.0 * RATIO_TOLERANCE, 0)
+        ),
+        (ratio / designed - 1.0).abs() <= RATIO_TOLERANCE,
     ));
     let after: Vec<&LegSample> = s.iter().filter(|x| x.t_s >= 3.0 * p + 1.0).collect();
     let back = after
