@@ -61,27 +61,11 @@ use vlca_protocol::{
 };
 
 /// This firmware's version (from the crate version).
-pub const FIRMWARE_VERSION: FwVersion = FwVersion {
-    major: parse_u8(env!("CARGO_PKG_VERSION_MAJOR")),
-    minor: parse_u8(env!("CARGO_PKG_VERSION_MINOR")),
-    patch: parse_u8(env!("CARGO_PKG_VERSION_PATCH")),
-};
-
-const fn parse_u8(s: &str) -> u8 {
-    let mut rest = s.as_bytes();
-    let mut v: u32 = 0;
-    while let [d, tail @ ..] = rest {
-        if d.is_ascii_digit() {
-            v = v * 10 + (*d - b'0') as u32;
-        }
-        rest = tail;
-    }
-    if v > 255 {
-        255
-    } else {
-        v as u8
-    }
-}
+pub const FIRMWARE_VERSION: FwVersion = FwVersion::from_cargo(
+    env!("CARGO_PKG_VERSION_MAJOR"),
+    env!("CARGO_PKG_VERSION_MINOR"),
+    env!("CARGO_PKG_VERSION_PATCH"),
+);
 
 /// How many transmitted frames are remembered for the duplicate-id check (8 ms of telemetry at
 /// 1 kHz: far longer than any bus echo takes).
@@ -260,11 +244,7 @@ impl Kept {
 /// FNV-1a 32 folded to 16 bits by xor of the halves. Never 0, which means "unset"; a fold of
 /// 0 maps to 1. Two different boards collide with probability about 1/65535.
 pub fn instance_id_from_uid(uid: &[u8]) -> u16 {
-    const FNV_OFFSET: u32 = 0x811c_9dc5;
-    const FNV_PRIME: u32 = 0x0100_0193;
-    let h = uid.iter().fold(FNV_OFFSET, |h, b| {
-        (h ^ u32::from(*b)).wrapping_mul(FNV_PRIME)
-    });
+    let h = vlca_protocol::fnv::fnv_bytes(vlca_protocol::fnv::FNV_OFFSET, uid);
     let folded = ((h >> 16) ^ (h & 0xffff)) as u16;
     if folded == 0 {
         1
