@@ -9,6 +9,7 @@
 //! [`crate::node::param_live_ok`] (documented in `docs/firmware.md`).
 
 use crate::fastmath;
+use crate::thermal::nominal;
 use vlca_protocol::ForceController;
 
 /// Number of points in the moment-arm table.
@@ -278,12 +279,10 @@ pub struct MotorPosition {
 
 /// Two-node thermal observer and limits.
 ///
-/// The data sheet fixes the winding time constant C_w R_wh = 3.96 s and the motor time constant
-/// 1240 s (`docs/paper.md` §1) but not the split into resistances and capacities. The defaults are
-/// those of the repository's thermal identification of the actuator, the simulator's network
-/// calibrated on the paper's three thermal measurements (`docs/paper.md` §4; printed by
-/// `cargo run -p vlca-sim --example thermal_calibration`): R_wh = 0.99 K/W, C_w = 3.96/0.99 =
-/// 4.0 J/K, housing C_h = 1240 s / 12 K/W = 103 J/K.
+/// The defaults are the motor's nominal thermal model, `crate::thermal::nominal` (the one
+/// definition the simulator's plant is also built from): R_wh = 0.45 K/W, C_w = 3.96 s / 0.45 K/W
+/// = 8.8 J/K, housing C_h = 1240 s / 12 K/W = 103 J/K (data-sheet time constants,
+/// `docs/paper.md` §1; the choices and the paper's statements behind them in docs/sim.md).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Thermal {
     /// Winding heat capacity, J/K.
@@ -443,9 +442,9 @@ impl Default for Config {
                 kd_as_per_rad: 0.45,
             },
             thermal: Thermal {
-                winding_capacity_j_per_k: 3.96 / 0.99,
-                winding_housing_k_per_w: 0.99,
-                housing_capacity_j_per_k: 1240.0 / 12.0,
+                winding_capacity_j_per_k: nominal::C_W_J_PER_K as f32,
+                winding_housing_k_per_w: nominal::R_WH_K_PER_W as f32,
+                housing_capacity_j_per_k: nominal::C_H_J_PER_K as f32,
                 housing_boundary_k_per_w: 0.1,
                 tempco_per_k: COPPER_TEMPCO_PER_K,
                 soft_limit_c: 140.0,

@@ -10,6 +10,8 @@
 //! - [`osc_loop`]: the one OSC loop, from reported joint states to screw-force setpoints, with
 //!   its velocity filtering and reference lag matching. `vlca-sim`'s `LegSim` and `vlca demo`
 //!   both run it.
+//! - [`motor_traj`]: hip trajectories for the nodes' motor-position mode, with the inverse
+//!   dynamics' current feed-forward.
 //!
 //! std and f64 (host side); the only dependency is nalgebra.
 //!
@@ -24,6 +26,7 @@
 //! ```
 
 pub mod model;
+pub mod motor_traj;
 pub mod osc;
 pub mod osc_loop;
 

@@ -520,8 +520,11 @@ messages! {
         pos_rad: f32,
         /// Motor velocity, rad/s.
         vel_rad_s: f32,
+        /// Feed-forward q current, A (the host's inverse dynamics: gravity and acceleration of
+        /// what the actuator drives; 0 for none).
+        current_ff_a: f32,
     } = 0x07 {
-        len: 6, classic, Node, HostToNode,
+        len: 8, classic, Node, HostToNode,
         doc: "motor-position mode",
         fields: [
             /// Motor position setpoint.
@@ -532,20 +535,27 @@ messages! {
             MPOS_VEL = Field::scaled(
                 "vel_rad_s", 32, 16, true, s::MOTOR_VEL_RAD_S, "rad/s", "motor velocity",
             ),
+            /// Feed-forward q current.
+            MPOS_FF = Field::scaled(
+                "current_ff_a", 48, 16, true, s::CURRENT_A, "A", "feed-forward q current",
+            ),
         ],
-        write(w) Message::MotorPositionSetpoint { pos_rad, vel_rad_s } => {
+        write(w) Message::MotorPositionSetpoint { pos_rad, vel_rad_s, current_ff_a } => {
             w.phys(&MPOS_POS, *pos_rad)?;
             w.phys(&MPOS_VEL, *vel_rad_s)?;
+            w.phys(&MPOS_FF, *current_ff_a)?;
         },
         read(r, low) Message::MotorPositionSetpoint {
             pos_rad: r.phys(&MPOS_POS)?,
             vel_rad_s: r.phys(&MPOS_VEL)?,
+            current_ff_a: r.phys(&MPOS_FF)?,
         },
         golden: [
-            "MotorPositionSetpoint 100 rad, 50 rad/s", node 1, classic, 0x071,
-            "40 42 0f 00 e8 03" => Message::MotorPositionSetpoint {
+            "MotorPositionSetpoint 100 rad, 50 rad/s, 3 A", node 1, classic, 0x071,
+            "40 42 0f 00 e8 03 dc 05" => Message::MotorPositionSetpoint {
                 pos_rad: 100.0,
                 vel_rad_s: 50.0,
+                current_ff_a: 3.0,
             };
         ],
     }

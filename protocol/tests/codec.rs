@@ -27,9 +27,15 @@ fn physical(msg: &Message) -> Vec<(&'static Field, f32)> {
             (&f::JPOS_VEL, vel_rad_s),
             (&f::JPOS_FF, ff_torque_nm),
         ],
-        Message::MotorPositionSetpoint { pos_rad, vel_rad_s } => {
-            vec![(&f::MPOS_POS, pos_rad), (&f::MPOS_VEL, vel_rad_s)]
-        }
+        Message::MotorPositionSetpoint {
+            pos_rad,
+            vel_rad_s,
+            current_ff_a,
+        } => vec![
+            (&f::MPOS_POS, pos_rad),
+            (&f::MPOS_VEL, vel_rad_s),
+            (&f::MPOS_FF, current_ff_a),
+        ],
         Message::JointImpedanceSetpoint {
             stiffness_nm_per_rad,
             damping_nms_per_rad,
@@ -97,9 +103,14 @@ fn without_physical(msg: &Message) -> Message {
             *vel_rad_s = 0.0;
             *ff_torque_nm = 0.0;
         }
-        Message::MotorPositionSetpoint { pos_rad, vel_rad_s } => {
+        Message::MotorPositionSetpoint {
+            pos_rad,
+            vel_rad_s,
+            current_ff_a,
+        } => {
             *pos_rad = 0.0;
             *vel_rad_s = 0.0;
+            *current_ff_a = 0.0;
         }
         Message::JointImpedanceSetpoint {
             stiffness_nm_per_rad,
@@ -243,6 +254,7 @@ fn every_message() -> Vec<(NodeId, Message, bool)> {
             Message::MotorPositionSetpoint {
                 pos_rad: -500.0,
                 vel_rad_s: -1000.0,
+                current_ff_a: -30.0,
             },
             false,
         ),
@@ -443,8 +455,13 @@ fn arb_message() -> impl Strategy<Value = Message> {
                 ff_torque_nm
             }
         ),
-        (wide(&f::MPOS_POS), wide(&f::MPOS_VEL))
-            .prop_map(|(pos_rad, vel_rad_s)| Message::MotorPositionSetpoint { pos_rad, vel_rad_s }),
+        (wide(&f::MPOS_POS), wide(&f::MPOS_VEL), wide(&f::MPOS_FF)).prop_map(
+            |(pos_rad, vel_rad_s, current_ff_a)| Message::MotorPositionSetpoint {
+                pos_rad,
+                vel_rad_s,
+                current_ff_a,
+            }
+        ),
         (
             wide(&f::IMP_K),
             wide(&f::IMP_B),
@@ -589,7 +606,7 @@ proptest! {
             Message::CurrentSetpoint { i_q_a: bad },
             Message::ForceSetpoint { force_n: 1.0, ff_n: bad },
             Message::JointPositionSetpoint { pos_rad: bad, vel_rad_s: 0.0, ff_torque_nm: 0.0 },
-            Message::MotorPositionSetpoint { pos_rad: 0.0, vel_rad_s: bad },
+            Message::MotorPositionSetpoint { pos_rad: 0.0, vel_rad_s: bad, current_ff_a: 0.0 },
             Message::JointImpedanceSetpoint {
                 stiffness_nm_per_rad: 1.0, damping_nms_per_rad: bad, setpoint_rad: 0.0, ff_torque_nm: 0.0,
             },

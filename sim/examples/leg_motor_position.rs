@@ -72,6 +72,7 @@ fn main() {
             let msg = Message::MotorPositionSetpoint {
                 pos_rad: a[i] as f32,
                 vel_rad_s: ((b[i] - a[i]) / dt) as f32,
+                current_ff_a: 0.0,
             };
             sim.send_message(id, &msg).expect("send");
         }

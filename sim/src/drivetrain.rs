@@ -64,12 +64,28 @@ impl Efficiency {
     }
 }
 
+/// Motor-side viscous friction of the simulated drivetrain, N·m·s.
+///
+/// The paper identifies `J_m`, `b_m`, `b_r` and `k_r` with the actuator's output held
+/// (`docs/paper.md` §1), and a blocked output identifies only the sum
+/// `B = b_m N_m² + b_r` = 22 199 N·s/m: the screw and the elastomer then move together, so a
+/// loss on the motor shaft and one in the elastomer look the same. They differ once the output
+/// moves: `b_m` dissipates `b_m ω_m²` at every motor speed, the elastomer only on its deflection
+/// rate. The paper's `b_m` of 2.0e-4 N·m·s costs at the motor speeds of a 0.3 m lift so much that
+/// its measured drivetrain efficiency of 0.89 (`docs/paper.md` §7) becomes unreachable; 2.0e-5
+/// with the elastomer's damping raised to keep `B` ([`crate::elastomer::ACTUATOR_DAMPING_NS_PER_M`])
+/// leaves the blocked-output plant, and with it experiments 1 to 3, unchanged. The sensitivity of
+/// the efficiency to this split is experiment 14's row "loss-split sensitivity"
+/// (docs/validation.md; `cargo run -p vlca-tests --bin validation-report -- --only 14`).
+pub const LOSS_SPLIT_B_M_NMS: f64 = 2.0e-5;
+
 /// Drivetrain parameters (`docs/paper.md` §1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DrivetrainParams {
     /// Motor-side inertia J_m (rotor + pulley + nut), kg·m² (3.8e-5).
     pub j_m_kg_m2: f64,
-    /// Motor-side viscous friction b_m, N·m·s (2.0e-4).
+    /// Motor-side viscous friction b_m, N·m·s ([`LOSS_SPLIT_B_M_NMS`], 2.0e-5; the paper's
+    /// 2.0e-4 is one side of a split its blocked test cannot make).
     pub b_m_nms: f64,
     /// Belt (pulley) ratio (2.111).
     pub belt_ratio: f64,
@@ -89,7 +105,7 @@ impl Default for DrivetrainParams {
     fn default() -> Self {
         Self {
             j_m_kg_m2: 3.8e-5,
-            b_m_nms: 2.0e-4,
+            b_m_nms: LOSS_SPLIT_B_M_NMS,
             belt_ratio: 2.111,
             lead_m: 0.004,
             m_r_kg: 1.3,
@@ -140,7 +156,12 @@ mod tests {
         let d = DrivetrainParams::default();
         assert!((d.n_m_rad_per_m() - 3316.0).abs() < 1.0);
         assert!((d.reflected_mass_kg() - 419.1).abs() < 0.5);
-        assert!((d.reflected_damping_ns_per_m() + 2.0e4 - 22_199.0).abs() < 10.0);
+        assert!(
+            (d.reflected_damping_ns_per_m() + crate::elastomer::ACTUATOR_DAMPING_NS_PER_M
+                - 22_199.0)
+                .abs()
+                < 10.0
+        );
         let force_per_amp = 0.9 * 0.0448 * d.n_m_rad_per_m();
         assert!((force_per_amp - 133.7).abs() < 0.1);
     }

@@ -35,6 +35,15 @@ pub const SAMPLE_SPAN_M: f64 = 0.5e-3;
 /// (1 mm at k_r = 5.5e6 N/m, `docs/paper.md` §1).
 pub const INSTALLED_SPAN_M: f64 = 1.0e-3;
 
+/// Damping of the installed elastomer, N·s/m: the paper's `b_r` = 2.0e4 N·s/m plus the part of
+/// its motor-side `b_m` N_m² (2.0e-4 N·m·s, `docs/paper.md` §1) that the simulator's loss split
+/// moves off the motor shaft ([`crate::drivetrain::LOSS_SPLIT_B_M_NMS`]), so that the identifiable
+/// sum `B = b_m N_m² + b_r` stays the paper's 22 199 N·s/m. About 21 979 N·s/m.
+pub const ACTUATOR_DAMPING_NS_PER_M: f64 = {
+    let n_m = 2.0 * core::f64::consts::PI * 2.111 / 0.004;
+    2.0e4 + (2.0e-4 - crate::drivetrain::LOSS_SPLIT_B_M_NMS) * n_m * n_m
+};
+
 /// The eight materials of the paper's table (`docs/paper.md` §6).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Material {
@@ -307,10 +316,11 @@ impl ElastomerParams {
         }
     }
 
-    /// The paper's identified actuator elastomer: PU 90A installed and preloaded, k_r = 5.5e6
-    /// N/m, b_r = 2.0e4 N·s/m, linear (`docs/paper.md` §1).
+    /// The paper's identified actuator elastomer, linear: PU 90A installed and preloaded,
+    /// k_r = 5.5e6 N/m (`docs/paper.md` §1), with the damping of the simulator's loss split,
+    /// [`ACTUATOR_DAMPING_NS_PER_M`].
     pub fn paper_linear() -> Self {
-        Self::linear(5.5e6, 2.0e4)
+        Self::linear(5.5e6, ACTUATOR_DAMPING_NS_PER_M)
     }
 
     /// The full model of a material sample as tested in the paper's testbed (46 mm × 27 mm):
@@ -329,15 +339,15 @@ impl ElastomerParams {
     }
 
     /// The material installed and preloaded in the actuator. The paper identifies PU 90A in the
-    /// actuator at k_r = 5.5e6 N/m and b_r = 2.0e4 N·s/m (`docs/paper.md` §1) against 8.109e6 N/m
-    /// and 1.6e4 N·s/m for the sample (§6); every material is mapped with the same two ratios
-    /// (geometry and preload of the actuator's elastomer pair), so PU 90A gives exactly the
-    /// identified values.
+    /// actuator at k_r = 5.5e6 N/m (`docs/paper.md` §1) against 8.109e6 N/m and 1.6e4 N·s/m for
+    /// the sample (§6); the damping is the loss split's [`ACTUATOR_DAMPING_NS_PER_M`]. Every
+    /// material is mapped with the same two ratios (geometry and preload of the actuator's
+    /// elastomer pair), so PU 90A gives exactly these values.
     pub fn installed(material: Material) -> Self {
         let d = material.data();
         let pu = Material::Polyurethane90A.data();
         let k_ratio = 5.5e6 / pu.stiffness_n_per_m;
-        let b_ratio = 2.0e4 / pu.damping_ns_per_m;
+        let b_ratio = ACTUATOR_DAMPING_NS_PER_M / pu.damping_ns_per_m;
         Self::from_table(
             d.stiffness_n_per_m * k_ratio,
             d.damping_ns_per_m * b_ratio,
@@ -475,7 +485,12 @@ mod tests {
     fn installed_pu90a_is_the_identified_elastomer() {
         let p = ElastomerParams::installed(Material::Polyurethane90A);
         assert!((p.k0_n_per_m - 5.5e6).abs() < 1e-6);
-        assert!((p.damping_ns_per_m - 2.0e4).abs() < 1e-9);
+        assert!((p.damping_ns_per_m - ACTUATOR_DAMPING_NS_PER_M).abs() < 1e-9);
+        // The loss split keeps the paper's identifiable sum B = b_m N_m² + b_r.
+        let d = crate::drivetrain::DrivetrainParams::default();
+        let b = d.reflected_damping_ns_per_m() + p.damping_ns_per_m;
+        assert!((b - 22_199.0).abs() < 5.0, "B = {b}");
+        assert!((p.damping_ns_per_m - 21_979.0).abs() < 1.0);
     }
 
     #[test]

@@ -78,7 +78,11 @@ fn message() -> impl Strategy<Value = Message> {
             vel_rad_s: v,
             ff_torque_nm: t,
         }),
-        1 => (finite(), finite()).prop_map(|(p, v)| Message::MotorPositionSetpoint { pos_rad: p, vel_rad_s: v }),
+        1 => (finite(), finite(), finite()).prop_map(|(p, v, i)| Message::MotorPositionSetpoint {
+            pos_rad: p,
+            vel_rad_s: v,
+            current_ff_a: i,
+        }),
         1 => (finite(), finite(), finite(), finite()).prop_map(|(k, d, q, t)| {
             Message::JointImpedanceSetpoint {
                 stiffness_nm_per_rad: k.abs(),

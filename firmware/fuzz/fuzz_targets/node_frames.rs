@@ -186,6 +186,7 @@ fn message(kind: u8, v: &[u8]) -> Message {
         5 => Message::MotorPositionSetpoint {
             pos_rad: f(0, 0.01),
             vel_rad_s: f(2, 0.1),
+            current_ff_a: f(4, 0.002),
         },
         6 => Message::JointImpedanceSetpoint {
             stiffness_nm_per_rad: f(0, 0.1),

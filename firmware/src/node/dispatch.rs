@@ -47,12 +47,16 @@ impl Node {
                     torque_ff_nm: ff_torque_nm,
                 },
             ),
-            Message::MotorPositionSetpoint { pos_rad, vel_rad_s } if mine => self.command(
+            Message::MotorPositionSetpoint {
+                pos_rad,
+                vel_rad_s,
+                current_ff_a,
+            } if mine => self.command(
                 now,
                 Setpoint::MotorPosition {
                     pos_rad,
                     vel_rad_s,
-                    current_ff_a: 0.0,
+                    current_ff_a,
                 },
             ),
             Message::JointImpedanceSetpoint {

@@ -14,6 +14,8 @@
 //! the housing node stalled 0.06 K short of its steady state). The current limit falls linearly from `i_max` at
 //! the soft limit to 0 at the hard limit, where `WindingOverTemp` trips.
 
+pub mod nominal;
+
 use crate::config::Config;
 use crate::fastmath;
 

@@ -458,6 +458,7 @@ mod tests {
             Message::MotorPositionSetpoint {
                 pos_rad: 10.0,
                 vel_rad_s: 2.0,
+                current_ff_a: -1.5,
             },
             Message::JointImpedanceSetpoint {
                 stiffness_nm_per_rad: 200.0,

@@ -36,11 +36,10 @@ pub struct DemoArgs {
     /// Output directory (demo.mcap, demo.json, PNG plots).
     #[arg(long, short, default_value = "out/demo")]
     pub out: PathBuf,
-    /// Up-down motion time, s (after a 0.5 s hold; the amplitude fades in over 0.6 s). The
-    /// default stays inside the windings' thermal budget: on the paper's drivetrain the 10 kg
-    /// up-down needs about 10 A rms per joint, above the continuous current (docs/sim.md), so
-    /// longer runs end in derating and the hip sags.
-    #[arg(long, default_value_t = 2.5)]
+    /// Up-down motion time, s (after a 0.5 s hold; the amplitude fades in over 0.6 s). The 10 kg
+    /// up-down needs more than the continuous current of each joint (docs/sim.md), so a long
+    /// enough run derates: the output and demo.json say when, on which node and why.
+    #[arg(long, default_value_t = 10.0)]
     pub duration: f64,
     /// Payload at the hip, kg (the paper: 10).
     #[arg(long, default_value_t = 10.0)]
@@ -123,6 +122,21 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
         .collect();
     let rms = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len().max(1) as f64).sqrt();
     let max = errs.iter().copied().fold(0.0, f64::max);
+    let noise = command_noise_n(&run.samples, NOISE_FROM_S);
+    let derate = run.samples.iter().find_map(|p| {
+        (0..2)
+            .find(|i| p.derating[*i])
+            .map(|i| (p.t_s, i, p.winding_c[i]))
+    });
+    let derate_json = derate.map(|(t, i, w)| {
+        let node = ["ankle", "knee"][i];
+        serde_json::json!({
+            "t_s": t,
+            "node": node,
+            "winding_estimated_c": w,
+            "why": "the firmware's winding estimate reached its soft limit; the current limit falls from there",
+        })
+    });
     let peak_est: Vec<f64> = (0..2)
         .map(|i| {
             run.samples
@@ -181,6 +195,8 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
         "hip_error_rms_m": rms,
         "hip_error_max_m": max,
         "paper_hip_error_bound_m": 0.025,
+        "force_command_noise_rms_n": {"ankle": noise[0], "knee": noise[1], "definition": "command minus its 25 ms centred moving average, after the first second"},
+        "derating": derate_json,
         "peak_winding_estimated_c": {"ankle": peak_est[0], "knee": peak_est[1]},
         "peak_winding_simulated_c": {"ankle": sim_stats.peak_winding_c.first(), "knee": sim_stats.peak_winding_c.get(1)},
         "pacing": run.pacing,
@@ -202,6 +218,17 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
             rms * 1e3,
             max * 1e3
         );
+        println!(
+            "force-command noise (command minus its 25 ms moving average, after 1 s): ankle {:.0} N, knee {:.0} N rms",
+            noise[0], noise[1]
+        );
+        match derate {
+            None => println!("no derating during the run"),
+            Some((t, i, w)) => println!(
+                "derated at {t:.2} s: the {} node's winding estimate reached {w:.1} degC (its soft limit); the current limit falls from there and the hip sags",
+                ["ankle", "knee"][i]
+            ),
+        }
         println!(
             "peak winding temperature: ankle {:.1} degC, knee {:.1} degC (firmware estimate); {:.1} / {:.1} degC (simulated)",
             peak_est[0],
@@ -225,6 +252,32 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
     })
 }
 
+/// The force-command noise statistic skips the first second (hold and enable).
+const NOISE_FROM_S: f64 = 1.0;
+/// Window of the moving average the noise is measured against, samples (25 ms at 1 kHz).
+const NOISE_WINDOW: usize = 25;
+
+/// RMS of each node's force command minus its centred 25 ms moving average, over the samples
+/// from `from_s` (the high-frequency part of the command: what the motor's current has to follow
+/// without moving the leg), N.
+fn command_noise_n(samples: &[Sample], from_s: f64) -> [f64; 2] {
+    let half = NOISE_WINDOW / 2;
+    [0, 1].map(|i| {
+        let x: Vec<f64> = samples.iter().map(|p| p.cmd_n[i]).collect();
+        let (mut sum, mut n) = (0.0, 0usize);
+        for k in half..x.len().saturating_sub(half) {
+            if samples.get(k).is_none_or(|p| p.t_s < from_s) {
+                continue;
+            }
+            let w = &x[k - half..=k + half];
+            let avg = w.iter().sum::<f64>() / w.len() as f64;
+            sum += (x[k] - avg).powi(2);
+            n += 1;
+        }
+        (sum / n.max(1) as f64).sqrt()
+    })
+}
+
 /// The amplitude of the motion fades in over this time, s (a smoothstep, so that the
 /// reference's velocity and acceleration stay continuous at the start).
 const FADE_IN_S: f64 = 0.6;
@@ -236,6 +289,8 @@ struct Sample {
     cmd_n: [f64; 2],
     force_n: [f64; 2],
     winding_c: [f64; 2],
+    /// The node reports that it is derating (time to derate 0).
+    derating: [bool; 2],
 }
 
 struct RunOut {
@@ -319,6 +374,7 @@ fn drive(ctx: &Ctx, a: &DemoArgs, s: &mut Session) -> Result<RunOut, HostError> 
                 cmd_n: out.force_n,
                 force_n: [f64::from(a0.force_n), f64::from(a1.force_n)],
                 winding_c: [f64::from(a0.winding_temp_c), f64::from(a1.winding_temp_c)],
+                derating: [a0.time_to_derate_s <= 0.0, a1.time_to_derate_s <= 0.0],
             });
             if k.is_multiple_of(100) {
                 pb.set_position(k);

@@ -108,6 +108,7 @@ pub fn setpoint(mode: Mode, v: f64, stiffness: f32, damping: f32) -> Message {
         Mode::MotorPosition => Message::MotorPositionSetpoint {
             pos_rad: v,
             vel_rad_s: 0.0,
+            current_ff_a: 0.0,
         },
         Mode::Impedance => Message::JointImpedanceSetpoint {
             stiffness_nm_per_rad: stiffness,

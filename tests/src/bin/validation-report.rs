@@ -1,7 +1,8 @@
 //! Runs every experiment (slow ones included) and writes the paper-vs-ours table into
 //! `docs/validation.md` between its markers.
 //!
-//! `cargo run -p vlca-tests --bin validation-report` (add `-- --check` to only verify).
+//! `cargo run -p vlca-tests --bin validation-report` (add `-- --check` to only verify, or
+//! `-- --only 7,8` to run and print some experiments without touching the file).
 
 use anyhow::{bail, Context, Result};
 use std::path::PathBuf;
@@ -12,6 +13,36 @@ fn main() -> Result<()> {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../docs/validation.md");
     let doc =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(list) = args
+        .iter()
+        .position(|a| a == "--only")
+        .and_then(|i| args.get(i + 1))
+    {
+        let ids: Vec<u8> = list
+            .split(',')
+            .map(|x| x.trim().parse::<u8>())
+            .collect::<Result<_, _>>()
+            .context("--only takes experiment numbers, e.g. 7,8")?;
+        let mut failed = Vec::new();
+        for id in ids {
+            let e = experiments::ALL
+                .iter()
+                .find(|e| e.id == id)
+                .with_context(|| format!("no experiment {id}"))?;
+            let t = std::time::Instant::now();
+            let r = (e.run)();
+            r.print();
+            println!("  ({:.1} s wall)", t.elapsed().as_secs_f64());
+            if !r.passed() {
+                failed.push(id);
+            }
+        }
+        if !failed.is_empty() {
+            bail!("experiments failing their tolerance: {failed:?}");
+        }
+        return Ok(());
+    }
     let mut results = Vec::new();
     for e in experiments::ALL {
         let t = std::time::Instant::now();

@@ -49,6 +49,15 @@ pub const CHIRP: ExpChirp = ExpChirp {
 };
 /// Output mass of the motor-side run, kg.
 pub const FREE_MASS_KG: f64 = 10.0;
+/// Current of the motor-side step, A, and its length, s: with the loss split's small `b_m`
+/// (docs/sim.md, "Loss split") the free drivetrain's time constant `(M + m_o) / (b_m N_m²)` is
+/// about 2 s, so the step runs four of them, small enough that the mass stays inside the joint
+/// encoder's range.
+pub const STEP_A: f64 = 0.1;
+/// See [`STEP_A`].
+pub const STEP_S: f64 = 8.0;
+/// Moment arm of the free-mass output, m (only maps the screw travel to a joint angle).
+const FREE_ARM_M: f64 = 0.5;
 
 /// What the identification found.
 #[derive(Clone, Debug, PartialEq)]
@@ -163,7 +172,7 @@ pub fn identify() -> Result<Identified, RigError> {
         output: Output::FreeMass {
             mass_kg: FREE_MASS_KG,
             damping_ns_per_m: 0.0,
-            arm_m: 0.05,
+            arm_m: FREE_ARM_M,
         },
         seed: SEED,
         ..ActuatorSimConfig::default()
@@ -171,7 +180,7 @@ pub fn identify() -> Result<Identified, RigError> {
     free.enable()?;
     hold(&mut free, 0.0, 0.2)?;
     let t_step = free.time_s();
-    let step = hold(&mut free, 1.0, 2.0)?;
+    let step = hold(&mut free, STEP_A, STEP_S)?;
     // Only frames whose slot carried the motor velocity (every 11th).
     let mut ts = Vec::new();
     let mut vs = Vec::new();
@@ -182,10 +191,10 @@ pub fn identify() -> Result<Identified, RigError> {
         }
     }
     // Hold the mass back before it runs away.
-    hold(&mut free, -1.0, 2.0)?;
-    let (w_inf, tau, _) = fit_first_order_step(&ts, &vs, t_step, 0.01, 5.0)
+    hold(&mut free, -STEP_A, STEP_S)?;
+    let (w_inf, tau, _) = fit_first_order_step(&ts, &vs, t_step, 0.01, 20.0)
         .ok_or(RigError::Timeout("first-order fit"))?;
-    let b_m = n / (p.n_m_rad_per_m * w_inf);
+    let b_m = n * STEP_A / (p.n_m_rad_per_m * w_inf);
     let m_total = tau * b_m * p.n_m_rad_per_m * p.n_m_rad_per_m;
     let big_m = fit.a * k_r;
     let big_b = fit.b * k_r;
@@ -246,6 +255,7 @@ pub fn run() -> ExperimentResult {
         "133.7 N/A",
         format!("{} N/A", fmt(id.fit.gain, 1)),
     ));
+    let n2 = p.n_m_rad_per_m * p.n_m_rad_per_m;
     let rows = [
         (
             "k_r (load cell / deflection)",
@@ -254,9 +264,14 @@ pub fn run() -> ExperimentResult {
             "N/m",
             0,
         ),
-        ("b_r", p.b_r_ns_per_m, id.b_r, "N·s/m", 0),
+        (
+            "B = b_m N_m² + b_r (the blocked output's damping)",
+            p.reflected_damping_ns_per_m(),
+            id.b_r + id.b_m * n2,
+            "N·s/m",
+            0,
+        ),
         ("J_m", p.j_m_kg_m2, id.j_m, "kg·m²", 7),
-        ("b_m (motor-side step)", p.b_m_nms, id.b_m, "N·m·s", 7),
     ];
     for (name, truth, got, unit, dec) in rows {
         let paper = if dec == 0 {
@@ -271,6 +286,36 @@ pub fn run() -> ExperimentResult {
             "±10 %",
             within(got, truth, 0.10),
         ));
+    }
+    // The split of B is the simulator's choice (docs/sim.md, "Loss split"), not the paper's: the
+    // motor-side step recovers what the simulator was given.
+    let split = [
+        (
+            "b_r",
+            p.b_r_ns_per_m,
+            vlca_sim::elastomer::ACTUATOR_DAMPING_NS_PER_M,
+            id.b_r,
+            "N·s/m",
+        ),
+        (
+            "b_m (motor-side step)",
+            p.b_m_nms,
+            vlca_sim::drivetrain::LOSS_SPLIT_B_M_NMS,
+            id.b_m,
+            "N·m·s",
+        ),
+    ];
+    for (name, paper, sim, got, unit) in split {
+        r.push(
+            Row::gated(
+                format!("identified {name} against the simulator's loss split"),
+                format!("{sim:.3e} {unit} (paper's split {paper:.2e})"),
+                format!("{got:.3e} {unit} ({:+.1} %)", 100.0 * (got / sim - 1.0)),
+                "±10 %",
+                within(got, sim, 0.10),
+            )
+            .calibration(),
+        );
     }
     r.push(Row::reported(
         "J_m N_m² + m_r cross-check from the motor-side run",

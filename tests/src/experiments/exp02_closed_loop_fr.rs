@@ -2,7 +2,8 @@
 //! by chirp with the firmware in the loop, against the paper's analytic closed-loop transfer
 //! functions with the loop delay.
 //!
-//! Gates (docs/validation.md, experiment 2): PD_m -3 dB bandwidth ≥ 60 Hz; measured within 2 dB of
+//! Gates (docs/validation.md, experiment 2): PD_m -3 dB bandwidth at the paper's 70 Hz ± 10 %
+//! (docs/paper.md §2); measured within 2 dB of
 //! the analytic closed loop up to 100 Hz for each controller. The analytic loops use the paper's
 //! gains, the DOB's Q at 60 Hz (the experiment's value), and the loop delay of this implementation,
 //! [`implementation_loop_delay_s`], computed from the configuration (not fitted). The paper's own
@@ -80,6 +81,9 @@ fn model_of(c: ForceController) -> Controller {
     }
 }
 
+/// The paper's measured PD_m force bandwidth, Hz (docs/paper.md §2).
+pub const PAPER_BANDWIDTH_HZ: f64 = 70.0;
+
 /// Runs experiment 2.
 pub fn run() -> ExperimentResult {
     let mut r = ExperimentResult::new(2, "Closed-loop force FR (chirp, firmware in the loop)");
@@ -124,6 +128,7 @@ pub fn run() -> ExperimentResult {
         let bw = measured_bandwidth_hz(pts).unwrap_or(f64::NAN);
         let bw_a = bandwidth_hz(|w| f_paper.closed_loop(m, Complex::jw(w)), 0.5, 1000.0)
             .unwrap_or(f64::NAN);
+        let bw_impl = bandwidth_hz(t, 0.5, 1000.0).unwrap_or(f64::NAN);
         let (pk, pk_hz) = measured_peak(pts);
         let (pk_a, pk_a_hz) = resonant_peak(t, 0.5, 1000.0);
         let (pk_p, _) = resonant_peak(|w| f_paper.closed_loop(m, Complex::jw(w)), 0.5, 1000.0);
@@ -132,8 +137,8 @@ pub fn run() -> ExperimentResult {
                 "PD_m -3 dB bandwidth (measured)",
                 "70 Hz",
                 format!("{} Hz", fmt(bw, 1)),
-                "≥ 60 Hz",
-                bw >= 60.0,
+                "70 Hz ± 10 %",
+                (bw - PAPER_BANDWIDTH_HZ).abs() <= 0.1 * PAPER_BANDWIDTH_HZ,
             ));
         } else {
             r.push(Row::reported(
@@ -143,13 +148,16 @@ pub fn run() -> ExperimentResult {
             ));
         }
         r.push(Row::reported(
-            format!("{}: analytic bandwidth, T = 1 ms", m.name()),
+            format!(
+                "{}: analytic bandwidth, T = 1 ms / at the implementation's delay",
+                m.name()
+            ),
             if c == ForceController::PdM {
                 "64 Hz (docs/paper.md §2)"
             } else {
                 "-"
             },
-            format!("{} Hz", fmt(bw_a, 1)),
+            format!("{} / {} Hz", fmt(bw_a, 1), fmt(bw_impl, 1)),
         ));
         r.push(Row::reported(
             format!(

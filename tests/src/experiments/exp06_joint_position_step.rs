@@ -3,13 +3,18 @@
 //! 8000 N·s/m, drivetrain friction only (docs/paper.md §3).
 //!
 //! Both run the firmware's joint-position mode (joint encoder for position, motor velocity for
-//! damping, the paper's scheme) with its default gains, commanded by `JointPositionSetpoint`
-//! frames. The output is a free mass of [`LOAD_KG`] on the screw axis, the reflected mass of the
-//! leg with 10 kg (the paper: 1500 to 2500 kg depending on posture); the joint angle is
-//! `x_o / r` with the firmware's moment arm `r`.
+//! damping, the paper's scheme), commanded by `JointPositionSetpoint` frames, with the same
+//! gains tuned for the actuator with its load ([`load_tuned_gains`], written by `ParamWrite`
+//! frames as a user tunes a joint: the firmware's defaults are for the bare rotor). The output is
+//! a free mass of [`LOAD_KG`] on the screw axis, the reflected mass of the leg with 10 kg (the
+//! paper: 1500 to 2500 kg depending on posture); the joint angle is `x_o / r` with the
+//! firmware's moment arm `r`.
 //!
-//! Gate (docs/validation.md): the elastomer version has both less overshoot and a shorter settling
-//! time (to within 5 % of the step).
+//! Gates (docs/validation.md): the elastomer's step is well damped, overshoot at most
+//! [`MAX_OVERSHOOT_PCT`] (the paper gives no figure: its Fig. 6(d) shows the elastomer's step
+//! settling without visible oscillation, and 10 % is the overshoot of a second-order response
+//! at ζ ≈ 0.6, below which a step rings visibly); and the elastomer version has both less
+//! overshoot and a shorter settling time (to within 5 % of the step) than the steel spring.
 
 use crate::report::{fmt, ExperimentResult, Row};
 use crate::rig::{Rig, RigError};
@@ -27,6 +32,23 @@ pub const STEP_RAD: f64 = 0.05;
 pub const WINDOW_S: f64 = 4.0;
 /// Settling band, fraction of the step.
 pub const BAND: f64 = 0.05;
+/// Joint-position stiffness of the test, N·m/rad (the firmware's default).
+pub const KP_NM_PER_RAD: f64 = 300.0;
+/// Damping ratio the load-tuned damping aims at.
+pub const ZETA: f64 = 0.7;
+/// Largest overshoot of a well-damped step, % of the step.
+pub const MAX_OVERSHOOT_PCT: f64 = 10.0;
+/// Moment arm of the test's joint, m (the firmware's default constant arm).
+pub const ARM_M: f64 = 0.0458;
+
+/// The joint-position gains (K_p, K_d) for the actuator with its load: K_p the firmware's
+/// default, `K_d = 2 ζ √(K_p J)` with `J = (J_m N_m² + m_r + LOAD_KG) r²`, the paper's reflected
+/// drivetrain mass (docs/paper.md §1) plus the load, seen at the joint.
+pub fn load_tuned_gains() -> (f64, f64) {
+    let p = crate::paper_model::ActuatorParams::PAPER;
+    let j = (p.reflected_mass_kg() + LOAD_KG) * ARM_M * ARM_M;
+    (KP_NM_PER_RAD, 2.0 * ZETA * (KP_NM_PER_RAD * j).sqrt())
+}
 
 /// Step response figures: (overshoot % of the step, settling time s, final error % of step).
 pub fn step(material: ElastomerChoice) -> Result<(f64, f64, f64), RigError> {
@@ -35,7 +57,7 @@ pub fn step(material: ElastomerChoice) -> Result<(f64, f64, f64), RigError> {
         output: Output::FreeMass {
             mass_kg: LOAD_KG,
             damping_ns_per_m: 0.0,
-            arm_m: 0.0458,
+            arm_m: ARM_M,
         },
         material,
         seed: SEED,
@@ -43,6 +65,9 @@ pub fn step(material: ElastomerChoice) -> Result<(f64, f64, f64), RigError> {
     })?;
     // The host tells the firmware its spring's stiffness before enabling (parameter frame).
     rig.write_param(ParamId::StiffnessNPerM, k as f32)?;
+    let (kp, kd) = load_tuned_gains();
+    rig.write_param(ParamId::JointKp, kp as f32)?;
+    rig.write_param(ParamId::JointKd, kd as f32)?;
     rig.enable()?;
     let cmd = |q: f64| {
         Some((
@@ -64,7 +89,7 @@ pub fn step(material: ElastomerChoice) -> Result<(f64, f64, f64), RigError> {
     while rig.time_s() < t0 + WINDOW_S - 1e-9 {
         let s = rig.step(cmd(target))?;
         // Truth of the output: joint angle = x_o / r.
-        qs.push((s.t_s - t0, s.truth.output_pos_m / 0.0458));
+        qs.push((s.t_s - t0, s.truth.output_pos_m / ARM_M));
     }
     rig.check_no_fault()?;
     let q_start = qs.first().map_or(0.0, |x| x.1);
@@ -84,11 +109,11 @@ pub fn step(material: ElastomerChoice) -> Result<(f64, f64, f64), RigError> {
     Ok((100.0 * overshoot, settle, 100.0 * final_err))
 }
 
-/// The steel-spring SEA: 11 % of k_r, and elastomer damping chosen so that the total
-/// (drivetrain `b_m N_m²` + spring) is the paper's 8000 N·s/m.
+/// The steel-spring SEA: 11 % of k_r, and spring damping chosen so that the total (the
+/// simulated drivetrain's `b_m N_m²` + spring) is the paper's 8000 N·s/m.
 pub fn steel_spring() -> ElastomerChoice {
     let p = crate::paper_model::ActuatorParams::PAPER;
-    let drivetrain = p.b_m_nms * p.n_m_rad_per_m * p.n_m_rad_per_m;
+    let drivetrain = vlca_sim::drivetrain::DrivetrainParams::default().reflected_damping_ns_per_m();
     ElastomerChoice::Custom(ElastomerParams::linear(
         0.11 * p.k_r_n_per_m,
         8000.0 - drivetrain,
@@ -111,6 +136,19 @@ pub fn run() -> ExperimentResult {
             return r;
         }
     };
+    let (kp, kd) = load_tuned_gains();
+    r.push(Row::reported(
+        "load-tuned joint gains K_p / K_d (ζ 0.7 on the loaded joint)",
+        "-",
+        format!("{} N·m/rad / {} N·m·s/rad", fmt(kp, 0), fmt(kd, 1)),
+    ));
+    r.push(Row::gated(
+        "VLCA: overshoot",
+        "well damped (Fig. 6(d))",
+        format!("{} %", fmt(vlca.0, 1)),
+        "≤ 10 %",
+        vlca.0 <= MAX_OVERSHOOT_PCT,
+    ));
     r.push(Row::reported(
         "VLCA: overshoot / 5 % settling time / final error",
         "better",

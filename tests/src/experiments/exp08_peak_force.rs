@@ -1,11 +1,14 @@
 //! Experiment 8: peak force, 31 A for 0.5 s with the output fixed (docs/paper.md §4), current mode.
 //!
 //! Reported: the load-cell force (telemetry) next to the paper's 4500 N measured and 5900 N
-//! expected. Gate: the simulated winding stays below 155 °C.
+//! expected. Gate (validating, the paper's introduction): from room temperature (25 °C) the
+//! simulated winding stays at or below 115 °C. Reported: the start temperature from which the
+//! same pulse would reach the paper's "surpassed 107 °C" estimate, and 115 °C (the paper does not
+//! say where its pulse started).
 
 use crate::report::{fmt, ExperimentResult, Row};
 use crate::rig::{Rig, RigError};
-use vlca_sim::{ActuatorSimConfig, Output};
+use vlca_sim::{ActuatorSimConfig, Cooling, Output};
 
 /// Seed of the run.
 pub const SEED: u64 = 8;
@@ -14,12 +17,20 @@ pub const CURRENT_A: f64 = 31.0;
 /// Duration, s (the paper).
 pub const DURATION_S: f64 = 0.5;
 
+/// The paper's bound on the core temperature during the pulse, °C (docs/paper.md §4).
+pub const PEAK_LIMIT_C: f64 = 115.0;
+
 /// (peak load-cell force N, mean load-cell force over the last 0.2 s N, peak winding °C,
-/// firmware's winding estimate at the end °C, true q current at the end A).
-pub fn pulse() -> Result<(f64, f64, f64, f64, f64), RigError> {
+/// firmware's winding estimate at the end °C, true q current at the end A), with the whole
+/// actuator starting at `start_c`.
+pub fn pulse(start_c: f64) -> Result<(f64, f64, f64, f64, f64), RigError> {
     let mut rig = Rig::new(ActuatorSimConfig {
         output: Output::Blocked,
         seed: SEED,
+        cooling: Cooling {
+            ambient_c: start_c,
+            ..Cooling::on()
+        },
         ..ActuatorSimConfig::default()
     })?;
     rig.enable()?;
@@ -56,10 +67,24 @@ pub fn pulse() -> Result<(f64, f64, f64, f64, f64), RigError> {
     ))
 }
 
+/// Start temperature (°C, to 0.2 K) from which the pulse's peak winding reaches `peak_c`.
+pub fn start_for_peak(peak_c: f64) -> Result<f64, RigError> {
+    let (mut lo, mut hi) = (-20.0, 110.0);
+    while hi - lo > 0.2 {
+        let mid = 0.5 * (lo + hi);
+        if pulse(mid)?.2 > peak_c {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    Ok(0.5 * (lo + hi))
+}
+
 /// Runs experiment 8.
 pub fn run() -> ExperimentResult {
     let mut r = ExperimentResult::new(8, "Peak force, 31 A for 0.5 s, output fixed");
-    match pulse() {
+    match pulse(25.0) {
         Ok((peak, mean, w, est, i)) => {
             r.push(Row::reported(
                 "load-cell force, peak / mean of the last 0.2 s",
@@ -71,16 +96,23 @@ pub fn run() -> ExperimentResult {
                 "31 A",
                 format!("{} A", fmt(i, 1)),
             ));
-            r.push(
-                Row::gated(
-                    "peak simulated winding (pulse and 2 s after)",
-                    "> 107 °C estimated, < 155 °C",
-                    format!("{} °C", fmt(w, 1)),
-                    "< 155 °C",
-                    w < 155.0,
-                )
-                .calibration(),
-            );
+            r.push(Row::gated(
+                "peak simulated winding from 25 °C (pulse and 2 s after)",
+                "below 115 °C",
+                format!("{} °C", fmt(w, 1)),
+                "≤ 115 °C",
+                w <= PEAK_LIMIT_C,
+            ));
+            match (start_for_peak(107.0), start_for_peak(PEAK_LIMIT_C)) {
+                (Ok(a), Ok(b)) => r.push(Row::reported(
+                    "start temperature for a peak of 107 °C (the paper's estimate) / 115 °C",
+                    "not stated",
+                    format!("{} / {} °C", fmt(a, 0), fmt(b, 0)),
+                )),
+                (Err(e), _) | (_, Err(e)) => {
+                    r.not_reproduced = Some(format!("start-temperature search failed: {e}"))
+                }
+            }
             r.push(Row::reported(
                 "firmware winding estimate at the end of the pulse",
                 "> 107 °C",

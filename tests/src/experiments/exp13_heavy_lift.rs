@@ -3,8 +3,11 @@
 //! The hip first moves down to [`BOTTOM_M`] in 2 s, holds 0.5 s, then rises 0.3 m along a
 //! quadratic B-spline of two 0.2 s segments (the paper's trajectory type). Gates (the paper):
 //! the hip gains at least 0.27 m of the 0.3 m by 0.3 s after the lift's end, screw force under
-//! 5900 N and winding under 155 °C, both from the simulator's truth, and no fault. Holding
-//! 32.5 kg at the top afterwards is not part of the paper's claim; the end height is reported.
+//! 5900 N and winding under 155 °C over the whole run (Section VII-D), the winding under 80 °C
+//! from the start of the run to 0.3 s after the lift (the introduction's "motor temperatures
+//! under 80 °C" during the heavy lift tests), from the simulator's truth, and no fault. Holding
+//! 32.5 kg at the top afterwards is not part of the paper's claim; the end height and the
+//! winding at the end are reported.
 
 use super::leg::{leg_holding, run_osc};
 use crate::report::{fmt, ExperimentResult, Row};
@@ -19,6 +22,9 @@ pub const PAYLOAD_KG: f64 = 32.5;
 pub const BOTTOM_M: f64 = 0.47;
 /// Length of the run, s.
 pub const RUN_S: f64 = 5.0;
+/// The paper's bound on the motor temperatures during the heavy lift, °C (docs/paper.md §4,
+/// the introduction).
+pub const LIFT_WINDING_MAX_C: f64 = 80.0;
 /// Lift, m, in s (the paper).
 pub const LIFT: (f64, f64) = (0.3, 0.4);
 
@@ -97,9 +103,13 @@ pub fn run() -> ExperimentResult {
                 .max(x.act[1].elastomer_force_n.abs())
         })
         .fold(0.0, f64::max);
-    let w_max = s
+    let winding = |x: &super::leg::LegSample| x.act[0].winding_c.max(x.act[1].winding_c);
+    let w_max = s.iter().map(winding).fold(0.0, f64::max);
+    let lift_end_s = lift_start_s(LIFT) + LIFT.1 + 0.3;
+    let w_lift = s
         .iter()
-        .map(|x| x.act[0].winding_c.max(x.act[1].winding_c))
+        .filter(|x| x.t_s <= lift_end_s)
+        .map(winding)
         .fold(0.0, f64::max);
     let lim = super::leg::lowest_limits(&s);
     r.push(Row::reported(
@@ -125,7 +135,17 @@ pub fn run() -> ExperimentResult {
         f_max < 5900.0,
     ));
     r.push(Row::gated(
-        "peak winding",
+        "peak winding (either actuator), descent and lift, to 0.3 s after it",
+        "under 80 °C",
+        format!("{} °C", fmt(w_lift, 1)),
+        "< 80 °C",
+        w_lift < LIFT_WINDING_MAX_C,
+    ));
+    r.push(Row::gated(
+        format!(
+            "peak winding (either actuator), the whole run with {} s held at the top",
+            fmt(RUN_S - lift_end_s, 1)
+        ),
         "< 155 °C",
         format!("{} °C", fmt(w_max, 1)),
         "< 155 °C",

@@ -42,11 +42,19 @@ pub fn lowest_limits(samples: &[LegSample]) -> [f64; 2] {
 
 /// A leg holding its initial hip position under OSC, nodes enabled.
 pub fn leg_holding(payload_kg: f64, seed: u64, gains: OscGains) -> Result<LegSim, SimError> {
-    let mut sim = LegSim::new(LegSimConfig {
-        payload_kg,
-        seed,
-        ..LegSimConfig::default()
-    })?;
+    leg_holding_with(
+        LegSimConfig {
+            payload_kg,
+            seed,
+            ..LegSimConfig::default()
+        },
+        gains,
+    )
+}
+
+/// [`leg_holding`] for any leg configuration.
+pub fn leg_holding_with(config: LegSimConfig, gains: OscGains) -> Result<LegSim, SimError> {
+    let mut sim = LegSim::new(config)?;
     sim.hold_and_enable(sim.state().hip_m, gains)?;
     sim.step_until(1.0);
     Ok(sim)

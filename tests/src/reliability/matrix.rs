@@ -748,6 +748,7 @@ fn motor_sine(t_s: f64) -> Message {
     Message::MotorPositionSetpoint {
         pos_rad: (60.0 * (w * t_s).sin()) as f32,
         vel_rad_s: (60.0 * w * (w * t_s).cos()) as f32,
+        current_ff_a: 0.0,
     }
 }
 
