@@ -442,9 +442,9 @@ impl Default for Config {
                 kd_as_per_rad: 0.45,
             },
             thermal: Thermal {
-                winding_capacity_j_per_k: nominal::C_W_J_PER_K as f32,
-                winding_housing_k_per_w: nominal::R_WH_K_PER_W as f32,
-                housing_capacity_j_per_k: nominal::C_H_J_PER_K as f32,
+                winding_capacity_j_per_k: nominal::C_W_J_PER_K,
+                winding_housing_k_per_w: nominal::R_WH_K_PER_W,
+                housing_capacity_j_per_k: nominal::C_H_J_PER_K,
                 housing_boundary_k_per_w: 0.1,
                 tempco_per_k: COPPER_TEMPCO_PER_K,
                 soft_limit_c: 140.0,

@@ -47,10 +47,10 @@ impl Default for ThermalParams {
     /// (one definition, `vlca_firmware::thermal::nominal`), plus the plant-only cooling loop.
     fn default() -> Self {
         Self {
-            r_wh_k_per_w: nominal::R_WH_K_PER_W,
-            c_w_j_per_k: nominal::C_W_J_PER_K,
-            r_ha_k_per_w: nominal::R_HA_K_PER_W,
-            c_h_j_per_k: nominal::C_H_J_PER_K,
+            r_wh_k_per_w: f64::from(nominal::R_WH_K_PER_W),
+            c_w_j_per_k: f64::from(nominal::C_W_J_PER_K),
+            r_ha_k_per_w: f64::from(nominal::R_HA_K_PER_W),
+            c_h_j_per_k: f64::from(nominal::C_H_J_PER_K),
             r_hc_k_per_w: CALIBRATED_R_HC_K_PER_W,
             c_c_j_per_k: 60.0,
             r_rad_k_per_w: 0.35,

@@ -17,23 +17,22 @@
 //! - the cooling path (`R_hc`) is plant-only and calibrated in the simulator so that 860 N settles
 //!   at 115 °C with cooling (`docs/paper.md` §4).
 //!
-//! Constants are f64 so that the simulator takes them exactly; the firmware converts them to f32
-//! at compile time.
+//! Constants are f32, the firmware's precision; the simulator widens them.
 
 /// Winding thermal time constant `C_w R_wh`, s (EC-max 40 data sheet, `docs/paper.md` §1).
-pub const WINDING_TIME_CONSTANT_S: f64 = 3.96;
+pub const WINDING_TIME_CONSTANT_S: f32 = 3.96;
 /// Motor thermal time constant `C_h R_ha`, s (EC-max 40 data sheet, `docs/paper.md` §1).
-pub const MOTOR_TIME_CONSTANT_S: f64 = 1240.0;
+pub const MOTOR_TIME_CONSTANT_S: f32 = 1240.0;
 /// Winding to housing, K/W (chosen, see the module documentation; sensitivity in docs/sim.md).
-pub const R_WH_K_PER_W: f64 = 0.45;
+pub const R_WH_K_PER_W: f32 = 0.45;
 /// Winding heat capacity, J/K (`WINDING_TIME_CONSTANT_S / R_WH_K_PER_W` = 8.8 J/K, about 23 g of
 /// copper at 385 J/(kg·K)).
-pub const C_W_J_PER_K: f64 = WINDING_TIME_CONSTANT_S / R_WH_K_PER_W;
+pub const C_W_J_PER_K: f32 = WINDING_TIME_CONSTANT_S / R_WH_K_PER_W;
 /// Housing to ambient without cooling, K/W (chosen 12: the motor sits in a POM jacket of
 /// coolant, a poorer path to air than the data sheet's free-air mounting).
-pub const R_HA_K_PER_W: f64 = 12.0;
+pub const R_HA_K_PER_W: f32 = 12.0;
 /// Housing heat capacity, J/K (`MOTOR_TIME_CONSTANT_S / R_HA_K_PER_W` = 103 J/K).
-pub const C_H_J_PER_K: f64 = MOTOR_TIME_CONSTANT_S / R_HA_K_PER_W;
+pub const C_H_J_PER_K: f32 = MOTOR_TIME_CONSTANT_S / R_HA_K_PER_W;
 
 #[cfg(test)]
 mod tests {
@@ -41,15 +40,15 @@ mod tests {
 
     #[test]
     fn time_constants_are_the_data_sheets() {
-        assert!((C_W_J_PER_K * R_WH_K_PER_W - 3.96).abs() < 1e-12);
-        assert!((C_H_J_PER_K * R_HA_K_PER_W - 1240.0).abs() < 1e-9);
+        assert!((C_W_J_PER_K * R_WH_K_PER_W - 3.96).abs() < 1e-5);
+        assert!((C_H_J_PER_K * R_HA_K_PER_W - 1240.0).abs() < 1e-3);
     }
 
     #[test]
     fn the_firmware_default_is_this_model() {
         let t = crate::config::Config::default().thermal;
-        assert_eq!(t.winding_housing_k_per_w, R_WH_K_PER_W as f32);
-        assert_eq!(t.winding_capacity_j_per_k, C_W_J_PER_K as f32);
-        assert_eq!(t.housing_capacity_j_per_k, C_H_J_PER_K as f32);
+        assert_eq!(t.winding_housing_k_per_w, R_WH_K_PER_W);
+        assert_eq!(t.winding_capacity_j_per_k, C_W_J_PER_K);
+        assert_eq!(t.housing_capacity_j_per_k, C_H_J_PER_K);
     }
 }
