@@ -22,20 +22,11 @@ fn check(id: u8) {
 
 /// Experiments that this repository does not reproduce yet, with the cause written in
 /// `docs/validation.md` ("Not reproduced"). Their gates are unchanged: the test asserts that the
-/// experiment still runs to completion (figures, no run error) and still fails a gate, so a fix shows up as a failure here that asks
-/// for the id to be removed (the same pattern as `KNOWN_FINDINGS` in the fault matrix).
-const NOT_REPRODUCED: [(u8, &str); 2] = [
-    (
-        12,
-        "motor-position mode at 2 Hz needs about 14 A rms, above the windings' continuous \
-         current on the paper's drivetrain: both joints derate within the first cycles",
-    ),
-    (
-        14,
-        "joint power over motor power is 0.75, not the modelled screw efficiency 0.9: the \
-         paper's motor-side viscous friction b_m dissipates the rest at lift speeds",
-    ),
-];
+/// experiment still runs to completion (figures, no run error) and still fails a gate, so a fix
+/// shows up as a failure here that asks for the id to be removed (the same pattern as
+/// `KNOWN_FINDINGS` in the fault matrix). Empty since the thermal and loss refit (docs/sim.md);
+/// the mechanism stays so that a regression has a place to be written down honestly.
+const NOT_REPRODUCED: &[(u8, &str)] = &[];
 
 fn check_not_reproduced(id: u8) {
     let Some((_, why)) = NOT_REPRODUCED.iter().find(|k| k.0 == id) else {
@@ -114,7 +105,7 @@ fn exp11_osc_up_down() {
 
 #[test]
 fn exp12_motor_position() {
-    check_not_reproduced(12);
+    check(12);
 }
 
 #[test]
@@ -124,7 +115,7 @@ fn exp13_heavy_lift() {
 
 #[test]
 fn exp14_efficiency() {
-    check_not_reproduced(14);
+    check(14);
 }
 
 #[test]
@@ -135,6 +126,13 @@ fn exp15_materials() {
 #[test]
 fn exp16_beyond_the_paper() {
     check(16);
+}
+
+#[test]
+fn not_reproduced_experiments_still_run_and_still_fail() {
+    for (id, _) in NOT_REPRODUCED {
+        check_not_reproduced(*id);
+    }
 }
 
 #[test]
