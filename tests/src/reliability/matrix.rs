@@ -170,9 +170,10 @@ pub const SCENARIOS: [(&str, &str, bool); 23] = [
 /// or if any other row fails.
 pub const KNOWN_FINDINGS: [(&str, &str); 1] = [(
     "2c",
-    "a frame corrupted past the CRC-15 decodes as a valid setpoint: the classic 8-byte setpoint \
-     frames have no room for a sequence counter or an end-to-end CRC, so the node follows a value \
-     nobody sent for one period (bounded by the force ceiling). Residual risk on a real bus: the \
+    "a frame corrupted past the CRC-15 decodes as a valid setpoint: the setpoint frames carry no \
+     sequence counter or end-to-end CRC (ForceSetpoint uses 4 of its 8 bytes, so it has room for \
+     both; MotorPositionSetpoint and GroupSetpoint are full), so the node follows a value nobody \
+     sent for one period (bounded by the force ceiling). Residual risk on a real bus: the \
      CAN 2.0 specification puts the undetected-error probability below 4.7e-11 times the frame \
      error rate; the row injects 1 % to show the consequence (docs/reliability.md)",
 )];
@@ -918,45 +919,59 @@ fn s08_stiffness_drop() -> Result<Outcome, BenchError> {
     Ok(o)
 }
 
-/// How far past its soft limit the true winding may be when the observer starts derating, K:
-/// the thermal observer's error budget for row 9 (docs/reliability.md). A later start means the
-/// observer lags the winding, which the row must catch.
+/// How far past its soft limit the true winding may be when the first protective action comes,
+/// K: the thermal observer's error budget for row 9 (docs/reliability.md). A later action means
+/// the observer lags the winding, which the row must catch.
 const PUMP_FAIL_OBSERVER_BUDGET_K: f64 = 5.0;
+
+/// How far from the housing limit the true housing may be when `HousingOverTemp` trips, K: the
+/// housing sensor's noise (0.1 K rms) and quantisation (0.0625 K) with a threefold margin. A trip
+/// outside it means a lagging, biased or broken measurement path.
+const HOUSING_TRIP_BUDGET_K: f64 = 1.0;
 
 /// The winding's maximum rated temperature, °C (the firmware's `WINDING_MAX_C`, from the motor's
 /// data sheet).
 const WINDING_RATED_C: f64 = vlca_firmware::config::WINDING_MAX_C as f64;
 
+/// Row 9. With the calibrated thermal network (docs/sim.md, "Thermal network") the pump's failure
+/// brings the housing to its limit before the winding reaches the derating soft limit (the
+/// winding sits only `P R_wh` above the housing), so the one expected outcome is a
+/// `HousingOverTemp` trip with the true housing at its limit, no derating before it, the winding
+/// below the soft limit, and a stop that holds.
 fn s09_pump_failure() -> Result<Outcome, BenchError> {
     let mut o = Outcome::new("9", desc("9"));
     let mut b = bench(110, Output::Blocked)?;
     o.check("enables", b.enable(force(860.0))?);
-    // Five minutes of the 860 N hold with cooling (docs/paper.md §4: settles near 115 C).
+    // Five minutes of the 860 N hold with cooling (docs/paper.md §4).
     b.run(300.0, force(860.0))?;
     let before = b.sim.state().winding_c;
     let inj = b.now_us();
     b.sim.plant_mut().thermal.cooling.pump_on = false;
     let i_max = b.sim.node().config().current.i_max_a;
-    let derate = b.run_until(900.0, force(860.0), |t| t.current_limit_a < i_max - 0.01)?;
-    // The true winding temperature when derating begins: the observer must see the soft limit
-    // before the real winding is past it by more than the observer's error budget.
-    let w_at_derate = b.sim.state().winding_c;
     let thermal = b.sim.node().config().thermal;
-    let late_c = f64::from(thermal.soft_limit_c) + PUMP_FAIL_OBSERVER_BUDGET_K;
-    b.run(600.0, force(860.0))?;
-    let t = *b.telemetry();
-    match derate {
-        Some(t_s) => {
-            let ms = (t_s * 1e6 - inj as f64) * 1e-3;
-            o.detection_ms = Some(ms.round());
-            o.check(
-                format!(
-                    "derating started with the true winding at {w_at_derate:.1} C (<= soft limit + {PUMP_FAIL_OBSERVER_BUDGET_K} K = {late_c:.0} C)"
-                ),
-                w_at_derate <= late_c,
-            );
+    let housing_limit = f64::from(thermal.housing_limit_c);
+    let soft = f64::from(thermal.soft_limit_c);
+    // Step one force period at a time and stop at the first protective action: a state other
+    // than enabled, or a current limit below the rated one.
+    let end = inj + 900_000_000;
+    let mut housing_1s_ago = b.sim.state().housing_c;
+    let mut rate_k_per_s = f64::NAN;
+    let mut last_sample_us = inj;
+    let mut action = None;
+    while b.now_us() < end {
+        b.run(1e-3, force(860.0))?;
+        let s = b.sim.state();
+        if b.now_us() >= last_sample_us + 1_000_000 {
+            rate_k_per_s = s.housing_c - housing_1s_ago;
+            housing_1s_ago = s.housing_c;
+            last_sample_us = b.now_us();
         }
-        None => o.check("derating started within 900 s", false),
+        let t = b.telemetry();
+        let derating = t.current_limit_a < i_max - 0.01;
+        if t.state != State::Enabled || derating {
+            action = Some((b.now_us(), derating, s.winding_c, s.housing_c));
+            break;
+        }
     }
     let fault = b
         .changes
@@ -964,16 +979,36 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
         .copied()
         .find(|c| c.t_us >= inj && c.state == State::Fault);
     let code = fault.map(|c| c.fault).unwrap_or(FaultCode::None);
+    match action {
+        Some((t_us, derating, w_c, h_c)) => {
+            o.detection_ms = Some(((t_us - inj) as f64 * 1e-3).round());
+            o.check(
+                format!("the first protective action is a HousingOverTemp trip (derating first: {derating}, {code:?})"),
+                !derating && code == FaultCode::HousingOverTemp,
+            );
+            o.check(
+                format!(
+                    "true housing {h_c:.2} C at the trip, within {HOUSING_TRIP_BUDGET_K} K of the {housing_limit} C limit (heating at {rate_k_per_s:.3} K/s: {:.1} s of budget)",
+                    HOUSING_TRIP_BUDGET_K / rate_k_per_s.max(1e-6)
+                ),
+                (h_c - housing_limit).abs() <= HOUSING_TRIP_BUDGET_K,
+            );
+            o.check(
+                format!(
+                    "true winding {w_c:.1} C at the trip, at most soft limit + {PUMP_FAIL_OBSERVER_BUDGET_K} K = {:.0} C",
+                    soft + PUMP_FAIL_OBSERVER_BUDGET_K
+                ),
+                w_c <= soft + PUMP_FAIL_OBSERVER_BUDGET_K,
+            );
+        }
+        None => o.check("a protective action within 900 s of the pump's failure", false),
+    }
+    // The stop holds: streaming on for 10 minutes neither re-enables nor reheats the node.
+    b.run(600.0, force(860.0))?;
+    let t = *b.telemetry();
     o.check(
-        format!(
-            "stays enabled or stops on a thermal fault (got {:?}, {code:?})",
-            t.state
-        ),
-        t.state == State::Enabled
-            || matches!(
-                code,
-                FaultCode::WindingOverTemp | FaultCode::HousingOverTemp
-            ),
+        format!("the node stays stopped while the host streams on (state {:?})", t.state),
+        t.state == State::Fault || t.state == State::Disabled,
     );
     let w = b.sim.state().winding_c;
     o.finish(&b);
@@ -984,14 +1019,16 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
         ),
         o.peak_winding_c < WINDING_RATED_C,
     );
-    let after_s = fault.map(|c| (c.t_us - inj) as f64 * 1e-6);
-    o.reaction = match after_s {
-        Some(s) => format!(
-            "derating from the soft limit, then {code:?} after {s:.0} s: {}; winding {before:.0} C before, {w:.0} C at the end",
+    o.reaction = match (action, fault) {
+        (Some((_, false, _, h_c)), Some(_)) => format!(
+            "{code:?} with the true housing at {h_c:.1} C: {}; no derating before it (winding {before:.0} C before, {w:.0} C at the end)",
             reaction_name(code)
         ),
-        None => format!(
-            "derating (limit {:.1} A); winding {before:.0} C before, {w:.0} C at the end",
+        (Some((_, true, w_c, _)), _) => format!(
+            "derating first, true winding {w_c:.0} C; then {code:?} (winding {before:.0} C before, {w:.0} C at the end)"
+        ),
+        _ => format!(
+            "no protective action (limit {:.1} A); winding {before:.0} C before, {w:.0} C at the end",
             t.current_limit_a
         ),
     };
