@@ -18,8 +18,9 @@ pub const SEED: u64 = 11;
 pub const PAYLOAD_KG: f64 = 10.0;
 /// Motion: frequency Hz, travel m (the paper).
 pub const MOTION: (f64, f64) = (1.7, 0.3);
-/// Motion duration, s; the error is taken over the last `DURATION_S - 1` s.
-pub const DURATION_S: f64 = 5.0;
+/// Motion duration, s (the demo's 30 s runs as well); the error is taken over the last
+/// `DURATION_S - 1` s.
+pub const DURATION_S: f64 = 30.0;
 
 /// (max hip error m, RMS hip error m, peak winding °C, faults, lowest current limits A) with
 /// `gains`.
