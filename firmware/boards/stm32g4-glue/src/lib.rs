@@ -1107,7 +1107,15 @@ pub fn run(spawner: Spawner, board: Board, config: Config) {
     // its different unique id, even when both act in the same microsecond.
     node.set_instance_id(vlca_firmware::instance_id_from_uid(&unique_id()));
     start(hw, parts, node, iwdg);
-    readback::report(hw);
+    if !readback::report(hw) {
+        // A register differs from the board data the host tests validated: the bridge must not
+        // switch on it. As for a bad image, the node never joins the bus, so no Enable reaches it
+        // and MOE stays clear; the LED blinks and the report says which register.
+        safe_state::open_bridge();
+        core::mem::forget(can);
+        spawn(spawner, blink_task(led), "blink");
+        return;
+    }
     led.set_high();
     let (tx, rx, _props) = can.split();
     spawn(spawner, can_rx_task(rx), "CAN RX");
