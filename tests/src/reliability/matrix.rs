@@ -1001,13 +1001,19 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
                 w_c <= soft + PUMP_FAIL_OBSERVER_BUDGET_K,
             );
         }
-        None => o.check("a protective action within 900 s of the pump's failure", false),
+        None => o.check(
+            "a protective action within 900 s of the pump's failure",
+            false,
+        ),
     }
     // The stop holds: streaming on for 10 minutes neither re-enables nor reheats the node.
     b.run(600.0, force(860.0))?;
     let t = *b.telemetry();
     o.check(
-        format!("the node stays stopped while the host streams on (state {:?})", t.state),
+        format!(
+            "the node stays stopped while the host streams on (state {:?})",
+            t.state
+        ),
         t.state == State::Fault || t.state == State::Disabled,
     );
     let w = b.sim.state().winding_c;
