@@ -116,7 +116,7 @@ fn soak_leg_2hz_10kg() {
     let duration_s: f64 = std::env::var("VLCA_SOAK_S")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(30.0);
+        .unwrap_or(60.0);
     let path = std::env::var("VLCA_SOAK_MCAP")
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|_| std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("soak.mcap"));

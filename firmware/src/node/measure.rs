@@ -20,8 +20,14 @@ pub struct Measurement {
     pub(super) enc_check: MotorEncoderCheck,
     motor_vel: LowPass,
     joint_vel: LowPassDerivative,
+    joint_vel_fused: LowPass,
     last_motor_counts: Option<i32>,
+    last_deflection_m: Option<f32>,
 }
+
+/// Smallest moment arm the fused joint velocity divides by, m (the leg's tables keep
+/// |r| ≥ 5 mm; below 1 mm the division would amplify the motor encoder's noise).
+const MIN_FUSION_ARM_M: f32 = 1.0e-3;
 
 impl Measurement {
     /// A chain with no samples yet.
@@ -32,7 +38,9 @@ impl Measurement {
             enc_check: MotorEncoderCheck::new(c),
             motor_vel: LowPass::new(c.force.motor_velocity_cutoff_hz, rate),
             joint_vel: LowPassDerivative::new(c.joint.velocity_cutoff_hz, rate),
+            joint_vel_fused: LowPass::new(c.joint.velocity_cutoff_hz, rate),
             last_motor_counts: None,
+            last_deflection_m: None,
         }
     }
 }
@@ -78,5 +86,24 @@ impl Node {
             }
             Err(code) => self.raise_fault(now, code, s.deflection_abs_counts as u16),
         }
+        // The joint's screw displacement this period, the motor's less the elastomer's
+        // compression (the kinematics the encoder check uses: ω_m = N_m (r q̇ + ẋ_r)), over the
+        // moment arm. Both increments are raw differences through one low-pass, so the rotor's
+        // motion against the output through the elastomer cancels instead of leaking in through
+        // two different filters. At a linkage dead point the arm gives no joint velocity: the
+        // encoder derivative stands in.
+        let dx_r = match self.measure.last_deflection_m {
+            Some(last) => self.t.deflection_m - last,
+            None => 0.0,
+        };
+        self.measure.last_deflection_m = Some(self.t.deflection_m);
+        let arm = self.t.moment_arm_m;
+        let qd = if arm.abs() >= MIN_FUSION_ARM_M {
+            (dc as f32 * rad_per_count / self.config.drivetrain.reduction_rad_per_m - dx_r) * rate
+                / arm
+        } else {
+            self.t.joint_vel_rad_s
+        };
+        self.t.joint_vel_fused_rad_s = self.measure.joint_vel_fused.step(qd);
     }
 }

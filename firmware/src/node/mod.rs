@@ -106,6 +106,13 @@ pub struct NodeTelemetry {
     pub joint_pos_rad: f32,
     /// Joint velocity (low-pass differentiated joint encoder), rad/s.
     pub joint_vel_rad_s: f32,
+    /// Joint velocity from the motor encoder and the elastomer's deflection rate,
+    /// `(ω_m / N_m - ẋ_r) / r(q)`, through the same low-pass as [`Self::joint_vel_rad_s`], rad/s.
+    /// What telemetry reports: the motor encoder's counts are about 19 times finer at the joint
+    /// than the joint encoder's, so a host's derivative term sees far less quantisation noise.
+    /// The encoder-derived velocity stays for the motor-encoder consistency check, which must
+    /// compare two independent measurements.
+    pub joint_vel_fused_rad_s: f32,
     /// Moment arm at the present joint angle, m.
     pub moment_arm_m: f32,
     /// q current reference, A.
@@ -156,6 +163,7 @@ impl Default for NodeTelemetry {
             motor_vel_rad_s: 0.0,
             joint_pos_rad: 0.0,
             joint_vel_rad_s: 0.0,
+            joint_vel_fused_rad_s: 0.0,
             moment_arm_m: 0.0,
             i_q_ref_a: 0.0,
             i_q_a: 0.0,

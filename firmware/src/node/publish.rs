@@ -20,7 +20,7 @@ impl Node {
             motor_pos_rad: t.motor_pos_rad,
             motor_vel_rad_s: t.motor_vel_rad_s,
             joint_pos_rad: t.joint_pos_rad,
-            joint_vel_rad_s: t.joint_vel_rad_s,
+            joint_vel_rad_s: t.joint_vel_fused_rad_s,
             i_q_a: t.i_q_a,
             bus_v: t.bus_v,
             winding_temp_c: t.winding_temp_c,

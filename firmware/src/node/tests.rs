@@ -1210,3 +1210,48 @@ fn joint_position_and_impedance_modes_settle_on_a_free_joint() {
         assert!(peak < 0.3, "{sp:?}: overshoot to {peak}");
     }
 }
+
+/// The reported joint velocity is the fused one, `(ω_m / N_m - ẋ_r) / r`: on a joint turning at
+/// a constant 0.5 rad/s it has the right mean and far less quantisation noise than the joint
+/// encoder's derivative (which the encoder check still uses).
+#[test]
+fn telemetry_joint_velocity_is_fused_from_the_motor_encoder() {
+    let c = Config::default();
+    let mut rig = Rig::new(c);
+    let qd = 0.5_f32;
+    let arm = c.joint.moment_arm_poly[0];
+    let nm = c.drivetrain.reduction_rad_per_m;
+    let motor_cpr = c.motor.encoder_counts_per_rev as f32;
+    let joint_cpr = c.joint.encoder_counts_per_rev as f32;
+    let (mut fused, mut encoder) = (Vec::new(), Vec::new());
+    for k in 0..600u16 {
+        let q = qd * f32::from(k) * 1e-3;
+        let theta_m = nm * arm * q;
+        rig.force.motor_counts = (theta_m / fastmath::TAU * motor_cpr).round() as i32;
+        rig.force.joint_abs_counts = (q / fastmath::TAU * joint_cpr).round() as i32;
+        rig.ms(1);
+        if k >= 100 {
+            let t = rig.node.telemetry();
+            fused.push(t.joint_vel_fused_rad_s);
+            encoder.push(t.joint_vel_rad_s);
+        }
+    }
+    assert_eq!(
+        rig.node.wire_snapshot().joint_vel_rad_s,
+        rig.node.telemetry().joint_vel_fused_rad_s
+    );
+    let stats = |v: &[f32]| {
+        let n = v.len() as f32;
+        let mean = v.iter().sum::<f32>() / n;
+        let sd = (v.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / n).sqrt();
+        (mean, sd)
+    };
+    let (m_f, sd_f) = stats(&fused);
+    let (m_e, sd_e) = stats(&encoder);
+    assert!((m_f - qd).abs() < 0.01 * qd, "fused mean {m_f}");
+    assert!((m_e - qd).abs() < 0.02 * qd, "encoder mean {m_e}");
+    assert!(
+        sd_f < 0.2 * sd_e,
+        "fused noise {sd_f} rad/s is not well below the encoder's {sd_e} rad/s"
+    );
+}

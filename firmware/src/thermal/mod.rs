@@ -12,9 +12,21 @@
 //! over them): the fastest time constant, C_w R_wh ≈ 3.9 s, is hundreds of steps, and the
 //! 10 ms step keeps the increments well above the f32 resolution of the temperatures (at 1 ms
 //! the housing node stalled 0.06 K short of its steady state). The current limit falls linearly from `i_max` at
-//! the soft limit to 0 at the hard limit, where `WindingOverTemp` trips.
+//! the soft limit to 0 at the hard limit, where `WindingOverTemp` trips; and, on the measured
+//! housing, linearly from `i_max` at [`HOUSING_DERATE_BAND_K`] below the housing limit to 0 at
+//! it, where `HousingOverTemp` trips. The lower of the two holds.
 
 pub mod nominal;
+
+/// Width of the housing's derating band below `housing_limit_c`, K. With the motor's small
+/// winding-to-housing resistance (`nominal`, 0.45 K/W) a winding held near its soft limit keeps
+/// the housing within a few tens of kelvin of it, so under a sustained overload (a failed pump,
+/// a long fast motion) the housing reaches its trip before the winding reaches its derating:
+/// derating on the housing too turns that trip into reduced force. The band is wide enough
+/// that the heat already stored in the winding, which flows into the housing after the
+/// current falls, does not carry the housing past its trip (`docs/reliability.md`, row 9 and
+/// the soak).
+pub const HOUSING_DERATE_BAND_K: f32 = 15.0;
 
 use crate::config::Config;
 use crate::fastmath;
@@ -51,6 +63,9 @@ pub struct ThermalObserver {
     soft: f32,
     hard: f32,
     inv_band: f32,
+    housing_limit: f32,
+    /// Last measured boundary (housing) temperature, °C (−∞ before the first sample).
+    boundary_c: f32,
     i_max: f32,
     primed: bool,
     est: ThermalEstimate,
@@ -76,6 +91,8 @@ impl ThermalObserver {
             soft: t.soft_limit_c,
             hard: t.hard_limit_c,
             inv_band: 1.0 / (t.hard_limit_c - t.soft_limit_c),
+            housing_limit: t.housing_limit_c,
+            boundary_c: f32::NEG_INFINITY,
             i_max: c.current.i_max_a,
             primed: false,
             est: ThermalEstimate {
@@ -93,9 +110,10 @@ impl ThermalObserver {
         *self = Self {
             primed: self.primed,
             est: self.est,
+            boundary_c: self.boundary_c,
             ..Self::new(c)
         };
-        self.est.current_limit_a = self.limit_at(self.est.winding_c);
+        self.est.current_limit_a = self.limit();
     }
 
     /// Takes new limits (current, soft, hard) from the configuration, keeping the temperatures.
@@ -104,8 +122,9 @@ impl ThermalObserver {
         self.soft = t.soft_limit_c;
         self.hard = t.hard_limit_c;
         self.inv_band = 1.0 / (t.hard_limit_c - t.soft_limit_c);
+        self.housing_limit = t.housing_limit_c;
         self.i_max = c.current.i_max_a;
-        self.est.current_limit_a = self.limit_at(self.est.winding_c);
+        self.est.current_limit_a = self.limit();
     }
 
     /// Continues from a previous estimate (after a reconfiguration or a fault clear: the
@@ -115,7 +134,7 @@ impl ThermalObserver {
             if w.is_finite() && h.is_finite() {
                 self.est.winding_c = w;
                 self.est.housing_c = h;
-                self.est.current_limit_a = self.limit_at(w);
+                self.est.current_limit_a = self.limit();
                 self.primed = true;
             }
         }
@@ -152,6 +171,7 @@ impl ThermalObserver {
     pub fn step(&mut self, i_sq_a2: f32, boundary_c: f32) -> bool {
         let i2 = fastmath::finite_or(i_sq_a2, 0.0).max(0.0);
         let tb = fastmath::finite_or(boundary_c, self.est.housing_c);
+        self.boundary_c = tb;
         if !self.primed {
             self.est.winding_c = tb;
             self.est.housing_c = tb;
@@ -165,8 +185,13 @@ impl ThermalObserver {
         self.est.winding_c = fastmath::clamp_sym(tw + self.dt * self.inv_cw * (p - q_wh), 1.0e4);
         self.est.housing_c = fastmath::clamp_sym(th + self.dt * self.inv_ch * (q_wh - q_hb), 1.0e4);
         self.est.loss_w = p;
-        self.est.current_limit_a = self.limit_at(self.est.winding_c);
-        self.est.time_to_derate_s = self.time_to_derate(i2);
+        self.est.current_limit_a = self.limit();
+        // Derating on the housing is derating now, whatever the winding's time to its limit.
+        self.est.time_to_derate_s = if self.housing_limit_at(tb) < self.i_max {
+            0.0
+        } else {
+            self.time_to_derate(i2)
+        };
         self.est.winding_c >= self.hard
     }
 
@@ -174,6 +199,18 @@ impl ThermalObserver {
     pub fn limit_at(&self, t_c: f32) -> f32 {
         let k = ((self.hard - t_c) * self.inv_band).clamp(0.0, 1.0);
         self.i_max * k
+    }
+
+    /// Current limit at measured housing temperature `t_c` ([`HOUSING_DERATE_BAND_K`]).
+    pub fn housing_limit_at(&self, t_c: f32) -> f32 {
+        let k = ((self.housing_limit - t_c) * (1.0 / HOUSING_DERATE_BAND_K)).clamp(0.0, 1.0);
+        self.i_max * k
+    }
+
+    /// The lower of the winding's and the housing's limits at the present estimate.
+    fn limit(&self) -> f32 {
+        self.limit_at(self.est.winding_c)
+            .min(self.housing_limit_at(self.boundary_c))
     }
 
     /// Time until the winding reaches the soft limit if `i²` stays constant and the housing
@@ -301,5 +338,24 @@ mod tests {
         o.step(f32::INFINITY, f32::NAN);
         let e = o.estimate();
         assert!(e.winding_c.is_finite() && e.housing_c.is_finite());
+    }
+
+    #[test]
+    fn the_housing_derates_below_its_limit() {
+        let c = cfg();
+        let mut o = ThermalObserver::new(&c);
+        let lim = c.thermal.housing_limit_c;
+        let i_max = c.current.i_max_a;
+        o.step(0.0, lim - HOUSING_DERATE_BAND_K - 1.0);
+        assert_eq!(o.estimate().current_limit_a, i_max);
+        assert!(o.estimate().time_to_derate_s > 0.0);
+        o.step(0.0, lim - 0.5 * HOUSING_DERATE_BAND_K);
+        let half = o.estimate().current_limit_a;
+        assert!((half - 0.5 * i_max).abs() < 1e-3 * i_max, "{half}");
+        assert_eq!(o.estimate().time_to_derate_s, 0.0);
+        o.step(0.0, lim + 1.0);
+        assert_eq!(o.estimate().current_limit_a, 0.0);
+        // The winding is cold: the housing alone set these limits.
+        assert!(o.limit_at(o.estimate().winding_c) > 0.5 * i_max);
     }
 }

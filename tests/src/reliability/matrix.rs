@@ -919,25 +919,22 @@ fn s08_stiffness_drop() -> Result<Outcome, BenchError> {
     Ok(o)
 }
 
-/// How far past its soft limit the true winding may be when the first protective action comes,
-/// K: the thermal observer's error budget for row 9 (docs/reliability.md). A later action means
-/// the observer lags the winding, which the row must catch.
-const PUMP_FAIL_OBSERVER_BUDGET_K: f64 = 5.0;
-
-/// How far from the housing limit the true housing may be when `HousingOverTemp` trips, K: the
-/// housing sensor's noise (0.1 K rms) and quantisation (0.0625 K) with a threefold margin. A trip
-/// outside it means a lagging, biased or broken measurement path.
-const HOUSING_TRIP_BUDGET_K: f64 = 1.0;
+/// How far from the firmware's housing derating start the true housing may be when derating
+/// begins, K: the housing sensor's noise (0.1 K rms) and quantisation (0.0625 K) with a threefold
+/// margin. A later start means a lagging, biased or broken measurement path.
+const HOUSING_DERATE_BUDGET_K: f64 = 1.0;
 
 /// The winding's maximum rated temperature, °C (the firmware's `WINDING_MAX_C`, from the motor's
 /// data sheet).
 const WINDING_RATED_C: f64 = vlca_firmware::config::WINDING_MAX_C as f64;
 
 /// Row 9. With the calibrated thermal network (docs/sim.md, "Thermal network") the pump's failure
-/// brings the housing to its limit before the winding reaches the derating soft limit (the
-/// winding sits only `P R_wh` above the housing), so the one expected outcome is a
-/// `HousingOverTemp` trip with the true housing at its limit, no derating before it, the winding
-/// below the soft limit, and a stop that holds.
+/// brings the housing towards its limit while the winding is still below its soft limit (the
+/// winding sits only `P R_wh` above the housing), so the one expected outcome is derating on the
+/// housing (`vlca_firmware::thermal::HOUSING_DERATE_BAND_K` below its limit), starting with the
+/// true housing at that point, and then a node that keeps holding what the uncooled actuator can
+/// carry: no fault over 10 minutes, the true housing never past its trip, the winding below its
+/// rating.
 fn s09_pump_failure() -> Result<Outcome, BenchError> {
     let mut o = Outcome::new("9", desc("9"));
     let mut b = bench(110, Output::Blocked)?;
@@ -950,22 +947,15 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
     let i_max = b.sim.node().config().current.i_max_a;
     let thermal = b.sim.node().config().thermal;
     let housing_limit = f64::from(thermal.housing_limit_c);
+    let derate_start = housing_limit - f64::from(vlca_firmware::thermal::HOUSING_DERATE_BAND_K);
     let soft = f64::from(thermal.soft_limit_c);
-    // Step one force period at a time and stop at the first protective action: a state other
-    // than enabled, or a current limit below the rated one.
+    // Step one force period at a time to the first protective action: a state other than
+    // enabled, or a current limit below the rated one.
     let end = inj + 900_000_000;
-    let mut housing_1s_ago = b.sim.state().housing_c;
-    let mut rate_k_per_s = f64::NAN;
-    let mut last_sample_us = inj;
     let mut action = None;
     while b.now_us() < end {
         b.run(1e-3, force(860.0))?;
         let s = b.sim.state();
-        if b.now_us() >= last_sample_us + 1_000_000 {
-            rate_k_per_s = s.housing_c - housing_1s_ago;
-            housing_1s_ago = s.housing_c;
-            last_sample_us = b.now_us();
-        }
         let t = b.telemetry();
         let derating = t.current_limit_a < i_max - 0.01;
         if t.state != State::Enabled || derating {
@@ -973,32 +963,25 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
             break;
         }
     }
-    let fault = b
-        .changes
-        .iter()
-        .copied()
-        .find(|c| c.t_us >= inj && c.state == State::Fault);
-    let code = fault.map(|c| c.fault).unwrap_or(FaultCode::None);
     match action {
         Some((t_us, derating, w_c, h_c)) => {
             o.detection_ms = Some(((t_us - inj) as f64 * 1e-3).round());
             o.check(
-                format!("the first protective action is a HousingOverTemp trip (derating first: {derating}, {code:?})"),
-                !derating && code == FaultCode::HousingOverTemp,
+                format!(
+                    "the first protective action is derating (state {:?})",
+                    b.telemetry().state
+                ),
+                derating && b.telemetry().state == State::Enabled,
             );
             o.check(
                 format!(
-                    "true housing {h_c:.2} C at the trip, within {HOUSING_TRIP_BUDGET_K} K of the {housing_limit} C limit (heating at {rate_k_per_s:.3} K/s: {:.1} s of budget)",
-                    HOUSING_TRIP_BUDGET_K / rate_k_per_s.max(1e-6)
+                    "true housing {h_c:.2} C when derating starts, within {HOUSING_DERATE_BUDGET_K} K of the firmware's {derate_start} C"
                 ),
-                (h_c - housing_limit).abs() <= HOUSING_TRIP_BUDGET_K,
+                (h_c - derate_start).abs() <= HOUSING_DERATE_BUDGET_K,
             );
             o.check(
-                format!(
-                    "true winding {w_c:.1} C at the trip, at most soft limit + {PUMP_FAIL_OBSERVER_BUDGET_K} K = {:.0} C",
-                    soft + PUMP_FAIL_OBSERVER_BUDGET_K
-                ),
-                w_c <= soft + PUMP_FAIL_OBSERVER_BUDGET_K,
+                format!("true winding {w_c:.1} C then, below the {soft} C soft limit (the housing derates)"),
+                w_c < soft,
             );
         }
         None => o.check(
@@ -1006,15 +989,31 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
             false,
         ),
     }
-    // The stop holds: streaming on for 10 minutes neither re-enables nor reheats the node.
-    b.run(600.0, force(860.0))?;
+    // Ten more minutes of the hold: the node keeps holding what it can, with no trip.
+    let mut peak_housing = f64::NEG_INFINITY;
+    for _ in 0..60_000 {
+        b.run(1e-2, force(860.0))?;
+        peak_housing = peak_housing.max(b.sim.state().housing_c);
+    }
     let t = *b.telemetry();
+    let fault = b
+        .changes
+        .iter()
+        .copied()
+        .find(|c| c.t_us >= inj && c.state == State::Fault);
     o.check(
         format!(
-            "the node stays stopped while the host streams on (state {:?})",
-            t.state
+            "no fault in the 10 minutes after (state {:?}, {:?})",
+            t.state,
+            fault.map(|c| c.fault)
         ),
-        t.state == State::Fault || t.state == State::Disabled,
+        fault.is_none() && t.state == State::Enabled,
+    );
+    o.check(
+        format!(
+            "true housing peak {peak_housing:.1} C stays at or below the {housing_limit} C trip"
+        ),
+        peak_housing <= housing_limit,
     );
     let w = b.sim.state().winding_c;
     o.finish(&b);
@@ -1025,18 +1024,16 @@ fn s09_pump_failure() -> Result<Outcome, BenchError> {
         ),
         o.peak_winding_c < WINDING_RATED_C,
     );
-    o.reaction = match (action, fault) {
-        (Some((_, false, _, h_c)), Some(_)) => format!(
-            "{code:?} with the true housing at {h_c:.1} C: {}; no derating before it (winding {before:.0} C before, {w:.0} C at the end)",
-            reaction_name(code)
+    o.reaction = match action {
+        Some((_, true, _, h_c)) => format!(
+            "derating on the housing from {h_c:.1} C, no fault; after 10 min holding {:.0} N at a {:.1} A limit, true housing peak {peak_housing:.1} C; winding {before:.0} C before, {w:.0} C at the end",
+            t.force_n, t.current_limit_a
         ),
-        (Some((_, true, w_c, _)), _) => format!(
-            "derating first, true winding {w_c:.0} C; then {code:?} (winding {before:.0} C before, {w:.0} C at the end)"
+        Some((_, false, _, _)) => format!(
+            "{:?} before any derating; winding {before:.0} C before, {w:.0} C at the end",
+            fault.map(|c| c.fault)
         ),
-        _ => format!(
-            "no protective action (limit {:.1} A); winding {before:.0} C before, {w:.0} C at the end",
-            t.current_limit_a
-        ),
+        None => format!("no protective action; winding {before:.0} C before, {w:.0} C at the end"),
     };
     Ok(o)
 }
