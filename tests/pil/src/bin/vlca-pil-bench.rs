@@ -1,6 +1,6 @@
 //! Instruction counts of one `current_step` and one `force_step` of the unchanged core on the
-//! emulated Cortex-M4F (QEMU mps2-an386, `-icount shift=0`), against the cycle budget of a
-//! 170 MHz STM32G4 at 20 kHz and 40 kHz.
+//! emulated Cortex-M4F (QEMU mps2-an386, `-icount shift=0`): QEMU instruction counts, the mean
+//! per call over a timed run, not cycles (the worst case per call is not measured yet).
 //!
 //! `cargo run -p vlca-pil --release --bin vlca-pil-bench`
 //!
@@ -15,8 +15,8 @@ use vlca_pil::scenario::{self, Scenario};
 
 /// STM32G431/G474 maximum core clock, Hz (data sheets DS12589, DS12288).
 const CORE_HZ: f64 = 170e6;
-/// Goals (docs/flashing.md, "Instruction counts"): 10 % of a 40 kHz budget for the current step,
-/// 2000 for force.
+/// Goals (docs/flashing.md, "Instruction counts"), in instructions: 425 for the current step
+/// (a tenth of the core cycles in a 40 kHz period, for scale), 2000 for force.
 const CURRENT_GOAL: f64 = 425.0;
 const FORCE_GOAL: f64 = 2000.0;
 /// Steps timed per loop: both runs stay inside the node's 50 ms command watchdog
@@ -57,10 +57,8 @@ fn main() -> anyhow::Result<()> {
         "QEMU mps2-an386 Cortex-M4F, -icount shift=0: {per_tick:.2} instructions per SysTick tick, mean of {N_CURRENT} current / {N_FORCE} force steps, node {} after 0.3 s of closed loop (PD_m + DOB, 200 N)",
         if enabled { "enabled" } else { "disabled" }
     );
-    println!(
-        "| step | instructions | % of 20 kHz budget (8500) | % of 40 kHz budget (4250) | goal |"
-    );
-    println!("|---|---|---|---|---|");
+    println!("| step | QEMU instruction count, mean per call | goal |");
+    println!("|---|---|---|");
     for (name, instr, goal) in [
         (
             "current_step",
@@ -69,20 +67,22 @@ fn main() -> anyhow::Result<()> {
         ),
         ("force_step", per_step(force, empty_f, N_FORCE), FORCE_GOAL),
     ] {
-        let b20 = CORE_HZ / 20e3;
-        let b40 = CORE_HZ / 40e3;
         println!(
-            "| {name} | {instr:.0} | {:.1} % | {:.1} % | <= {goal:.0}: {} |",
-            100.0 * instr / b20,
-            100.0 * instr / b40,
+            "| {name} | {instr:.0} | <= {goal:.0}: {} |",
             if instr <= goal { "met" } else { "MISSED" }
         );
     }
     let tick = per_step(current, empty_c, N_CURRENT) + per_step(force, empty_f, N_FORCE);
     println!(
-        "| current + force (the tick that runs both, as the boards' interrupt does) | {tick:.0} | {:.1} % | {:.1} % | - |",
-        100.0 * tick / (CORE_HZ / 20e3),
-        100.0 * tick / (CORE_HZ / 40e3)
+        "| current + force (the tick that runs both, as the boards' interrupt does) | {tick:.0} | - |"
+    );
+    // Instructions are not cycles (loads, divisions, branches and flash wait states cost more on
+    // the chip), so the counts are not shares of a cycle budget; for scale only: a 170 MHz core
+    // has this many cycles per 20 kHz / 40 kHz period.
+    println!(
+        "for scale, not a budget: {:.0} / {:.0} core cycles per 20 kHz / 40 kHz period at 170 MHz",
+        CORE_HZ / 20e3,
+        CORE_HZ / 40e3
     );
     Ok(())
 }
