@@ -11,7 +11,7 @@
 //! protection over time rather than the tracking; it prints the hip error and the lowest current
 //! limit.
 //!
-//! CI runs 30 s simulated. The full hour is
+//! CI runs 60 s simulated. The full hour is
 //! `VLCA_SOAK_S=3600 cargo test --release -p vlca-tests --test reliability_soak -- --nocapture`.
 //! The recording goes to `VLCA_SOAK_MCAP` (default: `soak.mcap` in Cargo's per-test temporary
 //! directory); it holds every frame the host received during one millisecond in ten on
