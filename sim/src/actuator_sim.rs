@@ -22,6 +22,7 @@ use crate::inverter::{BusParams, DcBus, InverterParams};
 use crate::scheduler::{firmware_config, HostPort, NodeSlot, Rates, SimError};
 use crate::sensors::SensorParams;
 use crate::sensors::Snapshot;
+use crate::spread::Spread;
 use crate::thermal::{Cooling, ThermalParams};
 use crate::world::{ControlCore, Plant, World, WorldSim};
 use vlca_firmware::{Config, Node, PhaseDuties};
@@ -77,6 +78,24 @@ pub struct ActuatorSimConfig {
     pub power: BusParams,
     /// Firmware configuration; `None` = [`firmware_config`] of `node_id` and `rates`.
     pub firmware: Option<Config>,
+    /// Seeded deviations of the plant's thermal network and current sense from `thermal` and
+    /// `sensors`, drawn from `seed` ([`Spread::TYPICAL`] by default; [`Spread::IDEAL`] builds
+    /// the nominal plant the firmware assumes).
+    pub spread: Spread,
+}
+
+impl ActuatorSimConfig {
+    /// The thermal network and sensor parameters of this actuator: `thermal` and `sensors` with
+    /// the deviations `spread` draws from `seed`.
+    /// Each node id draws its own (the same as that node of a [`crate::leg_sim::LegSim`] with
+    /// the same seed).
+    pub fn drawn(&self) -> (ThermalParams, SensorParams) {
+        self.spread.apply(
+            self.seed ^ (u64::from(self.node_id) << 32),
+            self.thermal,
+            self.sensors,
+        )
+    }
 }
 
 impl Default for ActuatorSimConfig {
@@ -95,6 +114,7 @@ impl Default for ActuatorSimConfig {
             inverter: InverterParams::default(),
             power: BusParams::default(),
             firmware: None,
+            spread: Spread::default(),
         }
     }
 }
@@ -160,7 +180,7 @@ fn actuator_parts(cfg: &ActuatorSimConfig) -> Result<(ActuatorPlant, DcBus, Conf
         inverter,
         drivetrain: cfg.drivetrain,
         elastomer: e,
-        thermal: cfg.thermal,
+        thermal: cfg.drawn().0,
         output: cfg.output,
         ..ActuatorParams::default()
     };
@@ -178,7 +198,7 @@ impl ActuatorSim {
     /// Builds the simulation; a bad value gives [`SimError::InvalidConfig`].
     pub fn new(cfg: ActuatorSimConfig) -> Result<Self, SimError> {
         let (plant, power, fw) = actuator_parts(&cfg)?;
-        let slot = NodeSlot::new(fw, cfg.sensors, cfg.seed, 1);
+        let slot = NodeSlot::new(fw, cfg.drawn().1, cfg.seed, 1);
         Self::from_parts(
             OneActuator { plant, power },
             vec![slot],
@@ -198,7 +218,7 @@ impl<P: Plant, C: ControlCore> WorldSim<OneActuator<P>, C> {
         if !(cfg.power.supply_v > 0.0 && cfg.power.capacitance_f > 0.0) {
             return Err(SimError::InvalidConfig("bus supply/capacitance".into()));
         }
-        let slot = NodeSlot::with_core(core, cfg.sensors, cfg.seed, 1);
+        let slot = NodeSlot::with_core(core, cfg.drawn().1, cfg.seed, 1);
         Self::from_parts(
             OneActuator {
                 plant,

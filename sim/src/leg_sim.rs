@@ -16,12 +16,14 @@ use crate::leg::{JointLimits, LegModel, LegParams, Linkage, UP_DOWN_CENTER_M};
 use crate::osc::{HipRef, OscGains, OscLoop, OscLoopState, Trajectory};
 use crate::scheduler::{firmware_config, HostPort, NodeSlot, Rates, SimError};
 use crate::sensors::{SensorParams, Snapshot};
+use crate::spread::Spread;
 use crate::thermal::{Cooling, ThermalParams};
 use crate::world::{World, WorldSim};
 use nalgebra::Vector2;
+use std::collections::VecDeque;
 use vlca_firmware::config::{MomentArm, MOMENT_ARM_POINTS};
 use vlca_firmware::{Config, Node, PhaseDuties};
-use vlca_protocol::{encode, Message, NmtCommand, NodeId};
+use vlca_protocol::{encode, CanFrame, Message, NmtCommand, NodeId};
 
 /// CAN node id of the ankle actuator (project convention).
 pub const ANKLE_NODE_ID: u8 = 1;
@@ -73,6 +75,29 @@ pub struct LegSimConfig {
     pub host_osc: Option<HostOsc>,
     /// Firmware configurations (ankle, knee); `None` = [`leg_firmware_config`].
     pub firmware: Option<[Config; 2]>,
+    /// Seeded deviations of each actuator's thermal network and current sense from `thermal`
+    /// and `sensors` (`crate::spread`; each actuator draws its own).
+    pub spread: Spread,
+    /// Relative half-width of the host OSC model's error: each link mass and inertia and the
+    /// payload of the model the host loop computes with is the plant's times a seeded factor
+    /// in `1 ± this` (0.10 by default; 0 = the host knows the plant exactly).
+    pub host_model_error: f64,
+    /// Force periods between the host loop computing a setpoint and putting it on the bus (1 by
+    /// default: `vlca demo`'s host runs its own 1 kHz cycle beside the nodes', docs/host.md, so
+    /// a setpoint from one telemetry frame leaves a period later; 0 = inside the same tick).
+    pub host_latency_periods: u32,
+}
+
+impl LegSimConfig {
+    /// The ideal leg: no spread, the host OSC on the plant's exact model, no transport latency.
+    pub fn ideal() -> Self {
+        Self {
+            spread: Spread::IDEAL,
+            host_model_error: 0.0,
+            host_latency_periods: 0,
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for LegSimConfig {
@@ -94,6 +119,9 @@ impl Default for LegSimConfig {
             initial_hip: Vector2::new(UP_DOWN_CENTER_M[0], UP_DOWN_CENTER_M[1]),
             host_osc: None,
             firmware: None,
+            spread: Spread::TYPICAL,
+            host_model_error: 0.10,
+            host_latency_periods: 1,
         }
     }
 }
@@ -173,6 +201,12 @@ pub struct LegWorld {
     node_vel_cutoff_hz: [f64; 2],
     /// The host loop's rate, Hz (the nodes' force-loop rate).
     force_hz: u32,
+    /// The model the host OSC computes with (the plant's, with `host_model_error`).
+    host_model: LegModel,
+    /// Setpoint frames the host computed, oldest first, waiting out `host_latency`.
+    host_queue: VecDeque<[Option<CanFrame>; 2]>,
+    /// Force periods a host setpoint waits before it is sent.
+    host_latency: usize,
 }
 
 /// The simulated leg.
@@ -208,10 +242,34 @@ impl LegSim {
             output: Output::External,
             ..ActuatorParams::default()
         };
-        let mut plants = [
-            ActuatorPlant::new(params, cfg.cooling),
-            ActuatorPlant::new(params, cfg.cooling),
-        ];
+        if !(cfg.host_model_error >= 0.0 && cfg.host_model_error < 0.5) {
+            return Err(SimError::InvalidConfig(format!(
+                "host model error {} outside 0..0.5",
+                cfg.host_model_error
+            )));
+        }
+        // Each actuator draws its own deviations (its node id in the seed).
+        let drawn = [ANKLE_NODE_ID, KNEE_NODE_ID].map(|id| {
+            cfg.spread
+                .apply(cfg.seed ^ (u64::from(id) << 32), cfg.thermal, cfg.sensors)
+        });
+        let mut plants = [0, 1].map(|i| {
+            ActuatorPlant::new(
+                ActuatorParams {
+                    thermal: drawn[i].0,
+                    ..params
+                },
+                cfg.cooling,
+            )
+        });
+        let host_model = LegModel::new(host_model_params(
+            &LegParams {
+                payload_kg: cfg.payload_kg,
+                ..cfg.leg
+            },
+            cfg.host_model_error,
+            cfg.seed,
+        ));
         // Static preload: the elastomers carry gravity.
         let g = model.gravity(q);
         for i in 0..2 {
@@ -225,8 +283,8 @@ impl LegSim {
             ]
         });
         let nodes = vec![
-            NodeSlot::new(fw[0], cfg.sensors, cfg.seed, 1),
-            NodeSlot::new(fw[1], cfg.sensors, cfg.seed, 2),
+            NodeSlot::new(fw[0], drawn[0].1, cfg.seed, 1),
+            NodeSlot::new(fw[1], drawn[1].1, cfg.seed, 2),
         ];
         let world = LegWorld {
             model,
@@ -248,6 +306,9 @@ impl LegSim {
             tau_cmd: Vector2::zeros(),
             node_vel_cutoff_hz: fw.map(|c| f64::from(c.joint.velocity_cutoff_hz)),
             force_hz: cfg.rates.force_hz,
+            host_model,
+            host_queue: VecDeque::new(),
+            host_latency: cfg.host_latency_periods.min(100) as usize,
         };
         Self::from_parts(
             world,
@@ -352,17 +413,22 @@ impl LegSim {
 
     /// Starts (or replaces) the host OSC loop; its trajectory time starts at the next cycle.
     pub fn set_host_osc(&mut self, h: Option<HostOsc>) {
+        if h.is_none() {
+            // A stopped host sends nothing more, not even what it had computed.
+            self.world.host_queue.clear();
+        }
         self.world.host_osc = h;
         self.world.osc_state.restart();
     }
 
-    /// A host OSC loop on this leg's own model, linkages, force-loop rate and nodes' velocity
+    /// A host OSC loop on the host's model of this leg (the plant's with
+    /// [`LegSimConfig::host_model_error`]), its linkages, force-loop rate and nodes' velocity
     /// filters, with the given trajectory and gains and the defaults of [`OscLoop::new`] (a
     /// 5900 N force limit, a 30 Hz low-pass on the telemetry joint velocity and the reference
     /// velocity passed through the same filters; docs/sim.md "OSC").
     pub fn osc_for(&self, trajectory: Trajectory, gains: OscGains) -> HostOsc {
         OscLoop::new(
-            self.world.model,
+            self.world.host_model,
             self.world.links,
             trajectory,
             gains,
@@ -455,16 +521,49 @@ impl LegWorld {
         let cmd = h.step(&mut self.osc_state, t_s, q, qd);
         self.last_ref = Some(cmd.reference);
         self.tau_cmd = cmd.tau_nm;
-        for (f, id) in cmd.force_n.into_iter().zip([ANKLE_NODE_ID, KNEE_NODE_ID]) {
+        let mut frames: [Option<CanFrame>; 2] = [None; 2];
+        for (k, (f, id)) in cmd
+            .force_n
+            .into_iter()
+            .zip([ANKLE_NODE_ID, KNEE_NODE_ID])
+            .enumerate()
+        {
             let msg = Message::ForceSetpoint {
                 force_n: f as f32,
                 ff_n: 0.0,
             };
-            if let Some(node) = NodeId::actuator(id) {
-                if let Ok(frame) = encode(node, &msg, false) {
-                    let _ = bus.send(0, frame);
-                }
+            if let (Some(node), Some(slot)) = (NodeId::actuator(id), frames.get_mut(k)) {
+                *slot = encode(node, &msg, false).ok();
             }
         }
+        // The transport: a setpoint leaves `host_latency` periods after it was computed.
+        self.host_queue.push_back(frames);
+        while self.host_queue.len() > self.host_latency {
+            let Some(out) = self.host_queue.pop_front() else {
+                break;
+            };
+            for frame in out.into_iter().flatten() {
+                let _ = bus.send(0, frame);
+            }
+        }
+    }
+}
+
+/// The host's model of the leg: `p` with each link mass and inertia and the payload scaled by
+/// its own seeded factor in `1 ± error` (link lengths and centres of mass are the drawing's,
+/// known well; masses and inertias are what a user estimates).
+fn host_model_params(p: &LegParams, error: f64, seed: u64) -> LegParams {
+    if error == 0.0 {
+        return *p;
+    }
+    let mut rng = crate::rng::SimRng::new(seed, 0x4f53_4321);
+    let mut f = || 1.0 + error * (2.0 * rng.uniform() - 1.0);
+    LegParams {
+        m1_kg: p.m1_kg * f(),
+        m2_kg: p.m2_kg * f(),
+        i1_kg_m2: p.i1_kg_m2 * f(),
+        i2_kg_m2: p.i2_kg_m2 * f(),
+        payload_kg: p.payload_kg * f(),
+        ..*p
     }
 }

@@ -47,6 +47,7 @@ pub mod osc;
 pub mod rng;
 pub mod scheduler;
 pub mod sensors;
+pub mod spread;
 pub mod testbed;
 pub mod thermal;
 pub mod world;

@@ -60,6 +60,11 @@ pub struct SensorParams {
     pub motor_latency_ticks: usize,
     /// Phase currents, A.
     pub phase_current: Channel,
+    /// Per-phase current-sense offsets, A, on top of `phase_current.offset` (the spread's draw,
+    /// `crate::spread`; the firmware's zero-current calibration must remove them).
+    pub phase_current_offset_a: [f64; 3],
+    /// Per-phase current-sense gains (1 = exact; the spread's draw).
+    pub phase_current_gain: [f64; 3],
     /// Bus voltage, V.
     pub bus_voltage: Channel,
     /// Absolute deflection sensor, m (resolution in `lsb`).
@@ -84,6 +89,8 @@ impl Default for SensorParams {
             motor_counts_per_rev: 2048,
             motor_latency_ticks: 0,
             phase_current: Channel::new(0.03, 80.0 / 4096.0, 0),
+            phase_current_offset_a: [0.0; 3],
+            phase_current_gain: [1.0; 3],
             bus_voltage: Channel::new(0.05, 80.0 / 4096.0, 0),
             deflection_abs: Channel::new(0.3e-6, 1.0e-6, 1),
             deflection_abs_saturation: 2047,
@@ -240,10 +247,12 @@ impl Sensors {
         let s_v = self.delayed(p.bus_voltage.latency_ticks);
         let s_m = self.delayed(p.motor_latency_ticks);
         let f = self.phase_current_fault_a;
+        let sense =
+            |k: usize| p.phase_current_gain[k] * s_i.i_abc_a[k] + p.phase_current_offset_a[k];
         CurrentSample {
-            i_a_a: channel(&mut self.rng, &p.phase_current, s_i.i_abc_a[0] + f[0]) as f32,
-            i_b_a: channel(&mut self.rng, &p.phase_current, s_i.i_abc_a[1] + f[1]) as f32,
-            i_c_a: channel(&mut self.rng, &p.phase_current, s_i.i_abc_a[2] + f[2]) as f32,
+            i_a_a: channel(&mut self.rng, &p.phase_current, sense(0) + f[0]) as f32,
+            i_b_a: channel(&mut self.rng, &p.phase_current, sense(1) + f[1]) as f32,
+            i_c_a: channel(&mut self.rng, &p.phase_current, sense(2) + f[2]) as f32,
             bus_v: channel(&mut self.rng, &p.bus_voltage, s_v.bus_v) as f32,
             motor_counts: self.motor_counts(s_m.motor_pos_rad),
         }

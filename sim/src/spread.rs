@@ -1,0 +1,133 @@
+//! Seeded deviations of the plant from the nominal model the firmware is configured with.
+//!
+//! The firmware's observer and its current sense assume the motor's nominal model
+//! (`vlca_firmware::thermal::nominal`, ideal shunts). A plant built from the same numbers can
+//! only confirm the firmware's own assumptions, so by default every simulated actuator draws
+//! its own deviations from its seed, and [`Spread::IDEAL`] turns them off (analytic checks,
+//! calibration runs). The half-widths are chosen, not measured (docs/sim.md, "Spread"):
+//!
+//! | quantity | default spread | why |
+//! |---|---|---|
+//! | each thermal-network resistance and capacity | ±15 % | production spread of a motor's thermal data and of how it is mounted in the jacket |
+//! | each phase's current-sense offset | ±50 mA | op-amp offset through a 3 mΩ shunt at ×16 gain |
+//! | each phase's current-sense gain | ±1 % | shunt tolerance and gain-resistor mismatch |
+//!
+//! Draws are uniform in the half-width, from a stream of their own, so a spread does not
+//! change the noise of the sensors with the same seed.
+
+use crate::rng::SimRng;
+use crate::sensors::SensorParams;
+use crate::thermal::ThermalParams;
+
+/// Stream of the spread's draws (the sensors use 1, the bus its own).
+const STREAM: u64 = 0x5350_5245;
+
+/// Half-widths of the seeded deviations.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Spread {
+    /// Relative half-width for each thermal-network parameter (R_wh, C_w, R_ha, C_h, R_hc, C_c,
+    /// R_rad), each drawn on its own.
+    pub thermal: f64,
+    /// Half-width of each phase's current-sense offset, A.
+    pub current_offset_a: f64,
+    /// Relative half-width of each phase's current-sense gain error.
+    pub current_gain: f64,
+}
+
+impl Spread {
+    /// No deviation: the plant is the nominal model the firmware assumes.
+    pub const IDEAL: Self = Self {
+        thermal: 0.0,
+        current_offset_a: 0.0,
+        current_gain: 0.0,
+    };
+
+    /// The default spread (module docs).
+    pub const TYPICAL: Self = Self {
+        thermal: 0.15,
+        current_offset_a: 0.05,
+        current_gain: 0.01,
+    };
+
+    /// Whether every half-width is zero.
+    pub fn is_ideal(&self) -> bool {
+        *self == Self::IDEAL
+    }
+
+    /// The draws of `seed`: the nominal parameters with their deviations applied.
+    pub fn apply(
+        &self,
+        seed: u64,
+        thermal: ThermalParams,
+        sensors: SensorParams,
+    ) -> (ThermalParams, SensorParams) {
+        if self.is_ideal() {
+            return (thermal, sensors);
+        }
+        let mut rng = SimRng::new(seed, STREAM);
+        let mut u = |half: f64| half * (2.0 * rng.uniform() - 1.0);
+        let t = self.thermal.abs().min(0.9);
+        let th = ThermalParams {
+            r_wh_k_per_w: thermal.r_wh_k_per_w * (1.0 + u(t)),
+            c_w_j_per_k: thermal.c_w_j_per_k * (1.0 + u(t)),
+            r_ha_k_per_w: thermal.r_ha_k_per_w * (1.0 + u(t)),
+            c_h_j_per_k: thermal.c_h_j_per_k * (1.0 + u(t)),
+            r_hc_k_per_w: thermal.r_hc_k_per_w * (1.0 + u(t)),
+            c_c_j_per_k: thermal.c_c_j_per_k * (1.0 + u(t)),
+            r_rad_k_per_w: thermal.r_rad_k_per_w * (1.0 + u(t)),
+        };
+        let mut s = sensors;
+        for k in 0..3 {
+            s.phase_current_offset_a[k] += u(self.current_offset_a.abs());
+            s.phase_current_gain[k] *= 1.0 + u(self.current_gain.abs().min(0.5));
+        }
+        (th, s)
+    }
+}
+
+impl Default for Spread {
+    fn default() -> Self {
+        Self::TYPICAL
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ideal_is_the_identity_and_typical_stays_within_its_half_widths() {
+        let (t0, s0) = (ThermalParams::default(), SensorParams::default());
+        assert_eq!(Spread::IDEAL.apply(7, t0, s0), (t0, s0));
+        let mut moved = false;
+        for seed in 0..200 {
+            let (t, s) = Spread::TYPICAL.apply(seed, t0, s0);
+            for (a, b) in [
+                (t.r_wh_k_per_w, t0.r_wh_k_per_w),
+                (t.c_w_j_per_k, t0.c_w_j_per_k),
+                (t.r_ha_k_per_w, t0.r_ha_k_per_w),
+                (t.c_h_j_per_k, t0.c_h_j_per_k),
+                (t.r_hc_k_per_w, t0.r_hc_k_per_w),
+                (t.c_c_j_per_k, t0.c_c_j_per_k),
+                (t.r_rad_k_per_w, t0.r_rad_k_per_w),
+            ] {
+                assert!((a / b - 1.0).abs() <= 0.15 + 1e-12);
+                moved |= (a / b - 1.0).abs() > 0.05;
+            }
+            for k in 0..3 {
+                assert!(s.phase_current_offset_a[k].abs() <= 0.05 + 1e-12);
+                assert!((s.phase_current_gain[k] - 1.0).abs() <= 0.01 + 1e-12);
+            }
+        }
+        assert!(moved, "the draws never left ±5 %");
+        // Same seed, same plant; another seed, another plant.
+        assert_eq!(
+            Spread::TYPICAL.apply(3, t0, s0),
+            Spread::TYPICAL.apply(3, t0, s0)
+        );
+        assert_ne!(
+            Spread::TYPICAL.apply(3, t0, s0).0,
+            Spread::TYPICAL.apply(4, t0, s0).0
+        );
+    }
+}
