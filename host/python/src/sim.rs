@@ -16,6 +16,7 @@ use vlca_leg::model::Linkage;
 use vlca_protocol::{CanFrame, Message, TelemetrySnapshot};
 use vlca_sim::leg_sim::{leg_firmware_config, TABLE_RANGE_RAD};
 use vlca_sim::scheduler::firmware_config;
+use vlca_sim::spread::Spread;
 use vlca_sim::{
     ActuatorSim, ActuatorSimConfig, ActuatorState, Cooling, ElastomerChoice, LegSim, LegSimConfig,
     LegState, Material, Output, Rates, ANKLE_NODE_ID, KNEE_NODE_ID,
@@ -386,13 +387,16 @@ impl PySim {
     /// - `cooling`: liquid cooling on or off; `ambient_c` the ambient temperature;
     /// - `seed`: every random stream; `node_id`: the actuator's CAN node id (1..=15);
     /// - `current_hz`, `force_hz`: loop rates; `telemetry_fd`: the node sends its telemetry as
-    ///   one CAN FD frame (`TelemetryFd`) instead of the classic multiplexed `Telemetry` frame.
+    ///   one CAN FD frame (`TelemetryFd`) instead of the classic multiplexed `Telemetry` frame;
+    /// - `ideal`: the plant is the nominal model the firmware assumes; by default it differs by
+    ///   the seed's draw of the simulator's spread (thermal network, current sense; docs/sim.md
+    ///   "Spread").
     ///
     /// Raises `SimError` for a bad value.
     #[staticmethod]
     #[pyo3(signature = (*, output="blocked", mass_kg=10.0, damping_ns_per_m=0.0, arm_m=0.0,
         material="paper_linear", cooling=true, ambient_c=25.0, seed=0, node_id=1,
-        current_hz=20_000, force_hz=1_000, telemetry_fd=false))]
+        current_hz=20_000, force_hz=1_000, telemetry_fd=false, ideal=false))]
     #[allow(clippy::too_many_arguments)]
     fn actuator(
         output: &str,
@@ -407,6 +411,7 @@ impl PySim {
         current_hz: u32,
         force_hz: u32,
         telemetry_fd: bool,
+        ideal: bool,
     ) -> PyResult<Self> {
         let output = match output {
             "blocked" => Output::Blocked,
@@ -437,6 +442,11 @@ impl PySim {
             node_id,
             rates,
             firmware: Some(fw),
+            spread: if ideal {
+                Spread::IDEAL
+            } else {
+                Spread::TYPICAL
+            },
             ..ActuatorSimConfig::default()
         };
         let sim = ActuatorSim::new(cfg).map_err(sim_err)?;
@@ -448,7 +458,8 @@ impl PySim {
     /// frame; no host controller runs inside. Other arguments as for `actuator`.
     #[staticmethod]
     #[pyo3(signature = (*, payload_kg=10.0, material="paper_linear", cooling=true,
-        ambient_c=25.0, seed=0, current_hz=20_000, force_hz=1_000, telemetry_fd=false))]
+        ambient_c=25.0, seed=0, current_hz=20_000, force_hz=1_000, telemetry_fd=false,
+        ideal=false))]
     #[allow(clippy::too_many_arguments)]
     fn leg(
         payload_kg: f64,
@@ -459,6 +470,7 @@ impl PySim {
         current_hz: u32,
         force_hz: u32,
         telemetry_fd: bool,
+        ideal: bool,
     ) -> PyResult<Self> {
         if !(payload_kg.is_finite() && payload_kg >= 0.0) {
             return Err(SimError::new_err(format!(
@@ -481,7 +493,11 @@ impl PySim {
             seed,
             rates,
             firmware: Some(fw),
-            ..LegSimConfig::default()
+            ..if ideal {
+                LegSimConfig::ideal()
+            } else {
+                LegSimConfig::default()
+            }
         };
         let sim = LegSim::new(cfg).map_err(sim_err)?;
         Ok(Self::wrap(Backend::Leg(Box::new(sim))))

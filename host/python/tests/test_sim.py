@@ -59,6 +59,20 @@ def test_same_seed_same_run() -> None:
     assert np.array_equal(a, b)
 
 
+def test_the_default_plant_differs_from_the_ideal_one() -> None:
+    """By default the plant draws its own thermal network (docs/sim.md, "Spread"); ``ideal``
+    builds the nominal one the firmware assumes. Same seed, same force: different heating."""
+
+    def winding(**kw) -> float:
+        sim = enabled_sim(seed=3, **kw)
+        hold_force(sim, 2000.0, 1.0)
+        return sim.state()["winding_c"]
+
+    spread, ideal = winding(), winding(ideal=True)
+    assert spread != ideal
+    assert winding(ideal=True) == ideal
+
+
 def test_watchdog_fault_is_reported_as_a_typed_message() -> None:
     sim = enabled_sim(seed=5)
     sim.step(0.5)  # no setpoints: the command watchdog expires

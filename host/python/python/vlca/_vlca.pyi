@@ -61,6 +61,7 @@ class Sim:
         current_hz: int = ...,
         force_hz: int = ...,
         telemetry_fd: bool = ...,
+        ideal: bool = ...,
     ) -> Sim: ...
     @staticmethod
     def leg(
@@ -73,6 +74,7 @@ class Sim:
         current_hz: int = ...,
         force_hz: int = ...,
         telemetry_fd: bool = ...,
+        ideal: bool = ...,
     ) -> Sim: ...
     @property
     def kind(self) -> str: ...

@@ -24,7 +24,8 @@ class Simulator:
 
     Keyword arguments are those of ``vlca._vlca.Sim.actuator`` (``output``, ``mass_kg``,
     ``damping_ns_per_m``, ``arm_m``, ``material``, ``cooling``, ``ambient_c``, ``seed``,
-    ``node_id``, ``current_hz``, ``force_hz``, ``telemetry_fd``). Time only advances in
+    ``node_id``, ``current_hz``, ``force_hz``, ``telemetry_fd``, ``ideal``: the nominal plant the
+    firmware assumes instead of the seed's draw of the simulator's spread). Time only advances in
     :meth:`step` and :meth:`run`; the run is deterministic for a given seed.
     """
 
@@ -107,7 +108,7 @@ class LegSimulator(Simulator):
     """``vlca_sim::LegSim``: the two-DOF leg, ankle = node 1 and knee = node 2, on one bus.
 
     Keyword arguments: ``payload_kg`` (at the hip, default 10), ``material``, ``cooling``,
-    ``ambient_c``, ``seed``, ``current_hz``, ``force_hz``, ``telemetry_fd``. :meth:`run` and
+    ``ambient_c``, ``seed``, ``current_hz``, ``force_hz``, ``telemetry_fd``, ``ideal``. :meth:`run` and
     :meth:`state` report the joint angles, the hip position, joint torques and powers, and every
     actuator field prefixed ``ankle_`` / ``knee_``. No host controller runs inside: you send
     every frame.
