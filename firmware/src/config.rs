@@ -317,6 +317,12 @@ pub struct Safety {
     pub bus_under_v: f32,
     /// Bus over-voltage trip, V.
     pub bus_over_v: f32,
+    /// Highest bus voltage the board's sense reads with headroom, V: both bus limits must lie
+    /// at or below it, or the trip could never fire (the B-G431B-ESC1's divider reads at most
+    /// 34.3 V, so the core's 58 V default is refused there). Set by the board
+    /// (`vlca_board_config::BoardConfig::core_config`), not a protocol parameter, so a
+    /// parameter write cannot move a limit out of the measurable range. 100 V without a board.
+    pub bus_measurable_max_v: f32,
     /// Consecutive current-loop samples beyond a bus limit before it trips.
     pub bus_persist_samples: u32,
 }
@@ -456,6 +462,7 @@ impl Default for Config {
                 damping_time_ms: 200,
                 bus_under_v: 20.0,
                 bus_over_v: 58.0,
+                bus_measurable_max_v: 100.0,
                 bus_persist_samples: 10,
             },
         }
@@ -732,7 +739,8 @@ impl Config {
                 && pos(s.bus_under_v)
                 && pos(s.bus_over_v)
                 && s.bus_under_v < s.bus_over_v
-                && s.bus_over_v <= 100.0
+                && s.bus_over_v <= s.bus_measurable_max_v
+                && s.bus_measurable_max_v <= 100.0
                 && (1..=1000).contains(&s.bus_persist_samples),
             E::Safety,
         )?;

@@ -704,7 +704,8 @@ impl BoardConfig {
     /// limits.
     ///
     /// - The bus limits are the board's ([`BusSense`]): the core's 58 V default lies above the
-    ///   ESC1 divider's 34.3 V full scale and could never trip.
+    ///   ESC1 divider's 34.3 V full scale and could never trip. The measurable range goes in
+    ///   too, so that no later parameter write can move a limit above it.
     /// - The modulation limit is the board's, which keeps the low-side window around the ADC
     ///   trigger longer than dead time plus the amplifiers' settling.
     /// - The current loop runs at the board's PWM rate (one loop per PWM period).
@@ -715,6 +716,8 @@ impl BoardConfig {
         config.load_cell.check_enabled = false;
         config.safety.bus_over_v = self.bus.over_v;
         config.safety.bus_under_v = self.bus.under_v;
+        config.safety.bus_measurable_max_v =
+            self.bus.full_scale_v(self.adc.vref_v) * BUS_TRIP_HEADROOM;
         config.current.modulation_limit = self.bridge.modulation_limit;
         config.rates.current_loop_hz = self.bridge.pwm_hz;
         config

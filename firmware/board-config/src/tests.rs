@@ -357,6 +357,33 @@ fn the_core_accepts_every_boards_config_and_gets_its_limits() {
 }
 
 #[test]
+fn a_parameter_write_cannot_move_a_bus_limit_out_of_the_measurable_range() {
+    use vlca_protocol::{ParamId, ParamStatus};
+    for board in BOARDS {
+        let c = board.core_config();
+        let measurable = board.bus.full_scale_v(board.adc.vref_v) * BUS_TRIP_HEADROOM;
+        assert_eq!(c.safety.bus_measurable_max_v, measurable, "{}", board.name);
+        let mut node = vlca_firmware::Node::new(c);
+        // Above what the divider can read: refused, the limit unchanged.
+        assert_eq!(
+            node.write_param(ParamId::BusOverVoltageV, measurable + 1.0),
+            ParamStatus::OutOfRange,
+            "{}",
+            board.name
+        );
+        assert_eq!(node.read_param(ParamId::BusOverVoltageV), board.bus.over_v);
+        // Inside it: accepted.
+        let inside = 0.5 * (board.bus.over_v + measurable);
+        assert_eq!(
+            node.write_param(ParamId::BusOverVoltageV, inside),
+            ParamStatus::Accepted,
+            "{}",
+            board.name
+        );
+    }
+}
+
+#[test]
 fn can_filters_pass_every_frame_the_node_consumes_and_stop_the_rest() {
     use vlca_protocol::schema::Direction;
     use vlca_protocol::MessageKind;
