@@ -10,6 +10,7 @@ use std::collections::VecDeque;
 
 use vlca_protocol::CanFrame;
 use vlca_sim::bus::BusError;
+use vlca_sim::spread::Spread;
 use vlca_sim::SimError;
 use vlca_sim::{
     ActuatorSim, ActuatorSimConfig, Cooling, ElastomerChoice, LegSim, LegSimConfig, Material,
@@ -111,8 +112,10 @@ pub struct SimSetup {
     pub cooling: bool,
     /// Elastomer material; `None` = the paper's identified linear model.
     pub material: Option<Material>,
-    /// Seed.
+    /// Seed (sensor noise, and the plant's draw of the simulator's spread).
     pub seed: u64,
+    /// The nominal plant the firmware assumes, without the spread (docs/sim.md, "Spread").
+    pub ideal: bool,
 }
 
 /// Material names accepted on the command line.
@@ -164,6 +167,11 @@ pub fn build(setup: &SimSetup) -> Result<Box<dyn ServedSim>> {
                 cooling,
                 material,
                 seed: setup.seed,
+                spread: if setup.ideal {
+                    Spread::IDEAL
+                } else {
+                    Spread::TYPICAL
+                },
                 ..ActuatorSimConfig::default()
             })
             .map_err(sim_err)?,
@@ -174,7 +182,11 @@ pub fn build(setup: &SimSetup) -> Result<Box<dyn ServedSim>> {
                 cooling,
                 material,
                 seed: setup.seed,
-                ..LegSimConfig::default()
+                ..if setup.ideal {
+                    LegSimConfig::ideal()
+                } else {
+                    LegSimConfig::default()
+                }
             })
             .map_err(sim_err)?,
         ),

@@ -76,6 +76,7 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
         cooling: true,
         material: None,
         seed: 0,
+        ideal: false,
     };
     let mut sim = serve::build(&setup)?;
     let sim_bus = IceoryxBus::open(&bus_name)?;

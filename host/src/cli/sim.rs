@@ -35,9 +35,13 @@ pub struct SimArgs {
     /// Node id of the single actuator.
     #[arg(long, default_value_t = 1)]
     pub node: u8,
-    /// Seed of the sensor noise.
+    /// Seed of the sensor noise and of the plant's draw of the simulator's spread.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Simulate the nominal plant the firmware assumes: no spread of the thermal network and
+    /// current sense (docs/sim.md, "Spread").
+    #[arg(long)]
+    pub ideal: bool,
     /// Stop after this many simulated seconds (default: until Ctrl-C).
     #[arg(long)]
     pub duration: Option<f64>,
@@ -63,6 +67,7 @@ impl SimArgs {
             cooling: !self.no_cooling,
             material: serve::parse_material(&self.material)?,
             seed: self.seed,
+            ideal: self.ideal,
         })
     }
 }
