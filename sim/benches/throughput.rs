@@ -194,6 +194,47 @@ fn breakdown() {
     );
 }
 
+/// Runs of each measurement: the machines are shared, so one run says little.
+const REPEATS: usize = 5;
+
+/// Median, lowest and highest of a set of rates.
+#[derive(Clone, Copy, Debug)]
+struct Spread3 {
+    median: f64,
+    low: f64,
+    high: f64,
+}
+
+impl std::fmt::Display for Spread3 {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:7.1} [{:.1}..{:.1}]", self.median, self.low, self.high)
+    }
+}
+
+/// Wall-clock and CPU rates of a repeated run.
+struct Rates2 {
+    wall: Spread3,
+    cpu: Spread3,
+}
+
+fn spread_of(mut v: Vec<f64>) -> Spread3 {
+    v.sort_by(f64::total_cmp);
+    Spread3 {
+        median: v[v.len() / 2],
+        low: v[0],
+        high: v[v.len() - 1],
+    }
+}
+
+/// [`REPEATS`] runs of `run` (wall rate, CPU rate).
+fn repeated(mut run: impl FnMut() -> (f64, f64)) -> Rates2 {
+    let runs: Vec<(f64, f64)> = (0..REPEATS).map(|_| run()).collect();
+    Rates2 {
+        wall: spread_of(runs.iter().map(|r| r.0).collect()),
+        cpu: spread_of(runs.iter().map(|r| r.1).collect()),
+    }
+}
+
 fn main() {
     // `-- profile-actuator` / `-- profile-leg`: one long run for a profiler (perf record).
     if std::env::args().any(|a| a == "profile-actuator") {
@@ -205,14 +246,30 @@ fn main() {
         return;
     }
     println!("simulated seconds per second: wall clock, and per CPU second of this thread");
-    println!("(the two differ when other processes share the cores)");
-    let (a, a_cpu) = actuator_rate(10.0);
-    println!("one actuator, firmware in the loop: {a:8.1} x wall, {a_cpu:8.1} x CPU (goal 200)");
-    let (l, l_cpu) = leg_rate(4.0);
-    println!("two-DOF leg, 2 nodes + OSC:         {l:8.1} x wall, {l_cpu:8.1} x CPU (goal 50)");
-    let (r, r_cpu) = rk4_rate(60.0);
-    println!("plain RK4, same linear plant:       {r:8.1} x wall, {r_cpu:8.1} x CPU");
-    println!("ratio actuator / RK4 baseline (CPU): {:8.4}", a_cpu / r_cpu);
-    println!("ratio leg / RK4 baseline (CPU):      {:8.4}", l_cpu / r_cpu);
+    println!("(the two differ when other processes share the cores); median of {REPEATS} runs");
+    println!("with the lowest and highest in brackets, each run 0.1 to 0.2 s of wall time");
+    let a = repeated(|| actuator_rate(40.0));
+    println!(
+        "one actuator, firmware in the loop: {} x wall, {} x CPU (goal 200)",
+        a.wall, a.cpu
+    );
+    let l = repeated(|| leg_rate(12.0));
+    println!(
+        "two-DOF leg, 2 nodes + OSC:         {} x wall, {} x CPU (goal 50)",
+        l.wall, l.cpu
+    );
+    let r = repeated(|| rk4_rate(240.0));
+    println!(
+        "plain RK4, same linear plant:       {} x wall, {} x CPU",
+        r.wall, r.cpu
+    );
+    println!(
+        "ratio actuator / RK4 baseline (CPU medians): {:8.4}",
+        a.cpu.median / r.cpu.median
+    );
+    println!(
+        "ratio leg / RK4 baseline (CPU medians):      {:8.4}",
+        l.cpu.median / r.cpu.median
+    );
     breakdown();
 }
