@@ -3,7 +3,7 @@
 //!
 //! Gaussian deviates come from a 4097-point table of the inverse normal CDF (Acklam's rational
 //! approximation, relative error 1.2e-9) with linear interpolation: one 64-bit draw and no
-//! transcendental function per sample (Box-Muller was 60 % of a tick). The distribution is
+//! transcendental function per sample (Box-Muller was the largest cost of a tick). The distribution is
 //! the normal one truncated at ±3.5σ (standard deviation 0.998).
 
 use rand::{Rng, RngCore, SeedableRng};
