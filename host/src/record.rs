@@ -46,7 +46,9 @@ pub fn message_schema(def: &MessageDef) -> Value {
                 let names: Vec<&str> = names.iter().copied().filter(|n| !n.is_empty()).collect();
                 json!({"type": "string", "enum": names, "description": desc})
             }
-            FieldKind::Integer => json!({"type": "integer", "description": desc}),
+            FieldKind::Integer | FieldKind::Crc8 => {
+                json!({"type": "integer", "description": desc})
+            }
             FieldKind::Scaled | FieldKind::Float32 => {
                 json!({"type": "number", "description": desc})
             }
@@ -84,7 +86,7 @@ pub fn message_json(frame: &CanFrame) -> Option<(u8, &'static MessageDef, Value)
                 .and_then(|i| names.get(i))
                 .map(|n| Value::from(*n))
                 .unwrap_or(Value::Null),
-            FieldKind::Integer => Value::from(raw),
+            FieldKind::Integer | FieldKind::Crc8 => Value::from(raw),
             _ => finite(f.value(raw)),
         };
         obj.insert(f.name.to_string(), v);

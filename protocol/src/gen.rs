@@ -117,7 +117,7 @@ pub fn dbc() -> String {
                     FieldKind::Float32 => {
                         let _ = writeln!(valtypes, "SIG_VALTYPE_ {id} {} : 1;", f.name);
                     }
-                    FieldKind::Scaled | FieldKind::Integer => {}
+                    FieldKind::Scaled | FieldKind::Integer | FieldKind::Crc8 => {}
                 }
             }
             o.push('\n');
@@ -269,6 +269,10 @@ fn field_row(f: &Field) -> String {
                 .join(", "),
         ),
         FieldKind::Float32 => ("IEEE-754".to_string(), "see parameter table".to_string()),
+        FieldKind::Crc8 => (
+            "-".to_string(),
+            "CRC-8/AUTOSAR, written by the encoder, checked by the decoder".to_string(),
+        ),
     };
     let slot = match f.mux {
         Mux::None => String::new(),
@@ -380,7 +384,7 @@ pub fn param_table() -> String {
 
 /// The frame-length rows of the bus-load table: messages of equal payload length (a test checks
 /// that), lengths taken from the schema.
-const BUSLOAD_ROWS: [&[MessageKind]; 3] = [
+const BUSLOAD_ROWS: [&[MessageKind]; 5] = [
     &[
         MessageKind::Telemetry,
         MessageKind::GroupSetpoint,
@@ -388,7 +392,9 @@ const BUSLOAD_ROWS: [&[MessageKind]; 3] = [
         MessageKind::JointImpedanceSetpoint,
         MessageKind::Heartbeat,
     ],
-    &[MessageKind::ParamAck, MessageKind::JointPositionSetpoint],
+    &[MessageKind::JointPositionSetpoint],
+    &[MessageKind::ParamAck],
+    &[MessageKind::ForceSetpoint],
     &[MessageKind::TelemetryFd],
 ];
 

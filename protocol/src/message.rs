@@ -10,7 +10,7 @@
 //! ```
 
 use crate::frame::{CanFrame, CanId, MAX_FD_LEN};
-use crate::schema::{Addressing, Field, MessageKind};
+use crate::schema::{Addressing, Field, FieldKind, MessageKind};
 use crate::types::{ControlMode, NodeId, NodeStatus};
 
 /// Number of slots the classic telemetry frame rotates through.
@@ -276,6 +276,9 @@ pub enum DecodeError {
     OutOfRangeEnum,
     /// A reserved (unused) payload bit is set.
     ReservedBits,
+    /// The end-to-end check byte does not match the id and payload
+    /// ([`crate::schema::FieldKind::Crc8`]): the frame was corrupted, it is not followed.
+    Checksum,
 }
 
 impl core::fmt::Display for DecodeError {
@@ -285,6 +288,7 @@ impl core::fmt::Display for DecodeError {
             DecodeError::UnknownId => "CAN id names no protocol message",
             DecodeError::OutOfRangeEnum => "enumeration field out of range",
             DecodeError::ReservedBits => "reserved bits set",
+            DecodeError::Checksum => "end-to-end check does not match",
         })
     }
 }
@@ -341,6 +345,11 @@ pub fn encode(node: NodeId, msg: &Message, fd: bool) -> Result<CanFrame, EncodeE
     };
     msg.write(&mut w)?;
     let id = CanId::new(kind.can_id(low)).ok_or(EncodeError::BadAddress)?;
+    for f in def.fields.iter().filter(|f| f.kind == FieldKind::Crc8) {
+        let at = usize::from(f.start / 8);
+        let check = crate::schema::e2e_check(id.raw(), &w.buf, at);
+        f.put(&mut w.buf, i64::from(check));
+    }
     let data = w.buf.get(..usize::from(def.len)).unwrap_or(&[]);
     let frame = if fd {
         CanFrame::fd(id, data)
@@ -394,6 +403,12 @@ pub fn decode(frame: &CanFrame) -> Result<(NodeId, Message), DecodeError> {
     }
     if !def.reserved_bits_clear(data) {
         return Err(DecodeError::ReservedBits);
+    }
+    for f in def.fields.iter().filter(|f| f.kind == FieldKind::Crc8) {
+        let at = usize::from(f.start / 8);
+        if f.get(data) != i64::from(crate::schema::e2e_check(raw_id, data, at)) {
+            return Err(DecodeError::Checksum);
+        }
     }
     let msg = Message::read(kind, low, &mut Reader { data })?;
     Ok((node, msg))

@@ -30,6 +30,45 @@ pub enum FieldKind {
     /// Raw IEEE-754 single-precision bits (parameter values; NaN passes through so that the
     /// node's range check can reject it).
     Float32,
+    /// An end-to-end check, 8 bits on a byte boundary: CRC-8/AUTOSAR ([`crc8_autosar`]) of the
+    /// CAN id (11 bits, two bytes little-endian) and every payload byte before it. The encoder
+    /// writes it and the decoder refuses a frame whose check does not match
+    /// (`DecodeError::Checksum`): a setpoint corrupted past the bus's own CRC-15 is then
+    /// dropped like a lost frame instead of followed (docs/protocol.md, "Encoding rules").
+    Crc8,
+}
+
+/// CRC-8/AUTOSAR (polynomial 0x2F, initial value 0xFF, final XOR 0xFF, no reflection; the
+/// AUTOSAR E2E library's CRC8H2F): its check value, over the ASCII digits "123456789", is 0xDF.
+/// Chosen over SAE J1850 (0x1D) for its Hamming distance 4 up to 119 data bits: every error of
+/// up to three bits in a setpoint frame is detected.
+pub fn crc8_autosar(bytes: &[u8]) -> u8 {
+    let mut crc: u8 = 0xFF;
+    for &byte in bytes {
+        crc ^= byte;
+        for _ in 0..8 {
+            crc = if crc & 0x80 != 0 {
+                (crc << 1) ^ 0x2F
+            } else {
+                crc << 1
+            };
+        }
+    }
+    crc ^ 0xFF
+}
+
+/// The end-to-end check of a payload whose check byte is at `at`: CRC-8/AUTOSAR of the CAN id
+/// (two bytes, little-endian) and `data[..at]`. At most 62 payload bytes are covered.
+pub fn e2e_check(id: u16, data: &[u8], at: usize) -> u8 {
+    let mut buf = [0u8; 64];
+    if let Some(head) = buf.get_mut(..2) {
+        head.copy_from_slice(&id.to_le_bytes());
+    }
+    let n = at.min(data.len()).min(62);
+    if let (Some(dst), Some(src)) = (buf.get_mut(2..2 + n), data.get(..n)) {
+        dst.copy_from_slice(src);
+    }
+    crc8_autosar(buf.get(..2 + n).unwrap_or(&[]))
 }
 
 /// The field's role in a multiplexed message (the classic telemetry frame).
@@ -130,6 +169,14 @@ impl Field {
         Self {
             kind: FieldKind::Enum(names),
             ..Self::scaled(name, start, bits, false, 1.0, "", doc)
+        }
+    }
+
+    /// The end-to-end check byte ([`FieldKind::Crc8`]) at bit `start` (a multiple of 8).
+    pub const fn crc8(name: &'static str, start: u16, doc: &'static str) -> Self {
+        Self {
+            kind: FieldKind::Crc8,
+            ..Self::scaled(name, start, 8, false, 1.0, "", doc)
         }
     }
 
@@ -383,6 +430,7 @@ const fn hash_field(mut h: u32, f: &Field) -> u32 {
         FieldKind::Integer => fnv_u32(h, 2),
         FieldKind::Enum(names) => fnv_names(fnv_u32(h, 3), names),
         FieldKind::Float32 => fnv_u32(h, 4),
+        FieldKind::Crc8 => fnv_u32(h, 5),
     };
     match f.mux {
         Mux::None => fnv_u32(h, 0),
@@ -436,6 +484,22 @@ pub const PROTOCOL_HASH: u32 = compute_hash();
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn crc8_autosar_has_its_published_check_value() {
+        assert_eq!(crc8_autosar(b"123456789"), 0xDF);
+        assert_eq!(crc8_autosar(&[]), 0x00);
+        // Every single-bit error in a 5-byte covered span changes the check.
+        let data = [0x52, 0x00, 0xe0, 0x01, 0x14];
+        let c = crc8_autosar(&data);
+        for byte in 0..data.len() {
+            for bit in 0..8 {
+                let mut d = data;
+                d[byte] ^= 1 << bit;
+                assert_ne!(crc8_autosar(&d), c, "byte {byte} bit {bit}");
+            }
+        }
+    }
 
     #[test]
     fn table_is_in_kind_order_and_self_consistent() {
@@ -520,7 +584,7 @@ mod tests {
         // Changing the wire definition must change this number: update it deliberately, and the
         // firmware, host and image-header owners learn of it from the failing test.
         assert_eq!(PROTOCOL_HASH, compute_hash());
-        assert_eq!(PROTOCOL_HASH, 0x7f8b_6609);
+        assert_eq!(PROTOCOL_HASH, 0xb2bc_43b2);
         let f = fields::FORCE_SP;
         let h = hash_field(FNV_OFFSET, &f);
         let variants = [

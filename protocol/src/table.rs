@@ -424,16 +424,18 @@ messages! {
         /// q-axis current, A.
         i_q_a: f32,
     } = 0x04 {
-        len: 2, classic, Node, HostToNode,
+        len: 3, classic, Node, HostToNode,
         doc: "current mode: q-axis current",
         fields: [
             /// Current setpoint.
             CUR_I_Q = Field::scaled("i_q_a", 0, 16, true, s::CURRENT_A, "A", "q-axis current"),
+            /// End-to-end check.
+            CUR_E2E = Field::crc8("e2e_crc", 16, "CRC-8/AUTOSAR of the id and bytes 0..1"),
         ],
         write(w) Message::CurrentSetpoint { i_q_a } => { w.phys(&CUR_I_Q, *i_q_a)?; },
         read(r, low) Message::CurrentSetpoint { i_q_a: r.phys(&CUR_I_Q)? },
         golden: [
-            "CurrentSetpoint 2.5 A", node 2, classic, 0x042, "e2 04"
+            "CurrentSetpoint 2.5 A", node 2, classic, 0x042, "e2 04 38"
                 => Message::CurrentSetpoint { i_q_a: 2.5 };
         ],
     }
@@ -445,13 +447,15 @@ messages! {
         /// Feed-forward force, N.
         ff_n: f32,
     } = 0x05 {
-        len: 4, classic, Node, HostToNode,
+        len: 5, classic, Node, HostToNode,
         doc: "force mode: elastomer force with feed-forward",
         fields: [
             /// Force setpoint.
             FORCE_SP = Field::scaled("force_n", 0, 16, true, s::FORCE_N, "N", "elastomer force"),
             /// Force feed-forward.
             FORCE_FF = Field::scaled("ff_n", 16, 16, true, s::FORCE_N, "N", "force feed-forward"),
+            /// End-to-end check.
+            FORCE_E2E = Field::crc8("e2e_crc", 32, "CRC-8/AUTOSAR of the id and bytes 0..3"),
         ],
         write(w) Message::ForceSetpoint { force_n, ff_n } => {
             w.phys(&FORCE_SP, *force_n)?;
@@ -462,9 +466,9 @@ messages! {
             ff_n: r.phys(&FORCE_FF)?,
         },
         golden: [
-            "ForceSetpoint 120 N, ff 5 N", node 2, classic, 0x052, "e0 01 14 00"
+            "ForceSetpoint 120 N, ff 5 N", node 2, classic, 0x052, "e0 01 14 00 fd"
                 => Message::ForceSetpoint { force_n: 120.0, ff_n: 5.0 };
-            "ForceSetpoint 120 N, ff 5 N (FD framing)", node 2, fd_only, 0x052, "e0 01 14 00"
+            "ForceSetpoint 120 N, ff 5 N (FD framing)", node 2, fd_only, 0x052, "e0 01 14 00 fd"
                 => Message::ForceSetpoint { force_n: 120.0, ff_n: 5.0 };
         ],
     }
@@ -478,7 +482,7 @@ messages! {
         /// Feed-forward joint torque, N·m.
         ff_torque_nm: f32,
     } = 0x06 {
-        len: 6, classic, Node, HostToNode,
+        len: 7, classic, Node, HostToNode,
         doc: "joint-position mode",
         fields: [
             /// Joint position setpoint.
@@ -493,6 +497,8 @@ messages! {
             JPOS_FF = Field::scaled(
                 "ff_torque_nm", 32, 16, true, s::TORQUE_NM, "N.m", "feed-forward joint torque",
             ),
+            /// End-to-end check.
+            JPOS_E2E = Field::crc8("e2e_crc", 48, "CRC-8/AUTOSAR of the id and bytes 0..5"),
         ],
         write(w) Message::JointPositionSetpoint { pos_rad, vel_rad_s, ff_torque_nm } => {
             w.phys(&JPOS_POS, *pos_rad)?;
@@ -506,7 +512,7 @@ messages! {
         },
         golden: [
             "JointPositionSetpoint 0.5 rad, -1 rad/s, 10 N.m", node 1, classic, 0x061,
-            "88 13 18 fc e8 03" => Message::JointPositionSetpoint {
+            "88 13 18 fc e8 03 66" => Message::JointPositionSetpoint {
                 pos_rad: 0.5,
                 vel_rad_s: -1.0,
                 ff_torque_nm: 10.0,

@@ -573,7 +573,8 @@ fn decode_never_panics(id: u16, data: &[u8], fd: bool) -> Result<(), TestCaseErr
             DecodeError::WrongLength
             | DecodeError::UnknownId
             | DecodeError::OutOfRangeEnum
-            | DecodeError::ReservedBits,
+            | DecodeError::ReservedBits
+            | DecodeError::Checksum,
         ) => {}
     }
     Ok(())
@@ -613,6 +614,47 @@ proptest! {
         ];
         for m in msgs {
             prop_assert!(matches!(encode(n, &m, false), Err(vlca_protocol::EncodeError::NonFinite(_))));
+        }
+    }
+}
+
+/// Every single-bit error in a protected setpoint's payload is refused by the end-to-end check
+/// (docs/protocol.md, "Encoding rules"), so a frame corrupted past the bus's CRC-15 is dropped
+/// instead of followed; so is a frame whose id was corrupted to another node of the same kind.
+#[test]
+fn the_end_to_end_check_refuses_every_single_bit_error_of_a_setpoint() {
+    let node = NodeId::actuator(2).unwrap();
+    for msg in [
+        Message::ForceSetpoint {
+            force_n: 1234.5,
+            ff_n: -20.0,
+        },
+        Message::CurrentSetpoint { i_q_a: -7.25 },
+        Message::JointPositionSetpoint {
+            pos_rad: 0.3,
+            vel_rad_s: -2.0,
+            ff_torque_nm: 12.0,
+        },
+    ] {
+        for fd in [false, true] {
+            let frame = encode(node, &msg, fd).unwrap();
+            let (n, m) = decode(&frame).unwrap();
+            assert_eq!((n, encode(n, &m, fd).unwrap()), (node, frame));
+            let data = frame.data().to_vec();
+            for byte in 0..data.len() {
+                for bit in 0..8 {
+                    let mut d = data.clone();
+                    d[byte] ^= 1 << bit;
+                    let bad = CanFrame::from_parts(frame.id().raw(), &d, fd).unwrap();
+                    assert!(
+                        decode(&bad).is_err(),
+                        "{msg:?}: flip of byte {byte} bit {bit} decoded"
+                    );
+                }
+            }
+            // The same payload under another node's id: the id is covered too.
+            let other = CanFrame::from_parts(frame.id().raw() ^ 0x1, &data, fd).unwrap();
+            assert_eq!(decode(&other), Err(DecodeError::Checksum));
         }
     }
 }

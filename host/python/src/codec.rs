@@ -198,7 +198,7 @@ fn field_value(f: &Field, raw: i64, phys: f32) -> Value {
             (Some(t), Ok(n)) => Value::Enum(t, n),
             _ => Value::Int(raw),
         },
-        FieldKind::Integer => Value::Int(raw),
+        FieldKind::Integer | FieldKind::Crc8 => Value::Int(raw),
         FieldKind::Scaled | FieldKind::ScaledInfMax | FieldKind::Float32 => Value::Float(phys),
     }
 }
@@ -213,7 +213,11 @@ pub fn frame_fields(def: &'static MessageDef, frame: &CanFrame) -> Vec<(&'static
     if def.addressing == Addressing::Group {
         v.push((GROUP, Value::Int(i64::from(frame.id().raw() & 0x0F))));
     }
-    for (f, raw) in def.fields_in(frame.data()) {
+    // The end-to-end check is the codec's: `decode` has verified it, `encode` writes it.
+    for (f, raw) in def
+        .fields_in(frame.data())
+        .filter(|(f, _)| f.kind != FieldKind::Crc8)
+    {
         v.push((f.name, field_value(f, raw, f.value(raw))));
     }
     v
@@ -552,6 +556,8 @@ mod tests {
                     Mux::Slot(s) => Some(s) == slot,
                     _ => true,
                 })
+                // The end-to-end check is the codec's, not a value of the message.
+                .filter(|f| f.kind != FieldKind::Crc8)
                 .map(|f| f.name)
                 .collect();
             let (mut a, mut b) = (names.clone(), expected.clone());

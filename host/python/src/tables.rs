@@ -59,6 +59,7 @@ pub fn messages(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
                 FieldKind::Integer => ("integer", None),
                 FieldKind::Enum(names) => ("enum", enum_of(names).map(EnumType::name)),
                 FieldKind::Float32 => ("float32", None),
+                FieldKind::Crc8 => ("crc8", None),
             };
             fd.set_item("kind", kind)?;
             fd.set_item("enum", enum_name)?;

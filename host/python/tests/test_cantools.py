@@ -47,7 +47,10 @@ def assert_agrees(db, m: can.Message) -> int:
     raw = dbc_msg.decode(data, decode_choices=False, scaling=False)
     phys = dbc_msg.decode(data, decode_choices=True, scaling=True)
     names = set(ours.fields) - {"group"}
-    assert set(raw) == names, (ours.kind, sorted(raw), sorted(names))
+    # The end-to-end check byte is the codec's (written by encode, verified by decode): the DBC
+    # carries it as a signal, vlca.decode does not return it.
+    checks = {f["name"] for f in vlca.MESSAGES[ours.kind]["fields"] if f["kind"] == "crc8"}
+    assert set(raw) - checks == names, (ours.kind, sorted(raw), sorted(names))
     slot = int(ours.fields["slot"]) if "slot" in ours.fields else None
     for name in names:
         f = field_def(ours.kind, name, slot)

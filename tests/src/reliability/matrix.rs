@@ -168,15 +168,7 @@ pub const SCENARIOS: [(&str, &str, bool); 23] = [
 /// Rows that fail on purpose: real findings, reported to the owning engineer, kept visible in
 /// the table as FAIL. The matrix test fails if one of them starts passing (then remove it here)
 /// or if any other row fails.
-pub const KNOWN_FINDINGS: [(&str, &str); 1] = [(
-    "2c",
-    "a frame corrupted past the CRC-15 decodes as a valid setpoint: the setpoint frames carry no \
-     sequence counter or end-to-end CRC (ForceSetpoint uses 4 of its 8 bytes, so it has room for \
-     both; MotorPositionSetpoint and GroupSetpoint are full), so the node follows a value nobody \
-     sent for one period (bounded by the force ceiling). Residual risk on a real bus: the \
-     CAN 2.0 specification puts the undetected-error probability below 4.7e-11 times the frame \
-     error rate; the row injects 1 % to show the consequence (docs/reliability.md)",
-)];
+pub const KNOWN_FINDINGS: [(&str, &str); 0] = [];
 
 /// The description of row `id` (`?` for an unknown row).
 fn desc(id: &str) -> &'static str {
@@ -587,11 +579,16 @@ fn s02c_undetected() -> Result<Outcome, BenchError> {
         r.wrong_periods == 0,
     );
     let rx = b.telemetry().rx_errors;
+    o.check(
+        format!("the node's end-to-end check refused corrupted setpoints ({rx})"),
+        rx > 0,
+    );
     o.reaction = format!(
-        "tolerated, follows the wrong value for one period; bounded by the force limit: of {} \
-         corrupted frames {rx} were rejected, the rest decoded as valid setpoints; {} periods on \
-         a value never sent (at least: a flip onto a recent setpoint is not counted; up to {:.0} N off, at most {} in a row); RMS error {:.1} N, max {:.0} N \
-         (row 0: {:.1} N, {:.0} N)",
+        "tolerated: of {} frames corrupted past the CRC-15, the node refused {rx} frames on \
+         the setpoints' end-to-end check (dropped like a lost frame); the others were the node's own \
+         frames to the host; {} periods on a value never sent (at least: a flip onto a recent \
+         setpoint is not counted; up to {:.0} N off, at most {} in a row); RMS error {:.1} N, \
+         max {:.0} N (row 0: {:.1} N, {:.0} N)",
         st.undetected_corrupted,
         r.wrong_periods,
         r.max_wrong_n,
