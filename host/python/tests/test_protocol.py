@@ -18,6 +18,8 @@ def sample_fields(kind: str, slot: int = 0) -> dict:
     for f in vlca.MESSAGES[kind]["fields"]:
         if f["mux"] == "slot" and f["slot"] != slot:
             continue
+        if f["kind"] == "crc8":
+            continue  # the end-to-end check is written by the encoder, not given
         if f["kind"] == "enum":
             cls = getattr(vlca, f["enum"])
             out[f["name"]] = cls(slot) if f["mux"] == "selector" else list(cls)[-1]
@@ -154,7 +156,8 @@ def test_bad_messages_raise_encode_error(kind, node, fields, fd) -> None:
         (0x050, b"\x00\x00\x00\x00", False, "UnknownId"),  # force setpoint to node 0
         (0x021, b"\x09", False, "OutOfRangeEnum"),
         (0x111, bytes(24), True, "WrongLength"),  # FD telemetry is 32 bytes
-        (0x052, bytes(4), True, None),  # classic message in FD framing: accepted
+        (0x052, bytes(4) + bytes([0xd9]), True, None),  # classic message in FD framing: accepted
+        (0x052, bytes(5), False, "Checksum"),  # end-to-end check does not match
         (0x321, b"\x01\x02\x03\x80\x00\x00\x00\x00", False, "ReservedBits"),  # version reply, bit 31
     ],
 )
