@@ -51,6 +51,13 @@ fn four_actuators_hold_their_forces_and_share_the_bus() {
         "bus load {load} outside {lo}..={hi}"
     );
     assert_eq!(sim.bus_stats().queue_overflows, 0);
+    // docs/sim.md quotes this figure: it must be the one the code produces (seeded, so exact).
+    let quoted = format!("four nodes load the 1 Mbit/s bus to {load:.3}");
+    let doc = include_str!("../../docs/sim.md").replace('\n', " ");
+    assert!(
+        doc.contains(&quoted),
+        "docs/sim.md is stale: it must say \"{quoted}\""
+    );
 }
 
 /// The bus-load band of the test's traffic over one millisecond: each node's `ForceSetpoint`
