@@ -17,6 +17,9 @@
 //! (`docs/paper.md` §4).
 
 use vlca_firmware::thermal::nominal;
+/// The firmware's housing derating band, K, re-exported for hosts that explain a derating
+/// (`vlca demo`).
+pub use vlca_firmware::thermal::HOUSING_DERATE_BAND_K;
 
 /// Thermal network parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -127,15 +127,28 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
     let derate = run.samples.iter().find_map(|p| {
         (0..2)
             .find(|i| p.derating[*i])
-            .map(|i| (p.t_s, i, p.winding_c[i]))
+            .map(|i| (p.t_s, i, p.winding_c[i], p.housing_c[i]))
     });
-    let derate_json = derate.map(|(t, i, w)| {
+    // The firmware derates on its winding estimate (from the soft limit) or on the measured
+    // housing (the band below the housing limit, docs/firmware.md "Thermal").
+    let thermal = vlca_sim::scheduler::firmware_config(ANKLE_NODE_ID, Rates::default()).thermal;
+    let housing_band_c =
+        f64::from(thermal.housing_limit_c) - f64::from(vlca_sim::thermal::HOUSING_DERATE_BAND_K);
+    let why = |h: f64| {
+        if h >= housing_band_c {
+            "the measured housing reached its derating band below the housing limit; the current limit falls from there"
+        } else {
+            "the firmware's winding estimate reached its soft limit; the current limit falls from there"
+        }
+    };
+    let derate_json = derate.map(|(t, i, w, h)| {
         let node = ["ankle", "knee"][i];
         serde_json::json!({
             "t_s": t,
             "node": node,
             "winding_estimated_c": w,
-            "why": "the firmware's winding estimate reached its soft limit; the current limit falls from there",
+            "housing_measured_c": h,
+            "why": why(h),
         })
     });
     let peak_est: Vec<f64> = (0..2)
@@ -225,9 +238,10 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
         );
         match derate {
             None => println!("no derating during the run"),
-            Some((t, i, w)) => println!(
-                "derated at {t:.2} s: the {} node's winding estimate reached {w:.1} degC (its soft limit); the current limit falls from there and the hip sags",
-                ["ankle", "knee"][i]
+            Some((t, i, w, h)) => println!(
+                "derated at {t:.2} s: the {} node (winding estimate {w:.1} degC, housing {h:.1} degC): {}; the hip sags",
+                ["ankle", "knee"][i],
+                why(h)
             ),
         }
         println!(
@@ -290,6 +304,8 @@ struct Sample {
     cmd_n: [f64; 2],
     force_n: [f64; 2],
     winding_c: [f64; 2],
+    /// Measured housing temperatures, °C (telemetry).
+    housing_c: [f64; 2],
     /// The node reports that it is derating (time to derate 0).
     derating: [bool; 2],
 }
@@ -375,6 +391,7 @@ fn drive(ctx: &Ctx, a: &DemoArgs, s: &mut Session) -> Result<RunOut, HostError> 
                 cmd_n: out.force_n,
                 force_n: [f64::from(a0.force_n), f64::from(a1.force_n)],
                 winding_c: [f64::from(a0.winding_temp_c), f64::from(a1.winding_temp_c)],
+                housing_c: [f64::from(a0.housing_temp_c), f64::from(a1.housing_temp_c)],
                 derating: [a0.time_to_derate_s <= 0.0, a1.time_to_derate_s <= 0.0],
             });
             if k.is_multiple_of(100) {
