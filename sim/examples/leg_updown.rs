@@ -2,7 +2,8 @@
 //! firmware nodes in the loop (`docs/paper.md` §7). Prints the hip error and temperatures.
 //!
 //! `cargo run -p vlca-sim --release --example leg_updown [-- <velocity filter Hz> | none | --springs | --ideal]`
-//! (environment: `VLCA_SECONDS` duration, default 6; `VLCA_OSC_HZ` gains ω = 2π f, ζ = 1)
+//! (environment: `VLCA_SECONDS` duration, default 6; `VLCA_OSC_HZ` gains ω = 2π f, ζ = 1;
+//! `VLCA_HOST_LATENCY` host transport latency in force periods, default the simulator's 1)
 
 use nalgebra::Vector2;
 use vlca_leg::model::{JointSpring, LegModel, LegParams, UP_DOWN_CENTER_M};
@@ -35,6 +36,10 @@ fn main() {
         } else {
             vlca_sim::sensors::SensorParams::default()
         },
+        host_latency_periods: std::env::var("VLCA_HOST_LATENCY")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(LegSimConfig::default().host_latency_periods),
         ..LegSimConfig::default()
     })
     .expect("leg");
