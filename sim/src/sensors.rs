@@ -10,7 +10,7 @@
 //! | deflection, absolute | 1 µm/count, ±2000 valid, saturates at ±2047 | 0.3 µm | 1 tick |
 //! | deflection, quadrature | 0.1 µm/count, relative to boot | none | 0 |
 //! | joint absolute | 16384 counts/rev | 0.3 count | 1 tick |
-//! | load cell | 0.1 N | 2 N | 2 ticks |
+//! | load cell | 0.1 N | 2 N | 2 ticks, after a first-order 500 Hz low-pass |
 //! | housing temperature | 0.0625 °C | 0.1 °C | 20 ticks |
 //!
 //! The noise figures are chosen (typical of the parts' data sheets, not stated by the paper).
@@ -79,6 +79,11 @@ pub struct SensorParams {
     pub joint: Channel,
     /// Load cell, N.
     pub load_cell: Channel,
+    /// Bandwidth of the load cell and its amplifier, Hz: a first-order low-pass on the force
+    /// before the channel's noise, latency and quantisation (chosen: 500 Hz, a strain-gauge
+    /// amplifier's anti-alias filter for 1 kHz sampling, as the paper's impact test sampled it;
+    /// 0 = none).
+    pub load_cell_bandwidth_hz: f64,
     /// Housing temperature, °C.
     pub housing_temp: Channel,
 }
@@ -98,13 +103,15 @@ impl Default for SensorParams {
             joint_counts_per_rev: 16_384,
             joint: Channel::new(0.3, 1.0, 1),
             load_cell: Channel::new(2.0, 0.1, 2),
+            load_cell_bandwidth_hz: 500.0,
             housing_temp: Channel::new(0.1, 0.0625, 20),
         }
     }
 }
 
 impl SensorParams {
-    /// Noise-free sensors with the same resolutions and no latency (analytic tests).
+    /// Noise-free sensors with the same resolutions, no latency and no load-cell dynamics
+    /// (analytic tests).
     pub fn noiseless() -> Self {
         let mut p = Self::default();
         for c in [
@@ -118,6 +125,7 @@ impl SensorParams {
             c.noise_std = 0.0;
             c.latency_ticks = 0;
         }
+        p.load_cell_bandwidth_hz = 0.0;
         p
     }
 }
@@ -163,6 +171,10 @@ pub struct Sensors {
     /// Added to the phase-current readings, A (a failing shunt amplifier, or a fake short).
     pub phase_current_fault_a: [f64; 3],
     frozen_motor_counts: i32,
+    /// The load cell's own dynamics: its filtered force, N (`None` before the first tick).
+    load_cell_state: Option<f64>,
+    /// Current-loop tick, s (the load cell's low-pass is integrated per tick).
+    tick_s: f64,
 }
 
 /// Nearest integer, half away from zero, without a libm call (inputs are far inside i64).
@@ -212,11 +224,31 @@ impl Sensors {
             load_cell_fault_n: 0.0,
             phase_current_fault_a: [0.0; 3],
             frozen_motor_counts: 0,
+            load_cell_state: None,
+            tick_s: 50e-6,
+        }
+    }
+
+    /// Sets the current-loop tick the sensors are recorded at, s (20 kHz by default; the
+    /// simulation sets its own rate).
+    pub fn set_tick_s(&mut self, tick_s: f64) {
+        if tick_s > 0.0 && tick_s.is_finite() {
+            self.tick_s = tick_s;
         }
     }
 
     /// Records the plant state of the current tick.
-    pub fn record(&mut self, s: Snapshot) {
+    pub fn record(&mut self, mut s: Snapshot) {
+        let bw = self.params.load_cell_bandwidth_hz;
+        if bw > 0.0 && bw.is_finite() {
+            let alpha = 1.0 - (-std::f64::consts::TAU * bw * self.tick_s).exp();
+            let y = match self.load_cell_state {
+                Some(y) => y + alpha * (s.load_cell_n - y),
+                None => s.load_cell_n,
+            };
+            self.load_cell_state = Some(y);
+            s.load_cell_n = y;
+        }
         self.head = (self.head + 1) % HISTORY;
         self.history[self.head] = s;
         self.filled = (self.filled + 1).min(HISTORY);
@@ -383,5 +415,38 @@ mod tests {
         }
         let sd = (sum2 / n as f64).sqrt();
         assert!((sd - 2.0).abs() < 0.15, "{sd}");
+    }
+
+    #[test]
+    fn the_load_cell_follows_a_step_with_its_own_time_constant() {
+        let mut s = Sensors::new(
+            SensorParams {
+                load_cell: Channel::ideal(),
+                ..SensorParams::default()
+            },
+            1,
+            0,
+        );
+        s.set_tick_s(50e-6);
+        s.record(Snapshot::default());
+        // A 1000 N step: after one time constant (1 / (2π 500 Hz) = 318 µs, about 6.4 ticks)
+        // the reading is at 1 − 1/e of it.
+        let mut readings = Vec::new();
+        for _ in 0..40 {
+            s.record(Snapshot {
+                load_cell_n: 1000.0,
+                ..Snapshot::default()
+            });
+            readings.push(f64::from(s.force_sample().load_cell_n));
+        }
+        let tau_ticks = 1.0 / (std::f64::consts::TAU * 500.0 * 50e-6);
+        let k = tau_ticks.round() as usize;
+        let expected = 1000.0 * (1.0 - (-(k as f64) / tau_ticks).exp());
+        assert!(
+            (readings[k - 1] - expected).abs() < 15.0,
+            "{} vs {expected}",
+            readings[k - 1]
+        );
+        assert!(readings[0] < 200.0 && readings[39] > 995.0, "{readings:?}");
     }
 }

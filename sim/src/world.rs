@@ -301,6 +301,10 @@ impl<W: World, C: ControlCore> WorldSim<W, C> {
         rates: Rates,
     ) -> Result<Self, SimError> {
         rates.validate()?;
+        let mut nodes = nodes;
+        for slot in &mut nodes {
+            slot.sensors.set_tick_s(1.0 / f64::from(rates.current_hz));
+        }
         Ok(Self {
             world,
             nodes,
