@@ -10,6 +10,7 @@
 //! - [`plant`]: a one-page blocked-output plant behind `vlca-sim`'s [`vlca_sim::Plant`];
 //! - [`scenario`]: the closed-loop force-control run on `vlca-sim`'s schedule that the PIL test
 //!   compares;
+//! - [`bench`]: the instruction counts of the core's two steps (QEMU, mean per call);
 //! - [`size`]: flash and RAM use of a linked image, checked against its chip's memory map
 //!   (`vlca_image::MemoryMap`).
 //!
@@ -17,6 +18,7 @@
 //! the ignored-by-default test `tests/pil.rs` are run by `firmware/boards/build-all.sh` and the
 //! QEMU stage of `scripts/test.sh`.
 
+pub mod bench;
 pub mod core;
 pub mod plant;
 pub mod qemu;

@@ -86,3 +86,30 @@ fn qemu_matches_native_in_closed_loop() {
         d.max_force_n
     );
 }
+
+/// The instruction counts docs/flashing.md quotes ("Instruction counts") are the ones the core
+/// has now: QEMU counts instructions, not time, so the figures are exact and a change to the
+/// core that moves them must refresh the docs (`cargo run -p vlca-pil --release --bin
+/// vlca-pil-bench`).
+#[test]
+#[ignore = "needs qemu-system-arm; run by the QEMU stage of scripts/test.sh"]
+fn documented_instruction_counts_are_current() {
+    let c = vlca_pil::bench::run().expect("bench in QEMU");
+    assert!(c.enabled, "the timed steps must take the enabled path");
+    let doc = include_str!("../../../docs/flashing.md");
+    let rows = [
+        format!("| current_step | {:.0} |", c.current_step),
+        format!("| force_step | {:.0} |", c.force_step),
+        format!(
+            "| current + force (the tick that runs both, as the boards' interrupt does) | {:.0} |",
+            c.current_step + c.force_step
+        ),
+    ];
+    println!("{rows:?}");
+    for row in rows {
+        assert!(
+            doc.contains(&row),
+            "docs/flashing.md is stale: it must contain \"{row}\""
+        );
+    }
+}
