@@ -43,7 +43,12 @@ pub enum FieldKind {
 /// Chosen over SAE J1850 (0x1D) for its Hamming distance 4 up to 119 data bits: every error of
 /// up to three bits in a setpoint frame is detected.
 pub fn crc8_autosar(bytes: &[u8]) -> u8 {
-    let mut crc: u8 = 0xFF;
+    crc8_update(0xFF, bytes) ^ 0xFF
+}
+
+/// The CRC-8/AUTOSAR register after feeding `bytes` to `crc` (no final XOR), so that a check
+/// can run over several slices without copying them together.
+fn crc8_update(mut crc: u8, bytes: &[u8]) -> u8 {
     for &byte in bytes {
         crc ^= byte;
         for _ in 0..8 {
@@ -54,21 +59,14 @@ pub fn crc8_autosar(bytes: &[u8]) -> u8 {
             };
         }
     }
-    crc ^ 0xFF
+    crc
 }
 
 /// The end-to-end check of a payload whose check byte is at `at`: CRC-8/AUTOSAR of the CAN id
-/// (two bytes, little-endian) and `data[..at]`. At most 62 payload bytes are covered.
+/// (two bytes, little-endian) and `data[..at]` (all of `data` if it is shorter).
 pub fn e2e_check(id: u16, data: &[u8], at: usize) -> u8 {
-    let mut buf = [0u8; 64];
-    if let Some(head) = buf.get_mut(..2) {
-        head.copy_from_slice(&id.to_le_bytes());
-    }
-    let n = at.min(data.len()).min(62);
-    if let (Some(dst), Some(src)) = (buf.get_mut(2..2 + n), data.get(..n)) {
-        dst.copy_from_slice(src);
-    }
-    crc8_autosar(buf.get(..2 + n).unwrap_or(&[]))
+    let covered = data.get(..at).unwrap_or(data);
+    crc8_update(crc8_update(0xFF, &id.to_le_bytes()), covered) ^ 0xFF
 }
 
 /// The field's role in a multiplexed message (the classic telemetry frame).
