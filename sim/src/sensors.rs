@@ -175,6 +175,9 @@ pub struct Sensors {
     load_cell_state: Option<f64>,
     /// Current-loop tick, s (the load cell's low-pass is integrated per tick).
     tick_s: f64,
+    /// The low-pass's per-tick factor with the bandwidth and tick it was computed for, so that
+    /// the exponential is evaluated once, not every tick.
+    load_cell_alpha: (f64, f64, f64),
 }
 
 /// Nearest integer, half away from zero, without a libm call (inputs are far inside i64).
@@ -226,6 +229,7 @@ impl Sensors {
             frozen_motor_counts: 0,
             load_cell_state: None,
             tick_s: 50e-6,
+            load_cell_alpha: (f64::NAN, f64::NAN, 1.0),
         }
     }
 
@@ -241,7 +245,11 @@ impl Sensors {
     pub fn record(&mut self, mut s: Snapshot) {
         let bw = self.params.load_cell_bandwidth_hz;
         if bw > 0.0 && bw.is_finite() {
-            let alpha = 1.0 - (-std::f64::consts::TAU * bw * self.tick_s).exp();
+            let (a_bw, a_tick, mut alpha) = self.load_cell_alpha;
+            if a_bw != bw || a_tick != self.tick_s {
+                alpha = 1.0 - (-std::f64::consts::TAU * bw * self.tick_s).exp();
+                self.load_cell_alpha = (bw, self.tick_s, alpha);
+            }
             let y = match self.load_cell_state {
                 Some(y) => y + alpha * (s.load_cell_n - y),
                 None => s.load_cell_n,
