@@ -20,7 +20,13 @@ pub mod exit {
     pub const REJECTED: i32 = 6;
     /// A check failed (protocol hash mismatch, fit outside tolerance, node fault, duplicate id).
     pub const CHECK: i32 = 7;
-    /// Stopped by Ctrl-C (after the nodes were disabled).
+    /// A node stopped answering during a run: no telemetry within the timeout (the node, its
+    /// simulator or the bus is gone).
+    pub const LOST: i32 = 8;
+    /// A node is not enabled: it did not reach the enabled state, or it left it during a run
+    /// (a fault, an emergency stop, a watchdog expiry, another host's disable).
+    pub const NOT_ENABLED: i32 = 9;
+    /// Stopped by Ctrl-C, SIGTERM or SIGHUP (after the nodes were disabled).
     pub const INTERRUPTED: i32 = 130;
 }
 
@@ -77,6 +83,26 @@ pub enum HostError {
     /// Interrupted by the user.
     #[error("interrupted")]
     Interrupted,
+    /// A node's telemetry stopped during a run.
+    #[error("node {node} went silent: no telemetry for {silent_ms} ms (did its simulator or the bus go away?)")]
+    Lost {
+        /// Node id.
+        node: u8,
+        /// Time since its last telemetry, ms.
+        silent_ms: u64,
+    },
+    /// A node did not reach, or left, the enabled state.
+    #[error("node {node} is not enabled (state {state}, fault {fault}): {why}")]
+    NotEnabled {
+        /// Node id.
+        node: u8,
+        /// Its state.
+        state: String,
+        /// Its latched fault.
+        fault: String,
+        /// What that means here.
+        why: String,
+    },
 }
 
 impl HostError {
@@ -92,6 +118,8 @@ impl HostError {
             HostError::Check(_) => exit::CHECK,
             HostError::Sim(_) | HostError::Protocol(_) => exit::FAILURE,
             HostError::Interrupted => exit::INTERRUPTED,
+            HostError::Lost { .. } => exit::LOST,
+            HostError::NotEnabled { .. } => exit::NOT_ENABLED,
         }
     }
 

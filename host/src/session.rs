@@ -2,11 +2,11 @@
 //! everything to MCAP when asked, and runs fixed-rate command loops with a spin-then-sleep
 //! pacer.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use vlca_protocol::{decode, encode, CanFrame, FaultCode, Message, NmtCommand, NodeId};
+use vlca_protocol::{decode, encode, CanFrame, FaultCode, Message, NmtCommand, NodeId, NodeState};
 
 use crate::client::TelemetryBook;
 use crate::error::{HostError, Result};
@@ -49,6 +49,9 @@ pub fn quantile(v: &mut [f64], q: f64) -> f64 {
 /// Busy-wait window at the end of each wait (sleep wake-ups cost ~80 us on these VMs).
 const SPIN: Duration = Duration::from_micros(200);
 
+/// How long after an enable a node still disabled or ready gets the enable again.
+const ENABLE_RESEND: Duration = Duration::from_millis(20);
+
 /// A fault a node reported.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SeenFault {
@@ -74,6 +77,54 @@ pub struct Session {
     pub tx_frames: u64,
     /// Node ids seen with two heartbeat instance nonces (reported once each on stderr).
     pub duplicate_ids: BTreeSet<u8>,
+    /// When each node's last telemetry or heartbeat arrived.
+    pub last_seen: BTreeMap<u8, Instant>,
+    /// Commands (setpoints, enables) to each node from another host on the bus: a transport
+    /// never returns our own frames, so every one of these came from someone else.
+    pub foreign_commands: BTreeMap<u8, ForeignCommands>,
+}
+
+/// Commands another host sent to one node.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ForeignCommands {
+    /// How many.
+    pub frames: u64,
+    /// The last one's message name.
+    pub last: &'static str,
+}
+
+/// What [`Session::confirm_enabled`] and [`Session::check_following`] watch.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Liveness {
+    /// Longest silence of a node's telemetry before the run fails ([`HostError::Lost`]).
+    pub telemetry_timeout: Duration,
+    /// Longest wait for the enabled state after an enable, resending it while the node is
+    /// still stopping from an earlier run.
+    pub enable_timeout: Duration,
+}
+
+impl Default for Liveness {
+    fn default() -> Self {
+        Self {
+            // 100 telemetry periods at the default 1 kHz, and 1.5 heartbeat periods.
+            telemetry_timeout: Duration::from_millis(150),
+            // A disable ramps down for 200 ms first (docs/firmware.md, "Safety").
+            enable_timeout: Duration::from_millis(1000),
+        }
+    }
+}
+
+/// The setpoint and enable messages a second commanding host would send.
+fn is_command(msg: &Message) -> bool {
+    matches!(
+        msg,
+        Message::CurrentSetpoint { .. }
+            | Message::ForceSetpoint { .. }
+            | Message::JointPositionSetpoint { .. }
+            | Message::MotorPositionSetpoint { .. }
+            | Message::JointImpedanceSetpoint { .. }
+            | Message::Nmt(NmtCommand::Enable)
+    )
 }
 
 impl Session {
@@ -87,6 +138,8 @@ impl Session {
             rx_frames: 0,
             tx_frames: 0,
             duplicate_ids: BTreeSet::new(),
+            last_seen: BTreeMap::new(),
+            foreign_commands: BTreeMap::new(),
         }
     }
 
@@ -118,6 +171,7 @@ impl Session {
     fn take(&mut self, frame: CanFrame) -> Result<()> {
         self.rx_frames += 1;
         if let Some(n) = self.book.update(&frame) {
+            self.last_seen.insert(n, Instant::now());
             if let Some((a, b)) = self.book.duplicate(n) {
                 if self.duplicate_ids.insert(n) {
                     eprintln!(
@@ -127,11 +181,23 @@ impl Session {
                 }
             }
         }
-        if let Ok((n, Message::Fault { code, .. })) = decode(&frame) {
-            self.faults.push(SeenFault {
+        match decode(&frame) {
+            Ok((n, Message::Fault { code, .. })) => self.faults.push(SeenFault {
                 node: n.raw(),
                 code,
-            });
+            }),
+            Ok((n, msg)) if !n.is_broadcast() && is_command(&msg) => {
+                let e = self
+                    .foreign_commands
+                    .entry(n.raw())
+                    .or_insert(ForeignCommands {
+                        frames: 0,
+                        last: msg.name(),
+                    });
+                e.frames += 1;
+                e.last = msg.name();
+            }
+            _ => {}
         }
         if let Some(r) = self.recorder.as_mut() {
             r.record(unix_ns(), &frame)?;
@@ -233,6 +299,173 @@ impl Session {
             jitter_p99_us: quantile(&mut v, 0.99),
             jitter_max_us: v.last().copied().unwrap_or(0.0),
         })
+    }
+
+    /// The state of `node` in its latest telemetry or heartbeat.
+    pub fn state_of(&self, node: NodeId) -> Option<vlca_protocol::NodeStatus> {
+        self.book.nodes.get(&node.raw()).map(|t| t.status)
+    }
+
+    /// Fails when another host has sent commands to one of `nodes`.
+    pub fn check_no_foreign_commands(&self, nodes: &[NodeId]) -> Result<()> {
+        for n in nodes {
+            if let Some(c) = self.foreign_commands.get(&n.raw()) {
+                return Err(HostError::Check(format!(
+                    "another host is commanding node {n} ({} frames, last {}); stop it first \
+                     (two hosts streaming to one node fight over it)",
+                    c.frames, c.last
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Fails when a node's telemetry is older than `timeout` ([`HostError::Lost`]), or another
+    /// host commands one of `nodes`.
+    pub fn check_alive(&self, nodes: &[NodeId], timeout: Duration) -> Result<()> {
+        let now = Instant::now();
+        for n in nodes {
+            let silent = self
+                .last_seen
+                .get(&n.raw())
+                .map_or(Duration::MAX, |t| now.saturating_duration_since(*t));
+            if silent > timeout {
+                return Err(HostError::Lost {
+                    node: n.raw(),
+                    silent_ms: silent.as_millis().min(u128::from(u64::MAX)) as u64,
+                });
+            }
+        }
+        self.check_no_foreign_commands(nodes)
+    }
+
+    /// [`Session::check_alive`], and every node enabled: what a run checks every cycle once its
+    /// nodes are enabled.
+    pub fn check_following(&self, nodes: &[NodeId], timeout: Duration) -> Result<()> {
+        self.check_alive(nodes, timeout)?;
+        for n in nodes {
+            if let Some(st) = self.state_of(*n) {
+                if st.state != NodeState::Enabled {
+                    return Err(HostError::NotEnabled {
+                        node: n.raw(),
+                        state: st.state.name().to_string(),
+                        fault: st.fault.name().to_string(),
+                        why: "it left the enabled state during the run".into(),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// After an enable: true once every node reports enabled; resends the enable to nodes that
+    /// are disabled or ready again `resend` after `since` (an enable sent while a node was still
+    /// stopping from an earlier run is ignored by it); fails for a node in fault, or when
+    /// `deadline` passed.
+    pub fn confirm_enabled(
+        &mut self,
+        nodes: &[NodeId],
+        sent_at: &mut Instant,
+        deadline: Instant,
+    ) -> Result<bool> {
+        let now = Instant::now();
+        let mut all = true;
+        let mut resend = Vec::new();
+        for n in nodes {
+            let st = self.state_of(*n);
+            match st.map(|s| s.state) {
+                Some(NodeState::Enabled) => continue,
+                Some(NodeState::Fault) => {
+                    let fault = st.map_or("none", |s| s.fault.name());
+                    return Err(HostError::NotEnabled {
+                        node: n.raw(),
+                        state: "fault".into(),
+                        fault: fault.to_string(),
+                        why: "it cannot be enabled until the fault is cleared (`vlca clear`)"
+                            .into(),
+                    });
+                }
+                Some(NodeState::Disabled | NodeState::Ready)
+                    if now.saturating_duration_since(*sent_at) >= ENABLE_RESEND =>
+                {
+                    resend.push(*n)
+                }
+                _ => {}
+            }
+            all = false;
+        }
+        if all {
+            return Ok(true);
+        }
+        if now >= deadline {
+            let n = nodes
+                .iter()
+                .find(|n| self.state_of(**n).map(|s| s.state) != Some(NodeState::Enabled))
+                .copied()
+                .unwrap_or(NodeId::BROADCAST);
+            let st = self.state_of(n).unwrap_or_default();
+            return Err(HostError::NotEnabled {
+                node: n.raw(),
+                state: st.state.name().to_string(),
+                fault: st.fault.name().to_string(),
+                why: "it did not reach the enabled state after the enable".into(),
+            });
+        }
+        if !resend.is_empty() {
+            self.nmt_all(&resend, NmtCommand::Enable)?;
+            *sent_at = now;
+        }
+        Ok(false)
+    }
+
+    /// Disables `nodes` and waits until none is enabled or stopping (resending the disable every
+    /// 100 ms), up to `timeout`: what must come before anything that needs a disabled node,
+    /// such as restoring a parameter that may not change while enabled.
+    pub fn disable_and_wait(&mut self, nodes: &[NodeId], timeout: Duration) -> Result<()> {
+        self.disable_until(nodes, timeout, &[NodeState::Enabled, NodeState::Stopping])
+    }
+
+    /// Disables `nodes` and waits until none reports enabled (a stopping node ramps down on
+    /// its own), up to `timeout`: the end of a run, before it reports the nodes disabled.
+    pub fn disable_and_confirm(&mut self, nodes: &[NodeId], timeout: Duration) -> Result<()> {
+        self.disable_until(nodes, timeout, &[NodeState::Enabled])
+    }
+
+    fn disable_until(
+        &mut self,
+        nodes: &[NodeId],
+        timeout: Duration,
+        busy_states: &[NodeState],
+    ) -> Result<()> {
+        let start = Instant::now();
+        let mut last = start;
+        self.nmt_all(nodes, NmtCommand::Disable)?;
+        loop {
+            self.listen(Duration::from_millis(5))?;
+            let busy = nodes.iter().find(|n| {
+                self.state_of(**n)
+                    .is_some_and(|s| busy_states.contains(&s.state))
+            });
+            let Some(n) = busy.copied() else {
+                return Ok(());
+            };
+            if start.elapsed() >= timeout {
+                let st = self.state_of(n).unwrap_or_default();
+                return Err(HostError::NotEnabled {
+                    node: n.raw(),
+                    state: st.state.name().to_string(),
+                    fault: st.fault.name().to_string(),
+                    why: format!(
+                        "it did not stop within {} ms of the disable",
+                        timeout.as_millis()
+                    ),
+                });
+            }
+            if last.elapsed() >= Duration::from_millis(100) {
+                self.nmt_all(nodes, NmtCommand::Disable)?;
+                last = Instant::now();
+            }
+        }
     }
 
     /// Finishes the recording, if any.

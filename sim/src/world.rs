@@ -365,6 +365,11 @@ impl<W: World, C: ControlCore> WorldSim<W, C> {
         Ok(self.bus.send(0, frame)?)
     }
 
+    /// Frames waiting in the host endpoint's transmit queue (the one on the wire included).
+    pub fn host_pending(&self) -> usize {
+        self.bus.pending(0)
+    }
+
     /// Next frame the host received, if any.
     pub fn recv(&mut self) -> Option<CanFrame> {
         self.host.pop()

@@ -95,7 +95,11 @@ impl Node {
                 None => self.send_ack(id, ParamStatus::UnknownId, value),
             },
             Message::ParamSave { key } if mine => {
-                let status = if key == PARAM_SAVE_KEY {
+                // docs/protocol.md: saving is refused while the bridge may drive the winding,
+                // so that a flash erase never competes with the current loop.
+                let status = if self.energized() {
+                    ParamStatus::NotWhileEnabled
+                } else if key == PARAM_SAVE_KEY {
                     self.save_requested = true;
                     ParamStatus::Accepted
                 } else {

@@ -115,6 +115,14 @@ pub fn write(c: &mut Config, id: ParamId, v: f32) -> bool {
 }
 
 impl Node {
+    /// True while the bridge may drive the winding (enabled, stopping, calibrating, or a fault
+    /// with the damping brake): structural writes and saves wait until it is not.
+    pub(crate) fn energized(&self) -> bool {
+        self.state.bridge_active()
+            || self.state == State::Calibrating
+            || (self.state == State::Fault && self.damping)
+    }
+
     /// The value of a parameter now in force.
     pub fn read_param(&self, id: ParamId) -> f32 {
         read(&self.config, id, self.kept.foc.offsets.offsets)
@@ -123,9 +131,7 @@ impl Node {
     /// Writes a parameter under the protocol's range and enable-state rules and the
     /// configuration's cross-checks. Live-changeable parameters are applied bumplessly.
     pub fn write_param(&mut self, id: ParamId, value: f32) -> ParamStatus {
-        let enabled = self.state.bridge_active()
-            || self.state == State::Calibrating
-            || (self.state == State::Fault && self.damping);
+        let enabled = self.energized();
         let status = id.check_write(value, self.read_param(id), enabled);
         if status != ParamStatus::Accepted {
             return status;

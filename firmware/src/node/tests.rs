@@ -505,8 +505,8 @@ fn parameters_are_acknowledged_with_the_rules() {
         (1, OutOfRange, 0.0),
         (200, UnknownId, 0.0),
         (1, Accepted, 3.0),
-        (PARAM_ACK_SAVE_ID, Locked, 0.0),
-        (PARAM_ACK_SAVE_ID, Accepted, 0.0),
+        (PARAM_ACK_SAVE_ID, NotWhileEnabled, 0.0),
+        (PARAM_ACK_SAVE_ID, NotWhileEnabled, 0.0),
     ];
     assert_eq!(acks.len(), want.len());
     for (got, want) in acks.iter().zip(want.iter()) {
@@ -516,13 +516,29 @@ fn parameters_are_acknowledged_with_the_rules() {
             "{got:?} vs {want:?}"
         );
     }
-    assert!(r.node.take_save_request());
-    assert!(!r.node.take_save_request());
+    assert!(!r.node.take_save_request(), "no save while enabled");
     assert_eq!(r.node.config().force.kp, 3.0);
     assert_eq!(r.node.config().current.i_max_a, 20.0);
-    // Disabled, the stiffness is accepted; a cross-check failure is refused.
+    // Disabled, the save (with the key only) and the stiffness are accepted; a cross-check
+    // failure is refused.
     r.send(&Message::Nmt(NmtCommand::Disable));
     r.ms(250);
+    let before = r.acks().len();
+    r.send(&Message::ParamSave { key: 1 });
+    r.send(&Message::ParamSave {
+        key: PARAM_SAVE_KEY,
+    });
+    let acks = r.acks();
+    assert_eq!(
+        acks.get(before).map(|a| (a.0, a.1)),
+        Some((PARAM_ACK_SAVE_ID, Locked))
+    );
+    assert_eq!(
+        acks.get(before + 1).map(|a| (a.0, a.1)),
+        Some((PARAM_ACK_SAVE_ID, Accepted))
+    );
+    assert!(r.node.take_save_request());
+    assert!(!r.node.take_save_request());
     let before = r.acks().len();
     r.send(&Message::ParamWrite {
         id: ParamId::StiffnessNPerM.number(),

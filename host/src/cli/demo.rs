@@ -79,7 +79,7 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
         ideal: false,
     };
     let mut sim = serve::build(&setup)?;
-    let sim_bus = IceoryxBus::open(&bus_name)?;
+    let sim_bus = IceoryxBus::open_serving(&bus_name)?;
     let host_bus = IceoryxBus::open(&bus_name)?;
     let sim_stop = Arc::new(AtomicBool::new(false));
     let sim_thread = {

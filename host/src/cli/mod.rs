@@ -35,7 +35,9 @@ Environment:
 
 Exit codes:
   0 ok, 1 failure, 2 bad usage, 3 bus error, 4 bad file, 5 node did not answer,
-  6 node rejected a parameter or command, 7 check failed, 130 interrupted (nodes disabled)";
+  6 node rejected a parameter or command, 7 check failed, 8 a node went silent during a run,
+  9 a node is not enabled (did not enable, or left enabled during a run),
+  130 interrupted by SIGINT, SIGTERM or SIGHUP (nodes disabled)";
 
 /// vlca: host tools for viscoelastic liquid-cooled actuators (simulated or real).
 #[derive(Parser, Debug)]
@@ -96,13 +98,16 @@ enum Command {
     Flash(vlca_host::flash::FlashArgs),
 }
 
+/// After a first stop signal, how long further signals are absorbed while the safe stop runs.
+const QUIT_GRACE: std::time::Duration = std::time::Duration::from_secs(2);
+
 /// Shared context of a command.
 pub struct Ctx {
     /// Parsed bus.
     pub bus: BusSpec,
     /// JSON output.
     pub json: bool,
-    /// Set by Ctrl-C.
+    /// Set by Ctrl-C, SIGTERM or SIGHUP.
     pub stop: Arc<AtomicBool>,
 }
 
@@ -136,14 +141,23 @@ pub fn run(cli: Cli) -> Result<i32> {
     let stop = Arc::new(AtomicBool::new(false));
     {
         let s = stop.clone();
-        let first = AtomicBool::new(true);
-        // A second Ctrl-C ends the process at once.
+        let first: std::sync::Mutex<Option<std::time::Instant>> = std::sync::Mutex::new(None);
+        // SIGINT, SIGTERM and SIGHUP all ask for the safe stop (the nodes are disabled on the
+        // way out). A repeat within QUIT_GRACE is absorbed, so that a double tap or a service
+        // manager's SIGTERM-then-SIGINT still lets the disable out; a repeat after it quits.
         let _ = ctrlc::set_handler(move || {
-            if first.swap(false, Ordering::SeqCst) {
-                s.store(true, Ordering::SeqCst);
-                eprintln!("\nstopping (Ctrl-C again to quit at once)...");
-            } else {
-                std::process::exit(exit::INTERRUPTED);
+            let mut first = first.lock().unwrap_or_else(|p| p.into_inner());
+            match *first {
+                None => {
+                    *first = Some(std::time::Instant::now());
+                    s.store(true, Ordering::SeqCst);
+                    eprintln!(
+                        "\nstopping: disabling the nodes (a second signal after {} s quits at once)...",
+                        QUIT_GRACE.as_secs()
+                    );
+                }
+                Some(t) if t.elapsed() < QUIT_GRACE => {}
+                Some(_) => std::process::exit(exit::INTERRUPTED),
             }
         });
     }

@@ -76,7 +76,7 @@ impl SimArgs {
 pub fn run(ctx: &Ctx, a: SimArgs) -> Result<i32> {
     let setup = a.setup()?;
     let mut sim = serve::build(&setup)?;
-    let mut bus = ctx.open()?;
+    let mut bus = vlca_host::transport::open_serving(&ctx.bus)?;
     let nodes = sim.node_ids();
     if !ctx.json {
         eprintln!(
@@ -102,10 +102,12 @@ pub fn run(ctx: &Ctx, a: SimArgs) -> Result<i32> {
         print_json(&serde_json::to_value(&stats)?);
     } else {
         eprintln!(
-            "served {:.2} s: {} frames in, {} frames out, max lag {:.1} ms, peak winding {:?} degC",
+            "served {:.2} s: {} frames in, {} frames out, {} dropped (senders that outran the bus), \
+             max lag {:.1} ms, peak winding {:?} degC",
             stats.sim_time_s,
             stats.frames_in,
             stats.frames_out,
+            stats.frames_dropped,
             stats.max_lag_s * 1e3,
             stats
                 .peak_winding_c

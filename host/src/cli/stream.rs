@@ -2,14 +2,14 @@
 //! summary; the nodes are disabled on the way out, whatever the way out is.
 
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use vlca_host::error::exit;
 use vlca_host::record::Recorder;
-use vlca_host::session::Session;
+use vlca_host::session::{Liveness, Session};
 use vlca_host::waveform::{self, Waveform};
 use vlca_host::HostError;
 use vlca_protocol::{ForceController, Message, NmtCommand, NodeId};
@@ -89,6 +89,9 @@ pub struct StreamArgs {
     /// Drive nodes whose protocol hash differs from this host's (refused otherwise, exit 7).
     #[arg(long)]
     pub force: bool,
+    /// Fail (exit 8) when a node's telemetry is silent this long, s.
+    #[arg(long, default_value_t = 0.15)]
+    pub telemetry_timeout: f64,
 }
 
 /// The setpoint message for `mode` at value `v`.
@@ -153,10 +156,22 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
         Some(p) => Some(Recorder::create(p, &ctx.bus.to_string())?),
         None => None,
     };
+    if !(a.telemetry_timeout.is_finite() && (0.005..=10.0).contains(&a.telemetry_timeout)) {
+        return Err(
+            HostError::Input("--telemetry-timeout must be within 0.005..=10 s".into()).into(),
+        );
+    }
+    let liveness = Liveness {
+        telemetry_timeout: Duration::from_secs_f64(a.telemetry_timeout),
+        ..Liveness::default()
+    };
     let mut bus = ctx.open()?;
     vlca_host::client::require_protocol(bus.as_mut(), &nodes, Duration::from_secs(3), a.force)?;
     let mut s = Session::new(bus, recorder);
     s.wait_for_telemetry(&nodes, Duration::from_secs(3))?;
+    // Another host already streaming to these nodes shows within a few of its periods.
+    s.listen(Duration::from_millis(30))?;
+    s.check_no_foreign_commands(&nodes)?;
     if let Some(c) = a.controller {
         for n in &nodes {
             s.send(*n, &Message::SelectController { controller: c })?;
@@ -174,6 +189,11 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
     );
     let (mode, k_s, d_s) = (a.mode, a.stiffness, a.damping);
     let enable = !a.no_enable;
+    // Until every node reports enabled, the enable is resent to nodes still stopping from an
+    // earlier run; after that every cycle checks that they follow.
+    let mut confirmed = false;
+    let mut sent_at = Instant::now();
+    let mut deadline = Instant::now() + liveness.enable_timeout;
     let result = s.run_paced(
         period,
         Duration::from_secs_f64(duration),
@@ -184,8 +204,21 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
                 s.send(*n, &msg)?;
             }
             // Enable right after the first setpoint, so the node never runs without one.
-            if k == 0 && enable {
-                s.nmt_all(&nodes, NmtCommand::Enable)?;
+            if k == 0 {
+                if enable {
+                    s.nmt_all(&nodes, NmtCommand::Enable)?;
+                } else {
+                    s.check_following(&nodes, liveness.telemetry_timeout)?;
+                    confirmed = true;
+                }
+                sent_at = Instant::now();
+                deadline = sent_at + liveness.enable_timeout;
+            }
+            if confirmed {
+                s.check_following(&nodes, liveness.telemetry_timeout)?;
+            } else {
+                s.check_alive(&nodes, liveness.telemetry_timeout)?;
+                confirmed = s.confirm_enabled(&nodes, &mut sent_at, deadline)?;
             }
             if k.is_multiple_of(50) {
                 pb.set_position(k);
@@ -195,9 +228,12 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
         },
     );
     pb.finish_and_clear();
-    // Safe stop on every path: normal end, Ctrl-C, or a transport error.
-    let disabled = s.nmt_all(&nodes, NmtCommand::Disable);
-    let _ = s.listen(Duration::from_millis(20));
+    // Safe stop on every path: normal end, Ctrl-C, a lost or faulted node, a transport error.
+    // It is confirmed (the nodes report they left enabled) unless the nodes are gone.
+    let disabled = match &result {
+        Err(HostError::Lost { .. }) => s.nmt_all(&nodes, NmtCommand::Disable),
+        _ => s.disable_and_confirm(&nodes, Duration::from_millis(500)),
+    };
     let summary = live_line(&s, &nodes);
     let faults: Vec<String> = s
         .faults
@@ -209,12 +245,20 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
     let stats = match result {
         Ok(st) => st,
         Err(HostError::Interrupted) => {
-            eprintln!("interrupted; nodes disabled");
-            return Ok(exit::INTERRUPTED);
+            return match disabled {
+                Ok(()) => {
+                    eprintln!("interrupted; nodes disabled");
+                    Ok(exit::INTERRUPTED)
+                }
+                Err(e) => {
+                    eprintln!("interrupted; the disable was not confirmed ({e}): use `vlca estop`");
+                    Ok(exit::INTERRUPTED)
+                }
+            };
         }
         Err(e) => {
             if disabled.is_err() {
-                eprintln!("warning: could not disable the nodes; use `vlca estop`");
+                eprintln!("warning: could not confirm the nodes disabled; use `vlca estop`");
             }
             return Err(e.into());
         }

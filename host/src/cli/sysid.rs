@@ -119,8 +119,13 @@ pub fn run(ctx: &Ctx, a: SysidArgs) -> Result<i32> {
         k_cal,
     );
     pb.finish_and_clear();
-    let _ = s.send(node, &Message::Nmt(NmtCommand::Disable));
-    s.listen(Duration::from_millis(20))?;
+    // The watchdog may only be lowered while enabled: restore it once the node is disabled,
+    // not while it is still stopping (interrupted or not).
+    let stopped = s.disable_and_wait(&[node], Duration::from_secs(2));
+    if let Err(e) = &stopped {
+        eprintln!("warning: {e}; the watchdog stays at {} s", a.watchdog_s);
+    }
+    stopped?;
     client::param_write(
         s.bus.as_mut(),
         node,

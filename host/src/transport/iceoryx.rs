@@ -34,6 +34,14 @@ pub const DEFAULT_PREFIX: &str = "vlca";
 pub const SUBSCRIBER_BUFFER: usize = 4096;
 /// Largest number of processes (publishers, subscribers, nodes) on one bus.
 pub const MAX_PARTICIPANTS: usize = 16;
+/// Emergency stops that may be on their way at once on a bus's emergency lane.
+///
+/// The lane is a second service, `<prefix>/<name>/estop`, that only `vlca estop` publishes on
+/// and only the serving simulator listens to, so that an emergency stop never needs one of the
+/// [`MAX_PARTICIPANTS`] slots of the frame service.
+pub const ESTOP_LANE_PUBLISHERS: usize = 32;
+/// Samples the lane's listener holds; an emergency stop is idempotent, so a few suffice.
+const ESTOP_LANE_BUFFER: usize = 16;
 
 type Svc = ipc_threadsafe::Service;
 
@@ -87,6 +95,84 @@ pub fn service_name(name: &str) -> String {
     format!("{prefix}/{name}/frames")
 }
 
+/// The emergency lane's service name for bus `name` under the current prefix.
+pub fn estop_lane_name(name: &str) -> String {
+    let prefix = std::env::var(PREFIX_ENV).unwrap_or_else(|_| DEFAULT_PREFIX.to_string());
+    format!("{prefix}/{name}/estop")
+}
+
+fn open_err(spec: &str, what: &str, e: &dyn std::fmt::Display) -> TransportError {
+    TransportError::Open {
+        bus: spec.to_string(),
+        reason: format!("{what}: {e}"),
+    }
+}
+
+fn new_node(spec: &str) -> Result<Node<Svc>, TransportError> {
+    set_log_level_from_env_or(LogLevel::Error);
+    let node = NodeBuilder::new()
+        // vlca installs its own Ctrl-C handling (safe disable), iceoryx2 must not.
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| open_err(spec, "node", &e))?;
+    // Remove what crashed participants left behind (best effort).
+    let _ = node.try_cleanup_dead_nodes();
+    Ok(node)
+}
+
+type LanePort = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, BusSample, ()>;
+
+/// Opens (or creates) bus `name`'s emergency lane; every participant asks for the same limits.
+fn lane_service(node: &Node<Svc>, spec: &str, name: &str) -> Result<LanePort, TransportError> {
+    let lane = estop_lane_name(name);
+    let service_name: ServiceName = lane.as_str().try_into().map_err(
+        |e: iceoryx2::service::service_name::ServiceNameError| open_err(spec, "lane name", &e),
+    )?;
+    node.service_builder(&service_name)
+        .publish_subscribe::<BusSample>()
+        .enable_safe_overflow(false)
+        .history_size(0)
+        .subscriber_max_buffer_size(ESTOP_LANE_BUFFER)
+        .subscriber_max_borrowed_samples(2)
+        .max_publishers(ESTOP_LANE_PUBLISHERS)
+        .max_subscribers(4)
+        .max_nodes(ESTOP_LANE_PUBLISHERS + 4)
+        .open_or_create()
+        .map_err(|e| open_err(spec, "estop lane", &e))
+}
+
+/// Sends `frame` on bus `name`'s emergency lane and returns how many serving simulators it
+/// reached (0: none is serving this bus, or it runs a vlca without the lane).
+///
+/// Used by `vlca estop`: it attaches only to the lane, so it works however many participants
+/// hold the frame service.
+pub fn send_on_estop_lane(name: &str, frame: &CanFrame) -> Result<usize, TransportError> {
+    let spec = format!("iceoryx2:{name}");
+    let node = new_node(&spec)?;
+    let service = lane_service(&node, &spec, name)?;
+    let publisher = service
+        .publisher_builder()
+        .backpressure_strategy(BackpressureStrategy::DiscardData)
+        .max_loaned_samples(1)
+        .create()
+        .map_err(|e| open_err(&spec, "estop lane publisher", &e))?;
+    let reached = publisher
+        .send_copy(BusSample::from_frame(fresh_origin(), 1, frame))
+        .map_err(|e| TransportError::Send {
+            bus: spec.clone(),
+            reason: e.to_string(),
+        })?;
+    // A subscriber loses what a publisher sent if the publisher is gone before it received
+    // it (iceoryx2 drops the connection first), so stay until the listener, which polls every
+    // 100 us or faster, has taken it.
+    std::thread::sleep(LINGER);
+    Ok(reached)
+}
+
+/// How long a short-lived sender (`vlca estop`) stays attached after its last frame: iceoryx2
+/// discards delivered samples its subscribers have not received yet when the publisher leaves.
+pub const LINGER: std::time::Duration = std::time::Duration::from_millis(50);
+
 fn fresh_origin() -> u64 {
     static COUNTER: AtomicU64 = AtomicU64::new(0);
     let nanos = SystemTime::now()
@@ -99,7 +185,11 @@ fn fresh_origin() -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    match z ^ (z >> 31) {
+        // Reserved tags of `Transport::try_recv_from`.
+        super::UNKNOWN_ORIGIN | super::ESTOP_LANE_ORIGIN => 1,
+        z => z,
+    }
 }
 
 /// A participant on the iceoryx2 virtual bus.
@@ -109,6 +199,8 @@ pub struct IceoryxBus {
     seq: u64,
     publisher: Publisher<Svc, BusSample, ()>,
     subscriber: Subscriber<Svc, BusSample, ()>,
+    /// The emergency lane, when serving.
+    lane: Option<Subscriber<Svc, BusSample, ()>>,
     last_seq: HashMap<u64, u64>,
     lost: u64,
     // Keeps the node alive as long as the ports.
@@ -118,19 +210,20 @@ pub struct IceoryxBus {
 impl IceoryxBus {
     /// Attaches to bus `name` (creating it when this is the first participant).
     pub fn open(name: &str) -> Result<Self, TransportError> {
+        Self::open_with(name, false)
+    }
+
+    /// Attaches to bus `name` as the simulator that serves it: also listens on the emergency
+    /// lane ([`send_on_estop_lane`]), whose frames [`Transport::try_recv_from`] returns first,
+    /// tagged [`super::ESTOP_LANE_ORIGIN`].
+    pub fn open_serving(name: &str) -> Result<Self, TransportError> {
+        Self::open_with(name, true)
+    }
+
+    fn open_with(name: &str, serving: bool) -> Result<Self, TransportError> {
         let spec = format!("iceoryx2:{name}");
-        let err = |what: &str, e: &dyn std::fmt::Display| TransportError::Open {
-            bus: spec.clone(),
-            reason: format!("{what}: {e}"),
-        };
-        set_log_level_from_env_or(LogLevel::Error);
-        let node = NodeBuilder::new()
-            // vlca installs its own Ctrl-C handling (safe disable), iceoryx2 must not.
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Svc>()
-            .map_err(|e| err("node", &e))?;
-        // Remove what crashed participants left behind (best effort).
-        let _ = node.try_cleanup_dead_nodes();
+        let node = new_node(&spec)?;
+        let err = |what: &str, e: &dyn std::fmt::Display| open_err(&spec, what, e);
         let svc_name = service_name(name);
         let service_name: ServiceName = svc_name.as_str().try_into().map_err(
             |e: iceoryx2::service::service_name::ServiceNameError| err("service name", &e),
@@ -158,33 +251,32 @@ impl IceoryxBus {
             .buffer_size(SUBSCRIBER_BUFFER)
             .create()
             .map_err(|e| err("subscriber", &e))?;
+        let lane = if serving {
+            let lane = lane_service(&node, &spec, name)?;
+            Some(
+                lane.subscriber_builder()
+                    .buffer_size(ESTOP_LANE_BUFFER)
+                    .create()
+                    .map_err(|e| err("estop lane subscriber", &e))?,
+            )
+        } else {
+            None
+        };
         Ok(Self {
             spec,
             origin: fresh_origin(),
             seq: 0,
             publisher,
             subscriber,
+            lane,
             last_seq: HashMap::new(),
             lost: 0,
             _node: node,
         })
     }
-}
 
-impl Transport for IceoryxBus {
-    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
-        self.seq += 1;
-        let sample = BusSample::from_frame(self.origin, self.seq, frame);
-        self.publisher
-            .send_copy(sample)
-            .map(|_| ())
-            .map_err(|e| TransportError::Send {
-                bus: self.spec.clone(),
-                reason: e.to_string(),
-            })
-    }
-
-    fn try_recv(&mut self) -> Result<Option<CanFrame>, TransportError> {
+    /// The next frame of the main service with its sender.
+    fn recv_main(&mut self) -> Result<Option<(u64, CanFrame)>, TransportError> {
         loop {
             let sample = self
                 .subscriber
@@ -206,16 +298,50 @@ impl Transport for IceoryxBus {
                     self.lost += s.seq - prev - 1;
                 }
             }
-            match s.to_frame() {
-                Ok(f) => return Ok(Some(f)),
-                Err(e) => {
-                    return Err(TransportError::BadFrame {
-                        bus: self.spec.clone(),
-                        reason: e.to_string(),
-                    })
-                }
+            return self.frame_of(&s).map(|f| Some((s.origin, f)));
+        }
+    }
+
+    fn frame_of(&self, s: &BusSample) -> Result<CanFrame, TransportError> {
+        s.to_frame().map_err(|e| TransportError::BadFrame {
+            bus: self.spec.clone(),
+            reason: e.to_string(),
+        })
+    }
+}
+
+impl Transport for IceoryxBus {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
+        self.seq += 1;
+        let sample = BusSample::from_frame(self.origin, self.seq, frame);
+        self.publisher
+            .send_copy(sample)
+            .map(|_| ())
+            .map_err(|e| TransportError::Send {
+                bus: self.spec.clone(),
+                reason: e.to_string(),
+            })
+    }
+
+    fn try_recv(&mut self) -> Result<Option<CanFrame>, TransportError> {
+        Ok(self.try_recv_from()?.map(|(_, f)| f))
+    }
+
+    fn try_recv_from(&mut self) -> Result<Option<(u64, CanFrame)>, TransportError> {
+        if let Some(lane) = &self.lane {
+            let sample = lane.receive().map_err(|e| TransportError::Recv {
+                bus: self.spec.clone(),
+                reason: e.to_string(),
+            })?;
+            if let Some(sample) = sample {
+                let s: BusSample = *sample.payload();
+                drop(sample);
+                return self
+                    .frame_of(&s)
+                    .map(|f| Some((super::ESTOP_LANE_ORIGIN, f)));
             }
         }
+        self.recv_main()
     }
 
     fn supports_fd(&self) -> bool {

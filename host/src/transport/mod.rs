@@ -30,6 +30,13 @@ pub const SPIN_BEFORE_SLEEP: Duration = Duration::from_micros(200);
 /// Sleep between polls once the spin phase of a wait is over.
 pub const POLL_SLEEP: Duration = Duration::from_micros(50);
 
+/// The sender of a frame whose transport cannot name its sender (see [`Transport::try_recv_from`]).
+pub const UNKNOWN_ORIGIN: u64 = 0;
+
+/// The sender of a frame that came on the virtual bus's emergency lane
+/// ([`iceoryx::send_on_estop_lane`]).
+pub const ESTOP_LANE_ORIGIN: u64 = u64::MAX;
+
 /// Errors of every transport.
 #[derive(Debug, thiserror::Error)]
 pub enum TransportError {
@@ -107,6 +114,15 @@ pub trait Transport: Send {
                 std::thread::sleep(POLL_SLEEP.min(timeout - waited));
             }
         }
+    }
+
+    /// Like [`Transport::try_recv`], with the sending participant: what the serve loop needs to
+    /// arbitrate between senders the way a CAN wire does (each station's frames in its own
+    /// order, stations by identifier). Transports that cannot tell senders apart return
+    /// [`UNKNOWN_ORIGIN`] (their frames already went through a real bus's arbitration), and
+    /// frames from the emergency lane carry [`ESTOP_LANE_ORIGIN`].
+    fn try_recv_from(&mut self) -> Result<Option<(u64, CanFrame)>, TransportError> {
+        Ok(self.try_recv()?.map(|f| (UNKNOWN_ORIGIN, f)))
     }
 
     /// True when the bus carries CAN FD frames (up to 64 data bytes).
@@ -206,6 +222,16 @@ impl FromStr for BusSpec {
             }
             other => Err(bad(&format!("unknown bus kind `{other}`"))),
         }
+    }
+}
+
+/// Opens the bus named by `spec` to serve simulated nodes on it: on the virtual bus this also
+/// listens on the emergency lane, which an emergency stop reaches even when every participant
+/// slot of the bus is taken ([`iceoryx::send_on_estop_lane`]).
+pub fn open_serving(spec: &BusSpec) -> Result<Box<dyn Transport>, TransportError> {
+    match spec {
+        BusSpec::Iceoryx2 { name } => Ok(Box::new(iceoryx::IceoryxBus::open_serving(name)?)),
+        other => open(other),
     }
 }
 
