@@ -411,3 +411,35 @@ fn a_save_while_enabled_is_refused() {
     let out = on(&name, &["param", "save"]).output().unwrap();
     assert_eq!(code(&out), 0, "{}", text(&out));
 }
+
+/// Review finding: `sysid` exited 0 on a 38 % fit, and said nothing about it.
+#[test]
+fn a_sysid_fit_worse_than_accepted_is_reported_and_fails() {
+    let _t = realtime();
+    let name = unique("fit");
+    let _sim = sim(&name);
+    let _ = observer(&name);
+    let dir = std::env::temp_dir().join(format!("vlca-hostile-fit-{}", std::process::id()));
+    // No real fit is this good: the threshold stands in for a poor fit.
+    let out = on(
+        &name,
+        &[
+            "sysid",
+            "--duration",
+            "2",
+            "--max-fit-error",
+            "0.001",
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+    )
+    .output()
+    .unwrap();
+    assert_eq!(code(&out), 7, "{}", text(&out));
+    assert!(text(&out).contains("do not trust"), "{}", text(&out));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("sysid.json")).unwrap()).unwrap();
+    assert_eq!(report["fit_acceptable"], false);
+    assert!(report["fit_quality"].is_string());
+    let _ = std::fs::remove_dir_all(dir);
+}

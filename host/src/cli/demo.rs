@@ -206,10 +206,11 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
     let report = serde_json::json!({
         "payload_kg": a.payload_kg,
         "motion": {"freq_hz": a.freq_hz, "travel_m": a.travel_m, "duration_s": a.duration},
+        "statistics_from_s": HOLD_S + SKIP_S,
         "hip_error_rms_m": rms,
         "hip_error_max_m": max,
         "paper_hip_error_bound_m": 0.025,
-        "force_command_noise_rms_n": {"ankle": noise[0], "knee": noise[1], "definition": "command minus its 25 ms centred moving average, after the first second"},
+        "force_command_noise_rms_n": {"ankle": noise[0], "knee": noise[1], "definition": "command minus its 25 ms centred moving average", "from_s": NOISE_FROM_S},
         "derating": derate_json,
         "peak_winding_estimated_c": {"ankle": peak_est[0], "knee": peak_est[1]},
         "peak_winding_simulated_c": {"ankle": sim_stats.peak_winding_c.first(), "knee": sim_stats.peak_winding_c.get(1)},
@@ -228,12 +229,13 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
         print_json(&report);
     } else {
         println!(
-            "hip tracking error (after {SKIP_S} s): rms {:.1} mm, max {:.1} mm (paper: under 25 mm)",
+            "hip tracking error (from {:.1} s: after the {HOLD_S} s hold and the {SKIP_S} s fade-in): rms {:.1} mm, max {:.1} mm (paper: under 25 mm)",
+            HOLD_S + SKIP_S,
             rms * 1e3,
             max * 1e3
         );
         println!(
-            "force-command noise (command minus its 25 ms moving average, after 1 s): ankle {:.0} N, knee {:.0} N rms",
+            "force-command noise (command minus its 25 ms moving average, from {NOISE_FROM_S:.1} s): ankle {:.0} N, knee {:.0} N rms",
             noise[0], noise[1]
         );
         match derate {

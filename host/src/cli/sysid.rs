@@ -58,11 +58,37 @@ pub struct SysidArgs {
     /// Drive a node whose protocol hash differs from this host's (refused otherwise, exit 7).
     #[arg(long)]
     pub force: bool,
+    /// Largest acceptable fit rms relative error (0.2 = 20 %): above it the results are still
+    /// written, with a warning and advice, and the command exits 7.
+    #[arg(long, default_value_t = 0.2)]
+    pub max_fit_error: f64,
 }
+
+/// What a fit's rms relative error says about it: below 10 % the model explains the response,
+/// above 20 % the parameters are not to be trusted.
+fn fit_quality(rms: f64) -> &'static str {
+    if !rms.is_finite() {
+        "failed"
+    } else if rms <= 0.10 {
+        "good"
+    } else if rms <= 0.20 {
+        "fair"
+    } else {
+        "poor"
+    }
+}
+
+/// What to change when a fit is poor.
+const FIT_ADVICE: &str = "a longer sweep (--duration) or a larger amplitude (--amplitude), for \
+more signal over the noise; a narrower band (--f1), to stay below the loop's own dynamics; and a \
+blocked output: the model assumes one, so a moving load or a slack mount fits badly";
 
 /// Runs `vlca sysid`.
 pub fn run(ctx: &Ctx, a: SysidArgs) -> Result<i32> {
     let node = client::node_id(a.node)?;
+    if !(a.max_fit_error > 0.0 && a.max_fit_error.is_finite()) {
+        return Err(HostError::Input("--max-fit-error must be > 0".into()).into());
+    }
     if !(a.f0 > 0.0 && a.f1 > a.f0 * 2.0 && a.duration >= 1.0 && a.amplitude > 0.0) {
         return Err(HostError::Input(
             "need 0 < f0, f1 > 2 f0, duration >= 1 s, amplitude > 0".into(),
@@ -164,7 +190,12 @@ pub fn run(ctx: &Ctx, a: SysidArgs) -> Result<i32> {
         &measured,
         Some(&model),
     )?;
+    let quality = fit_quality(fit.rms_relative_error);
+    let poor = !(fit.rms_relative_error <= a.max_fit_error);
     let report = serde_json::json!({
+        "fit_quality": quality,
+        "fit_acceptable": !poor,
+        "max_fit_error": a.max_fit_error,
         "node": node.raw(),
         "bus": ctx.bus.to_string(),
         "chirp": {"amplitude_a": a.amplitude, "f0_hz": a.f0, "f1_hz": a.f1, "duration_s": a.duration},
@@ -183,7 +214,7 @@ pub fn run(ctx: &Ctx, a: SysidArgs) -> Result<i32> {
         print_json(&report);
     } else {
         println!(
-            "k_r {:.4e} N/m   b_r {:.0} N s/m (B {:.0})   M {:.1} kg   f_n {:.2} Hz   zeta {:.3}   delay {:.2} ms   fit rms {:.1} %",
+            "k_r {:.4e} N/m   b_r {:.0} N s/m (B {:.0})   M {:.1} kg   f_n {:.2} Hz   zeta {:.3}   delay {:.2} ms   fit rms {:.1} % ({})",
             fit.k_r_n_per_m,
             fit.b_r_ns_per_m,
             fit.damping_total_ns_per_m,
@@ -191,13 +222,23 @@ pub fn run(ctx: &Ctx, a: SysidArgs) -> Result<i32> {
             fit.natural_hz,
             fit.damping_ratio,
             fit.delay_s * 1e3,
-            fit.rms_relative_error * 100.0
+            fit.rms_relative_error * 100.0,
+            quality
         );
         println!(
             "wrote {} and {}",
             png.display(),
             a.out.join("sysid.json").display()
         );
+    }
+    if poor {
+        eprintln!(
+            "warning: the fit is {quality}: rms error {:.1} % above the accepted {:.1} % \
+             (--max-fit-error); do not trust these parameters. Try {FIT_ADVICE}.",
+            fit.rms_relative_error * 100.0,
+            a.max_fit_error * 100.0
+        );
+        return Ok(exit::CHECK);
     }
     Ok(exit::OK)
 }
