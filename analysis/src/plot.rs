@@ -112,9 +112,16 @@ pub fn bode_png(path: &Path, title: &str, curves: &[Curve]) -> Result<(), PlotEr
     let root = BitMapBackend::new(path, (1000, 800)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(path, e))?;
     let (top, bottom) = root.split_vertically(400);
+    let (bold, light) = log_key_points(f0, f1);
     for (k, area) in [top, bottom].iter().enumerate() {
         let (lo, hi, label) = if k == 0 {
-            (m0 - 2.0, m1 + 2.0, "magnitude [dB]")
+            // The legend sits in headroom above the data, never on it.
+            let (lo, hi) = (m0 - 2.0, m1 + 2.0);
+            (
+                lo,
+                with_headroom(lo, hi, curves.len(), 400),
+                "magnitude [dB]",
+            )
         } else {
             (p0 - 10.0, p1 + 10.0, "phase [deg]")
         };
@@ -123,13 +130,16 @@ pub fn bode_png(path: &Path, title: &str, curves: &[Curve]) -> Result<(), PlotEr
         if k == 0 {
             cb.caption(title, (FONT, 22));
         }
-        let mut chart = cb
-            .build_cartesian_2d((f0..f1).log_scale(), lo..hi)
-            .map_err(|e| err(path, e))?;
+        let x = (f0..f1)
+            .log_scale()
+            .with_key_points(bold.clone())
+            .with_light_points(light.clone());
+        let mut chart = cb.build_cartesian_2d(x, lo..hi).map_err(|e| err(path, e))?;
         chart
             .configure_mesh()
             .x_desc("frequency [Hz]")
             .y_desc(label)
+            .x_label_formatter(&|f| hz_label(*f))
             .label_style((FONT, 14))
             .draw()
             .map_err(|e| err(path, e))?;
@@ -172,16 +182,66 @@ pub fn bode_png(path: &Path, title: &str, curves: &[Curve]) -> Result<(), PlotEr
     Ok(())
 }
 
-/// The legend box every plot draws.
+/// The legend box every plot draws, in the upper right corner, where [`with_headroom`] keeps
+/// the data out.
 fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
     chart: &mut ChartContext<'a, DB, CT>,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     chart
         .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
         .label_font((FONT, 14))
-        .background_style(WHITE.mix(0.8))
+        .background_style(WHITE.mix(0.9))
         .border_style(BLACK)
         .draw()
+}
+
+/// Height of one legend row, and the legend box's padding, px (14 px text).
+const LEGEND_ROW_PX: f64 = 19.0;
+const LEGEND_PAD_PX: f64 = 22.0;
+
+/// The top of a y range `lo..hi` raised so that a legend of `rows` rows fits above the data
+/// in a panel `panel_px` high (axis labels and caption included, about 110 px).
+fn with_headroom(lo: f64, hi: f64, rows: usize, panel_px: u32) -> f64 {
+    let plot_px = (f64::from(panel_px) - 110.0).max(100.0);
+    let legend_px = rows as f64 * LEGEND_ROW_PX + LEGEND_PAD_PX;
+    let frac = (legend_px / plot_px).min(0.6);
+    hi + (hi - lo) * frac / (1.0 - frac)
+}
+
+/// Labelled (1, 2, 5 per decade) and grid-only (every integer multiple) frequencies within
+/// `f0..=f1`, so that every decade of a Bode plot can be read.
+fn log_key_points(f0: f64, f1: f64) -> (Vec<f64>, Vec<f64>) {
+    let (mut bold, mut light) = (Vec::new(), Vec::new());
+    if !(f0 > 0.0 && f1 > f0 && f0.is_finite() && f1.is_finite()) {
+        return (bold, light);
+    }
+    let (d0, d1) = (f0.log10().floor() as i32, f1.log10().ceil() as i32);
+    for d in d0..=d1.min(d0 + 12) {
+        let decade = 10f64.powi(d);
+        for m in 1..10 {
+            let f = decade * f64::from(m);
+            if f < f0 * (1.0 - 1e-9) || f > f1 * (1.0 + 1e-9) {
+                continue;
+            }
+            if matches!(m, 1 | 2 | 5) {
+                bold.push(f);
+            } else {
+                light.push(f);
+            }
+        }
+    }
+    (bold, light)
+}
+
+/// A frequency label without trailing zeros: 0.5, 2, 10, 200.
+fn hz_label(f: f64) -> String {
+    if f >= 1.0 {
+        format!("{f:.0}")
+    } else {
+        let s = format!("{f:.3}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
 }
 
 /// One named line.
@@ -215,7 +275,21 @@ fn range(series: &[Series], pick: impl Fn(&(f64, f64)) -> f64) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-/// Draws `series` (x against y, usually time) into a PNG, the axes 5 % wider than the data.
+/// One panel of a [`panels_png`] figure: the series that share a unit, and the y-axis label
+/// that names it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Panel {
+    /// The y-axis label with its unit, such as `force [N]`.
+    pub y_label: String,
+    /// The series drawn in it.
+    pub series: Vec<Series>,
+}
+
+/// Height of one [`panels_png`] panel, px.
+const PANEL_PX: u32 = 420;
+
+/// Draws `series` (x against y, usually time) into a PNG, the axes 5 % wider than the data:
+/// one panel, so every series must share the unit `y_label` names.
 pub fn time_series_png(
     path: &Path,
     title: &str,
@@ -223,34 +297,77 @@ pub fn time_series_png(
     y_label: &str,
     series: &[Series],
 ) -> Result<(), PlotError> {
+    panels_png(
+        path,
+        title,
+        x_label,
+        &[Panel {
+            y_label: y_label.to_string(),
+            series: series.to_vec(),
+        }],
+    )
+}
+
+/// Draws `panels` one above the other on a shared x axis (usually time): each panel has its own
+/// y axis, so quantities in different units never share one. Non-finite points are left out,
+/// every point lies inside its panel's frame, and the legend sits in headroom above the data.
+pub fn panels_png(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    panels: &[Panel],
+) -> Result<(), PlotError> {
     register_font();
-    let root = BitMapBackend::new(path, (1000, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(path, e))?;
-    let (x0, x1) = range(series, |p| p.0);
-    let (y0, y1) = range(series, |p| p.1);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, (FONT, 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| err(path, e))?;
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
-        .y_desc(y_label)
-        .label_style((FONT, 14))
-        .draw()
-        .map_err(|e| err(path, e))?;
-    for (i, s) in series.iter().enumerate() {
-        let c = COLORS[i % COLORS.len()];
-        chart
-            .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
-            .map_err(|e| err(path, e))?
-            .label(s.name.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    if panels.is_empty()
+        || panels
+            .iter()
+            .all(|p| p.series.iter().all(|s| s.points.is_empty()))
+    {
+        return Err(err(path, "no points"));
     }
-    draw_legend(&mut chart).map_err(|e| err(path, e))?;
+    let n = u32::try_from(panels.len()).map_err(|e| err(path, e))?;
+    let caption_px = 40;
+    let root = BitMapBackend::new(path, (1000, caption_px + PANEL_PX * n)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let root = root.titled(title, (FONT, 22)).map_err(|e| err(path, e))?;
+    let all: Vec<Series> = panels.iter().flat_map(|p| p.series.clone()).collect();
+    let (x0, x1) = range(&all, |p| p.0);
+    let areas = root.split_evenly((panels.len(), 1));
+    let mut color = 0usize;
+    for (panel, area) in panels.iter().zip(areas.iter()) {
+        let (y0, y1) = range(&panel.series, |p| p.1);
+        let y1 = with_headroom(y0, y1, panel.series.len(), PANEL_PX);
+        let mut chart = ChartBuilder::on(area)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(panel.y_label.as_str())
+            .label_style((FONT, 14))
+            .draw()
+            .map_err(|e| err(path, e))?;
+        for s in &panel.series {
+            let c = COLORS[color % COLORS.len()];
+            color += 1;
+            let pts = s
+                .points
+                .iter()
+                .copied()
+                .filter(|(x, y)| x.is_finite() && y.is_finite());
+            chart
+                .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+                .map_err(|e| err(path, e))?
+                .label(s.name.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+        }
+        draw_legend(&mut chart).map_err(|e| err(path, e))?;
+    }
     root.present().map_err(|e| err(path, e))?;
     Ok(())
 }
@@ -277,6 +394,69 @@ mod tests {
         assert_eq!(&bytes[1..4], b"PNG");
         assert!(bytes.len() > 1000);
         assert!(bode_png(&dir.join("empty.png"), "none", &[]).is_err());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn every_decade_of_a_bode_axis_is_labelled() {
+        // A 1.5-64 Hz fit band: labels at 2 and 5 below 10 Hz, not only 10-60.
+        let (bold, light) = log_key_points(1.5, 64.0);
+        assert_eq!(bold, [2.0, 5.0, 10.0, 20.0, 50.0]);
+        assert!(light.contains(&3.0) && light.contains(&60.0) && !light.contains(&1.0));
+        let (bold, _) = log_key_points(0.2, 3.0);
+        assert_eq!(bold, [0.2, 0.5, 1.0, 2.0]);
+        assert_eq!(hz_label(0.5), "0.5");
+        assert_eq!(hz_label(20.0), "20");
+        assert!(log_key_points(0.0, 10.0).0.is_empty());
+    }
+
+    #[test]
+    fn the_legend_has_room_above_the_data() {
+        // Four legend rows in a 420 px panel: the data keeps the lower part of the axis.
+        let top = with_headroom(0.0, 1.0, 4, PANEL_PX);
+        let legend_px = 4.0 * LEGEND_ROW_PX + LEGEND_PAD_PX;
+        let plot_px = f64::from(PANEL_PX) - 110.0;
+        // The data's top (1.0) lies below the legend's bottom edge.
+        assert!(1.0 / top <= 1.0 - legend_px / plot_px + 1e-9, "top {top}");
+        assert!(top < 2.0, "not more headroom than needed: {top}");
+    }
+
+    #[test]
+    fn writes_one_panel_per_unit_and_refuses_nothing_to_draw() {
+        let dir = std::env::temp_dir().join(format!("vlca-analysis-panels-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let s = |name: &str, k: f64| Series {
+            name: name.into(),
+            points: (0..100)
+                .map(|i| (f64::from(i) * 1e-2, k * f64::from(i)))
+                .collect(),
+        };
+        let p = dir.join("panels.png");
+        panels_png(
+            &p,
+            "t",
+            "time [s]",
+            &[
+                Panel {
+                    y_label: "force [N]".into(),
+                    series: vec![s("force_n", 10.0), s("load_cell_n", 9.0)],
+                },
+                Panel {
+                    y_label: "temperature [degC]".into(),
+                    series: vec![Series {
+                        name: "with a gap".into(),
+                        points: vec![(0.0, 25.0), (0.5, f64::NAN), (1.0, 26.0)],
+                    }],
+                },
+            ],
+        )
+        .unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        // Two panels: the image is two panel heights tall (PNG IHDR height, big-endian).
+        let h = u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]);
+        assert_eq!(h, 40 + 2 * PANEL_PX);
+        assert!(panels_png(&dir.join("none.png"), "t", "x", &[]).is_err());
         std::fs::remove_dir_all(&dir).ok();
     }
 }
