@@ -73,12 +73,47 @@ impl Instances {
     }
 }
 
+/// Which parts of a node's [`TelemetrySnapshot`] have really arrived: a classic telemetry frame
+/// carries the fast fields and one slow slot, so until every slot has come round once the
+/// snapshot holds defaults (0 V, 0 °C, `disabled`) that were never measured.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Known(u16);
+
+impl Known {
+    /// The fast fields every telemetry frame carries (force, joint position and velocity).
+    pub const FAST: u16 = 1 << 15;
+    /// Everything (an FD frame carries the whole snapshot).
+    pub const ALL: Known = Known(u16::MAX);
+
+    /// The bit of telemetry slot `index` (`TelemetrySlot::index`: 0 status, 1 sequence, 2 load
+    /// cell, ... 10 command age).
+    pub const fn slot(index: u8) -> u16 {
+        1 << (index & 0x0F)
+    }
+
+    /// True when slot `index` has arrived.
+    pub const fn has_slot(self, index: u8) -> bool {
+        self.0 & Self::slot(index) != 0
+    }
+
+    /// True when the fast fields have arrived.
+    pub const fn has_fast(self) -> bool {
+        self.0 & Self::FAST != 0
+    }
+
+    fn set(&mut self, bits: u16) {
+        self.0 |= bits;
+    }
+}
+
 /// Latest telemetry per node, merged from classic telemetry frames (or taken whole from FD);
 /// heartbeats update the status and the instance nonces, which reveal two nodes with one id.
 #[derive(Clone, Debug, Default)]
 pub struct TelemetryBook {
     /// Snapshot per node id.
     pub nodes: BTreeMap<u8, TelemetrySnapshot>,
+    /// Which fields of each node's snapshot have arrived (the rest are defaults).
+    pub known: BTreeMap<u8, Known>,
     /// Telemetry and heartbeat frames seen per node id.
     pub frames: BTreeMap<u8, u64>,
     /// Heartbeat instance nonces per node id.
@@ -106,13 +141,21 @@ impl TelemetryBook {
             return None;
         }
         let snap = self.nodes.entry(node.raw()).or_default();
+        let known = self.known.entry(node.raw()).or_default();
         match msg {
-            Message::Telemetry(t) => snap.merge(&t),
-            Message::TelemetryFd(s) => *snap = s,
+            Message::Telemetry(t) => {
+                snap.merge(&t);
+                known.set(Known::FAST | Known::slot(t.slot.index()));
+            }
+            Message::TelemetryFd(s) => {
+                *snap = s;
+                known.set(Known::ALL.0);
+            }
             Message::Heartbeat {
                 status, instance, ..
             } => {
                 snap.status = status;
+                known.set(Known::slot(0));
                 self.instances
                     .entry(node.raw())
                     .or_default()
@@ -122,6 +165,11 @@ impl TelemetryBook {
         }
         *self.frames.entry(node.raw()).or_default() += 1;
         Some(node.raw())
+    }
+
+    /// Which fields of `node`'s snapshot have arrived.
+    pub fn known(&self, node: u8) -> Known {
+        self.known.get(&node).copied().unwrap_or_default()
     }
 
     /// The two instance nonces seen for `node` when two nodes share its id.

@@ -6,7 +6,11 @@
 //! - the protocol hash matches the one this host speaks (`vlca_protocol`), so that a host and a
 //!   node never disagree on the wire format;
 //! - the image is sealed (length and CRC patched in) and its CRC matches. `--seal` seals an
-//!   unsealed image (a plain `cargo build` output) into a copy first.
+//!   unsealed image (a plain `cargo build` output) into a copy first (in a dry run, in memory
+//!   only: a dry run writes nothing);
+//! - every byte the ELF file loads is covered by that CRC: each loadable segment lies in the
+//!   chip's flash (none in another region or the option bytes), none overlap, and the sealed
+//!   length reaches the last loadable byte.
 //!
 //! Then it runs `probe-rs download --chip <chip> <elf>` and `probe-rs reset --chip <chip>`.
 //! A missing probe-rs or a missing probe gives a typed error with the fix.
@@ -49,6 +53,15 @@ pub enum FlashError {
     /// The file is not a usable ELF image.
     #[error("{path}: {cause}")]
     Elf {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        cause: ElfError,
+    },
+    /// The ELF file's layout would flash bytes the image check does not cover (a segment
+    /// outside the chip's flash) or is ambiguous (overlapping segments).
+    #[error("{path}: refusing to flash: {cause}")]
+    Layout {
         /// The file.
         path: PathBuf,
         /// The error.
@@ -100,10 +113,35 @@ pub enum FlashError {
 pub struct FlashReport {
     /// The checked header.
     pub header: Header,
-    /// The file handed to probe-rs (the sealed copy when `--seal` sealed one).
+    /// The file handed to probe-rs, or that would be in a dry run (the sealed copy when
+    /// `--seal` sealed one).
     pub flashed: PathBuf,
+    /// The sealed copy `--seal` made.
+    pub sealed_copy: Option<SealedCopy>,
+    /// True when nothing was flashed (`--dry-run`).
+    pub dry_run: bool,
     /// The probe-rs command lines, in order.
     pub commands: Vec<Vec<String>>,
+}
+
+/// The sealed copy of an unsealed image that `--seal` makes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SealedCopy {
+    /// `<name>.sealed.elf` next to the input.
+    pub path: PathBuf,
+    /// Whether it was written: a dry run seals in memory only and writes nothing.
+    pub written: bool,
+}
+
+/// What [`check`] found: the header, the file to flash, the sealed copy if one was made.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Checked {
+    /// The verified header.
+    pub header: Header,
+    /// The file to hand to probe-rs.
+    pub flashed: PathBuf,
+    /// The sealed copy `--seal` made.
+    pub sealed_copy: Option<SealedCopy>,
 }
 
 /// The protocol hash this host speaks, as image headers store it (u64, zero-extended).
@@ -115,40 +153,68 @@ fn flash_map(chip: ChipId) -> (u32, u8) {
     (map.flash_origin, map.fill)
 }
 
-/// Reads the header from the flash contents of an ELF file, trying each chip's flash origin.
-fn header_from_elf(elf: &[u8]) -> Result<(Header, ChipId), ElfError> {
-    let mut last = ElfError::NoFlashSegments;
-    for chip in [ChipId::Stm32g431cb, ChipId::Mps2An386] {
-        let (origin, fill) = flash_map(chip);
-        let size = ChipId::Stm32g474re.flash_bytes().max(chip.flash_bytes());
-        match vlca_image::elf::flat_image(elf, origin, size, fill) {
-            Ok(flat) => match vlca_image::header_of(&flat) {
-                Ok(h) => return Ok((h, chip)),
-                Err(e) => last = ElfError::Image(e),
-            },
-            Err(e) => last = e,
-        }
-    }
-    Err(last)
+/// The flash origins an image can start at: the STM32G4s' (which share one) and QEMU's, each
+/// with the largest flash of its chips, so the header can be found before the chip is known.
+fn origins() -> [(u32, u32, u8); 2] {
+    [ChipId::Stm32g431cb, ChipId::Mps2An386].map(|c| {
+        let (origin, fill) = flash_map(c);
+        let size = ChipId::Stm32g474re.flash_bytes().max(c.flash_bytes());
+        (origin, size, fill)
+    })
 }
 
-/// Checks an image; seals a copy when asked. Returns the header and the file to flash.
-pub fn check(args: &FlashArgs) -> Result<(Header, PathBuf), FlashError> {
+/// Reads the header from the flash contents of an ELF file: at the flash origin whose header
+/// address a segment holds, so that a bad header or an overlap is reported as itself, not as
+/// "no loadable segment" from the origin the image is not for.
+fn header_from_elf(elf: &[u8]) -> Result<Header, ElfError> {
+    let mut seen_segment = false;
+    for (origin, size, fill) in origins() {
+        let hdr = origin + vlca_image::HEADER_OFFSET as u32;
+        if vlca_image::elf::file_offset_of(elf, hdr)?.is_none() {
+            let end = origin as u64 + size as u64;
+            seen_segment |= vlca_image::elf::load_segments(elf)?
+                .any(|s| s.paddr >= origin && (s.paddr as u64) < end);
+            continue;
+        }
+        let flat = vlca_image::elf::flat_image(elf, origin, size, fill)?;
+        return Ok(vlca_image::header_of(&flat)?);
+    }
+    Err(if seen_segment {
+        // Flash contents, but none where the header belongs.
+        ElfError::Image(ImageError::TooShort)
+    } else {
+        ElfError::NoFlashSegments
+    })
+}
+
+/// Checks an image; seals a copy when asked (in memory only in a dry run).
+pub fn check(args: &FlashArgs) -> Result<Checked, FlashError> {
     let path = args.elf.clone();
     let io = |cause| FlashError::Io {
         path: path.clone(),
         cause,
     };
-    let elf_err = |cause| FlashError::Elf {
-        path: path.clone(),
-        cause,
+    // Header problems refuse the image (exit 7); layout problems too; the rest is a bad file.
+    let elf_err = |cause| match cause {
+        ElfError::Image(cause) => FlashError::Image {
+            path: path.clone(),
+            cause,
+        },
+        ElfError::Overlap | ElfError::OutsideFlash { .. } => FlashError::Layout {
+            path: path.clone(),
+            cause,
+        },
+        cause => FlashError::Elf {
+            path: path.clone(),
+            cause,
+        },
     };
     let img_err = |cause| FlashError::Image {
         path: path.clone(),
         cause,
     };
     let mut elf = std::fs::read(&path).map_err(io)?;
-    let (header, _) = header_from_elf(&elf).map_err(elf_err)?;
+    let header = header_from_elf(&elf).map_err(elf_err)?;
     if let Some(name) = &args.chip {
         let expected =
             ChipId::from_name(name).ok_or_else(|| FlashError::UnknownChip(name.clone()))?;
@@ -170,21 +236,60 @@ pub fn check(args: &FlashArgs) -> Result<(Header, PathBuf), FlashError> {
     }
     let (origin, fill) = flash_map(header.chip);
     let size = header.chip.flash_bytes();
+    // Every byte probe-rs would write must be in the image the CRC covers.
+    vlca_image::elf::check_in_flash(&elf, origin, size).map_err(elf_err)?;
     let mut target = path.clone();
+    let mut sealed_copy = None;
     if !header.is_sealed() {
         if !args.seal {
             return Err(FlashError::Unsealed(path));
         }
         vlca_image::elf::seal_elf(&mut elf, origin, size, fill).map_err(elf_err)?;
         target = sealed_path(&path);
-        std::fs::write(&target, &elf).map_err(|cause| FlashError::Io {
+        if !args.dry_run {
+            write_replacing(&target, &elf).map_err(|cause| FlashError::Io {
+                path: target.clone(),
+                cause,
+            })?;
+        }
+        sealed_copy = Some(SealedCopy {
             path: target.clone(),
-            cause,
-        })?;
+            written: !args.dry_run,
+        });
     }
     let flat = vlca_image::elf::flat_image(&elf, origin, size, fill).map_err(elf_err)?;
-    let header = vlca_image::verify(&flat, Some(header.chip), PROTOCOL_HASH).map_err(img_err)?;
-    Ok((header, target))
+    let header =
+        vlca_image::verify_whole(&flat, Some(header.chip), PROTOCOL_HASH).map_err(img_err)?;
+    Ok(Checked {
+        header,
+        flashed: target,
+        sealed_copy,
+    })
+}
+
+/// Writes `bytes` to `path` through a temporary file renamed over it: an existing sealed copy
+/// is replaced (it is derived from its input and made anew each time), and a symlink at `path`
+/// is replaced, never written through.
+fn write_replacing(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "image".into());
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    let result = (|| {
+        let mut f = std::fs::File::options()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
 }
 
 /// `<name>.sealed.elf` next to the input.
@@ -230,7 +335,11 @@ fn commands(args: &FlashArgs, chip: &str, file: &Path) -> Vec<Vec<String>> {
 
 /// Checks the image, then flashes it and resets the chip (unless `--dry-run`).
 pub fn run(args: &FlashArgs) -> Result<FlashReport, FlashError> {
-    let (header, flashed) = check(args)?;
+    let Checked {
+        header,
+        flashed,
+        sealed_copy,
+    } = check(args)?;
     let chip = header
         .chip
         .probe_rs_chip()
@@ -266,6 +375,8 @@ pub fn run(args: &FlashArgs) -> Result<FlashReport, FlashError> {
     Ok(FlashReport {
         header,
         flashed,
+        sealed_copy,
+        dry_run: args.dry_run,
         commands,
     })
 }
@@ -277,21 +388,29 @@ mod tests {
 
     /// A minimal ELF32 with one loadable segment at `origin` holding `image`.
     fn elf_with(origin: u32, image: &[u8]) -> Vec<u8> {
+        elf_segments(&[(origin, image)])
+    }
+
+    /// A minimal ELF32 with one loadable segment per `(load address, bytes)`.
+    fn elf_segments(segs: &[(u32, &[u8])]) -> Vec<u8> {
         let mut e = vec![0u8; 0x100];
         e[..4].copy_from_slice(b"\x7fELF");
         e[4] = 1; // 32 bit
         e[5] = 1; // little endian
         e[28..32].copy_from_slice(&52u32.to_le_bytes()); // phoff
         e[42..44].copy_from_slice(&32u16.to_le_bytes()); // phentsize
-        e[44..46].copy_from_slice(&1u16.to_le_bytes()); // phnum
-        let ph = 52;
-        e[ph..ph + 4].copy_from_slice(&1u32.to_le_bytes()); // PT_LOAD
-        e[ph + 4..ph + 8].copy_from_slice(&0x100u32.to_le_bytes()); // offset
-        e[ph + 8..ph + 12].copy_from_slice(&origin.to_le_bytes()); // vaddr
-        e[ph + 12..ph + 16].copy_from_slice(&origin.to_le_bytes()); // paddr
-        e[ph + 16..ph + 20].copy_from_slice(&(image.len() as u32).to_le_bytes());
-        e[ph + 20..ph + 24].copy_from_slice(&(image.len() as u32).to_le_bytes());
-        e.extend_from_slice(image);
+        e[44..46].copy_from_slice(&(segs.len() as u16).to_le_bytes()); // phnum
+        for (i, (addr, data)) in segs.iter().enumerate() {
+            let ph = 52 + 32 * i;
+            let offset = e.len() as u32;
+            e[ph..ph + 4].copy_from_slice(&1u32.to_le_bytes()); // PT_LOAD
+            e[ph + 4..ph + 8].copy_from_slice(&offset.to_le_bytes());
+            e[ph + 8..ph + 12].copy_from_slice(&addr.to_le_bytes()); // vaddr
+            e[ph + 12..ph + 16].copy_from_slice(&addr.to_le_bytes()); // paddr
+            e[ph + 16..ph + 20].copy_from_slice(&(data.len() as u32).to_le_bytes());
+            e[ph + 20..ph + 24].copy_from_slice(&(data.len() as u32).to_le_bytes());
+            e.extend_from_slice(data);
+        }
         e
     }
 
@@ -334,7 +453,11 @@ mod tests {
         let r = run(&a).unwrap();
         assert!(r.header.is_sealed());
         assert_eq!(r.commands[0][..3], ["download", "--chip", "STM32G431CBUx"]);
-        // The sealed copy passes without --seal.
+        // The dry run sealed in memory only; the check of a real run writes the copy, which
+        // then passes without --seal.
+        assert!(!r.flashed.exists());
+        a.dry_run = false;
+        assert_eq!(check(&a).unwrap().flashed, r.flashed);
         let again = run(&args(r.flashed.clone())).unwrap();
         assert_eq!(again.header, r.header);
     }
@@ -380,7 +503,8 @@ mod tests {
         );
         let mut a = args(p);
         a.seal = true;
-        let sealed = run(&a).unwrap().flashed;
+        a.dry_run = false;
+        let sealed = check(&a).unwrap().flashed;
         let mut bytes = std::fs::read(&sealed).unwrap();
         let last = bytes.len() - 1;
         bytes[last] ^= 0xFF;
@@ -403,6 +527,153 @@ mod tests {
             run(&args(PathBuf::from("/nonexistent/x.elf"))),
             Err(FlashError::Io { .. })
         ));
+    }
+
+    /// A sealed G431 image whose flat contents are `image` at the flash origin.
+    fn sealed(mut img: Vec<u8>) -> Vec<u8> {
+        let len = img.len();
+        vlca_image::seal(&mut img, len).unwrap();
+        img
+    }
+
+    fn refusal(elf: &[u8], name: &str) -> FlashError {
+        run(&args(write(name, elf))).unwrap_err()
+    }
+
+    #[test]
+    fn every_loadable_byte_is_covered_or_refused() {
+        let img = sealed(image(ChipId::Stm32g431cb, PROTOCOL_HASH));
+        assert!(run(&args(write("ok.elf", &elf_with(0x0800_0000, &img)))).is_ok());
+        // Sealed over the first 2 KiB only: the rest would be flashed unchecked.
+        let mut short = image(ChipId::Stm32g431cb, PROTOCOL_HASH);
+        vlca_image::seal(&mut short, 2048).unwrap();
+        let e = refusal(&elf_with(0x0800_0000, &short), "short.elf");
+        assert!(
+            matches!(
+                e,
+                FlashError::Image {
+                    cause: ImageError::NotCovered {
+                        sealed: 2048,
+                        image: 4096
+                    },
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        // A second segment beyond the G431's 128 KiB, and one in the option bytes.
+        for (addr, name) in [
+            (0x0803_0000u32, "beyond.elf"),
+            (0x1FFF_7800, "optbytes.elf"),
+        ] {
+            let extra = [0u8; 16];
+            let e = refusal(&elf_segments(&[(0x0800_0000, &img), (addr, &extra)]), name);
+            assert!(
+                matches!(
+                    e,
+                    FlashError::Layout {
+                        cause: ElfError::OutsideFlash { paddr, len: 16 },
+                        ..
+                    } if paddr == addr
+                ),
+                "{name}: {e}"
+            );
+            assert!(e.to_string().contains("outside the flash"), "{e}");
+        }
+    }
+
+    #[test]
+    fn each_header_and_layout_fault_has_its_own_error() {
+        let base = image(ChipId::Stm32g431cb, PROTOCOL_HASH);
+        let at = HEADER_OFFSET;
+        let mut version = base.clone();
+        version[at + 4] = 2;
+        let mut reserved = base.clone();
+        reserved[at + 40] = 1;
+        let mut chip = base.clone();
+        chip[at + 8] = 9;
+        for (img, name, want) in [
+            (version, "version.elf", ImageError::UnsupportedVersion(2)),
+            (reserved, "reserved.elf", ImageError::ReservedSet),
+            (chip, "chip.elf", ImageError::UnknownChip(9)),
+        ] {
+            let e = refusal(&elf_with(0x0800_0000, &img), name);
+            assert!(
+                matches!(&e, FlashError::Image { cause, .. } if *cause == want),
+                "{name}: {e}"
+            );
+        }
+        let e = refusal(
+            &elf_segments(&[(0x0800_0000, &base), (0x0800_0800, &[0u8; 16])]),
+            "overlap.elf",
+        );
+        assert!(
+            matches!(
+                e,
+                FlashError::Layout {
+                    cause: ElfError::Overlap,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        // Still the old answer for what it means: nothing in any flash.
+        let e = refusal(&elf_with(0x2000_0000, &base), "ram.elf");
+        assert!(
+            matches!(
+                e,
+                FlashError::Elf {
+                    cause: ElfError::NoFlashSegments,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_dry_run_writes_nothing_not_even_through_a_symlink() {
+        let p = write(
+            "dry.elf",
+            &elf_with(0x0800_0000, &image(ChipId::Stm32g431cb, PROTOCOL_HASH)),
+        );
+        let link = sealed_path(&p);
+        let victim = write("victim.txt", b"must stay");
+        std::fs::remove_file(&link).ok();
+        #[cfg(unix)]
+        std::os::unix::fs::symlink(&victim, &link).unwrap();
+        let mut a = args(p);
+        a.seal = true;
+        let r = run(&a).unwrap();
+        assert!(r.dry_run);
+        assert_eq!(
+            r.sealed_copy,
+            Some(SealedCopy {
+                path: link.clone(),
+                written: false
+            })
+        );
+        assert_eq!(r.flashed, link);
+        assert_eq!(std::fs::read(&victim).unwrap(), b"must stay");
+        #[cfg(unix)]
+        assert!(std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
+        // A real run writes the sealed copy by replacing the link, never through it.
+        a.dry_run = false;
+        let c = check(&a).unwrap();
+        let target = c.flashed;
+        assert_eq!(
+            c.sealed_copy,
+            Some(SealedCopy {
+                path: link.clone(),
+                written: true
+            })
+        );
+        assert_eq!(std::fs::read(&victim).unwrap(), b"must stay");
+        assert!(std::fs::symlink_metadata(&target).unwrap().is_file());
+        assert!(run(&args(target)).unwrap().header.is_sealed());
     }
 
     #[test]

@@ -21,7 +21,7 @@ use serde_json::{json, Map, Value};
 use vlca_protocol::schema::{FieldKind, MessageDef, Mux};
 use vlca_protocol::{decode, CanFrame, Message, TelemetrySnapshot};
 
-use crate::client::{Instances, TelemetryBook};
+use crate::client::{Instances, Known, TelemetryBook};
 use crate::error::{HostError, Result};
 
 /// Topic of the raw-frames channel.
@@ -108,7 +108,8 @@ fn finite(v: f32) -> Value {
 
 /// The JSON Schema of the assembled telemetry snapshot.
 pub fn snapshot_schema() -> Value {
-    let num = |d: &str| json!({"type": ["number", "null"], "description": d});
+    let num = |d: &str| json!({"type": ["number", "null"], "description": format!("{d}; null = not received yet")});
+    let text = |d: &str| json!({"type": ["string", "null"], "description": format!("{d}; null = no status received yet")});
     json!({
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "TelemetrySnapshot",
@@ -126,13 +127,13 @@ pub fn snapshot_schema() -> Value {
             "bus_v": num("bus voltage [V]"),
             "winding_temp_c": num("estimated winding temperature [degC]"),
             "housing_temp_c": num("housing temperature [degC]"),
-            "time_to_derate_s": num("time before derating [s]; null = never"),
-            "command_age_s": num("age of the last command [s]; null = none yet"),
-            "sequence": {"type": "integer"},
-            "state": {"type": "string"},
-            "mode": {"type": "string"},
-            "controller": {"type": "string"},
-            "fault": {"type": "string"},
+            "time_to_derate_s": {"type": ["number", "null"], "description": "time before derating [s]; null = never, or not received yet"},
+            "command_age_s": {"type": ["number", "null"], "description": "age of the last command [s]; null = no command yet, or not received yet"},
+            "sequence": {"type": ["integer", "null"], "description": "telemetry frames sent (wraps); null = not received yet"},
+            "state": text("node state"),
+            "mode": text("control mode"),
+            "controller": text("force controller"),
+            "fault": text("latched fault"),
             "instance": {"type": ["integer", "null"], "description": "latest heartbeat instance nonce; null = no heartbeat yet"},
             "duplicate_id": {"type": "boolean", "description": "two heartbeat instance nonces seen for this id within 500 ms: two nodes share it"},
             "duplicate_instances": {"type": ["array", "null"], "items": {"type": "integer"}, "description": "the two nonces when duplicate_id"}
@@ -142,28 +143,49 @@ pub fn snapshot_schema() -> Value {
 }
 
 /// A snapshot as JSON, with the node's heartbeat instance nonces when known (a duplicate id is
-/// flagged in `duplicate_id`).
-pub fn snapshot_json(node: u8, s: &TelemetrySnapshot, ids: Option<&Instances>) -> Value {
+/// flagged in `duplicate_id`). A field whose telemetry slot has not arrived yet (`known`) is
+/// null, as the schema says, not the snapshot's default.
+pub fn snapshot_json(
+    node: u8,
+    s: &TelemetrySnapshot,
+    ids: Option<&Instances>,
+    known: Known,
+) -> Value {
     let dup = ids.and_then(|i| i.duplicate);
+    let fast = |v: f32| {
+        if known.has_fast() {
+            finite(v)
+        } else {
+            Value::Null
+        }
+    };
+    let slot = |index: u8, v: Value| {
+        if known.has_slot(index) {
+            v
+        } else {
+            Value::Null
+        }
+    };
+    let status = |name: &'static str| slot(0, Value::from(name));
     json!({
         "node": node,
-        "force_n": finite(s.force_n),
-        "load_cell_n": finite(s.load_cell_n),
-        "motor_pos_rad": finite(s.motor_pos_rad),
-        "motor_vel_rad_s": finite(s.motor_vel_rad_s),
-        "joint_pos_rad": finite(s.joint_pos_rad),
-        "joint_vel_rad_s": finite(s.joint_vel_rad_s),
-        "i_q_a": finite(s.i_q_a),
-        "bus_v": finite(s.bus_v),
-        "winding_temp_c": finite(s.winding_temp_c),
-        "housing_temp_c": finite(s.housing_temp_c),
-        "time_to_derate_s": finite(s.time_to_derate_s),
-        "command_age_s": finite(s.command_age_s),
-        "sequence": s.sequence,
-        "state": s.status.state.name(),
-        "mode": s.status.mode.name(),
-        "controller": s.status.controller.name(),
-        "fault": s.status.fault.name(),
+        "force_n": fast(s.force_n),
+        "load_cell_n": slot(2, finite(s.load_cell_n)),
+        "motor_pos_rad": slot(3, finite(s.motor_pos_rad)),
+        "motor_vel_rad_s": slot(4, finite(s.motor_vel_rad_s)),
+        "joint_pos_rad": fast(s.joint_pos_rad),
+        "joint_vel_rad_s": fast(s.joint_vel_rad_s),
+        "i_q_a": slot(5, finite(s.i_q_a)),
+        "bus_v": slot(6, finite(s.bus_v)),
+        "winding_temp_c": slot(7, finite(s.winding_temp_c)),
+        "housing_temp_c": slot(8, finite(s.housing_temp_c)),
+        "time_to_derate_s": slot(9, finite(s.time_to_derate_s)),
+        "command_age_s": slot(10, finite(s.command_age_s)),
+        "sequence": slot(1, Value::from(s.sequence)),
+        "state": status(s.status.state.name()),
+        "mode": status(s.status.mode.name()),
+        "controller": status(s.status.controller.name()),
+        "fault": status(s.status.fault.name()),
         "instance": ids.and_then(Instances::latest),
         "duplicate_id": dup.is_some(),
         "duplicate_instances": dup.map(|(a, b)| [a, b]),
@@ -187,7 +209,28 @@ pub fn frame_schema() -> Value {
     })
 }
 
-/// Writes an MCAP recording frame by frame.
+/// Largest chunk, bytes before it is closed: about 250 ms of a busy bus (one node's 1 kHz
+/// telemetry and setpoints make about 0.5 MB/s of JSON), so the time bound below usually
+/// closes it first.
+pub const CHUNK_BYTES: u64 = 256 * 1024;
+
+/// A chunk is closed (and the file flushed to the OS) once it spans this much log time, or,
+/// on a quiet bus, once its first message is this old ([`Recorder::flush_due`]). A recorder
+/// killed mid-run loses at most the open chunk: this much of the recording plus one poll.
+pub const CHUNK_SPAN_NS: u64 = 250_000_000;
+
+/// What [`Recorder::create_new`] does with an existing file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Overwrite {
+    /// Refuse it (a [`HostError::File`] that says to pass `--force`).
+    Refuse,
+    /// Truncate it.
+    Allow,
+}
+
+/// Writes an MCAP recording frame by frame, in chunks closed by size ([`CHUNK_BYTES`]) or log
+/// time ([`CHUNK_SPAN_NS`]), so that a recorder killed mid-run leaves every closed chunk
+/// readable ([`read_frames`] and the other readers recover them).
 pub struct Recorder {
     path: PathBuf,
     writer: mcap::Writer<BufWriter<File>>,
@@ -196,6 +239,8 @@ pub struct Recorder {
     seq: u32,
     book: TelemetryBook,
     frames: u64,
+    /// Log time of the first message of the open chunk.
+    chunk_start_ns: Option<u64>,
 }
 
 fn mcap_err(path: &Path, e: mcap::McapError) -> HostError {
@@ -205,12 +250,32 @@ fn mcap_err(path: &Path, e: mcap::McapError) -> HostError {
 impl Recorder {
     /// Creates (or truncates) `path`; `bus` is stored in the file's metadata.
     pub fn create(path: &Path, bus: &str) -> Result<Self> {
+        Self::create_new(path, bus, Overwrite::Allow)
+    }
+
+    /// Creates `path`, refusing an existing file (or symlink) unless `overwrite` allows it; the
+    /// check and the creation are one step (`O_EXCL`), so no file appears in between.
+    pub fn create_new(path: &Path, bus: &str, overwrite: Overwrite) -> Result<Self> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| HostError::file(dir, e))?;
         }
-        let file = File::create(path).map_err(|e| HostError::file(path, e))?;
+        let file = match overwrite {
+            Overwrite::Allow => File::create(path),
+            Overwrite::Refuse => File::options().write(true).create_new(true).open(path),
+        }
+        .map_err(|e| {
+            if e.kind() == std::io::ErrorKind::AlreadyExists {
+                HostError::file(
+                    path,
+                    "exists; pass --force to overwrite it, or remove it first",
+                )
+            } else {
+                HostError::file(path, e)
+            }
+        })?;
         let opts = mcap::WriteOptions::new()
             .compression(None)
+            .chunk_size(Some(CHUNK_BYTES))
             .profile("")
             .library(concat!("vlca-host ", env!("CARGO_PKG_VERSION")));
         let mut writer = opts
@@ -236,6 +301,7 @@ impl Recorder {
             seq: 0,
             book: TelemetryBook::default(),
             frames: 0,
+            chunk_start_ns: None,
         })
     }
 
@@ -270,6 +336,8 @@ impl Recorder {
     }
 
     fn write(&mut self, channel: u16, t_ns: u64, v: &Value) -> Result<()> {
+        self.flush_due(t_ns)?;
+        self.chunk_start_ns.get_or_insert(t_ns);
         self.seq = self.seq.wrapping_add(1);
         let data = serde_json::to_vec(v).map_err(|e| HostError::file(&self.path, e))?;
         self.writer
@@ -311,7 +379,7 @@ impl Recorder {
             if let Some(s) = self.book.nodes.get(&n).copied() {
                 let topic = format!("/vlca/node{n}/TelemetrySnapshot");
                 let ch = self.channel(&topic, "TelemetrySnapshot", snapshot_schema)?;
-                let v = snapshot_json(n, &s, self.book.instances.get(&n));
+                let v = snapshot_json(n, &s, self.book.instances.get(&n), self.book.known(n));
                 self.write(ch, t_ns, &v)?;
             }
         }
@@ -323,6 +391,21 @@ impl Recorder {
         self.frames
     }
 
+    /// Closes the open chunk and flushes the file to the OS once the chunk's first message is
+    /// [`CHUNK_SPAN_NS`] older than `now_ns` (the recording's clock). Called before every
+    /// message, and by `vlca record` between polls so that a quiet bus is flushed too. Returns
+    /// whether it flushed.
+    pub fn flush_due(&mut self, now_ns: u64) -> Result<bool> {
+        match self.chunk_start_ns {
+            Some(t0) if now_ns.saturating_sub(t0) >= CHUNK_SPAN_NS => {
+                self.writer.flush().map_err(|e| mcap_err(&self.path, e))?;
+                self.chunk_start_ns = None;
+                Ok(true)
+            }
+            _ => Ok(false),
+        }
+    }
+
     /// Writes the summary and closes the file.
     pub fn finish(mut self) -> Result<()> {
         self.writer.finish().map_err(|e| mcap_err(&self.path, e))?;
@@ -330,21 +413,402 @@ impl Recorder {
     }
 }
 
-fn load(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|e| HostError::file(path, e))
+/// What a reader does with a chunk whose CRC or contents are bad.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum OnCorrupt {
+    /// Refuse the file with a [`HostError::File`] that names the chunk and its offset (exit 4),
+    /// so that corrupted values never reach a plot, a replay or a stream.
+    #[default]
+    Refuse,
+    /// Skip the chunk, read on, and list it in [`Damage::corrupt_chunks`].
+    Skip,
 }
 
-/// Every raw frame of a recording with its log time (ns), in file order.
-pub fn read_frames(path: &Path) -> Result<Vec<(u64, CanFrame)>> {
-    let buf = load(path)?;
-    let mut out = Vec::new();
-    let stream = mcap::MessageStream::new(&buf).map_err(|e| mcap_err(path, e))?;
-    for m in stream {
-        let m = m.map_err(|e| mcap_err(path, e))?;
-        if m.channel.topic != FRAMES_TOPIC {
-            continue;
+/// A chunk a reader skipped.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct CorruptChunk {
+    /// Its number in the file, from 0.
+    pub index: u64,
+    /// Byte offset of its record from the start of the file.
+    pub offset: u64,
+    /// Why it was refused (a CRC mismatch, a record cut short).
+    pub reason: String,
+}
+
+/// What a reader could not read, and what it recovered, of a damaged recording. A clean file
+/// has none.
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Damage {
+    /// The file ends without its summary and footer: the recorder was killed (or the disk
+    /// filled). Every complete chunk before the end was read.
+    pub truncated: bool,
+    /// Messages read (all topics).
+    pub messages_recovered: u64,
+    /// Log time of the last message read, ns.
+    pub last_log_time_ns: Option<u64>,
+    /// Bytes from the start of the file to the end of the last complete record.
+    pub readable_bytes: u64,
+    /// Bytes after that: the record (chunk) that was being written, or a corrupted one after
+    /// which nothing could be read.
+    pub unreadable_bytes: u64,
+    /// Chunks skipped for a bad CRC or bad contents ([`OnCorrupt::Skip`]).
+    pub corrupt_chunks: Vec<CorruptChunk>,
+    /// Messages whose channel was defined in a skipped chunk, so they could not be decoded.
+    pub messages_unlinked: u64,
+    /// Why reading stopped before the end, when it was not a truncation (a corrupted record
+    /// outside a chunk, read with [`OnCorrupt::Skip`]).
+    pub stopped_at: Option<String>,
+}
+
+impl std::fmt::Display for Damage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let what = if self.truncated {
+            "a truncated recording"
+        } else {
+            "a damaged recording"
+        };
+        write!(
+            f,
+            "recovered {} messages of {what} ({} bytes unreadable at the end",
+            self.messages_recovered, self.unreadable_bytes
+        )?;
+        if let Some(t) = self.last_log_time_ns {
+            write!(f, "; last message at log time {t} ns")?;
         }
-        let v: Value = serde_json::from_slice(&m.data)
+        write!(f, ")")?;
+        for c in &self.corrupt_chunks {
+            write!(
+                f,
+                "; skipped corrupted chunk {} at byte offset {}: {}",
+                c.index, c.offset, c.reason
+            )?;
+        }
+        if self.messages_unlinked > 0 {
+            write!(
+                f,
+                "; {} messages lost with their channel in a skipped chunk",
+                self.messages_unlinked
+            )?;
+        }
+        if let Some(s) = &self.stopped_at {
+            write!(f, "; stopped: {s}")?;
+        }
+        Ok(())
+    }
+}
+
+/// A reader's result with what it could not read.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recovered<T> {
+    /// What was read.
+    pub value: T,
+    /// `None` for a clean file.
+    pub damage: Option<Damage>,
+}
+
+impl<T> Recovered<T> {
+    /// Prints the damage report, if any, as a warning on stderr (for commands that read a file
+    /// and go on with what they recovered).
+    pub fn warn(&self, path: &Path) {
+        if let Some(d) = &self.damage {
+            eprintln!("warning: {}: {d}", path.display());
+        }
+    }
+}
+
+/// Seconds from log time `t0_ns` to `t_ns`, negative when `t_ns` is earlier (log times of a
+/// hostile or clock-stepped file need not increase).
+pub fn seconds_since(t0_ns: u64, t_ns: u64) -> f64 {
+    (i128::from(t_ns) - i128::from(t0_ns)) as f64 * 1e-9
+}
+
+/// Opens a file for reading: a regular file only, so that `/dev/zero`, a FIFO or a terminal
+/// cannot feed a reader without end. Returns the file and its length, which bounds every read.
+pub fn open_regular(path: &Path) -> Result<(File, u64)> {
+    let file = File::open(path).map_err(|e| HostError::file(path, e))?;
+    let meta = file.metadata().map_err(|e| HostError::file(path, e))?;
+    if !meta.is_file() {
+        return Err(HostError::file(
+            path,
+            "not a regular file (recordings and waveforms are read from files, not devices or pipes)",
+        ));
+    }
+    Ok((file, meta.len()))
+}
+
+/// True when the last bytes of the file are the MCAP magic, i.e. the writer finished it.
+fn ends_with_magic(file: &mut File, len: u64) -> std::io::Result<bool> {
+    use std::io::{Read, Seek, SeekFrom};
+    let n = mcap::MAGIC.len() as u64;
+    if len < 2 * n {
+        return Ok(false);
+    }
+    let mut tail = [0u8; 8];
+    file.seek(SeekFrom::Start(len - n))?;
+    file.read_exact(&mut tail[..n as usize])?;
+    file.seek(SeekFrom::Start(0))?;
+    Ok(tail[..n as usize] == *mcap::MAGIC)
+}
+
+/// What [`scan`] found besides the messages.
+struct Scan {
+    damage: Option<Damage>,
+    stats: Option<mcap::records::Statistics>,
+    messages: u64,
+    span_ns: Option<(u64, u64)>,
+}
+
+/// Reads every message of a recording in file order and hands it to `each` (topic, log time,
+/// data), with the `mcap` crate's linear reader:
+/// - chunk CRCs are checked (by the crate's chunk reader) before any message of a chunk is
+///   used; with [`OnCorrupt::Refuse`] the data-section and summary CRCs are checked too;
+/// - a file that ends early (no footer and end magic: the recorder was killed) yields every
+///   complete chunk before the cut, and a [`Damage`] saying how much was read;
+/// - a bad chunk is an error naming it, or skipped with [`OnCorrupt::Skip`].
+fn scan(
+    path: &Path,
+    on_corrupt: OnCorrupt,
+    mut each: impl FnMut(&str, u64, &[u8]) -> Result<()>,
+) -> Result<Scan> {
+    use mcap::records::Record;
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    use std::io::Read;
+
+    let (mut file, len) = open_regular(path)?;
+    let finished = ends_with_magic(&mut file, len).map_err(|e| HostError::file(path, e))?;
+    let strict = on_corrupt == OnCorrupt::Refuse;
+    let limit = usize::try_from(len).unwrap_or(usize::MAX);
+    // Whole chunk records, so that a chunk's CRC is checked before its messages are used and
+    // each record's offset is known. A length field larger than the file is refused before
+    // anything is allocated for it.
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_emit_chunks(true)
+            .with_record_length_limit(limit)
+            .with_validate_data_section_crc(strict)
+            .with_validate_summary_section_crc(strict),
+    );
+    // When skipping, the channels come from the summary too, so that the messages after a
+    // skipped chunk still decode when their channel was defined in it.
+    let mut links = match on_corrupt {
+        OnCorrupt::Skip if finished => summary_links(&mut file, len).unwrap_or_default(),
+        _ => mcap::read::ChannelAccumulator::default(),
+    };
+    std::io::Seek::seek(&mut file, std::io::SeekFrom::Start(0))
+        .map_err(|e| HostError::file(path, e))?;
+    let mut src = (&mut file).take(len);
+    let mut damage = Damage::default();
+    let mut stats = None;
+    let mut messages = 0u64;
+    let mut span: Option<(u64, u64)> = None;
+    let mut chunk_index = 0u64;
+    let mut after_data_end = false;
+    // Offset of the next record: records start after the magic.
+    let mut offset = mcap::MAGIC.len() as u64;
+    let refuse = |what: String| HostError::file(path, what);
+
+    let mut deliver = |links: &mcap::read::ChannelAccumulator<'static>,
+                       header: &mcap::records::MessageHeader,
+                       data: &[u8],
+                       damage: &mut Damage|
+     -> Result<()> {
+        let Some(ch) = links.get(header.channel_id) else {
+            damage.messages_unlinked += 1;
+            return Ok(());
+        };
+        messages += 1;
+        let t = header.log_time;
+        span = Some(span.map_or((t, t), |(a, b)| (a.min(t), b.max(t))));
+        each(&ch.topic, t, data)
+    };
+
+    loop {
+        let event = match reader.next_event() {
+            None => break,
+            Some(e) => e,
+        };
+        let (opcode, body) = match event {
+            Ok(LinearReadEvent::ReadRequest(need)) => {
+                let buf = reader.insert(need);
+                let n = loop {
+                    match src.read(buf) {
+                        Ok(n) => break n,
+                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                        Err(e) => return Err(HostError::file(path, e)),
+                    }
+                };
+                reader.notify_read(n);
+                continue;
+            }
+            Ok(LinearReadEvent::Record { opcode, data }) => (opcode, data.to_vec()),
+            Err(mcap::McapError::BadMagic) if offset == mcap::MAGIC.len() as u64 => {
+                return Err(refuse("not an MCAP file (bad magic)".into()));
+            }
+            Err(e) => {
+                // Nothing after this point can be read: either the writer never got there (no
+                // end magic) or a record's framing is corrupt.
+                damage.readable_bytes = offset;
+                damage.unreadable_bytes = len.saturating_sub(offset);
+                if finished {
+                    let what = format!("corrupted record at byte offset {offset}: {e}");
+                    if strict {
+                        return Err(refuse(format!("MCAP: {what}{SKIP_HINT}")));
+                    }
+                    damage.stopped_at = Some(what);
+                } else {
+                    damage.truncated = true;
+                }
+                break;
+            }
+        };
+        let at = offset;
+        offset += 9 + body.len() as u64;
+        let record = match mcap::parse_record(opcode, &body) {
+            Ok(r) => r,
+            Err(e) if opcode == mcap::records::op::CHUNK => {
+                bad_chunk(&mut damage, strict, path, chunk_index, at, &e)?;
+                chunk_index += 1;
+                continue;
+            }
+            Err(e) => {
+                let what =
+                    format!("corrupted record (opcode {opcode:#04x}) at byte offset {at}: {e}");
+                if strict {
+                    return Err(refuse(format!("MCAP: {what}{SKIP_HINT}")));
+                }
+                damage.stopped_at.get_or_insert(what);
+                continue;
+            }
+        };
+        match record {
+            Record::Chunk { header, data } => {
+                let index = chunk_index;
+                chunk_index += 1;
+                // Every record of the chunk first, so that a CRC found bad at its end rejects
+                // the whole chunk, not only what follows the damage.
+                let records: std::result::Result<Vec<_>, _> =
+                    match mcap::read::ChunkReader::new(header, &data) {
+                        Ok(r) => r.collect(),
+                        Err(e) => Err(e),
+                    };
+                let records = match records {
+                    Ok(r) => r,
+                    Err(e) => {
+                        bad_chunk(&mut damage, strict, path, index, at, &e)?;
+                        continue;
+                    }
+                };
+                for r in records {
+                    match r {
+                        Record::Schema { header, data } => links
+                            .add_schema(header, std::borrow::Cow::Owned(data.into_owned()))
+                            .map_err(|e| bad_link(path, index, at, e))?,
+                        Record::Channel(c) => links
+                            .add_channel(c)
+                            .map_err(|e| bad_link(path, index, at, e))?,
+                        Record::Message { header, data } => {
+                            deliver(&links, &header, &data, &mut damage)?;
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            // The summary repeats schemas and channels; they were linked from the data section.
+            Record::Schema { header, data } if !after_data_end => links
+                .add_schema(header, std::borrow::Cow::Owned(data.into_owned()))
+                .map_err(|e| mcap_err(path, e))?,
+            Record::Channel(c) if !after_data_end => {
+                links.add_channel(c).map_err(|e| mcap_err(path, e))?
+            }
+            Record::Message { header, data } => deliver(&links, &header, &data, &mut damage)?,
+            Record::DataEnd(_) => after_data_end = true,
+            Record::Statistics(s) => stats = Some(s),
+            _ => {}
+        }
+    }
+    damage.messages_recovered = messages;
+    damage.last_log_time_ns = span.map(|s| s.1);
+    let damaged = damage.truncated
+        || damage.stopped_at.is_some()
+        || !damage.corrupt_chunks.is_empty()
+        || damage.messages_unlinked > 0;
+    if !damaged {
+        damage.readable_bytes = len;
+    }
+    Ok(Scan {
+        damage: damaged.then_some(damage),
+        stats,
+        messages,
+        span_ns: span,
+    })
+}
+
+/// The schemas and channels of a finished file's summary section (read with the `mcap` crate's
+/// summary reader), `None` when it cannot be read. Moves the file's position.
+fn summary_links(file: &mut File, len: u64) -> Option<mcap::read::ChannelAccumulator<'static>> {
+    use mcap::sans_io::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+    use std::io::{Read, Seek};
+    let mut reader = SummaryReader::new_with_options(
+        SummaryReaderOptions::default()
+            .with_file_size(len)
+            .with_record_length_limit(usize::try_from(len).unwrap_or(usize::MAX)),
+    );
+    while let Some(event) = reader.next_event() {
+        match event.ok()? {
+            SummaryReadEvent::ReadRequest(need) => {
+                let n = file.read(reader.insert(need)).ok()?;
+                reader.notify_read(n);
+            }
+            SummaryReadEvent::SeekRequest(to) => reader.notify_seeked(file.seek(to).ok()?),
+        }
+    }
+    reader
+        .finish()
+        .map(|s| mcap::read::ChannelAccumulator::from_summary(&s))
+}
+
+/// The end of an error that a `--skip-corrupt` flag could get past.
+const SKIP_HINT: &str = " (`vlca plot` and `vlca replay` take --skip-corrupt to read past it)";
+
+fn bad_chunk(
+    damage: &mut Damage,
+    strict: bool,
+    path: &Path,
+    index: u64,
+    offset: u64,
+    e: &mcap::McapError,
+) -> Result<()> {
+    if strict {
+        return Err(HostError::file(
+            path,
+            format!("MCAP: corrupted chunk {index} at byte offset {offset}: {e}{SKIP_HINT}"),
+        ));
+    }
+    damage.corrupt_chunks.push(CorruptChunk {
+        index,
+        offset,
+        reason: e.to_string(),
+    });
+    Ok(())
+}
+
+fn bad_link(path: &Path, index: u64, offset: u64, e: mcap::McapError) -> HostError {
+    HostError::file(
+        path,
+        format!("MCAP: chunk {index} at byte offset {offset}: {e}"),
+    )
+}
+
+/// Every raw frame of a recording with its log time (ns), in file order. A truncated file
+/// yields every complete chunk, with the [`Damage`]; a corrupted chunk is refused or skipped as
+/// `on_corrupt` says.
+pub fn read_frames(path: &Path, on_corrupt: OnCorrupt) -> Result<Recovered<Vec<(u64, CanFrame)>>> {
+    let mut out = Vec::new();
+    let scan = scan(path, on_corrupt, |topic, t, data| {
+        if topic != FRAMES_TOPIC {
+            return Ok(());
+        }
+        let v: Value = serde_json::from_slice(data)
             .map_err(|e| HostError::file(path, format!("bad frame JSON: {e}")))?;
         let id = v["id"].as_u64().unwrap_or(u64::MAX);
         let fd = v["fd"].as_bool().unwrap_or(false);
@@ -362,72 +826,78 @@ pub fn read_frames(path: &Path) -> Result<Vec<(u64, CanFrame)>> {
             .ok_or_else(|| {
                 HostError::file(path, format!("invalid frame id {id} len {}", data.len()))
             })?;
-        out.push((m.log_time, frame));
-    }
-    Ok(out)
+        out.push((t, frame));
+        Ok(())
+    })?;
+    Ok(Recovered {
+        value: out,
+        damage: scan.damage,
+    })
 }
 
-/// Every message of one topic as (log time ns, JSON).
-pub fn read_topic(path: &Path, topic: &str) -> Result<Vec<(u64, Value)>> {
-    let buf = load(path)?;
+/// Every message of one topic as (log time ns, JSON); damage as in [`read_frames`].
+pub fn read_topic(
+    path: &Path,
+    topic: &str,
+    on_corrupt: OnCorrupt,
+) -> Result<Recovered<Vec<(u64, Value)>>> {
     let mut out = Vec::new();
-    let stream = mcap::MessageStream::new(&buf).map_err(|e| mcap_err(path, e))?;
-    for m in stream {
-        let m = m.map_err(|e| mcap_err(path, e))?;
-        if m.channel.topic == topic {
-            let v = serde_json::from_slice(&m.data)
+    let scan = scan(path, on_corrupt, |t_topic, t, data| {
+        if t_topic == topic {
+            let v = serde_json::from_slice(data)
                 .map_err(|e| HostError::file(path, format!("bad JSON on {topic}: {e}")))?;
-            out.push((m.log_time, v));
+            out.push((t, v));
         }
-    }
-    Ok(out)
+        Ok(())
+    })?;
+    Ok(Recovered {
+        value: out,
+        damage: scan.damage,
+    })
 }
 
 /// What [`inspect`] reports about a recording.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct RecordingInfo {
-    /// Messages per topic, from the summary's statistics.
+    /// Messages per topic (checked against the summary's statistics when the file has them).
     pub topics: BTreeMap<String, u64>,
     /// Total messages.
     pub messages: u64,
     /// First and last log time, ns.
     pub span_ns: (u64, u64),
+    /// What could not be read; `None` for a clean file with its summary.
+    pub damage: Option<Damage>,
 }
 
-/// Reads the summary (with its CRC) and streams every message (checking chunk CRCs).
-pub fn inspect(path: &Path) -> Result<RecordingInfo> {
-    let buf = load(path)?;
-    let summary = mcap::Summary::read(&buf)
-        .map_err(|e| mcap_err(path, e))?
-        .ok_or_else(|| HostError::file(path, "MCAP file has no summary section"))?;
-    let stats = summary
-        .stats
-        .as_ref()
-        .ok_or_else(|| HostError::file(path, "MCAP summary has no statistics"))?;
-    let mut topics = BTreeMap::new();
-    for (id, n) in &stats.channel_message_counts {
-        if let Some(ch) = summary.channels.get(id) {
-            topics.insert(ch.topic.clone(), *n);
+/// Streams every message (checking chunk CRCs, the data-section and summary CRCs) and, for a
+/// clean file, checks the summary's statistics against what was streamed. A truncated file is
+/// reported with its [`Damage`] and counts of what was recovered.
+pub fn inspect(path: &Path, on_corrupt: OnCorrupt) -> Result<RecordingInfo> {
+    let mut topics: BTreeMap<String, u64> = BTreeMap::new();
+    let scan = scan(path, on_corrupt, |topic, _, _| {
+        *topics.entry(topic.to_string()).or_default() += 1;
+        Ok(())
+    })?;
+    if scan.damage.is_none() {
+        let stats = scan
+            .stats
+            .as_ref()
+            .ok_or_else(|| HostError::file(path, "MCAP summary has no statistics"))?;
+        if scan.messages != stats.message_count {
+            return Err(HostError::file(
+                path,
+                format!(
+                    "summary says {} messages, file holds {}",
+                    stats.message_count, scan.messages
+                ),
+            ));
         }
-    }
-    let mut streamed = 0u64;
-    for m in mcap::MessageStream::new(&buf).map_err(|e| mcap_err(path, e))? {
-        m.map_err(|e| mcap_err(path, e))?;
-        streamed += 1;
-    }
-    if streamed != stats.message_count {
-        return Err(HostError::file(
-            path,
-            format!(
-                "summary says {} messages, file holds {streamed}",
-                stats.message_count
-            ),
-        ));
     }
     Ok(RecordingInfo {
         topics,
-        messages: stats.message_count,
-        span_ns: (stats.message_start_time, stats.message_end_time),
+        messages: scan.messages,
+        span_ns: scan.span_ns.unwrap_or((0, 0)),
+        damage: scan.damage,
     })
 }
 
@@ -479,17 +949,24 @@ mod tests {
         sent.push(sp);
         rec.finish().unwrap();
 
-        let frames = read_frames(&path).unwrap();
+        let frames = read_frames(&path, OnCorrupt::Refuse).unwrap();
+        assert_eq!(frames.damage, None);
+        let frames = frames.value;
         assert_eq!(frames.iter().map(|(_, f)| *f).collect::<Vec<_>>(), sent);
-        let info = inspect(&path).unwrap();
+        let info = inspect(&path, OnCorrupt::Refuse).unwrap();
+        assert_eq!(info.damage, None);
         assert_eq!(info.topics[FRAMES_TOPIC], 23);
         assert_eq!(info.topics["/vlca/node1/Telemetry"], 22);
         assert_eq!(info.topics["/vlca/node1/ForceSetpoint"], 1);
-        let snaps = read_topic(&path, "/vlca/node1/TelemetrySnapshot").unwrap();
+        let snaps = read_topic(&path, "/vlca/node1/TelemetrySnapshot", OnCorrupt::Refuse)
+            .unwrap()
+            .value;
         assert_eq!(snaps.len(), 22);
         assert_eq!(snaps[21].1["force_n"], 120.5);
         assert_eq!(snaps[21].1["winding_temp_c"], 40.0);
-        let sp = read_topic(&path, "/vlca/node1/ForceSetpoint").unwrap();
+        let sp = read_topic(&path, "/vlca/node1/ForceSetpoint", OnCorrupt::Refuse)
+            .unwrap()
+            .value;
         assert_eq!(sp[0].1["force_n"], 10.0);
         std::fs::remove_file(&path).ok();
     }
@@ -515,11 +992,235 @@ mod tests {
     fn bad_file_is_a_file_error() {
         let path = tmp("bad");
         std::fs::write(&path, b"not an mcap").unwrap();
-        assert!(matches!(read_frames(&path), Err(HostError::File { .. })));
+        let e = read_frames(&path, OnCorrupt::Refuse).unwrap_err();
+        assert!(matches!(e, HostError::File { .. }), "{e}");
+        assert!(e.to_string().contains("not an MCAP file"), "{e}");
         assert!(matches!(
-            inspect(Path::new("/nonexistent/x.mcap")),
+            inspect(Path::new("/nonexistent/x.mcap"), OnCorrupt::Refuse),
             Err(HostError::File { .. })
         ));
+        std::fs::remove_file(&path).ok();
+    }
+
+    /// One node's 1 kHz classic telemetry (slots rotating) and a setpoint every 10 ms, from
+    /// log time 0 for `ms` milliseconds; `at` is called before each millisecond.
+    fn record_run(rec: &mut Recorder, ms: u64, mut at: impl FnMut(&mut Recorder, u64)) {
+        let node = NodeId::actuator(1).unwrap();
+        let snap = TelemetrySnapshot {
+            force_n: 120.5,
+            bus_v: 24.0,
+            winding_temp_c: 40.0,
+            ..TelemetrySnapshot::default()
+        };
+        for i in 0..ms {
+            at(rec, i);
+            let t = i * 1_000_000;
+            let f = encode(
+                node,
+                &Message::Telemetry(Telemetry::from_snapshot(&snap, i as u32)),
+                false,
+            )
+            .unwrap();
+            rec.record(t, &f).unwrap();
+            if i % 10 == 0 {
+                let sp = Message::ForceSetpoint {
+                    force_n: i as f32,
+                    ff_n: 0.0,
+                };
+                rec.record(t + 1000, &encode(node, &sp, false).unwrap())
+                    .unwrap();
+            }
+        }
+    }
+
+    #[test]
+    fn a_killed_recorder_leaves_every_closed_chunk_readable() {
+        // What SIGKILL leaves: the file as the OS holds it while the recorder is still running
+        // (the recorder flushes each chunk it closes), without summary or footer.
+        let path = tmp("live");
+        let cut = tmp("cut");
+        let mut rec = Recorder::create(&path, "test").unwrap();
+        let kill_ms = 1900;
+        record_run(&mut rec, kill_ms + 1, |_, i| {
+            if i == kill_ms {
+                std::fs::copy(&path, &cut).unwrap();
+            }
+        });
+        rec.finish().unwrap();
+        let whole = read_frames(&path, OnCorrupt::Refuse).unwrap();
+        assert_eq!(whole.damage, None);
+
+        let got = read_frames(&cut, OnCorrupt::Refuse).unwrap();
+        let d = got.damage.clone().expect("a truncated file is reported");
+        assert!(d.truncated, "{d:?}");
+        assert!(d.corrupt_chunks.is_empty(), "{d:?}");
+        let last_ms = got.value.last().unwrap().0 / 1_000_000;
+        // At most the open chunk is lost: one chunk span of log time.
+        assert!(
+            kill_ms - last_ms <= CHUNK_SPAN_NS / 1_000_000,
+            "last recovered frame at {last_ms} ms, killed at {kill_ms} ms"
+        );
+        // What was recovered is exactly the start of the whole recording.
+        assert_eq!(got.value[..], whole.value[..got.value.len()]);
+        assert!(d.unreadable_bytes > 0 && d.readable_bytes > 0, "{d:?}");
+        let len = std::fs::metadata(&cut).unwrap().len();
+        assert_eq!(d.readable_bytes + d.unreadable_bytes, len);
+        let text = d.to_string();
+        assert!(
+            text.starts_with(&format!(
+                "recovered {} messages of a truncated recording",
+                d.messages_recovered
+            )),
+            "{text}"
+        );
+        let info = inspect(&cut, OnCorrupt::Refuse).unwrap();
+        assert_eq!(info.damage, Some(d.clone()));
+        assert_eq!(info.topics[FRAMES_TOPIC], got.value.len() as u64);
+        // A recorder killed before its first chunk closed leaves a readable, empty recording.
+        let tiny = tmp("tiny");
+        let mut rec = Recorder::create(&path, "test").unwrap();
+        record_run(&mut rec, 50, |_, i| {
+            if i == 49 {
+                std::fs::copy(&path, &tiny).unwrap();
+            }
+        });
+        drop(rec);
+        let got = read_frames(&tiny, OnCorrupt::Refuse).unwrap();
+        assert!(got.value.is_empty());
+        assert!(got.damage.unwrap().truncated);
+        for p in [&path, &cut, &tiny] {
+            std::fs::remove_file(p).ok();
+        }
+    }
+
+    #[test]
+    fn a_quiet_bus_is_flushed_by_time() {
+        let path = tmp("quiet");
+        let cut = tmp("quiet-cut");
+        let mut rec = Recorder::create(&path, "test").unwrap();
+        record_run(&mut rec, 20, |_, _| {});
+        // Nothing more arrives; the recorder's poll loop flushes once the chunk is old enough.
+        assert!(!rec.flush_due(100_000_000).unwrap());
+        assert!(rec.flush_due(20_000_000 + CHUNK_SPAN_NS).unwrap());
+        std::fs::copy(&path, &cut).unwrap();
+        let got = read_frames(&cut, OnCorrupt::Refuse).unwrap();
+        assert_eq!(got.value.len(), 22, "every frame is on disk");
+        drop(rec);
+        std::fs::remove_file(&path).ok();
+        std::fs::remove_file(&cut).ok();
+    }
+
+    /// Byte offset of the first occurrence of `needle` in `hay`.
+    fn find(hay: &[u8], needle: &[u8]) -> usize {
+        hay.windows(needle.len())
+            .position(|w| w == needle)
+            .expect("pattern in the file")
+    }
+
+    #[test]
+    fn a_flipped_chunk_byte_is_refused_or_skipped() {
+        let path = tmp("crc");
+        let mut rec = Recorder::create(&path, "test").unwrap();
+        record_run(&mut rec, 1000, |_, _| {});
+        rec.finish().unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        // A setpoint's value inside the first chunk: 10.0 N becomes 90.0 N.
+        let at = find(&bytes, b"\"force_n\":10.0") + b"\"force_n\":".len();
+        bytes[at] = b'9';
+        let bad = tmp("crc-bad");
+        std::fs::write(&bad, &bytes).unwrap();
+        let topic = "/vlca/node1/ForceSetpoint";
+        let e = read_topic(&bad, topic, OnCorrupt::Refuse).unwrap_err();
+        let text = e.to_string();
+        assert!(matches!(e, HostError::File { .. }), "{text}");
+        assert!(
+            text.contains("corrupted chunk 0 at byte offset") && text.contains("CRC"),
+            "{text}"
+        );
+        assert!(read_frames(&bad, OnCorrupt::Refuse).is_err());
+        assert!(inspect(&bad, OnCorrupt::Refuse).is_err());
+        // Skipping: the corrupted value never appears, the chunk is reported, the rest is read.
+        let got = read_topic(&bad, topic, OnCorrupt::Skip).unwrap();
+        let d = got.damage.expect("reported");
+        assert_eq!(d.corrupt_chunks.len(), 1, "{d:?}");
+        assert_eq!(d.corrupt_chunks[0].index, 0);
+        // The channels defined in the skipped chunk come from the summary.
+        assert_eq!(d.messages_unlinked, 0, "{d:?}");
+        assert!(d.corrupt_chunks[0].offset < at as u64);
+        assert!(got.value.iter().all(|(_, v)| v["force_n"] != 90.0));
+        assert!(!got.value.is_empty());
+        assert!(d.to_string().contains("skipped corrupted chunk 0"), "{d}");
+        std::fs::remove_file(&path).ok();
+        std::fs::remove_file(&bad).ok();
+    }
+
+    #[test]
+    fn a_device_or_pipe_is_not_read() {
+        for p in ["/dev/zero", "/dev/null", "/tmp"] {
+            let e = read_topic(Path::new(p), "/x", OnCorrupt::Refuse).unwrap_err();
+            assert!(e.to_string().contains("not a regular file"), "{p}: {e}");
+            assert!(read_frames(Path::new(p), OnCorrupt::Skip).is_err());
+            assert!(inspect(Path::new(p), OnCorrupt::Skip).is_err());
+        }
+    }
+
+    #[test]
+    fn an_existing_file_is_not_overwritten_unless_allowed() {
+        let path = tmp("exists");
+        std::fs::write(&path, b"precious").unwrap();
+        let e = Recorder::create_new(&path, "test", Overwrite::Refuse)
+            .err()
+            .expect("refused");
+        assert!(e.to_string().contains("--force"), "{e}");
+        assert_eq!(std::fs::read(&path).unwrap(), b"precious");
+        Recorder::create_new(&path, "test", Overwrite::Allow)
+            .unwrap()
+            .finish()
+            .unwrap();
+        assert_eq!(inspect(&path, OnCorrupt::Refuse).unwrap().messages, 0);
+        std::fs::remove_file(&path).ok();
+    }
+
+    #[test]
+    fn snapshot_fields_are_null_until_their_slot_arrives() {
+        let path = tmp("nulls");
+        let mut rec = Recorder::create(&path, "test").unwrap();
+        record_run(&mut rec, 30, |_, _| {});
+        rec.finish().unwrap();
+        let snaps = read_topic(&path, "/vlca/node1/TelemetrySnapshot", OnCorrupt::Refuse)
+            .unwrap()
+            .value;
+        // Slot i arrives with frame i (Telemetry::from_snapshot(_, i) carries slot i % 11).
+        let first = &snaps[0].1;
+        assert_eq!(first["force_n"], 120.5);
+        assert_eq!(first["state"], "disabled");
+        for field in [
+            "bus_v",
+            "winding_temp_c",
+            "load_cell_n",
+            "i_q_a",
+            "sequence",
+        ] {
+            assert!(first[field].is_null(), "{field}: {first}");
+        }
+        assert!(snaps[5].1["bus_v"].is_null(), "{}", snaps[5].1);
+        assert_eq!(snaps[6].1["bus_v"], 24.0);
+        assert!(snaps[6].1["winding_temp_c"].is_null());
+        assert_eq!(snaps[7].1["winding_temp_c"], 40.0);
+        // Once every slot has come round, nothing is null but "never derate".
+        let last = &snaps[29].1;
+        for (k, v) in last.as_object().unwrap() {
+            if ![
+                "time_to_derate_s",
+                "command_age_s",
+                "instance",
+                "duplicate_instances",
+            ]
+            .contains(&k.as_str())
+            {
+                assert!(!v.is_null(), "{k}: {last}");
+            }
+        }
         std::fs::remove_file(&path).ok();
     }
 }

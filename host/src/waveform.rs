@@ -156,9 +156,25 @@ fn interpolate(pts: &[(f64, f64)], t: f64) -> f64 {
     }
 }
 
-/// Reads `time_s,value` rows (a header line and `#` comments are skipped).
+/// Largest waveform CSV read: about a million rows, far more than a setpoint stream needs, and
+/// a bound on what a wrong path (a log file, a disk image) can make `stream` load.
+pub const MAX_CSV_BYTES: u64 = 64 * 1024 * 1024;
+
+/// Reads `time_s,value` rows (a header line and `#` comments are skipped). Only a regular file
+/// of at most [`MAX_CSV_BYTES`] is read.
 pub fn from_csv(path: &Path) -> Result<Waveform> {
-    let text = std::fs::read_to_string(path).map_err(|e| HostError::file(path, e))?;
+    use std::io::Read;
+    let (file, len) = crate::record::open_regular(path)?;
+    if len > MAX_CSV_BYTES {
+        return Err(HostError::file(
+            path,
+            format!("{len} bytes; a waveform CSV is at most {MAX_CSV_BYTES} bytes"),
+        ));
+    }
+    let mut text = String::new();
+    file.take(MAX_CSV_BYTES)
+        .read_to_string(&mut text)
+        .map_err(|e| HostError::file(path, e))?;
     let mut pts = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -193,14 +209,29 @@ pub fn from_csv(path: &Path) -> Result<Waveform> {
 }
 
 /// Reads a waveform from a recording: field `field` of topic `topic`, time from the first
-/// message.
+/// message. A truncated recording gives what it recovered, with a warning on stderr; a
+/// corrupted chunk is refused (no corrupted value is streamed to a node).
 pub fn from_mcap(path: &Path, topic: &str, field: &str) -> Result<Waveform> {
-    let msgs = crate::record::read_topic(path, topic)?;
+    let read = crate::record::read_topic(path, topic, crate::record::OnCorrupt::Refuse)?;
+    read.warn(path);
+    let msgs = read.value;
     let t0 = msgs.first().map(|m| m.0).unwrap_or(0);
     let pts: Vec<(f64, f64)> = msgs
         .iter()
-        .filter_map(|(t, v)| v[field].as_f64().map(|x| ((t - t0) as f64 * 1e-9, x)))
+        .filter_map(|(t, v)| {
+            v[field]
+                .as_f64()
+                .map(|x| (crate::record::seconds_since(t0, *t), x))
+        })
         .collect();
+    // A recording's log times may go backwards (clock steps, a crafted file): the samples are
+    // interpolated in time order.
+    if pts.windows(2).any(|w| w[1].0 < w[0].0) {
+        return Err(HostError::file(
+            path,
+            format!("log times on topic `{topic}` go backwards"),
+        ));
+    }
     if pts.is_empty() {
         return Err(HostError::file(
             path,

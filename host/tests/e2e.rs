@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use vlca_host::record::OnCorrupt;
+
 const VLCA: &str = env!("CARGO_BIN_EXE_vlca");
 
 /// The tests that run a real-time simulator take turns: on a 2-core machine, two paced
@@ -73,7 +75,9 @@ fn wait_ok(mut c: Child, timeout: Duration, what: &str) -> std::process::Output 
     }
 }
 
-fn check_with_python(file: &Path, min_frames: u64) {
+/// Runs `tests/py/check_mcap.py` on `file` (with `extra` arguments); its JSON result, or `None`
+/// when there is no venv with the `mcap` package outside CI.
+fn python_check(file: &Path, min_frames: u64, extra: &[&str]) -> Option<serde_json::Value> {
     let Some(py) = venv_python() else {
         // CI (scripts/test.sh) always provides the venv: there a missing one is a failure.
         assert!(
@@ -81,13 +85,14 @@ fn check_with_python(file: &Path, min_frames: u64) {
             "CI without the .venv holding `mcap`"
         );
         println!("SKIPPED python mcap check: no venv with the mcap package (.venv)");
-        return;
+        return None;
     };
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/check_mcap.py");
     let out = Command::new(py)
         .arg(script)
         .arg(file)
         .arg(min_frames.to_string())
+        .args(extra)
         .output()
         .unwrap();
     assert!(
@@ -96,10 +101,42 @@ fn check_with_python(file: &Path, min_frames: u64) {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    println!(
-        "python mcap: {}",
-        String::from_utf8_lossy(&out.stdout).trim()
-    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    println!("python mcap: {}", text.trim());
+    Some(serde_json::from_str(&text).expect("check_mcap.py prints JSON"))
+}
+
+fn check_with_python(file: &Path, min_frames: u64) {
+    python_check(file, min_frames, &[]);
+}
+
+fn unix_ns() -> u64 {
+    vlca_host::session::unix_ns()
+}
+
+/// Waits for `c` up to `timeout`, killing it then (a reader that never returns is a failure, not
+/// a hung test run); returns its output.
+fn output_within(mut c: Child, timeout: Duration, what: &str) -> std::process::Output {
+    let start = Instant::now();
+    while c.try_wait().unwrap().is_none() {
+        if start.elapsed() > timeout {
+            let _ = c.kill();
+            let _ = c.wait();
+            panic!("{what} did not finish within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    c.wait_with_output().unwrap()
+}
+
+fn json_of(out: &std::process::Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "no JSON ({e}): {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        )
+    })
 }
 
 #[test]
@@ -158,7 +195,8 @@ fn sim_stream_and_record_in_three_processes() {
     assert_eq!(v["faults"].as_array().map(Vec::len), Some(0), "{v}");
     wait_ok(rec, Duration::from_secs(30), "vlca record");
 
-    let info = vlca_host::record::inspect(&file).unwrap();
+    let info = vlca_host::record::inspect(&file, OnCorrupt::Refuse).unwrap();
+    assert_eq!(info.damage, None, "a clean stop leaves a clean file");
     let setpoints = info
         .topics
         .get("/vlca/node1/ForceSetpoint")
@@ -181,7 +219,10 @@ fn sim_stream_and_record_in_three_processes() {
         info.topics
     );
     // The node followed the sine: the elastomer force reached well above the 100 N offset.
-    let snaps = vlca_host::record::read_topic(&file, "/vlca/node1/TelemetrySnapshot").unwrap();
+    let snaps =
+        vlca_host::record::read_topic(&file, "/vlca/node1/TelemetrySnapshot", OnCorrupt::Refuse)
+            .unwrap()
+            .value;
     let peak = snaps
         .iter()
         .filter_map(|(_, s)| s["force_n"].as_f64())
@@ -355,4 +396,371 @@ fn param_set_rejection_is_reported() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["nodes"][0]["node"], 1, "{v}");
     assert_eq!(v["nodes"][0]["hash_matches"], true, "{v}");
+}
+
+/// Requirement "recordings killed mid-run" (docs/reliability.md, "Host and tools:
+/// recordings"): `vlca record` killed with SIGKILL a few seconds in leaves a file from which
+/// `vlca plot`, the `mcap` crate and the Python `mcap` package recover everything older than
+/// one second before the kill.
+#[test]
+fn a_recorder_killed_mid_run_loses_at_most_the_last_second() {
+    let _turn = realtime();
+    let p = prefix("kill");
+    let dir = tmpdir("kill");
+    let file = dir.join("killed.mcap");
+    std::fs::remove_file(&file).ok();
+    let _sim = Killed(
+        vlca(&p, &["sim", "--model", "actuator", "--duration", "30"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    std::thread::sleep(Duration::from_millis(800));
+    let started_ns = unix_ns();
+    let mut rec = vlca(&p, &["record", "--out", file.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // A kill time that differs from run to run (2.5 to 4 s in), so no chunk boundary is
+    // favoured.
+    let wait_ms = 2500 + u64::from(started_ns as u32 % 1500);
+    std::thread::sleep(Duration::from_millis(wait_ms));
+    let kill_ns = unix_ns();
+    rec.kill().unwrap();
+    rec.wait().unwrap();
+
+    let png = dir.join("killed.png");
+    let out = vlca(
+        &p,
+        &[
+            "plot",
+            file.to_str().unwrap(),
+            "--field",
+            "force_n",
+            "-o",
+            png.to_str().unwrap(),
+            "--json",
+        ],
+    )
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("recovered") && err.contains("of a truncated recording"),
+        "{err}"
+    );
+    let v = json_of(&out);
+    assert_eq!(v["damage"]["truncated"], true, "{v}");
+
+    let info = vlca_host::record::inspect(&file, OnCorrupt::Refuse).unwrap();
+    let d = info.damage.clone().expect("reported as truncated");
+    let last = d.last_log_time_ns.expect("messages recovered");
+    let lost_ms = kill_ns.saturating_sub(last) as f64 * 1e-6;
+    let len = std::fs::metadata(&file).unwrap().len();
+    println!(
+        "killed after {wait_ms} ms: recovered {} messages, {} of {len} bytes; last message {lost_ms:.0} ms before the kill; {} bytes unreadable",
+        d.messages_recovered, d.readable_bytes, d.unreadable_bytes
+    );
+    assert!(lost_ms < 1000.0, "{lost_ms} ms lost");
+    // Everything before is there: frames from the start, without a hole.
+    let frames = vlca_host::record::read_frames(&file, OnCorrupt::Refuse)
+        .unwrap()
+        .value;
+    let first = frames.first().expect("frames").0;
+    assert!(first.saturating_sub(started_ns) < 1_500_000_000);
+    let gap = frames
+        .windows(2)
+        .map(|w| w[1].0.saturating_sub(w[0].0))
+        .max()
+        .unwrap_or(0);
+    assert!(gap < 200_000_000, "a {} ms hole", gap / 1_000_000);
+    if let Some(py) = python_check(&file, 1000, &["--truncated"]) {
+        assert_eq!(py["messages"], d.messages_recovered, "{py}");
+        assert_eq!(py["last_log_time_ns"], last, "{py}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// SIGINT (Ctrl-C) stops `vlca record` with a complete file: summary, footer, exit 0.
+#[test]
+fn a_recorder_stopped_by_sigint_writes_a_complete_file() {
+    let _turn = realtime();
+    let p = prefix("sigint");
+    let dir = tmpdir("sigint");
+    let file = dir.join("stopped.mcap");
+    std::fs::remove_file(&file).ok();
+    let _sim = Killed(
+        vlca(&p, &["sim", "--model", "actuator", "--duration", "30"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    std::thread::sleep(Duration::from_millis(800));
+    let rec = vlca(&p, &["record", "--out", file.to_str().unwrap(), "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(2000));
+    let sent = Command::new("kill")
+        .args(["-INT", &rec.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let out = wait_ok(rec, Duration::from_secs(20), "vlca record after SIGINT");
+    let v = json_of(&out);
+    assert!(v["info"]["damage"].is_null(), "{v}");
+    let info = vlca_host::record::inspect(&file, OnCorrupt::Refuse).unwrap();
+    assert_eq!(info.damage, None);
+    assert!(info.topics["/vlca/frames"] > 1000, "{:?}", info.topics);
+    check_with_python(&file, 1000);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn record_refuses_to_overwrite_without_force() {
+    let p = prefix("overwrite");
+    let dir = tmpdir("overwrite");
+    let file = dir.join("precious.mcap");
+    std::fs::write(&file, b"precious").unwrap();
+    let out = vlca(
+        &p,
+        &[
+            "record",
+            "--out",
+            file.to_str().unwrap(),
+            "--duration",
+            "0.2",
+        ],
+    )
+    .output()
+    .unwrap();
+    assert_eq!(out.status.code(), Some(4), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--force"));
+    assert_eq!(std::fs::read(&file).unwrap(), b"precious");
+    let out = vlca(
+        &p,
+        &[
+            "record",
+            "--out",
+            file.to_str().unwrap(),
+            "--duration",
+            "0.2",
+            "--force",
+        ],
+    )
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    assert!(vlca_host::record::inspect(&file, OnCorrupt::Refuse).is_ok());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A recording made with the library as `vlca record` makes it: one node's 1 kHz telemetry
+/// (winding 40 °C) and a force setpoint every 10 ms, for one second.
+fn library_recording(path: &Path) {
+    use vlca_protocol::{encode, Message, NodeId, Telemetry, TelemetrySnapshot};
+    let node = NodeId::actuator(1).unwrap();
+    let snap = TelemetrySnapshot {
+        force_n: 50.0,
+        winding_temp_c: 40.0,
+        ..TelemetrySnapshot::default()
+    };
+    let mut rec = vlca_host::record::Recorder::create(path, "test").unwrap();
+    for i in 0..1000u64 {
+        let t = 1_000_000_000 + i * 1_000_000;
+        let f = encode(
+            node,
+            &Message::Telemetry(Telemetry::from_snapshot(&snap, i as u32)),
+            false,
+        )
+        .unwrap();
+        rec.record(t, &f).unwrap();
+        if i % 10 == 0 {
+            let sp = Message::ForceSetpoint {
+                force_n: 12.0,
+                ff_n: 0.0,
+            };
+            rec.record(t + 1000, &encode(node, &sp, false).unwrap())
+                .unwrap();
+        }
+    }
+    rec.finish().unwrap();
+}
+
+/// Requirement "corruption must not pass silently": a flipped byte inside a chunk of a real
+/// recording is refused by `plot`, `replay` and `stream --mcap` (exit 4, naming the chunk and
+/// its offset), and skipped with a report by `plot --skip-corrupt`.
+#[test]
+fn a_flipped_chunk_byte_is_refused_by_every_reader() {
+    let p = prefix("crc");
+    let dir = tmpdir("crc");
+    let good = dir.join("good.mcap");
+    library_recording(&good);
+    let mut bytes = std::fs::read(&good).unwrap();
+    let pat = b"\"force_n\":12.0";
+    let at = bytes
+        .windows(pat.len())
+        .position(|w| w == pat)
+        .expect("a setpoint in the file")
+        + pat.len()
+        - 4;
+    bytes[at] = b'9'; // 12.0 N becomes 92.0 N
+    let bad = dir.join("bad.mcap");
+    std::fs::write(&bad, &bytes).unwrap();
+    let badp = bad.to_str().unwrap();
+    let png = dir.join("p.png");
+    let pngp = png.to_str().unwrap();
+    let topic = "/vlca/node1/ForceSetpoint";
+    for (what, args) in [
+        ("plot", vec!["plot", badp, "--topic", topic, "-o", pngp]),
+        ("replay", vec!["replay", badp]),
+        (
+            "stream --mcap",
+            vec![
+                "stream", "--node", "1", "--mode", "force", "--mcap", badp, "--topic", topic,
+            ],
+        ),
+    ] {
+        let out = vlca(&p, &args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(4), "{what}: {out:?}");
+        assert!(
+            err.contains("corrupted chunk 0 at byte offset") && err.contains("CRC"),
+            "{what}: {err}"
+        );
+    }
+    let out = vlca(
+        &p,
+        &[
+            "plot",
+            badp,
+            "--topic",
+            topic,
+            "-o",
+            pngp,
+            "--skip-corrupt",
+            "--json",
+        ],
+    )
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let v = json_of(&out);
+    let chunk = &v["damage"]["corrupt_chunks"][0];
+    assert_eq!(chunk["index"], 0, "{v}");
+    assert!(chunk["offset"].as_u64().unwrap() < at as u64, "{v}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("skipped corrupted chunk 0"));
+    // The clean file plots, and its temperature starts where it was first reported, not at 0.
+    let out = vlca(
+        &p,
+        &[
+            "plot",
+            good.to_str().unwrap(),
+            "--field",
+            "winding_temp_c,force_n",
+            "-o",
+            pngp,
+            "--json",
+        ],
+    )
+    .output()
+    .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let v = json_of(&out);
+    assert!(v["damage"].is_null(), "{v}");
+    // Slot 7 (winding temperature) first arrives with the eighth telemetry frame.
+    assert_eq!(v["points_per_field"]["winding_temp_c"], 1000 - 7, "{v}");
+    assert_eq!(v["points_per_field"]["force_n"], 1000, "{v}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Requirement "no unbounded reads": a device or a pipe given as a recording or a waveform is
+/// refused at once (exit 4), not read without end.
+#[test]
+fn a_device_is_not_read_as_a_file() {
+    let p = prefix("devzero");
+    for args in [
+        vec!["plot", "/dev/zero"],
+        vec!["replay", "/dev/zero"],
+        vec!["stream", "--node", "1", "--mcap", "/dev/zero"],
+        vec!["stream", "--node", "1", "--csv", "/dev/zero"],
+    ] {
+        let c = vlca(&p, &args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let out = output_within(c, Duration::from_secs(20), &args.join(" "));
+        assert_eq!(out.status.code(), Some(4), "{args:?}: {out:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains("not a regular file"),
+            "{args:?}: {out:?}"
+        );
+    }
+}
+
+/// A minimal ELF32 with one loadable segment at `origin` holding `image`.
+fn elf_with(origin: u32, image: &[u8]) -> Vec<u8> {
+    let mut e = vec![0u8; 0x100];
+    e[..4].copy_from_slice(b"\x7fELF");
+    e[4] = 1;
+    e[5] = 1;
+    e[28..32].copy_from_slice(&52u32.to_le_bytes());
+    e[42..44].copy_from_slice(&32u16.to_le_bytes());
+    e[44..46].copy_from_slice(&1u16.to_le_bytes());
+    let ph = 52;
+    e[ph..ph + 4].copy_from_slice(&1u32.to_le_bytes());
+    e[ph + 4..ph + 8].copy_from_slice(&0x100u32.to_le_bytes());
+    e[ph + 8..ph + 12].copy_from_slice(&origin.to_le_bytes());
+    e[ph + 12..ph + 16].copy_from_slice(&origin.to_le_bytes());
+    e[ph + 16..ph + 20].copy_from_slice(&(image.len() as u32).to_le_bytes());
+    e[ph + 20..ph + 24].copy_from_slice(&(image.len() as u32).to_le_bytes());
+    e.extend_from_slice(image);
+    e
+}
+
+/// `vlca flash --dry-run --seal` writes nothing (a symlink where the sealed copy would go keeps
+/// its target untouched) and its JSON says what would have happened.
+#[test]
+fn flash_dry_run_writes_nothing_and_says_so() {
+    use vlca_image::{ChipId, Header, HEADER_LEN, HEADER_OFFSET};
+    let dir = tmpdir("flash");
+    let mut img = vec![0x5Au8; 4096];
+    let hash = u64::from(vlca_protocol::PROTOCOL_HASH);
+    img[HEADER_OFFSET..HEADER_OFFSET + HEADER_LEN]
+        .copy_from_slice(&Header::unsealed(ChipId::Stm32g431cb, hash, [0, 1, 0]).to_bytes());
+    let elf = dir.join("fw.elf");
+    std::fs::write(&elf, elf_with(0x0800_0000, &img)).unwrap();
+    let sealed = dir.join("fw.sealed.elf");
+    let victim = dir.join("victim.txt");
+    std::fs::write(&victim, b"must stay").unwrap();
+    std::fs::remove_file(&sealed).ok();
+    std::os::unix::fs::symlink(&victim, &sealed).unwrap();
+    let out = Command::new(VLCA)
+        .args([
+            "flash",
+            elf.to_str().unwrap(),
+            "--dry-run",
+            "--seal",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let v = json_of(&out);
+    assert_eq!(v["dry_run"], true, "{v}");
+    assert!(v["flashed"].is_null(), "{v}");
+    assert_eq!(v["would_flash"], sealed.to_str().unwrap(), "{v}");
+    assert_eq!(v["sealed_copy"]["written"], false, "{v}");
+    assert_eq!(std::fs::read(&victim).unwrap(), b"must stay");
+    assert!(std::fs::symlink_metadata(&sealed)
+        .unwrap()
+        .file_type()
+        .is_symlink());
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -36,6 +36,14 @@ pub enum ElfError {
     Overlap,
     /// The flash contents do not fit the output buffer or the flash.
     TooLarge,
+    /// A loadable segment lies (partly) outside the flash the image is for: a programmer would
+    /// write it (another flash region, the option bytes) without the image CRC covering it.
+    OutsideFlash {
+        /// Its load address.
+        paddr: u32,
+        /// Its length in bytes.
+        len: u32,
+    },
     /// The header in the image is invalid.
     Image(ImageError),
 }
@@ -49,6 +57,11 @@ impl core::fmt::Display for ElfError {
             ElfError::NoFlashSegments => write!(f, "no loadable segment in flash"),
             ElfError::Overlap => write!(f, "loadable segments overlap"),
             ElfError::TooLarge => write!(f, "image larger than the flash"),
+            ElfError::OutsideFlash { paddr, len } => write!(
+                f,
+                "loadable segment at {paddr:#010x} ({len} bytes) lies outside the flash \
+                 the image is for, where the image CRC does not cover it"
+            ),
             ElfError::Image(e) => write!(f, "{e}"),
         }
     }
@@ -180,6 +193,20 @@ pub fn flat_image_into(
     Ok(len)
 }
 
+/// The first loadable segment with file data that is not wholly inside the flash at `origin`
+/// of `size` bytes, as [`ElfError::OutsideFlash`]: [`flat_image_into`] leaves such a segment
+/// out of the image (and so out of its CRC), but a programmer given the ELF file writes it.
+pub fn check_in_flash(elf: &[u8], origin: u32, size: u32) -> Result<(), ElfError> {
+    let end = origin as u64 + size as u64;
+    match load_segments(elf)?.find(|s| s.paddr < origin || s.paddr as u64 + s.filesz as u64 > end) {
+        Some(s) => Err(ElfError::OutsideFlash {
+            paddr: s.paddr,
+            len: s.filesz,
+        }),
+        None => Ok(()),
+    }
+}
+
 /// File offset of the flash byte at `addr`, if a segment holds it.
 pub fn file_offset_of(elf: &[u8], addr: u32) -> Result<Option<usize>, ElfError> {
     Ok(load_segments(elf)?
@@ -210,6 +237,8 @@ pub fn seal_elf(
     size: u32,
     fill: u8,
 ) -> Result<crate::Header, ElfError> {
+    // Every byte the ELF file loads must be in the image the CRC covers.
+    check_in_flash(elf, origin, size)?;
     let mut flat = flat_image(elf, origin, size, fill)?;
     let len = flat.len();
     let header = crate::seal(&mut flat, len)?;

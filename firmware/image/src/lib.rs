@@ -232,6 +232,14 @@ pub enum ImageError {
         /// Bytes available.
         available: usize,
     },
+    /// The sealed length ends before the image does: bytes that would be flashed are not
+    /// covered by the CRC ([`verify_whole`]).
+    NotCovered {
+        /// Length in the header.
+        sealed: u32,
+        /// Bytes the image holds (flash origin to its last loadable byte).
+        image: usize,
+    },
     /// The CRC does not match the image.
     CrcMismatch {
         /// CRC in the header.
@@ -268,6 +276,12 @@ impl core::fmt::Display for ImageError {
             ImageError::BadLength { header, available } => {
                 write!(f, "sealed length {header} but {available} bytes available")
             }
+            ImageError::NotCovered { sealed, image } => write!(
+                f,
+                "sealed length {sealed} covers only part of the {image}-byte image: \
+                 {} bytes would be flashed unchecked",
+                image.saturating_sub(*sealed as usize)
+            ),
             ImageError::CrcMismatch { header, computed } => {
                 write!(
                     f,
@@ -451,6 +465,26 @@ pub fn verify(
     Ok(header)
 }
 
+/// Like [`verify`], for an image that ends at its last loadable byte (a flat image built from
+/// an ELF file, as `vlca flash` checks it before flashing): the sealed length must cover all of
+/// it, so that no byte is flashed without being covered by the CRC
+/// ([`ImageError::NotCovered`]). [`verify`] itself allows bytes after the sealed length,
+/// because the firmware checks its image inside the whole flash.
+pub fn verify_whole(
+    image: &[u8],
+    expected_chip: Option<ChipId>,
+    expected_protocol_hash: u64,
+) -> Result<Header, ImageError> {
+    let header = verify(image, expected_chip, expected_protocol_hash)?;
+    if (header.image_len as usize) < image.len() {
+        return Err(ImageError::NotCovered {
+            sealed: header.image_len,
+            image: image.len(),
+        });
+    }
+    Ok(header)
+}
+
 /// Seals `image[..len]` in place: writes `len` and the CRC into its header. Returns the header.
 pub fn seal(image: &mut [u8], len: usize) -> Result<Header, ImageError> {
     let mut header = header_of(image)?;
@@ -540,6 +574,27 @@ mod tests {
             verify(&img, None, hash + 1),
             Err(ImageError::WrongProtocol { .. })
         ));
+    }
+
+    #[test]
+    fn whole_image_must_be_covered() {
+        let mut img = image(100);
+        let hash = 0xDEAD_BEEF_0123_4567;
+        seal(&mut img, 1500).unwrap();
+        // `verify` accepts bytes after the sealed length (the firmware checks inside its whole
+        // flash); `verify_whole` does not: they would be flashed unchecked.
+        assert!(verify(&img, None, hash).is_ok());
+        assert_eq!(
+            verify_whole(&img, None, hash),
+            Err(ImageError::NotCovered {
+                sealed: 1500,
+                image: 2048
+            })
+        );
+        assert!(verify_whole(&img[..1500], None, hash).is_ok());
+        let len = img.len();
+        seal(&mut img, len).unwrap();
+        assert!(verify_whole(&img, None, hash).is_ok());
     }
 
     #[test]

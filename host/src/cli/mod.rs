@@ -178,12 +178,23 @@ fn flash(ctx: &Ctx, a: vlca_host::flash::FlashArgs) -> Result<i32> {
     if ctx.json {
         print_json(&serde_json::json!({
             "chip": format!("{:?}", r.header.chip),
-            "flashed": r.flashed,
+            "dry_run": r.dry_run,
+            // What happened: a dry run flashed nothing and only names what it would flash.
+            "flashed": (!r.dry_run).then_some(&r.flashed),
+            "would_flash": r.dry_run.then_some(&r.flashed),
+            "sealed_copy": r.sealed_copy.as_ref().map(|c| serde_json::json!({"path": c.path, "written": c.written})),
             "commands": r.commands,
-            "dry_run": a.dry_run,
         }));
     } else {
-        println!("image ok: {:?} ({})", r.header.chip, r.flashed.display());
+        println!(
+            "image ok: {:?} ({}{})",
+            r.header.chip,
+            r.flashed.display(),
+            match &r.sealed_copy {
+                Some(c) if !c.written => ", sealed in memory only: a dry run writes nothing",
+                _ => "",
+            }
+        );
         for c in &r.commands {
             println!(
                 "{} probe-rs {}",
@@ -208,7 +219,9 @@ pub fn exit_code_of(e: &anyhow::Error) -> i32 {
             use vlca_host::flash::FlashError as F;
             return match f {
                 F::Io { .. } | F::Elf { .. } => exit::FILE,
-                F::Image { .. } | F::Unsealed(_) | F::NotFlashable(_) => exit::CHECK,
+                F::Image { .. } | F::Layout { .. } | F::Unsealed(_) | F::NotFlashable(_) => {
+                    exit::CHECK
+                }
                 F::UnknownChip(_) => exit::USAGE,
                 _ => exit::FAILURE,
             };

@@ -81,7 +81,10 @@ pub fn run(ctx: &Ctx, a: MonitorArgs) -> Result<i32> {
                     for (n, t) in &s.book.nodes {
                         let ids = s.book.instances.get(n);
                         if ctx.json {
-                            println!("{}", vlca_host::record::snapshot_json(*n, t, ids));
+                            println!(
+                                "{}",
+                                vlca_host::record::snapshot_json(*n, t, ids, s.book.known(*n))
+                            );
                         } else {
                             let dup = match s.book.duplicate(*n) {
                                 Some((a, b)) => {

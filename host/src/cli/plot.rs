@@ -6,7 +6,7 @@ use anyhow::Result;
 use clap::Args;
 use vlca_host::error::exit;
 use vlca_host::plot::{time_series_png, Series};
-use vlca_host::record;
+use vlca_host::record::{self, OnCorrupt};
 use vlca_host::HostError;
 
 use super::{print_json, Ctx};
@@ -22,18 +22,30 @@ pub struct PlotArgs {
     /// Numeric fields of the topic's JSON messages (comma-separated).
     #[arg(long, value_delimiter = ',', default_value = "force_n")]
     pub field: Vec<String>,
-    /// Output PNG.
+    /// Output PNG (overwritten if it exists: a plot is redrawn from its recording).
     #[arg(long, short, default_value = "out/plot.png")]
     pub out: PathBuf,
+    /// Skip chunks with a bad CRC (reported) instead of refusing the file.
+    #[arg(long)]
+    pub skip_corrupt: bool,
 }
 
 /// Runs `vlca plot`.
 pub fn run(ctx: &Ctx, a: PlotArgs) -> Result<i32> {
-    let msgs = record::read_topic(&a.file, &a.topic)?;
+    let on_corrupt = if a.skip_corrupt {
+        OnCorrupt::Skip
+    } else {
+        OnCorrupt::Refuse
+    };
+    let read = record::read_topic(&a.file, &a.topic, on_corrupt)?;
+    read.warn(&a.file);
+    let msgs = &read.value;
     if msgs.is_empty() {
         return Err(HostError::file(&a.file, format!("no messages on topic `{}`", a.topic)).into());
     }
     let t0 = msgs[0].0;
+    // Null means "not received yet" (or not a number): such samples are left out, so a plot
+    // never starts at an invented 0.
     let series: Vec<Series> = a
         .field
         .iter()
@@ -41,7 +53,11 @@ pub fn run(ctx: &Ctx, a: PlotArgs) -> Result<i32> {
             name: f.clone(),
             points: msgs
                 .iter()
-                .filter_map(|(t, v)| v[f.as_str()].as_f64().map(|y| ((t - t0) as f64 * 1e-9, y)))
+                .filter_map(|(t, v)| {
+                    v[f.as_str()]
+                        .as_f64()
+                        .map(|y| (record::seconds_since(t0, *t), y))
+                })
                 .collect(),
         })
         .collect();
@@ -57,9 +73,12 @@ pub fn run(ctx: &Ctx, a: PlotArgs) -> Result<i32> {
     }
     time_series_png(&a.out, &a.topic, "time [s]", &a.field.join(", "), &series)?;
     if ctx.json {
-        print_json(
-            &serde_json::json!({"png": a.out, "points": series.iter().map(|s| s.points.len()).sum::<usize>()}),
-        );
+        print_json(&serde_json::json!({
+            "png": a.out,
+            "points": series.iter().map(|s| s.points.len()).sum::<usize>(),
+            "points_per_field": series.iter().map(|s| (s.name.clone(), s.points.len())).collect::<std::collections::BTreeMap<_, _>>(),
+            "damage": read.damage,
+        }));
     } else {
         println!("wrote {}", a.out.display());
     }

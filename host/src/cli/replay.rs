@@ -7,7 +7,7 @@ use anyhow::Result;
 use clap::Args;
 use indicatif::ProgressBar;
 use vlca_host::error::exit;
-use vlca_host::record;
+use vlca_host::record::{self, OnCorrupt};
 use vlca_host::HostError;
 use vlca_protocol::schema::Direction;
 
@@ -25,6 +25,9 @@ pub struct ReplayArgs {
     /// that a recording re-drives a live or simulated node).
     #[arg(long)]
     pub all: bool,
+    /// Skip chunks with a bad CRC (reported) instead of refusing the file.
+    #[arg(long)]
+    pub skip_corrupt: bool,
 }
 
 /// Runs `vlca replay`.
@@ -32,8 +35,16 @@ pub fn run(ctx: &Ctx, a: ReplayArgs) -> Result<i32> {
     if !(a.speed > 0.0 && a.speed.is_finite()) {
         return Err(HostError::Input("--speed must be > 0".into()).into());
     }
-    let frames = record::read_frames(&a.file)?;
-    let frames: Vec<_> = frames
+    let on_corrupt = if a.skip_corrupt {
+        OnCorrupt::Skip
+    } else {
+        OnCorrupt::Refuse
+    };
+    let read = record::read_frames(&a.file, on_corrupt)?;
+    read.warn(&a.file);
+    let damage = read.damage;
+    let frames: Vec<_> = read
+        .value
         .into_iter()
         .filter(|(_, f)| {
             a.all
@@ -55,14 +66,25 @@ pub fn run(ctx: &Ctx, a: ReplayArgs) -> Result<i32> {
         if ctx.stopped() {
             break;
         }
-        let due = start + Duration::from_secs_f64((t - t0) as f64 * 1e-9 / a.speed);
-        while Instant::now() < due {
-            let left = due - Instant::now();
+        // A log time before the first one (a clock step) is due at once; one absurdly far
+        // ahead (a crafted file) waits in short sleeps, so Ctrl-C still stops the replay.
+        let wait = Duration::try_from_secs_f64(record::seconds_since(t0, *t).max(0.0) / a.speed)
+            .unwrap_or(Duration::ZERO);
+        let due = start.checked_add(wait);
+        while due.is_none_or(|d| Instant::now() < d) && !ctx.stopped() {
+            let left = due.map_or(Duration::MAX, |d| {
+                d.saturating_duration_since(Instant::now())
+            });
             if left > Duration::from_micros(300) {
-                std::thread::sleep(left - Duration::from_micros(200));
+                std::thread::sleep(
+                    (left - Duration::from_micros(200)).min(Duration::from_millis(50)),
+                );
             } else {
                 std::hint::spin_loop();
             }
+        }
+        if ctx.stopped() {
+            break;
         }
         bus.send(f)?;
         sent += 1;
@@ -72,7 +94,7 @@ pub fn run(ctx: &Ctx, a: ReplayArgs) -> Result<i32> {
     }
     pb.finish_and_clear();
     if ctx.json {
-        print_json(&serde_json::json!({"file": a.file, "frames_sent": sent}));
+        print_json(&serde_json::json!({"file": a.file, "frames_sent": sent, "damage": damage}));
     } else {
         println!(
             "replayed {sent} frames from {} onto {}",
