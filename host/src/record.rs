@@ -663,13 +663,34 @@ fn scan(
         };
         let at = offset;
         offset += 9 + body.len() as u64;
+        if opcode == mcap::records::op::CHUNK {
+            let index = chunk_index;
+            chunk_index += 1;
+            let records = match chunk_records(&body) {
+                Ok(r) => r,
+                Err(e) => {
+                    bad_chunk(&mut damage, strict, path, index, at, &e)?;
+                    continue;
+                }
+            };
+            for r in records {
+                match r {
+                    Record::Schema { header, data } => links
+                        .add_schema(header, data)
+                        .map_err(|e| bad_link(path, index, at, e))?,
+                    Record::Channel(c) => links
+                        .add_channel(c)
+                        .map_err(|e| bad_link(path, index, at, e))?,
+                    Record::Message { header, data } => {
+                        deliver(&links, &header, &data, &mut damage)?;
+                    }
+                    _ => {}
+                }
+            }
+            continue;
+        }
         let record = match mcap::parse_record(opcode, &body) {
             Ok(r) => r,
-            Err(e) if opcode == mcap::records::op::CHUNK => {
-                bad_chunk(&mut damage, strict, path, chunk_index, at, &e)?;
-                chunk_index += 1;
-                continue;
-            }
             Err(e) => {
                 let what =
                     format!("corrupted record (opcode {opcode:#04x}) at byte offset {at}: {e}");
@@ -681,38 +702,6 @@ fn scan(
             }
         };
         match record {
-            Record::Chunk { header, data } => {
-                let index = chunk_index;
-                chunk_index += 1;
-                // Every record of the chunk first, so that a CRC found bad at its end rejects
-                // the whole chunk, not only what follows the damage.
-                let records: std::result::Result<Vec<_>, _> =
-                    match mcap::read::ChunkReader::new(header, &data) {
-                        Ok(r) => r.collect(),
-                        Err(e) => Err(e),
-                    };
-                let records = match records {
-                    Ok(r) => r,
-                    Err(e) => {
-                        bad_chunk(&mut damage, strict, path, index, at, &e)?;
-                        continue;
-                    }
-                };
-                for r in records {
-                    match r {
-                        Record::Schema { header, data } => links
-                            .add_schema(header, std::borrow::Cow::Owned(data.into_owned()))
-                            .map_err(|e| bad_link(path, index, at, e))?,
-                        Record::Channel(c) => links
-                            .add_channel(c)
-                            .map_err(|e| bad_link(path, index, at, e))?,
-                        Record::Message { header, data } => {
-                            deliver(&links, &header, &data, &mut damage)?;
-                        }
-                        _ => {}
-                    }
-                }
-            }
             // The summary repeats schemas and channels; they were linked from the data section.
             Record::Schema { header, data } if !after_data_end => links
                 .add_schema(header, std::borrow::Cow::Owned(data.into_owned()))
@@ -765,6 +754,50 @@ fn summary_links(file: &mut File, len: u64) -> Option<mcap::read::ChannelAccumul
     reader
         .finish()
         .map(|s| mcap::read::ChannelAccumulator::from_summary(&s))
+}
+
+/// The records of one chunk record (`body`: the record without opcode and length), read by the
+/// `mcap` crate's linear reader with the chunk's CRC checked before any record is yielded
+/// (`prevalidate_chunk_crcs`) and every length bounded by the chunk's, so a crafted chunk can
+/// neither pass values before its CRC fails nor make the reader allocate beyond it.
+fn chunk_records(body: &[u8]) -> mcap::McapResult<Vec<mcap::records::Record<'static>>> {
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(body.len()),
+    );
+    let mut head = vec![mcap::records::op::CHUNK];
+    head.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    let mut input: [&[u8]; 2] = [&head, body];
+    let mut out = Vec::new();
+    while let Some(event) = reader.next_event() {
+        match event? {
+            LinearReadEvent::ReadRequest(need) => {
+                let n = fill_from(&mut input, reader.insert(need));
+                reader.notify_read(n);
+            }
+            LinearReadEvent::Record { opcode, data } => {
+                out.push(mcap::parse_record(opcode, data)?.into_owned());
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Copies the start of `parts` (read one after the other) into `buf`, as far as it fits, and
+/// drops what was copied; returns the bytes copied, 0 at the end.
+fn fill_from(parts: &mut [&[u8]], buf: &mut [u8]) -> usize {
+    let mut n = 0;
+    for part in parts.iter_mut() {
+        let k = part.len().min(buf.len() - n);
+        buf[n..n + k].copy_from_slice(&part[..k]);
+        *part = &part[k..];
+        n += k;
+    }
+    n
 }
 
 /// The end of an error that a `--skip-corrupt` flag could get past.
@@ -1062,6 +1095,18 @@ mod tests {
         );
         // What was recovered is exactly the start of the whole recording.
         assert_eq!(got.value[..], whole.value[..got.value.len()]);
+        println!(
+            "killed at log time {kill_ms} ms: recovered {} of the {} frames recorded by then, \
+             the last at {last_ms} ms; {} bytes readable, {} unreadable",
+            got.value.len(),
+            whole
+                .value
+                .iter()
+                .filter(|(t, _)| *t < kill_ms * 1_000_000)
+                .count(),
+            d.readable_bytes,
+            d.unreadable_bytes
+        );
         assert!(d.unreadable_bytes > 0 && d.readable_bytes > 0, "{d:?}");
         let len = std::fs::metadata(&cut).unwrap().len();
         assert_eq!(d.readable_bytes + d.unreadable_bytes, len);
@@ -1132,6 +1177,7 @@ mod tests {
         let topic = "/vlca/node1/ForceSetpoint";
         let e = read_topic(&bad, topic, OnCorrupt::Refuse).unwrap_err();
         let text = e.to_string();
+        println!("flipped byte at offset {at}: {text}");
         assert!(matches!(e, HostError::File { .. }), "{text}");
         assert!(
             text.contains("corrupted chunk 0 at byte offset") && text.contains("CRC"),
@@ -1150,6 +1196,47 @@ mod tests {
         assert!(got.value.iter().all(|(_, v)| v["force_n"] != 90.0));
         assert!(!got.value.is_empty());
         assert!(d.to_string().contains("skipped corrupted chunk 0"), "{d}");
+        std::fs::remove_file(&path).ok();
+        std::fs::remove_file(&bad).ok();
+    }
+
+    #[test]
+    fn damaged_files_never_panic() {
+        // A cheap deterministic fuzz: byte flips, cut lengths and overwritten length fields of
+        // a real recording through every reader, in both modes.
+        let path = tmp("fuzz");
+        let mut rec = Recorder::create(&path, "test").unwrap();
+        record_run(&mut rec, 600, |_, _| {});
+        rec.finish().unwrap();
+        let clean = std::fs::read(&path).unwrap();
+        let bad = tmp("fuzz-bad");
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        for round in 0..200 {
+            let mut b = clean.clone();
+            let at = (next() % b.len() as u64) as usize;
+            match round % 4 {
+                0 => b[at] ^= 1 << (next() % 8),
+                1 => b.truncate(at),
+                // A length field gone wild: eight bytes of 0xFF.
+                2 => b[at..(at + 8).min(clean.len())].fill(0xFF),
+                _ => {
+                    b[at] ^= 0x80;
+                    b.truncate(b.len() - (next() % 64) as usize);
+                }
+            }
+            std::fs::write(&bad, &b).unwrap();
+            for mode in [OnCorrupt::Refuse, OnCorrupt::Skip] {
+                let _ = read_frames(&bad, mode);
+                let _ = read_topic(&bad, "/vlca/node1/TelemetrySnapshot", mode);
+                let _ = inspect(&bad, mode);
+            }
+        }
         std::fs::remove_file(&path).ok();
         std::fs::remove_file(&bad).ok();
     }

@@ -633,6 +633,7 @@ fn a_flipped_chunk_byte_is_refused_by_every_reader() {
             err.contains("corrupted chunk 0 at byte offset") && err.contains("CRC"),
             "{what}: {err}"
         );
+        println!("{what} (byte {at} flipped): exit 4, {}", err.trim());
     }
     let out = vlca(
         &p,
