@@ -229,7 +229,8 @@ pub fn flat_image(
 }
 
 /// Seals an ELF file in place: computes length and CRC over its flash contents and patches
-/// them into the header bytes inside the file. Returns the sealed header.
+/// them into the header bytes inside the file. Returns the sealed header. Refuses a loadable
+/// segment outside the flash ([`check_in_flash`]): the CRC could not cover it.
 #[cfg(feature = "std")]
 pub fn seal_elf(
     elf: &mut [u8],
