@@ -128,7 +128,7 @@ pub fn bode_png(path: &Path, title: &str, curves: &[Curve]) -> Result<(), PlotEr
         let mut cb = ChartBuilder::on(area);
         cb.margin(12).x_label_area_size(40).y_label_area_size(70);
         if k == 0 {
-            cb.caption(title, (FONT, 22));
+            cb.caption(title, (FONT, caption_px(title)));
         }
         let x = (f0..f1)
             .log_scale()
@@ -194,6 +194,13 @@ fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
         .background_style(WHITE.mix(0.9))
         .border_style(BLACK)
         .draw()
+}
+
+/// A caption's font size: 22 px, smaller for a title that would not fit the 1000 px width
+/// (DejaVu Sans averages about 0.55 em per character).
+fn caption_px(title: &str) -> u32 {
+    let chars = title.chars().count().max(1) as f64;
+    (960.0 / (0.55 * chars)).clamp(11.0, 22.0) as u32
 }
 
 /// Height of one legend row, and the legend box's padding, px (14 px text).

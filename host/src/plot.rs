@@ -12,7 +12,13 @@ fn plot_err(path: &Path, e: impl std::fmt::Display) -> HostError {
     HostError::file(path, format!("plot: {e}"))
 }
 
-pub use analysis_plot::Series;
+pub use analysis_plot::{Panel, Series};
+
+/// Draws `panels` one above the other against time, each with its own y axis
+/// (`vlca_analysis::plot::panels_png`).
+pub fn panels_png(path: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Result<()> {
+    analysis_plot::panels_png(path, title, x_label, panels).map_err(|e| plot_err(path, e.msg))
+}
 
 /// Draws `series` against time into a PNG (`vlca_analysis::plot::time_series_png`).
 pub fn time_series_png(

@@ -18,7 +18,7 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use serde_json::{json, Map, Value};
-use vlca_protocol::schema::{FieldKind, MessageDef, Mux};
+use vlca_protocol::schema::{FieldKind, MessageDef, Mux, MESSAGES};
 use vlca_protocol::{decode, CanFrame, Message, TelemetrySnapshot};
 
 use crate::client::{Instances, Known, TelemetryBook};
@@ -190,6 +190,22 @@ pub fn snapshot_json(
         "duplicate_id": dup.is_some(),
         "duplicate_instances": dup.map(|(a, b)| [a, b]),
     })
+}
+
+/// The unit of `field` on `topic` as the schema this host writes states it (`N`, `degC`,
+/// `rad/s`, ...): the snapshot's or the message's schema, by the topic's last segment. `None`
+/// for a field without a unit, or a topic this host does not write.
+pub fn field_unit(topic: &str, field: &str) -> Option<String> {
+    let name = topic.rsplit('/').next()?;
+    let schema = if name == "TelemetrySnapshot" {
+        snapshot_schema()
+    } else {
+        message_schema(MESSAGES.iter().find(|d| d.name == name)?)
+    };
+    let desc = schema["properties"][field]["description"].as_str()?;
+    let open = desc.rfind('[')?;
+    let close = desc[open..].find(']')? + open;
+    Some(desc[open + 1..close].to_string()).filter(|u| !u.is_empty())
 }
 
 /// The raw-frames channel's schema.
@@ -942,6 +958,23 @@ pub fn decode_frame(frame: &CanFrame) -> Option<Message> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn field_units_come_from_the_schema_the_host_writes() {
+        let snap = "/vlca/node1/TelemetrySnapshot";
+        assert_eq!(field_unit(snap, "force_n").as_deref(), Some("N"));
+        assert_eq!(field_unit(snap, "winding_temp_c").as_deref(), Some("degC"));
+        assert_eq!(
+            field_unit(snap, "joint_vel_rad_s").as_deref(),
+            Some("rad/s")
+        );
+        assert_eq!(field_unit(snap, "sequence"), None);
+        assert_eq!(
+            field_unit("/vlca/node1/ForceSetpoint", "force_n").as_deref(),
+            Some("N")
+        );
+        assert_eq!(field_unit("/elsewhere/Unknown", "force_n"), None);
+    }
     use vlca_protocol::{encode, MessageKind, NodeId, Telemetry};
 
     fn tmp(name: &str) -> PathBuf {

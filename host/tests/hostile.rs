@@ -443,3 +443,37 @@ fn a_sysid_fit_worse_than_accepted_is_reported_and_fails() {
     assert!(report["fit_quality"].is_string());
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// Review finding: SIGINT during `replay` left the replayed nodes enabled (no Disable).
+#[test]
+fn an_interrupted_replay_disables_the_nodes_it_enabled() {
+    let _t = realtime();
+    let name = unique("replay");
+    let _sim = sim(&name);
+    let mut obs = observer(&name);
+    let dir = std::env::temp_dir().join(format!("vlca-hostile-replay-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("stream.mcap");
+    let f = file.to_str().unwrap();
+    let out = on(&name, &["stream", "--duration", "3", "--record", f])
+        .output()
+        .unwrap();
+    assert_eq!(code(&out), 0, "{}", text(&out));
+    // A second recording to the same file is refused, unless asked.
+    let out = on(&name, &["stream", "--duration", "0.1", "--record", f])
+        .output()
+        .unwrap();
+    assert_eq!(code(&out), 4, "{}", text(&out));
+    let _ = watch(&mut obs, Duration::from_millis(400));
+    let replay = on(&name, &["replay", f]).spawn().unwrap();
+    let seen = watch(&mut obs, Duration::from_millis(800));
+    assert!(
+        seen.iter().any(|s| s.1 == NodeState::Enabled),
+        "the replay never drove the node: {seen:?}"
+    );
+    signal(&replay, "INT");
+    let seen = watch(&mut obs, Duration::from_millis(1000));
+    let out = wait_output(replay, Duration::from_secs(3), "vlca replay");
+    assert_disabled_by_the_host("replay", code(&out), &seen);
+    let _ = std::fs::remove_dir_all(dir);
+}

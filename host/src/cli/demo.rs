@@ -57,6 +57,11 @@ pub struct DemoArgs {
 const CENTER_M: [f64; 2] = UP_DOWN_CENTER_M;
 /// Hold before the motion starts, s.
 const HOLD_S: f64 = 0.5;
+/// The telemetry slots of the winding estimate and the housing temperature
+/// (`TelemetrySlot::WindingTemp`, `TelemetrySlot::HousingTemp`, docs/protocol.md).
+const WINDING_SLOT: u8 = 7;
+const HOUSING_SLOT: u8 = 8;
+
 /// Rate of the host's OSC loop, Hz (the nodes' force-loop rate).
 const LOOP_HZ: f64 = 1000.0;
 /// The error statistics skip the fade-in, s.
@@ -371,6 +376,15 @@ fn drive(ctx: &Ctx, a: &DemoArgs, s: &mut Session) -> Result<RunOut, HostError> 
         |s, k, t| {
             let snap = |i: usize| s.book.nodes.get(&ids[i]).copied().unwrap_or_default();
             let (a0, a1) = (snap(0), snap(1));
+            // A temperature is NaN (left out of the plots) until its telemetry slot arrived.
+            let known = [s.book.known(ids[0]), s.book.known(ids[1])];
+            let temp = |i: usize, slot: u8, v: f32| {
+                if known[i].has_slot(slot) {
+                    f64::from(v)
+                } else {
+                    f64::NAN
+                }
+            };
             let q = Vector2::new(f64::from(a0.joint_pos_rad), f64::from(a1.joint_pos_rad));
             let qd = Vector2::new(f64::from(a0.joint_vel_rad_s), f64::from(a1.joint_vel_rad_s));
             let out = osc.step(&mut osc_state, t, q, qd);
@@ -392,8 +406,14 @@ fn drive(ctx: &Ctx, a: &DemoArgs, s: &mut Session) -> Result<RunOut, HostError> 
                 hip_m: out.hip,
                 cmd_n: out.force_n,
                 force_n: [f64::from(a0.force_n), f64::from(a1.force_n)],
-                winding_c: [f64::from(a0.winding_temp_c), f64::from(a1.winding_temp_c)],
-                housing_c: [f64::from(a0.housing_temp_c), f64::from(a1.housing_temp_c)],
+                winding_c: [
+                    temp(0, WINDING_SLOT, a0.winding_temp_c),
+                    temp(1, WINDING_SLOT, a1.winding_temp_c),
+                ],
+                housing_c: [
+                    temp(0, HOUSING_SLOT, a0.housing_temp_c),
+                    temp(1, HOUSING_SLOT, a1.housing_temp_c),
+                ],
                 derating: [a0.time_to_derate_s <= 0.0, a1.time_to_derate_s <= 0.0],
             });
             if k.is_multiple_of(100) {

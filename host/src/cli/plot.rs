@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 use vlca_host::error::exit;
-use vlca_host::plot::{time_series_png, Series};
+use vlca_host::plot::{panels_png, Panel, Series};
 use vlca_host::record::{self, OnCorrupt};
 use vlca_host::HostError;
 
@@ -71,7 +71,33 @@ pub fn run(ctx: &Ctx, a: PlotArgs) -> Result<i32> {
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| HostError::file(dir, e))?;
     }
-    time_series_png(&a.out, &a.topic, "time [s]", &a.field.join(", "), &series)?;
+    // One panel per unit: quantities in different units never share an axis.
+    let mut panels: Vec<(Option<String>, Panel)> = Vec::new();
+    for s in series.iter().cloned() {
+        let unit = record::field_unit(&a.topic, &s.name);
+        match panels.iter_mut().find(|(u, _)| *u == unit) {
+            Some((_, p)) => p.series.push(s),
+            None => panels.push((
+                unit.clone(),
+                Panel {
+                    y_label: String::new(),
+                    series: vec![s],
+                },
+            )),
+        }
+    }
+    let panels: Vec<Panel> = panels
+        .into_iter()
+        .map(|(unit, mut p)| {
+            let names: Vec<&str> = p.series.iter().map(|s| s.name.as_str()).collect();
+            p.y_label = match unit {
+                Some(u) => format!("{} [{u}]", names.join(", ")),
+                None => names.join(", "),
+            };
+            p
+        })
+        .collect();
+    panels_png(&a.out, &a.topic, "time [s]", &panels)?;
     if ctx.json {
         print_json(&serde_json::json!({
             "png": a.out,

@@ -10,6 +10,7 @@ use vlca_host::error::exit;
 use vlca_host::record::{self, OnCorrupt};
 use vlca_host::HostError;
 use vlca_protocol::schema::Direction;
+use vlca_protocol::{Message, NmtCommand};
 
 use super::{print_json, Ctx};
 
@@ -53,7 +54,69 @@ pub fn run(ctx: &Ctx, a: ReplayArgs) -> Result<i32> {
                     .unwrap_or(false)
         })
         .collect();
+    // The nodes the replay enables: they are disabled on every way out (the end of a cut
+    // recording, Ctrl-C, SIGTERM, a bus error), as `vlca stream` does.
+    let mut enabled: Vec<vlca_protocol::NodeId> = Vec::new();
+    for (_, f) in &frames {
+        if let Ok((n, Message::Nmt(NmtCommand::Enable))) = vlca_protocol::decode(f) {
+            if !enabled.contains(&n) {
+                enabled.push(n);
+            }
+        }
+    }
     let mut bus = ctx.open()?;
+    let result = send_paced(ctx, &a, &frames, bus.as_mut());
+    let mut disabled = Ok(());
+    for n in &enabled {
+        let msg = Message::Nmt(NmtCommand::Disable);
+        if let Err(e) = vlca_protocol::encode(*n, &msg, false)
+            .map_err(|e| HostError::Protocol(e.to_string()))
+            .and_then(|f| Ok(bus.send(&f)?))
+        {
+            disabled = Err(e);
+        }
+    }
+    if !enabled.is_empty() && matches!(ctx.bus, vlca_host::transport::BusSpec::Iceoryx2 { .. }) {
+        // Stay attached until the listeners have taken the disable (docs/host.md).
+        std::thread::sleep(vlca_host::transport::iceoryx::LINGER);
+    }
+    if let Err(e) = &disabled {
+        eprintln!("warning: could not disable the replayed nodes ({e}); use `vlca estop`");
+    }
+    let sent = result?;
+    disabled?;
+    if ctx.json {
+        print_json(
+            &serde_json::json!({"file": a.file, "frames_sent": sent, "damage": damage,
+            "disabled_nodes": enabled.iter().map(|n| n.raw()).collect::<Vec<_>>()}),
+        );
+    } else {
+        println!(
+            "replayed {sent} frames from {} onto {}{}",
+            a.file.display(),
+            bus.describe(),
+            if enabled.is_empty() {
+                String::new()
+            } else {
+                format!("; disabled the nodes it enabled ({enabled:?})")
+            }
+        );
+    }
+    Ok(if ctx.stopped() {
+        exit::INTERRUPTED
+    } else {
+        exit::OK
+    })
+}
+
+/// Sends `frames` at their log times (scaled by `--speed`) until the end or a stop; returns how
+/// many were sent.
+fn send_paced(
+    ctx: &Ctx,
+    a: &ReplayArgs,
+    frames: &[(u64, vlca_protocol::CanFrame)],
+    bus: &mut dyn vlca_host::transport::Transport,
+) -> Result<u64, HostError> {
     let pb = if ctx.json {
         ProgressBar::hidden()
     } else {
@@ -62,7 +125,7 @@ pub fn run(ctx: &Ctx, a: ReplayArgs) -> Result<i32> {
     let t0 = frames.first().map(|f| f.0).unwrap_or(0);
     let start = Instant::now();
     let mut sent = 0u64;
-    for (t, f) in &frames {
+    for (t, f) in frames {
         if ctx.stopped() {
             break;
         }
@@ -93,18 +156,5 @@ pub fn run(ctx: &Ctx, a: ReplayArgs) -> Result<i32> {
         }
     }
     pb.finish_and_clear();
-    if ctx.json {
-        print_json(&serde_json::json!({"file": a.file, "frames_sent": sent, "damage": damage}));
-    } else {
-        println!(
-            "replayed {sent} frames from {} onto {}",
-            a.file.display(),
-            bus.describe()
-        );
-    }
-    Ok(if ctx.stopped() {
-        exit::INTERRUPTED
-    } else {
-        exit::OK
-    })
+    Ok(sent)
 }

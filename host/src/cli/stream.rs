@@ -8,7 +8,7 @@ use anyhow::Result;
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use vlca_host::error::exit;
-use vlca_host::record::Recorder;
+use vlca_host::record::{Overwrite, Recorder};
 use vlca_host::session::{Liveness, Session};
 use vlca_host::waveform::{self, Waveform};
 use vlca_host::HostError;
@@ -80,9 +80,12 @@ pub struct StreamArgs {
     /// Joint damping for --mode impedance, N m s/rad.
     #[arg(long, default_value_t = 2.0)]
     pub damping: f32,
-    /// Also record everything to this MCAP file.
+    /// Also record everything to this MCAP file (refused if it exists, unless --overwrite).
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// Overwrite the --record file if it exists.
+    #[arg(long)]
+    pub overwrite: bool,
     /// Do not enable the nodes first (they must already be enabled).
     #[arg(long)]
     pub no_enable: bool,
@@ -153,7 +156,15 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
         .unwrap_or(5.0)
         .max(0.0);
     let recorder = match &a.record {
-        Some(p) => Some(Recorder::create(p, &ctx.bus.to_string())?),
+        Some(p) => Some(Recorder::create_new(
+            p,
+            &ctx.bus.to_string(),
+            if a.overwrite {
+                Overwrite::Allow
+            } else {
+                Overwrite::Refuse
+            },
+        )?),
         None => None,
     };
     if !(a.telemetry_timeout.is_finite() && (0.005..=10.0).contains(&a.telemetry_timeout)) {

@@ -184,14 +184,23 @@ pub fn run(ctx: &Ctx, a: SysidArgs) -> Result<i32> {
     bode_png(
         &png,
         &format!(
-            "node {}: F_k / i_q, fit k_r {:.3e} N/m, M {:.0} kg, b_r {:.0} N s/m",
-            node, fit.k_r_n_per_m, fit.reflected_mass_kg, fit.b_r_ns_per_m
+            "node {}: F_k / i_q, fit k_r {:.3e} N/m, M {:.0} kg, b_r {:.0} N s/m \
+             ({:.1}-{:.0} Hz of the {}-{} Hz chirp)",
+            node,
+            fit.k_r_n_per_m,
+            fit.reflected_mass_kg,
+            fit.b_r_ns_per_m,
+            freqs[0],
+            freqs[freqs.len() - 1],
+            a.f0,
+            a.f1
         ),
         &measured,
         Some(&model),
     )?;
     let quality = fit_quality(fit.rms_relative_error);
-    let poor = !(fit.rms_relative_error <= a.max_fit_error);
+    // A NaN error (a failed fit) is poor too.
+    let poor = fit.rms_relative_error.is_nan() || fit.rms_relative_error > a.max_fit_error;
     let report = serde_json::json!({
         "fit_quality": quality,
         "fit_acceptable": !poor,
