@@ -611,6 +611,14 @@ mod tests {
         let seen = bus.fault_seen_at_s.expect("the node never faulted");
         // The fault frame left the simulation in the slice after the one stamped `seen`.
         let latency_s = seen + opts.slice_s - taken;
+        println!(
+            "estop behind {} flood frames: reached the node within {:.2} ms of simulated time; \
+             {} flood frames dropped, at most {} queued",
+            bus.behind,
+            latency_s * 1e3,
+            stats.frames_dropped,
+            stats.max_queued
+        );
         assert!(
             latency_s <= 2e-3,
             "estop took {:.2} ms of simulated time under the flood",
