@@ -96,6 +96,9 @@ pub enum TargetLine {
         steps: u32,
         /// Ticks spent in the calibration loop.
         calibration: u32,
+        /// The longest single call of this kind since boot, ticks, timing included (for the
+        /// empty kind: the timing of an empty call, to subtract).
+        worst: u32,
     },
     /// SLCAN acknowledgement (`z`, `\r`, version or status answers).
     Ack,
@@ -424,10 +427,15 @@ pub fn encode_target(line: &TargetLine) -> LineBuf {
             out.byte(if d.enabled { b'1' } else { b'0' });
         }
         TargetLine::ForceDone => out.byte(b'K'),
-        TargetLine::Bench { steps, calibration } => {
+        TargetLine::Bench {
+            steps,
+            calibration,
+            worst,
+        } => {
             out.byte(b'B');
             out.hex(*steps as u64, 8);
             out.hex(*calibration as u64, 8);
+            out.hex(*worst as u64, 8);
         }
         TargetLine::Ack => {}
         TargetLine::Error => {
@@ -465,10 +473,11 @@ pub fn decode_target(s: &[u8]) -> Result<TargetLine, WireError> {
         }
         b'K' => exact(1).map(|_| TargetLine::ForceDone),
         b'B' => {
-            exact(17)?;
+            exact(25)?;
             Ok(TargetLine::Bench {
                 steps: hex_n(s, 1, 8)? as u32,
                 calibration: hex_n(s, 9, 8)? as u32,
+                worst: hex_n(s, 17, 8)? as u32,
             })
         }
         b'z' | b'Z' | b'V' | b'F' => Ok(TargetLine::Ack),
@@ -557,6 +566,7 @@ mod tests {
             TargetLine::Bench {
                 steps: 123,
                 calibration: 2550,
+                worst: 17,
             },
         ];
         for line in lines {

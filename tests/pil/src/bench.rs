@@ -1,6 +1,7 @@
 //! Instruction counts of one `current_step` and one `force_step` of the unchanged core on the
 //! emulated Cortex-M4F (QEMU mps2-an386, `-icount shift=0`): the mean per call over a timed
-//! run, not cycles (docs/flashing.md, "Instruction counts").
+//! run, and the longest single call over the closed-loop run, not cycles (docs/flashing.md,
+//! "Instruction counts").
 //!
 //! Method: the image times `n` steps with SysTick, whose clock QEMU derives from the virtual
 //! clock; under `-icount shift=0` that clock advances 1 ns per instruction, so ticks convert to
@@ -29,6 +30,11 @@ pub struct Counts {
     pub current_step: f64,
     /// Mean instructions of one `force_step` (PD_m + DOB, force mode).
     pub force_step: f64,
+    /// Instructions of the longest single `current_step` over the closed-loop run (boot,
+    /// enable, calibration, tracking), to within one SysTick tick ([`Counts::per_tick`]).
+    pub current_worst: f64,
+    /// The same for `force_step`.
+    pub force_worst: f64,
     /// Whether the node was enabled after the warm-up (the timed paths are the enabled ones).
     pub enabled: bool,
     /// The image's log.
@@ -44,16 +50,16 @@ pub fn run() -> anyhow::Result<Counts> {
         ..Scenario::default()
     };
     let trace = scenario::run(&mut target, &warm)?;
-    let (empty_c, cal0) = target.bench(2, N_CURRENT)?;
-    let (current, cal1) = target.bench(0, N_CURRENT)?;
+    let (empty_c, cal0, timing) = target.bench(2, N_CURRENT)?;
+    let (current, cal1, worst_c) = target.bench(0, N_CURRENT)?;
     // Back in closed loop for a moment, so the force steps start from a fresh command.
     let again = Scenario {
         duration_s: 0.01,
         ..warm
     };
     scenario::run(&mut target, &again)?;
-    let (empty_f, cal3) = target.bench(2, N_FORCE)?;
-    let (force, cal2) = target.bench(1, N_FORCE)?;
+    let (empty_f, cal3, _) = target.bench(2, N_FORCE)?;
+    let (force, cal2, worst_f) = target.bench(1, N_FORCE)?;
     let log = target.quit()?;
     let cal = [cal0, cal1, cal2, cal3];
     anyhow::ensure!(
@@ -67,6 +73,8 @@ pub fn run() -> anyhow::Result<Counts> {
         per_tick,
         current_step: per_step(current, empty_c, N_CURRENT),
         force_step: per_step(force, empty_f, N_FORCE),
+        current_worst: worst_c.saturating_sub(timing) as f64 * per_tick,
+        force_worst: worst_f.saturating_sub(timing) as f64 * per_tick,
         enabled: trace.records.last().is_some_and(|r| r.duties.enabled),
         log,
     })

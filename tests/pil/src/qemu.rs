@@ -228,11 +228,16 @@ impl QemuTarget {
     }
 
     /// Times `n` steps of `kind` (0 current, 1 force, 2 the empty loop) in SysTick ticks,
-    /// together with the calibration block of [`CALIBRATION_INSTRUCTIONS`].
-    pub fn bench(&mut self, kind: u8, n: u16) -> Result<(u32, u32), QemuError> {
+    /// together with the calibration block of [`CALIBRATION_INSTRUCTIONS`] and the longest
+    /// single call of `kind` since boot (for kind 2, the timing of an empty call).
+    pub fn bench(&mut self, kind: u8, n: u16) -> Result<(u32, u32, u32), QemuError> {
         self.send(&HostLine::Bench { kind, n })?;
         match self.recv()? {
-            TargetLine::Bench { steps, calibration } => Ok((steps, calibration)),
+            TargetLine::Bench {
+                steps,
+                calibration,
+                worst,
+            } => Ok((steps, calibration, worst)),
             other => Err(QemuError::Unexpected(other)),
         }
     }

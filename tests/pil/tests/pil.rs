@@ -104,6 +104,8 @@ fn documented_instruction_counts_are_current() {
             "| current + force (the tick that runs both, as the boards' interrupt does) | {:.0} |",
             c.current_step + c.force_step
         ),
+        format!("| current_step, worst | {:.0} |", c.current_worst),
+        format!("| force_step, worst | {:.0} |", c.force_worst),
     ];
     println!("{rows:?}");
     for row in rows {

@@ -112,6 +112,15 @@ impl Bench<'_> {
     }
 }
 
+/// Ticks of one call, without touching the counter (it free-runs over 2^24 ticks, far longer
+/// than a step), with what the call returned.
+fn time_call<T>(f: impl FnOnce() -> T) -> (T, u32) {
+    let start = cortex_m::peripheral::SYST::get_current();
+    let r = f();
+    let end = cortex_m::peripheral::SYST::get_current();
+    (r, start.wrapping_sub(end) & 0x00FF_FFFF)
+}
+
 #[entry]
 fn main() -> ! {
     let Some(mut cp) = cortex_m::Peripherals::take() else {
@@ -140,6 +149,9 @@ fn main() -> ! {
     let mut now = Instant::default();
     let mut last_current = CurrentSample::default();
     let mut last_force = ForceSample::default();
+    // The longest single current and force step since boot, SysTick ticks (timing included):
+    // the worst case over the closed-loop run, which the bench reports.
+    let mut worst = [0u32; 2];
     let mut line = [0u8; vlca_link::MAX_LINE];
     let mut len = 0usize;
     loop {
@@ -188,14 +200,16 @@ fn main() -> ! {
             Ok(HostLine::Current(t, sample)) => {
                 now = t;
                 last_current = sample;
-                let duties = node.current_step(now, &sample);
+                let (duties, ticks) = time_call(|| node.current_step(now, &sample));
+                worst[0] = worst[0].max(ticks);
                 drain_tx(&mut node);
                 send(&TargetLine::Duties(duties));
             }
             Ok(HostLine::Force(t, sample)) => {
                 now = t;
                 last_force = sample;
-                node.force_step(now, &sample);
+                let ((), ticks) = time_call(|| node.force_step(now, &sample));
+                worst[1] = worst[1].max(ticks);
                 drain_tx(&mut node);
                 send(&TargetLine::ForceDone);
             }
@@ -226,7 +240,16 @@ fn main() -> ! {
                         break;
                     }
                 }
-                send(&TargetLine::Bench { steps, calibration });
+                let worst = match kind {
+                    0 => worst[0],
+                    1 => worst[1],
+                    _ => time_call(|| core::hint::black_box(())).1,
+                };
+                send(&TargetLine::Bench {
+                    steps,
+                    calibration,
+                    worst,
+                });
             }
             Ok(HostLine::Quit(code)) => {
                 if code == 0 {

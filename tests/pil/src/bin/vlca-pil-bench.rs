@@ -1,6 +1,6 @@
 //! Instruction counts of one `current_step` and one `force_step` of the unchanged core on the
 //! emulated Cortex-M4F (QEMU mps2-an386, `-icount shift=0`): QEMU instruction counts, the mean
-//! per call over a timed run, not cycles (the worst case per call is not measured yet).
+//! per call over a timed run, and the longest single call over the closed-loop run; not cycles.
 //!
 //! `cargo run -p vlca-pil --release --bin vlca-pil-bench`
 //!
@@ -42,6 +42,13 @@ fn main() -> anyhow::Result<()> {
     println!(
         "| current + force (the tick that runs both, as the boards' interrupt does) | {tick:.0} | - |"
     );
+    println!();
+    println!(
+        "| step | QEMU instruction count, longest single call over the 0.31 s closed-loop run (to within {per_tick:.0}) |"
+    );
+    println!("|---|---|");
+    println!("| current_step, worst | {:.0} |", c.current_worst);
+    println!("| force_step, worst | {:.0} |", c.force_worst);
     // Instructions are not cycles (loads, divisions, branches and flash wait states cost more on
     // the chip), so the counts are not shares of a cycle budget; for scale only: a 170 MHz core
     // has this many cycles per 20 kHz / 40 kHz period.
