@@ -22,6 +22,29 @@ pub mod exit {
     pub const CHECK: i32 = 7;
     /// Stopped by Ctrl-C (after the nodes were disabled).
     pub const INTERRUPTED: i32 = 130;
+
+    /// The name of an exit code, as the `kind` of a `--json` error object: `ok`, `failure`,
+    /// `usage`, `bus`, `file`, `no_node`, `rejected`, `check`, `interrupted`.
+    pub fn kind(code: i32) -> &'static str {
+        match code {
+            OK => "ok",
+            USAGE => "usage",
+            BUS => "bus",
+            FILE => "file",
+            NO_NODE => "no_node",
+            REJECTED => "rejected",
+            CHECK => "check",
+            INTERRUPTED => "interrupted",
+            _ => "failure",
+        }
+    }
+
+    /// The `--json` error object of a failure: `{"error": {"code", "kind", "message"}}`.
+    pub fn json_error(code: i32, message: &str) -> serde_json::Value {
+        serde_json::json!({
+            "error": {"code": code, "kind": kind(code), "message": message}
+        })
+    }
 }
 
 /// Everything that can go wrong in the host library.
@@ -106,3 +129,30 @@ impl HostError {
 
 /// Result with [`HostError`].
 pub type Result<T> = std::result::Result<T, HostError>;
+
+#[cfg(test)]
+mod tests {
+    use super::exit;
+
+    #[test]
+    fn every_exit_code_has_its_own_kind() {
+        let codes = [
+            exit::OK,
+            exit::FAILURE,
+            exit::USAGE,
+            exit::BUS,
+            exit::FILE,
+            exit::NO_NODE,
+            exit::REJECTED,
+            exit::CHECK,
+            exit::INTERRUPTED,
+        ];
+        let mut kinds: Vec<&str> = codes.iter().map(|c| exit::kind(*c)).collect();
+        kinds.sort_unstable();
+        kinds.dedup();
+        assert_eq!(kinds.len(), codes.len());
+        let v = exit::json_error(exit::NO_NODE, "node 3 did not answer");
+        assert_eq!(v["error"]["code"], 5);
+        assert_eq!(v["error"]["kind"], "no_node");
+    }
+}

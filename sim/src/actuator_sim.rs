@@ -47,6 +47,25 @@ impl ElastomerChoice {
             ElastomerChoice::Custom(p) => p,
         }
     }
+
+    /// The name of [`ElastomerChoice::PaperLinear`] wherever a material is chosen by name.
+    pub const PAPER_NAME: &'static str = "paper";
+
+    /// The elastomer named `name`: [`ElastomerChoice::PAPER_NAME`] (or its aliases
+    /// `paper_linear`, `linear`) or a [`Material::from_name`] name.
+    pub fn from_name(name: &str) -> Option<ElastomerChoice> {
+        match name.to_ascii_lowercase().as_str() {
+            Self::PAPER_NAME | "paper_linear" | "paper-linear" | "linear" => {
+                Some(ElastomerChoice::PaperLinear)
+            }
+            _ => Material::from_name(name).map(ElastomerChoice::Installed),
+        }
+    }
+
+    /// Every accepted canonical name, comma-separated (`paper`, then [`Material::names`]).
+    pub fn names() -> String {
+        format!("{}, {}", Self::PAPER_NAME, Material::names())
+    }
 }
 
 /// Everything that defines one simulated actuator.
@@ -82,6 +101,11 @@ pub struct ActuatorSimConfig {
     /// `sensors`, drawn from `seed` ([`Spread::TYPICAL`] by default; [`Spread::IDEAL`] builds
     /// the nominal plant the firmware assumes).
     pub spread: Spread,
+    /// Seed of the board's heartbeat instance nonce ([`crate::scheduler::sim_instance_id`]);
+    /// `None` = `seed`, so that a run is reproducible. A process that serves the simulation on
+    /// a shared bus gives [`crate::scheduler::process_instance_seed`]: the seed decides the
+    /// physics, not the board's identity.
+    pub instance_seed: Option<u64>,
 }
 
 impl ActuatorSimConfig {
@@ -115,6 +139,7 @@ impl Default for ActuatorSimConfig {
             power: BusParams::default(),
             firmware: None,
             spread: Spread::default(),
+            instance_seed: None,
         }
     }
 }
@@ -198,7 +223,11 @@ impl ActuatorSim {
     /// Builds the simulation; a bad value gives [`SimError::InvalidConfig`].
     pub fn new(cfg: ActuatorSimConfig) -> Result<Self, SimError> {
         let (plant, power, fw) = actuator_parts(&cfg)?;
-        let slot = NodeSlot::new(fw, cfg.drawn().1, cfg.seed, 1);
+        let mut slot = NodeSlot::new(fw, cfg.drawn().1, cfg.seed, 1);
+        if let Some(id_seed) = cfg.instance_seed {
+            slot.node
+                .set_instance_id(crate::scheduler::sim_instance_id(id_seed, 1));
+        }
         Self::from_parts(
             OneActuator { plant, power },
             vec![slot],
@@ -354,8 +383,10 @@ impl MultiActuatorSim {
             // One board per endpoint: its own instance nonce (no frame was sent yet).
             let mut slot = NodeSlot::new(fw, one.sensors, one.seed, 1);
             slot.endpoint = k + 1;
-            slot.node
-                .set_instance_id(crate::scheduler::sim_instance_id(cfg.seed, k + 1));
+            slot.node.set_instance_id(crate::scheduler::sim_instance_id(
+                cfg.instance_seed.unwrap_or(cfg.seed),
+                k + 1,
+            ));
             nodes.push(slot);
         }
         Self::from_parts(

@@ -207,7 +207,28 @@ impl Material {
         }
     }
 
-    /// Parses a name such as `pu90a`, `polyurethane-90a`, `steel` (case-insensitive).
+    /// The material's name on the command line (`vlca sim --material`) and in Python
+    /// (`vlca.Simulator(material=...)`): the one table of names both use.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Material::SpringSteel => "spring-steel",
+            Material::Polyurethane90A => "pu90a",
+            Material::ReinforcedSilicone70A => "silicone70a-reinforced",
+            Material::BunaN90A => "buna-n90a",
+            Material::Viton75A => "viton75a",
+            Material::Polyurethane80A => "pu80a",
+            Material::Epdm80A => "epdm80a",
+            Material::Silicone90A => "silicone90a",
+        }
+    }
+
+    /// Every [`Material::name`], comma-separated, for error messages.
+    pub fn names() -> String {
+        Material::ALL.map(Material::name).join(", ")
+    }
+
+    /// Parses a [`Material::name`] (case-insensitive; `-` and `_` are ignored) or an older alias
+    /// such as `steel`, `polyurethane-90a`, `bunan90a`, `silicone70a`.
     pub fn from_name(name: &str) -> Option<Material> {
         let n: String = name
             .chars()
@@ -217,7 +238,7 @@ impl Material {
         Some(match n.as_str() {
             "steel" | "springsteel" => Material::SpringSteel,
             "pu90a" | "polyurethane90a" => Material::Polyurethane90A,
-            "reinforcedsilicone70a" | "rsilicone70a" | "silicone70a" => {
+            "silicone70areinforced" | "reinforcedsilicone70a" | "rsilicone70a" | "silicone70a" => {
                 Material::ReinforcedSilicone70A
             }
             "bunan90a" | "nitrile90a" | "nbr90a" => Material::BunaN90A,
@@ -471,6 +492,18 @@ impl Elastomer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_name_parses_back_to_its_material() {
+        for m in Material::ALL {
+            assert_eq!(Material::from_name(m.name()), Some(m), "{}", m.name());
+        }
+        let mut names = Material::ALL.map(Material::name);
+        names.sort_unstable();
+        assert!(names.windows(2).all(|w| w[0] != w[1]), "names must differ");
+        assert_eq!(Material::from_name("steel"), Some(Material::SpringSteel));
+        assert_eq!(Material::from_name("paper"), None);
+    }
 
     #[test]
     fn beta_inverts_r2() {

@@ -86,6 +86,9 @@ pub struct LegSimConfig {
     /// default: `vlca demo`'s host runs its own 1 kHz cycle beside the nodes', docs/host.md, so
     /// a setpoint from one telemetry frame leaves a period later; 0 = inside the same tick).
     pub host_latency_periods: u32,
+    /// Seed of the boards' heartbeat instance nonces; `None` = `seed` (see
+    /// [`crate::ActuatorSimConfig::instance_seed`]).
+    pub instance_seed: Option<u64>,
 }
 
 impl LegSimConfig {
@@ -122,6 +125,7 @@ impl Default for LegSimConfig {
             spread: Spread::TYPICAL,
             host_model_error: 0.10,
             host_latency_periods: 1,
+            instance_seed: None,
         }
     }
 }
@@ -282,10 +286,16 @@ impl LegSim {
                 leg_firmware_config(KNEE_NODE_ID, cfg.rates, &links[1], TABLE_RANGE_RAD[1]),
             ]
         });
-        let nodes = vec![
+        let mut nodes = vec![
             NodeSlot::new(fw[0], drawn[0].1, cfg.seed, 1),
             NodeSlot::new(fw[1], drawn[1].1, cfg.seed, 2),
         ];
+        if let Some(id_seed) = cfg.instance_seed {
+            for slot in nodes.iter_mut() {
+                let id = crate::scheduler::sim_instance_id(id_seed, slot.endpoint);
+                slot.node.set_instance_id(id);
+            }
+        }
         let world = LegWorld {
             model,
             limits: cfg.limits,

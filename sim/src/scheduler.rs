@@ -118,6 +118,28 @@ pub fn sim_instance_id(seed: u64, endpoint: usize) -> u16 {
     instance_id_from_uid(&uid)
 }
 
+/// A seed for [`sim_instance_id`] drawn once per process and then fixed: the simulated boards'
+/// stand-in for a unique id that differs between processes.
+///
+/// `vlca sim` and the Python simulator use it, so two processes serving the same seed on one
+/// bus still carry different heartbeat instances (and `vlca scan` reports the duplicate node
+/// id), while every simulation inside one process, and every simulation that leaves
+/// `instance_seed` at `None`, stays reproducible. The draw comes from the standard library's
+/// randomly keyed hasher, mixed with the process id and the clock.
+pub fn process_instance_seed() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    static SEED: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    *SEED.get_or_init(|| {
+        let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+        h.write_u32(std::process::id());
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        h.write_u128(nanos);
+        h.finish()
+    })
+}
+
 /// One board on the bus: its control core (the native [`Node`] by default, any
 /// [`ControlCore`] in general) with its sensors, as the scheduler drives it.
 #[derive(Clone, Debug)]
@@ -421,6 +443,11 @@ mod tests {
         // The sensor saturates beyond the valid range, so the firmware can see it leave.
         assert!(s.deflection_abs_saturation > c.elastomer.abs_range_counts);
         assert_eq!(Rates::from_firmware(&c), Rates::default());
+    }
+
+    #[test]
+    fn the_process_instance_seed_is_drawn_once() {
+        assert_eq!(process_instance_seed(), process_instance_seed());
     }
 
     #[test]

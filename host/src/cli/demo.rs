@@ -134,11 +134,12 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
     let thermal = vlca_sim::scheduler::firmware_config(ANKLE_NODE_ID, Rates::default()).thermal;
     let housing_band_c =
         f64::from(thermal.housing_limit_c) - f64::from(vlca_sim::thermal::HOUSING_DERATE_BAND_K);
+    // (token for demo.json, sentence for the text output)
     let why = |h: f64| {
         if h >= housing_band_c {
-            "the measured housing reached its derating band below the housing limit; the current limit falls from there"
+            ("housing_derating_band", "the measured housing reached its derating band below the housing limit; the current limit falls from there")
         } else {
-            "the firmware's winding estimate reached its soft limit; the current limit falls from there"
+            ("winding_soft_limit", "the firmware's winding estimate reached its soft limit; the current limit falls from there")
         }
     };
     let derate_json = derate.map(|(t, i, w, h)| {
@@ -148,7 +149,7 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
             "node": node,
             "winding_estimated_c": w,
             "housing_measured_c": h,
-            "why": why(h),
+            "why": why(h).0,
         })
     });
     let peak_est: Vec<f64> = (0..2)
@@ -209,13 +210,14 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
         "hip_error_rms_m": rms,
         "hip_error_max_m": max,
         "paper_hip_error_bound_m": 0.025,
-        "force_command_noise_rms_n": {"ankle": noise[0], "knee": noise[1], "definition": "command minus its 25 ms centred moving average, after the first second"},
+        // Each node's command minus its 25 ms centred moving average, after the first second.
+        "force_command_noise_rms_n": {"ankle": noise[0], "knee": noise[1]},
         "derating": derate_json,
         "peak_winding_estimated_c": {"ankle": peak_est[0], "knee": peak_est[1]},
         "peak_winding_simulated_c": {"ankle": sim_stats.peak_winding_c.first(), "knee": sim_stats.peak_winding_c.get(1)},
         "pacing": run.pacing,
         "frames": {"host_tx": run.tx, "host_rx": run.rx, "sim_in": sim_stats.frames_in, "sim_out": sim_stats.frames_out},
-        "faults": faults.iter().map(|f| format!("node {}: {}", f.node, f.code)).collect::<Vec<_>>(),
+        "faults": faults.iter().map(|f| serde_json::json!({"node": f.node, "code": f.code.name()})).collect::<Vec<_>>(),
         "wall_s": run.wall_s,
         "files": {"mcap": mcap, "plots": ["hip_y.png", "hip_error.png", "winding_temp.png", "force.png"]},
     });
@@ -241,7 +243,7 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
             Some((t, i, w, h)) => println!(
                 "derated at {t:.2} s: the {} node (winding estimate {w:.1} degC, housing {h:.1} degC): {}; the hip sags",
                 ["ankle", "knee"][i],
-                why(h)
+                why(h).1
             ),
         }
         println!(

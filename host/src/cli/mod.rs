@@ -1,5 +1,6 @@
 //! Command-line definitions and dispatch.
 
+pub mod args;
 #[cfg(feature = "sim")]
 mod demo;
 mod monitor;
@@ -49,8 +50,9 @@ pub struct Cli {
         value_name = "BUS"
     )]
     bus: String,
-    /// Service-name prefix of the iceoryx2 bus (sets VLCA_BUS_PREFIX for this process).
-    #[arg(long, global = true, value_name = "PREFIX")]
+    /// Service-name prefix of the iceoryx2 bus (sets VLCA_BUS_PREFIX for this process):
+    /// letters, digits, `_`, `-`, `.`; with the bus name at most 247 bytes.
+    #[arg(long, global = true, value_name = "PREFIX", value_parser = args::prefix)]
     prefix: Option<String>,
     /// Print machine-readable JSON instead of text.
     #[arg(long, global = true)]

@@ -28,18 +28,32 @@ pub struct MonitorArgs {
     /// Stop after this many seconds (default: Ctrl-C).
     #[arg(long)]
     pub duration: Option<f64>,
-    /// Show only frames of these message types (e.g. Telemetry,ParamAck).
-    #[arg(long, value_delimiter = ',')]
+    /// Show only frames of these message types (e.g. Telemetry,ParamAck); the names are the
+    /// protocol's message names (`vlca.MESSAGES` in Python), `invalid` for frames that are not
+    /// protocol messages.
+    #[arg(long, value_delimiter = ',', value_parser = message_names())]
     pub only: Vec<String>,
+}
+
+/// Frames that no protocol message decodes, for `--only`.
+const INVALID: &str = "invalid";
+
+/// The parser of `--only`: a protocol message name or [`INVALID`]; anything else is refused
+/// (exit 2) with the list of valid names.
+fn message_names() -> clap::builder::PossibleValuesParser {
+    let names = vlca_protocol::MessageKind::ALL
+        .iter()
+        .map(|k| k.def().name)
+        .chain([INVALID]);
+    clap::builder::PossibleValuesParser::new(names)
 }
 
 /// Runs `vlca monitor`.
 pub fn run(ctx: &Ctx, a: MonitorArgs) -> Result<i32> {
     let mut s = Session::new(ctx.open()?, None);
     let start = Instant::now();
-    let end = a
-        .duration
-        .map(|d| start + Duration::from_secs_f64(d.max(0.0)));
+    // `--duration` is within `args::MAX_DURATION_S` (the shared parser).
+    let end = a.duration.map(|d| start + Duration::from_secs_f64(d));
     let mut last_table = Instant::now();
     let bus = s.bus.describe();
     while !ctx.stopped() && end.is_none_or(|e| Instant::now() < e) {
@@ -48,9 +62,10 @@ pub fn run(ctx: &Ctx, a: MonitorArgs) -> Result<i32> {
         };
         s.book.update(&f);
         let t = start.elapsed().as_secs_f64();
+        let t_s = t;
         let decoded = message_json(&f);
         if !a.only.is_empty() {
-            let name = decoded.as_ref().map(|d| d.1.name).unwrap_or("invalid");
+            let name = decoded.as_ref().map(|d| d.1.name).unwrap_or(INVALID);
             if !a.only.iter().any(|o| o == name) {
                 continue;
             }
@@ -81,7 +96,12 @@ pub fn run(ctx: &Ctx, a: MonitorArgs) -> Result<i32> {
                     for (n, t) in &s.book.nodes {
                         let ids = s.book.instances.get(n);
                         if ctx.json {
-                            println!("{}", vlca_host::record::snapshot_json(*n, t, ids));
+                            let mut v = vlca_host::record::snapshot_json(*n, t, ids);
+                            // The same clock as the candump lines: seconds since the start.
+                            if let Some(o) = v.as_object_mut() {
+                                o.insert("t_s".into(), serde_json::json!(t_s));
+                            }
+                            println!("{v}");
                         } else {
                             let dup = match s.book.duplicate(*n) {
                                 Some((a, b)) => {
@@ -101,4 +121,31 @@ pub fn run(ctx: &Ctx, a: MonitorArgs) -> Result<i32> {
         }
     }
     Ok(exit::OK)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        a: MonitorArgs,
+    }
+
+    #[test]
+    fn only_takes_the_protocols_message_names() {
+        let cli = Cli::try_parse_from(["vlca", "--only", "Telemetry,ParamAck,invalid"]).unwrap();
+        assert_eq!(cli.a.only, ["Telemetry", "ParamAck", "invalid"]);
+        let e = Cli::try_parse_from(["vlca", "--only", "Telemetry,Bogus"])
+            .err()
+            .expect("Bogus accepted");
+        assert_eq!(e.exit_code(), 2);
+        let text = e.to_string();
+        assert!(
+            text.contains("Bogus") && text.contains("ForceSetpoint"),
+            "{text}"
+        );
+    }
 }

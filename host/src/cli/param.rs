@@ -5,7 +5,7 @@ use clap::{Args, Subcommand};
 use vlca_host::client;
 use vlca_host::error::exit;
 use vlca_host::HostError;
-use vlca_protocol::{ParamId, WhileEnabled, PARAMS};
+use vlca_protocol::{ParamId, ParamInfo, WhileEnabled, PARAMS};
 
 use super::{print_json, Ctx};
 
@@ -51,6 +51,19 @@ pub struct SetArgs {
     node: NodeArg,
 }
 
+/// When a parameter may change, from the protocol's table (`ParamInfo::read_only` and
+/// `while_enabled`): the `may_change` token of `vlca param list --json` and the text column.
+pub fn may_change(p: &ParamInfo) -> (&'static str, &'static str) {
+    if p.read_only {
+        return ("never", "never (read-only)");
+    }
+    match p.while_enabled {
+        WhileEnabled::Never => ("while_disabled", "while disabled"),
+        WhileEnabled::Any => ("any_time", "any time"),
+        WhileEnabled::LowerOnly => ("lower_while_enabled", "any time; only lower while enabled"),
+    }
+}
+
 fn param(name: &str) -> Result<ParamId, HostError> {
     ParamId::from_name(name)
         .or_else(|| name.parse::<u8>().ok().and_then(ParamId::from_u8))
@@ -76,6 +89,7 @@ pub fn run(ctx: &Ctx, c: ParamCommand) -> Result<i32> {
                             WhileEnabled::Any => "any",
                             WhileEnabled::LowerOnly => "lower_only",
                         },
+                        "may_change": may_change(p).0,
                         "doc": p.doc,
                     })
                 })
@@ -84,17 +98,18 @@ pub fn run(ctx: &Ctx, c: ParamCommand) -> Result<i32> {
                 print_json(&serde_json::Value::Array(rows));
             } else {
                 println!(
-                    "{:>3}  {:<24} {:<10} {:>12} {:>12}  doc",
-                    "id", "name", "unit", "min", "max"
+                    "{:>3}  {:<24} {:<10} {:>12} {:>12}  {:<34}  doc",
+                    "id", "name", "unit", "min", "max", "may change"
                 );
                 for p in PARAMS.iter() {
                     println!(
-                        "{:>3}  {:<24} {:<10} {:>12} {:>12}  {}",
+                        "{:>3}  {:<24} {:<10} {:>12} {:>12}  {:<34}  {}",
                         p.id.number(),
                         p.name,
                         p.unit,
                         p.min,
                         p.max,
+                        may_change(p).1,
                         p.doc
                     );
                 }
@@ -143,4 +158,21 @@ pub fn run(ctx: &Ctx, c: ParamCommand) -> Result<i32> {
         }
     }
     Ok(exit::OK)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_parameter_says_when_it_may_change() {
+        let token = |id: ParamId| may_change(id.info()).0;
+        assert_eq!(token(ParamId::ForceKp), "any_time");
+        assert_eq!(token(ParamId::CurrentKp), "while_disabled");
+        assert_eq!(token(ParamId::CurrentLimitA), "lower_while_enabled");
+        assert_eq!(token(ParamId::CurrentOffsetA), "never");
+        for p in PARAMS.iter() {
+            assert!(!may_change(p).1.is_empty(), "{}", p.name);
+        }
+    }
 }

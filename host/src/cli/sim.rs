@@ -3,7 +3,12 @@
 use anyhow::Result;
 use clap::{Args, ValueEnum};
 use vlca_host::error::exit;
-use vlca_host::serve::{self, ServeOptions, SimKind, SimSetup};
+use vlca_host::serve::{self, ServeOptions, ServedSim, SimKind, SimSetup};
+use vlca_host::transport::{iceoryx, BusSpec};
+use vlca_host::HostError;
+use vlca_sim::scheduler::process_instance_seed;
+use vlca_sim::spread::Spread;
+use vlca_sim::{ActuatorSim, ActuatorSimConfig, Cooling, ElastomerChoice, LegSim, LegSimConfig};
 
 use super::{print_json, Ctx};
 
@@ -28,14 +33,18 @@ pub struct SimArgs {
     /// Liquid cooling off (the pump stopped).
     #[arg(long)]
     pub no_cooling: bool,
-    /// Elastomer: `paper` (identified linear model) or a material (pu90a, pu80a, buna-n90a,
-    /// viton75a, epdm80a, silicone90a, silicone70a-reinforced, spring-steel).
+    /// Elastomer: `paper` (identified linear model) or a material (spring-steel, pu90a,
+    /// silicone70a-reinforced, buna-n90a, viton75a, pu80a, epdm80a, silicone90a: the names of
+    /// `vlca_sim::Material::name`, also Python's).
     #[arg(long, default_value = "paper")]
     pub material: String,
     /// Node id of the single actuator.
     #[arg(long, default_value_t = 1)]
     pub node: u8,
-    /// Seed of the sensor noise and of the plant's draw of the simulator's spread.
+    /// Seed of the sensor noise and of the plant's draw of the simulator's spread. It decides the
+    /// physics, not the boards' identity: each `vlca sim` process draws its own heartbeat
+    /// instance nonces, so two of them with one seed and node id show up as a duplicate in
+    /// `vlca scan`.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Simulate the nominal plant the firmware assumes: no spread of the thermal network and
@@ -72,10 +81,69 @@ impl SimArgs {
     }
 }
 
+/// [`serve::build`] with the boards' heartbeat instances drawn for this process
+/// ([`process_instance_seed`]) instead of from the seed, as two real boards differ.
+// serve::build takes no identity yet: once `SimSetup` carries an `instance_seed` passed into
+// both configurations, this copy reduces to that call.
+fn build(setup: &SimSetup) -> Result<Box<dyn ServedSim>, HostError> {
+    let cooling = if setup.cooling {
+        Cooling::on()
+    } else {
+        Cooling::off()
+    };
+    let material = setup
+        .material
+        .map_or(ElastomerChoice::PaperLinear, ElastomerChoice::Installed);
+    let instance_seed = Some(process_instance_seed());
+    let sim_err = |e: vlca_sim::SimError| HostError::Sim(e.to_string());
+    Ok(match setup.kind {
+        SimKind::Actuator { node_id } => Box::new(
+            ActuatorSim::new(ActuatorSimConfig {
+                node_id,
+                cooling,
+                material,
+                seed: setup.seed,
+                spread: if setup.ideal {
+                    Spread::IDEAL
+                } else {
+                    Spread::TYPICAL
+                },
+                instance_seed,
+                ..ActuatorSimConfig::default()
+            })
+            .map_err(sim_err)?,
+        ),
+        SimKind::Leg { payload_kg } => Box::new(
+            LegSim::new(LegSimConfig {
+                payload_kg,
+                cooling,
+                material,
+                seed: setup.seed,
+                instance_seed,
+                ..if setup.ideal {
+                    LegSimConfig::ideal()
+                } else {
+                    LegSimConfig::default()
+                }
+            })
+            .map_err(sim_err)?,
+        ),
+    })
+}
+
+/// The bus as `vlca sim` announces it: the spec, and for iceoryx2 the service prefix in use
+/// (what a second terminal must share, `--prefix` or `VLCA_BUS_PREFIX`).
+fn announced_bus(spec: &BusSpec) -> String {
+    match spec {
+        BusSpec::Iceoryx2 { .. } => format!("{spec} (prefix {})", iceoryx::prefix()),
+        other => other.to_string(),
+    }
+}
+
 /// Runs `vlca sim`.
 pub fn run(ctx: &Ctx, a: SimArgs) -> Result<i32> {
     let setup = a.setup()?;
-    let mut sim = serve::build(&setup)?;
+    let mut sim = build(&setup)?;
     let mut bus = ctx.open()?;
     let nodes = sim.node_ids();
     if !ctx.json {
@@ -83,7 +151,7 @@ pub fn run(ctx: &Ctx, a: SimArgs) -> Result<i32> {
             "vlca sim: serving {:?} (nodes {:?}) on {} at {}x real time{}",
             a.model,
             nodes,
-            bus.describe(),
+            announced_bus(&ctx.bus),
             a.speed,
             if a.duration.is_none() {
                 "; Ctrl-C to stop"
@@ -99,7 +167,14 @@ pub fn run(ctx: &Ctx, a: SimArgs) -> Result<i32> {
     };
     let stats = serve::serve(sim.as_mut(), bus.as_mut(), &opts, &ctx.stop, |_| {})?;
     if ctx.json {
-        print_json(&serde_json::to_value(&stats)?);
+        let mut v = serde_json::to_value(&stats)?;
+        if let Some(o) = v.as_object_mut() {
+            o.insert("bus".into(), ctx.bus.to_string().into());
+            if matches!(ctx.bus, BusSpec::Iceoryx2 { .. }) {
+                o.insert("prefix".into(), iceoryx::prefix().into());
+            }
+        }
+        print_json(&v);
     } else {
         eprintln!(
             "served {:.2} s: {} frames in, {} frames out, max lag {:.1} ms, peak winding {:?} degC",

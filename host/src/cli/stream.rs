@@ -53,9 +53,11 @@ pub struct StreamArgs {
     #[arg(long, value_parser = controller_parser())]
     pub controller: Option<ForceController>,
     /// Waveform: step:AMP[:AT_S[:OFFSET]], ramp:FROM:TO:DURATION_S, sine:AMP:FREQ_HZ[:OFFSET],
-    /// chirp:AMP:F0_HZ:F1_HZ:DURATION_S[:OFFSET], square:AMP:FREQ_HZ[:OFFSET].
-    #[arg(long, default_value = "sine:100:1")]
-    pub wave: String,
+    /// chirp:AMP:F0_HZ:F1_HZ:DURATION_S[:OFFSET], square:AMP:FREQ_HZ[:OFFSET]. Default, in the
+    /// mode's unit: sine:2:1 (current, A), sine:100:1 (force, N), sine:0.1:1 (positions and
+    /// impedance, rad). Joint targets must stay within +-pi rad.
+    #[arg(long)]
+    pub wave: Option<String>,
     /// Take the setpoint from a CSV file of `time_s,value` rows instead of --wave.
     #[arg(long, conflicts_with = "mcap")]
     pub csv: Option<PathBuf>,
@@ -71,8 +73,8 @@ pub struct StreamArgs {
     /// Stream length, s (default: the waveform's own length, else 5 s).
     #[arg(long)]
     pub duration: Option<f64>,
-    /// Command rate, Hz.
-    #[arg(long, default_value_t = 1000.0)]
+    /// Command rate, Hz (1..=10000; duration times rate at most 10^7 cycles).
+    #[arg(long, default_value_t = 1000.0, value_parser = super::args::rate_hz)]
     pub rate_hz: f64,
     /// Joint stiffness for --mode impedance, N m/rad.
     #[arg(long, default_value_t = 50.0)]
@@ -89,6 +91,76 @@ pub struct StreamArgs {
     /// Drive nodes whose protocol hash differs from this host's (refused otherwise, exit 7).
     #[arg(long)]
     pub force: bool,
+}
+
+impl Mode {
+    /// The waveform `vlca stream` sends when no `--wave` is given, in this mode's unit: a
+    /// 1 Hz sine of 2 A, 100 N, or 0.1 rad (about 6 degrees) around zero.
+    pub fn default_wave(self) -> &'static str {
+        match self {
+            Mode::Current => "sine:2:1",
+            Mode::Force => "sine:100:1",
+            Mode::JointPosition | Mode::MotorPosition | Mode::Impedance => "sine:0.1:1",
+        }
+    }
+
+    /// The largest joint angle a setpoint of this mode may ask for, rad; `None` when the
+    /// setpoint is not a joint angle. The firmware's joint range is per board
+    /// (`vlca_firmware::Config::joint`, -pi..pi by default and narrower on the leg) and no
+    /// parameter reports it, so the host refuses what no configuration accepts: beyond +-pi.
+    pub fn joint_limit_rad(self) -> Option<f64> {
+        match self {
+            Mode::JointPosition | Mode::Impedance => Some(JOINT_LIMIT_RAD),
+            Mode::Current | Mode::Force | Mode::MotorPosition => None,
+        }
+    }
+}
+
+/// The widest joint range of any firmware configuration, rad (the default
+/// `vlca_firmware::Config::joint` range, -pi..pi).
+pub const JOINT_LIMIT_RAD: f64 = std::f64::consts::PI;
+
+impl StreamArgs {
+    /// The `--wave` text, or the mode's [`Mode::default_wave`].
+    pub fn wave_text(&self) -> &str {
+        self.wave.as_deref().unwrap_or(self.mode.default_wave())
+    }
+}
+
+/// Checks the run `a` describes with setpoints `wave` before any bus is opened; returns its
+/// duration, s (`--duration`, else the waveform's own length, else 5 s).
+///
+/// Refused (exit 2): more than [`super::args::MAX_STREAM_CYCLES`] cycles (the pacer's
+/// statistics keep one sample per cycle), a duration outside the shared range (a CSV or MCAP
+/// waveform's own length too), and a joint target beyond [`Mode::joint_limit_rad`] at any
+/// cycle.
+pub fn validate(a: &StreamArgs, wave: &Waveform) -> Result<f64, HostError> {
+    use super::args::{check_duration, MAX_STREAM_CYCLES};
+    let duration = a.duration.or(wave.natural_duration_s()).unwrap_or(5.0);
+    let duration = check_duration(duration)
+        .map_err(|e| HostError::Input(format!("--duration (or the waveform's length): {e}")))?;
+    let cycles = (duration * a.rate_hz).round();
+    if cycles > MAX_STREAM_CYCLES {
+        return Err(HostError::Input(format!(
+            "--duration {duration} s at --rate-hz {} makes {cycles:e} cycles; at most \
+             {MAX_STREAM_CYCLES:e} are accepted (lower the duration or the rate)",
+            a.rate_hz
+        )));
+    }
+    if let Some(limit) = a.mode.joint_limit_rad() {
+        // Every value the stream will send: the cycle times of the pacer.
+        let worst = (0..cycles as u64)
+            .map(|k| wave.value(k as f64 / a.rate_hz))
+            .find(|v| v.is_nan() || v.abs() > limit);
+        if let Some(v) = worst {
+            return Err(HostError::Input(format!(
+                "the waveform asks for a joint angle of {v} rad; joint targets must stay \
+                 within +-{limit:.4} rad (a joint's range is at most -pi..pi; in radians, not \
+                 degrees)"
+            )));
+        }
+    }
+    Ok(duration)
 }
 
 /// The setpoint message for `mode` at value `v`.
@@ -139,16 +211,9 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
     let wave = match (&a.csv, &a.mcap) {
         (Some(p), _) => waveform::from_csv(p)?,
         (_, Some(p)) => waveform::from_mcap(p, &a.topic, &a.field)?,
-        _ => a.wave.parse::<Waveform>()?,
+        _ => a.wave_text().parse::<Waveform>()?,
     };
-    if !(a.rate_hz >= 1.0 && a.rate_hz <= 10_000.0) {
-        return Err(HostError::Input("--rate-hz must be within 1..=10000".into()).into());
-    }
-    let duration = a
-        .duration
-        .or(wave.natural_duration_s())
-        .unwrap_or(5.0)
-        .max(0.0);
+    let duration = validate(&a, &wave)?;
     let recorder = match &a.record {
         Some(p) => Some(Recorder::create(p, &ctx.bus.to_string())?),
         None => None,
@@ -264,5 +329,56 @@ mod tests {
             assert_eq!(cli.a.controller, Some(*c));
         }
         assert!(Cli::try_parse_from(["vlca", "--controller", "pid"]).is_err());
+    }
+
+    fn checked(args: &[&str]) -> Result<f64, HostError> {
+        let a = Cli::try_parse_from([&["vlca"], args].concat()).unwrap().a;
+        let wave = a.wave_text().parse::<Waveform>()?;
+        validate(&a, &wave)
+    }
+
+    #[test]
+    fn each_mode_has_a_default_in_its_own_unit() {
+        let amplitude = |mode: &str| {
+            let a = Cli::try_parse_from(["vlca", "--mode", mode]).unwrap().a;
+            let w = a.wave_text().parse::<Waveform>().unwrap();
+            (0..1000)
+                .map(|k| w.value(k as f64 * 1e-3).abs())
+                .fold(0.0, f64::max)
+        };
+        assert!((amplitude("current") - 2.0).abs() < 1e-3);
+        assert!((amplitude("force") - 100.0).abs() < 1e-3);
+        for m in ["joint-position", "motor-position", "impedance"] {
+            assert!((amplitude(m) - 0.1).abs() < 1e-3, "{m}");
+            assert!(checked(&["--mode", m]).is_ok(), "{m}");
+        }
+    }
+
+    #[test]
+    fn joint_targets_beyond_pi_are_refused() {
+        for m in ["joint-position", "impedance"] {
+            let e = checked(&["--mode", m, "--wave", "sine:100:1"]).unwrap_err();
+            assert_eq!(e.exit_code(), 2);
+            assert!(e.to_string().contains("joint angle"), "{e}");
+            // A step past the range late in the run is caught too.
+            let late = ["--mode", m, "--wave", "step:4:4.5", "--duration", "5"];
+            assert!(checked(&late).is_err());
+            assert!(checked(&["--mode", m, "--wave", "step:3:1"]).is_ok());
+        }
+        // Motor positions are many turns through the screw: no joint limit.
+        assert!(checked(&["--mode", "motor-position", "--wave", "sine:100:1"]).is_ok());
+    }
+
+    #[test]
+    fn cycle_counts_are_bounded() {
+        let e = checked(&["--duration", "1e6", "--rate-hz", "10000"]).unwrap_err();
+        assert_eq!(e.exit_code(), 2);
+        assert!(e.to_string().contains("cycles"), "{e}");
+        assert_eq!(
+            checked(&["--duration", "1000", "--rate-hz", "10000"]).unwrap(),
+            1000.0
+        );
+        // The waveform's own length is checked too (a chirp here, a CSV file alike).
+        assert!(checked(&["--wave", "chirp:1:1:2:1e7"]).is_err());
     }
 }

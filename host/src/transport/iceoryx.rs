@@ -81,10 +81,57 @@ impl BusSample {
     }
 }
 
+/// Longest iceoryx2 service name, bytes (`iceoryx2::constants::MAX_SERVICE_NAME_LENGTH`; a
+/// test checks it against `ServiceName::max_len`).
+pub const MAX_SERVICE_NAME_LEN: usize = 255;
+/// What [`service_name`] adds around the prefix and the bus name: `/` and `/frames`.
+const SERVICE_NAME_FRAME: usize = "//frames".len();
+
+/// The prefix in use: [`PREFIX_ENV`], else [`DEFAULT_PREFIX`].
+pub fn prefix() -> String {
+    std::env::var(PREFIX_ENV).unwrap_or_else(|_| DEFAULT_PREFIX.to_string())
+}
+
 /// The service name for bus `name` under the current prefix.
 pub fn service_name(name: &str) -> String {
-    let prefix = std::env::var(PREFIX_ENV).unwrap_or_else(|_| DEFAULT_PREFIX.to_string());
-    format!("{prefix}/{name}/frames")
+    format!("{}/{name}/frames", prefix())
+}
+
+/// Why `text` is not a prefix or bus name (`what` names it in the message): it must be
+/// non-empty ASCII letters, digits, `_`, `-` and `.`, so that one service name can never be
+/// read as another prefix's (`a/b` under `x` against `b` under `x/a`).
+pub fn check_name_part(what: &str, text: &str) -> Result<(), String> {
+    if text.is_empty() {
+        return Err(format!("{what} must not be empty"));
+    }
+    if let Some(c) = text
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.')))
+    {
+        return Err(format!(
+            "{what} `{text}` holds `{c}`: only letters, digits, `_`, `-` and `.` are allowed"
+        ));
+    }
+    Ok(())
+}
+
+/// Checks that `prefix` and the bus `name` make a valid service name: each a
+/// [`check_name_part`], and `<prefix>/<name>/frames` at most [`MAX_SERVICE_NAME_LEN`] bytes.
+pub fn check_service_name(prefix: &str, name: &str) -> Result<(), String> {
+    check_name_part("the bus prefix", prefix)?;
+    check_name_part("the bus name", name)?;
+    let len = prefix.len() + name.len() + SERVICE_NAME_FRAME;
+    if len > MAX_SERVICE_NAME_LEN {
+        return Err(format!(
+            "the service name `<prefix>/<name>/frames` would be {len} bytes; iceoryx2 allows at \
+             most {MAX_SERVICE_NAME_LEN}, so prefix and bus name together may have at most {} \
+             (prefix {}, bus name {})",
+            MAX_SERVICE_NAME_LEN - SERVICE_NAME_FRAME,
+            prefix.len(),
+            name.len()
+        ));
+    }
+    Ok(())
 }
 
 fn fresh_origin() -> u64 {
@@ -131,6 +178,7 @@ impl IceoryxBus {
             .map_err(|e| err("node", &e))?;
         // Remove what crashed participants left behind (best effort).
         let _ = node.try_cleanup_dead_nodes();
+        check_service_name(&prefix(), name).map_err(|e| err("service name", &e))?;
         let svc_name = service_name(name);
         let service_name: ServiceName = svc_name.as_str().try_into().map_err(
             |e: iceoryx2::service::service_name::ServiceNameError| err("service name", &e),
@@ -242,6 +290,21 @@ mod tests {
             std::process::id(),
             fresh_origin() & 0xFFFF
         )
+    }
+
+    #[test]
+    fn the_service_name_limit_is_iceoryx2s() {
+        assert_eq!(MAX_SERVICE_NAME_LEN, ServiceName::max_len());
+        let longest = "x".repeat(MAX_SERVICE_NAME_LEN - SERVICE_NAME_FRAME - 4);
+        assert!(check_service_name("vlca", &longest).is_ok());
+        let name = format!("vlca/{longest}/frames");
+        let parsed: Result<ServiceName, _> = name.as_str().try_into();
+        assert!(parsed.is_ok());
+        let e = check_service_name("vlca", &format!("{longest}x")).unwrap_err();
+        assert!(e.contains("at most 255"), "{e}");
+        for (p, n) in [("", "leg"), ("a/b", "leg"), ("vlca", "a b")] {
+            assert!(check_service_name(p, n).is_err(), "{p:?} {n:?}");
+        }
     }
 
     #[test]
