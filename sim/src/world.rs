@@ -375,6 +375,12 @@ impl<W: World, C: ControlCore> WorldSim<W, C> {
         self.host.pop_timed()
     }
 
+    /// Frames the host port dropped, oldest first, because the host did not read them before
+    /// [`crate::scheduler::HOST_RX_DEPTH`] were waiting.
+    pub fn host_rx_overflows(&self) -> u64 {
+        self.host.rx_overflows
+    }
+
     /// The world (plants, supply, leg).
     pub fn world(&self) -> &W {
         &self.world

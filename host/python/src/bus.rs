@@ -135,8 +135,9 @@ impl PyIceoryxBus {
     }
 
     /// Receives one frame as `(arbitration_id, data, is_fd)`, waiting up to `timeout` seconds
-    /// (`None`: forever, `0`: do not wait). Returns `None` on timeout. The GIL is released while
-    /// waiting, and Ctrl-C interrupts the wait.
+    /// (`None`, `inf` or a timeout beyond what the clock can represent: forever; `0`: do not
+    /// wait). Returns `None` on timeout; a negative or NaN timeout raises `ValueError`. The GIL
+    /// is released while waiting, and Ctrl-C interrupts the wait.
     #[pyo3(signature = (timeout=None))]
     fn recv<'py>(
         &self,
@@ -146,9 +147,10 @@ impl PyIceoryxBus {
         let start = Instant::now();
         let deadline = match timeout {
             None => None,
-            Some(t) if t.is_finite() && t >= 0.0 => {
-                Some(start + Duration::try_from_secs_f64(t).unwrap_or(Duration::MAX / 4))
-            }
+            // A deadline the clock cannot hold (1e19 s overflows `Instant`) is no deadline.
+            Some(t) if t.is_finite() && t >= 0.0 => Duration::try_from_secs_f64(t)
+                .ok()
+                .and_then(|d| start.checked_add(d)),
             Some(t) if t.is_infinite() && t > 0.0 => None,
             Some(t) => {
                 return Err(pyo3::exceptions::PyValueError::new_err(format!(

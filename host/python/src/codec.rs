@@ -383,6 +383,22 @@ impl FieldSource for Fields<'_> {
     }
 }
 
+/// Every field name a message takes from Python, in schema order: `group` for a group
+/// message, then the schema's fields (every multiplexed slot's too), without the end-to-end
+/// check that `encode` writes.
+pub fn field_names(def: &MessageDef) -> Vec<&'static str> {
+    let group = (def.addressing == Addressing::Group).then_some(GROUP);
+    group
+        .into_iter()
+        .chain(
+            def.fields
+                .iter()
+                .filter(|f| f.kind != FieldKind::Crc8)
+                .map(|f| f.name),
+        )
+        .collect()
+}
+
 /// Builds the message `kind` from named fields.
 ///
 /// Feed-forward fields (`ff_n`, `ff_torque_nm`) and setpoint velocities default to 0; every other
@@ -393,6 +409,26 @@ pub fn message_from_fields(
     map: &HashMap<String, Input>,
 ) -> Result<Message, FieldError> {
     let k = kind_by_name(kind).ok_or_else(|| FieldError::UnknownKind(kind.to_string()))?;
+    // A name no field of the message has is reported first, by name: a typo (`forc_n`) must
+    // not surface as the missing field it was meant to be.
+    let names = field_names(k.def());
+    let mut unknown: Vec<&str> = map
+        .keys()
+        .map(String::as_str)
+        .filter(|n| !names.contains(n))
+        .collect();
+    if !unknown.is_empty() {
+        unknown.sort_unstable();
+        return Err(FieldError::Unknown {
+            kind: k.def().name,
+            fields: unknown.join(", "),
+            expected: if names.is_empty() {
+                "none".to_string()
+            } else {
+                names.join(", ")
+            },
+        });
+    }
     let mut f = Fields {
         kind: k.def().name,
         map,
@@ -628,6 +664,18 @@ mod tests {
                 ..
             })
         ));
+        // A typo is named, even when it stands for a required field.
+        map.insert("forc_n".into(), Input::Float(10.0));
+        match message_from_fields("ForceSetpoint", &map) {
+            Err(FieldError::Unknown {
+                fields, expected, ..
+            }) => {
+                assert_eq!(fields, "forc_n");
+                assert_eq!(expected, "force_n, ff_n");
+            }
+            other => panic!("{other:?}"),
+        }
+        map.remove("forc_n");
         map.insert("force_n".into(), Input::Float(10.0));
         map.insert("forse_ff".into(), Input::Float(1.0));
         assert!(matches!(

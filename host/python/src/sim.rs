@@ -10,25 +10,36 @@
 use std::collections::{HashMap, VecDeque};
 
 use numpy::PyArray1;
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use vlca_leg::model::Linkage;
 use vlca_protocol::{CanFrame, Message, TelemetrySnapshot};
 use vlca_sim::leg_sim::{leg_firmware_config, TABLE_RANGE_RAD};
-use vlca_sim::scheduler::firmware_config;
+use vlca_sim::scheduler::{firmware_config, process_instance_seed};
 use vlca_sim::spread::Spread;
 use vlca_sim::{
     ActuatorSim, ActuatorSimConfig, ActuatorState, Cooling, ElastomerChoice, LegSim, LegSimConfig,
-    LegState, Material, Output, Rates, ANKLE_NODE_ID, KNEE_NODE_ID,
+    LegState, Output, Rates, ANKLE_NODE_ID, KNEE_NODE_ID,
 };
 
 use crate::codec::{snapshot_fields, Value};
 use crate::errors::SimError;
 use crate::frame::{frame_from_parts, frame_to_tuple, FrameTuple};
 
-/// Received frames kept for `recv` before the oldest are dropped (about 8 minutes of one node's
-/// 1 kHz telemetry; the count of dropped frames is `dropped_frames`).
-const MAX_QUEUED_FRAMES: usize = 500_000;
+/// Received frames kept for `recv` before the oldest are dropped, by default (about 8 minutes
+/// of one node's 1 kHz telemetry; the count of dropped frames is `dropped_frames`). The
+/// constructors' `rx_queue_depth` sets it.
+const DEFAULT_QUEUE_DEPTH: usize = 500_000;
+/// Largest `rx_queue_depth`: a queued frame takes about 80 bytes, so 10^7 frames are 800 MB.
+const MAX_QUEUE_DEPTH: usize = 10_000_000;
+/// Simulated time between two looks at Python's signals (Ctrl-C) during `step` and `run`, s.
+/// Each slice also drains the simulated host port, which holds `HOST_RX_DEPTH` (65 536)
+/// frames: a 50 ms slice brings about a hundred.
+const SLICE_S: f64 = 0.05;
+/// Most samples one `run` returns: each is a row of 20 (actuator) to 54 (leg) float64 columns,
+/// so 10^6 samples are 160 to 430 MB.
+const MAX_RUN_SAMPLES: f64 = 1.0e6;
 
 /// The fields of `ActuatorState`, in order, as `(name, getter)`.
 type StateField = (&'static str, fn(&ActuatorState) -> f64);
@@ -180,6 +191,13 @@ impl Backend {
         }
     }
 
+    fn host_rx_overflows(&self) -> u64 {
+        match self {
+            Backend::Actuator(s) => s.host_rx_overflows(),
+            Backend::Leg(s) => s.host_rx_overflows(),
+        }
+    }
+
     fn bus_voltage_v(&self) -> f64 {
         match self {
             Backend::Actuator(s) => s.bus_voltage_v(),
@@ -304,6 +322,8 @@ fn cooling_of(cooling: bool, ambient_c: f64) -> PyResult<Cooling> {
 pub struct PySim {
     sim: Backend,
     queue: VecDeque<(u64, CanFrame)>,
+    /// Most frames `queue` holds.
+    depth: usize,
     dropped: u64,
     /// Per-node telemetry assembled from classic frames (`TelemetrySnapshot::merge`).
     merged: HashMap<u8, TelemetrySnapshot>,
@@ -312,10 +332,11 @@ pub struct PySim {
 }
 
 impl PySim {
-    fn wrap(sim: Backend) -> Self {
+    fn wrap(sim: Backend, depth: usize) -> Self {
         Self {
             sim,
             queue: VecDeque::new(),
+            depth,
             dropped: 0,
             merged: HashMap::new(),
             telemetry: Columns::default(),
@@ -341,7 +362,7 @@ impl PySim {
                         .push(&telemetry_row(t_ns as f64 * 1e-9, node.raw(), &s));
                 }
             }
-            if self.queue.len() >= MAX_QUEUED_FRAMES {
+            if self.queue.len() >= self.depth {
                 self.queue.pop_front();
                 self.dropped += 1;
             }
@@ -350,19 +371,32 @@ impl PySim {
     }
 }
 
+/// The material by the names `vlca sim --material` takes (`ElastomerChoice::from_name`, the
+/// one table; older Python names such as `paper_linear` and `steel` are aliases).
 fn parse_material(name: &str) -> PyResult<ElastomerChoice> {
-    let n = name.to_ascii_lowercase();
-    if n == "paper" || n == "paper_linear" || n == "linear" {
-        return Ok(ElastomerChoice::PaperLinear);
+    ElastomerChoice::from_name(name).ok_or_else(|| {
+        SimError::new_err(format!(
+            "unknown material `{name}` ({})",
+            ElastomerChoice::names()
+        ))
+    })
+}
+
+/// `rx_queue_depth` checked: 1..=MAX_QUEUE_DEPTH.
+fn queue_depth(depth: usize) -> PyResult<usize> {
+    if (1..=MAX_QUEUE_DEPTH).contains(&depth) {
+        Ok(depth)
+    } else {
+        Err(PyValueError::new_err(format!(
+            "rx_queue_depth {depth}: must be within 1..={MAX_QUEUE_DEPTH} frames"
+        )))
     }
-    Material::from_name(name)
-        .map(ElastomerChoice::Installed)
-        .ok_or_else(|| {
-            SimError::new_err(format!(
-                "unknown material `{name}` (paper_linear, pu90a, pu80a, steel, bunan90a, viton75a, \
-                 epdm80a, silicone90a, silicone70a)"
-            ))
-        })
+}
+
+/// The boards' instance seed: the caller's, else the process's own draw (two processes serving
+/// one seed on one bus then differ; one process stays reproducible).
+fn instance_seed_of(seed: Option<u64>) -> Option<u64> {
+    Some(seed.unwrap_or_else(process_instance_seed))
 }
 
 fn check_duration(duration_s: f64) -> PyResult<()> {
@@ -382,21 +416,27 @@ impl PySim {
     /// - `output`: `"blocked"` (output fixed, as in the paper's identification) or
     ///   `"free_mass"` (a mass `mass_kg` >= 1 kg with viscous damping `damping_ns_per_m`; the
     ///   joint encoder reads `x_o / arm_m` when `arm_m` > 0, else 0);
-    /// - `material`: `"paper_linear"` (the paper's identified elastomer) or a material name
-    ///   (`"pu90a"`, `"steel"`, ...);
+    /// - `material`: `"paper"` (the paper's identified elastomer) or a material name, the same as
+    ///   `vlca sim --material` (`"pu90a"`, `"spring-steel"`, `"buna-n90a"`, ...; the older
+    ///   `"paper_linear"`, `"steel"`, ... are accepted too);
     /// - `cooling`: liquid cooling on or off; `ambient_c` the ambient temperature;
     /// - `seed`: every random stream; `node_id`: the actuator's CAN node id (1..=15);
     /// - `current_hz`, `force_hz`: loop rates; `telemetry_fd`: the node sends its telemetry as
     ///   one CAN FD frame (`TelemetryFd`) instead of the classic multiplexed `Telemetry` frame;
     /// - `ideal`: the plant is the nominal model the firmware assumes; by default it differs by
     ///   the seed's draw of the simulator's spread (thermal network, current sense; docs/sim.md
-    ///   "Spread").
+    ///   "Spread");
+    /// - `instance_seed`: seed of the heartbeat instance nonce; `None` = drawn once per process,
+    ///   so two processes with the same `seed` on one bus are told apart (`vlca scan`);
+    /// - `rx_queue_depth`: received frames kept for `recv` (oldest dropped beyond it and
+    ///   counted in `dropped_frames`), 1..=10^7, default 500 000.
     ///
-    /// Raises `SimError` for a bad value.
+    /// Raises `SimError` for a bad value (`ValueError` for a bad `rx_queue_depth`).
     #[staticmethod]
     #[pyo3(signature = (*, output="blocked", mass_kg=10.0, damping_ns_per_m=0.0, arm_m=0.0,
-        material="paper_linear", cooling=true, ambient_c=25.0, seed=0, node_id=1,
-        current_hz=20_000, force_hz=1_000, telemetry_fd=false, ideal=false))]
+        material="paper", cooling=true, ambient_c=25.0, seed=0, node_id=1,
+        current_hz=20_000, force_hz=1_000, telemetry_fd=false, ideal=false, instance_seed=None,
+        rx_queue_depth=DEFAULT_QUEUE_DEPTH))]
     #[allow(clippy::too_many_arguments)]
     fn actuator(
         output: &str,
@@ -412,7 +452,10 @@ impl PySim {
         force_hz: u32,
         telemetry_fd: bool,
         ideal: bool,
+        instance_seed: Option<u64>,
+        rx_queue_depth: usize,
     ) -> PyResult<Self> {
+        let depth = queue_depth(rx_queue_depth)?;
         let output = match output {
             "blocked" => Output::Blocked,
             "free_mass" => Output::FreeMass {
@@ -447,19 +490,20 @@ impl PySim {
             } else {
                 Spread::TYPICAL
             },
+            instance_seed: instance_seed_of(instance_seed),
             ..ActuatorSimConfig::default()
         };
         let sim = ActuatorSim::new(cfg).map_err(sim_err)?;
-        Ok(Self::wrap(Backend::Actuator(Box::new(sim))))
+        Ok(Self::wrap(Backend::Actuator(Box::new(sim)), depth))
     }
 
     /// The two-DOF leg (`vlca_sim::LegSim`): ankle = node 1, knee = node 2, one bus and supply,
     /// `payload_kg` at the hip, at rest at the default hip height. The host (you) sends every
     /// frame; no host controller runs inside. Other arguments as for `actuator`.
     #[staticmethod]
-    #[pyo3(signature = (*, payload_kg=10.0, material="paper_linear", cooling=true,
+    #[pyo3(signature = (*, payload_kg=10.0, material="paper", cooling=true,
         ambient_c=25.0, seed=0, current_hz=20_000, force_hz=1_000, telemetry_fd=false,
-        ideal=false))]
+        ideal=false, instance_seed=None, rx_queue_depth=DEFAULT_QUEUE_DEPTH))]
     #[allow(clippy::too_many_arguments)]
     fn leg(
         payload_kg: f64,
@@ -471,7 +515,10 @@ impl PySim {
         force_hz: u32,
         telemetry_fd: bool,
         ideal: bool,
+        instance_seed: Option<u64>,
+        rx_queue_depth: usize,
     ) -> PyResult<Self> {
+        let depth = queue_depth(rx_queue_depth)?;
         if !(payload_kg.is_finite() && payload_kg >= 0.0) {
             return Err(SimError::new_err(format!(
                 "payload {payload_kg} kg: must be finite and non-negative"
@@ -493,6 +540,7 @@ impl PySim {
             seed,
             rates,
             firmware: Some(fw),
+            instance_seed: instance_seed_of(instance_seed),
             ..if ideal {
                 LegSimConfig::ideal()
             } else {
@@ -500,7 +548,7 @@ impl PySim {
             }
         };
         let sim = LegSim::new(cfg).map_err(sim_err)?;
-        Ok(Self::wrap(Backend::Leg(Box::new(sim))))
+        Ok(Self::wrap(Backend::Leg(Box::new(sim)), depth))
     }
 
     /// `"actuator"` or `"leg"`.
@@ -540,26 +588,42 @@ impl PySim {
         }
     }
 
-    /// Received frames dropped because `recv` was not called (the queue holds 500 000).
+    /// Received frames dropped, oldest first, because `recv` was not called: beyond
+    /// `rx_queue_depth` (default 500 000) and, should the simulated host port ever fill, there.
     #[getter]
     fn dropped_frames(&self) -> u64 {
-        self.dropped
+        self.dropped + self.sim.host_rx_overflows()
     }
 
-    /// Advances the simulation by `duration_s` seconds (GIL released).
+    /// The most frames kept for `recv` (the constructors' `rx_queue_depth`).
+    #[getter]
+    fn rx_queue_depth(&self) -> usize {
+        self.depth
+    }
+
+    /// Advances the simulation by `duration_s` seconds, in slices of 50 ms of simulated time
+    /// with the GIL released; between slices the received frames are collected and Ctrl-C
+    /// raises `KeyboardInterrupt` (the simulation stays where the slice ended).
     fn step(&mut self, py: Python<'_>, duration_s: f64) -> PyResult<()> {
         check_duration(duration_s)?;
         let target = self.sim.time_s() + duration_s;
-        let sim = &mut self.sim;
-        py.detach(|| sim.step_until(target));
-        self.collect();
-        Ok(())
+        loop {
+            let until = (self.sim.time_s() + SLICE_S).min(target);
+            let sim = &mut self.sim;
+            py.detach(|| sim.step_until(until));
+            self.collect();
+            if until >= target {
+                return Ok(());
+            }
+            py.check_signals()?;
+        }
     }
 
     /// Advances the simulation by `duration_s`, sampling the true state every `1 / sample_hz`
     /// seconds. Returns float64 numpy arrays by name: `time_s`, every `vlca_sim::ActuatorState`
     /// field (for the leg: the `LegState` fields and every actuator field prefixed `ankle_` /
-    /// `knee_`), and `bus_v`.
+    /// `knee_`), and `bus_v`. At most 10^6 samples per call (`ValueError` beyond: the arrays
+    /// would not fit in memory); Ctrl-C raises `KeyboardInterrupt` between 50 ms slices.
     #[pyo3(signature = (duration_s, sample_hz=1000.0))]
     fn run<'py>(
         &mut self,
@@ -571,17 +635,35 @@ impl PySim {
         if !(sample_hz.is_finite() && sample_hz > 0.0 && sample_hz <= 1.0e6) {
             return Err(SimError::new_err("sample_hz must be in (0, 1e6]"));
         }
+        let samples = (duration_s * sample_hz).round();
+        if samples > MAX_RUN_SAMPLES {
+            return Err(PyValueError::new_err(format!(
+                "run({duration_s}, sample_hz={sample_hz}) would return {samples:e} samples; at \
+                 most {MAX_RUN_SAMPLES:e} per call: lower sample_hz, or call run() (or step()) \
+                 several times"
+            )));
+        }
         let t0 = self.sim.time_s();
-        let n = (duration_s * sample_hz).round() as usize;
+        let n = samples as usize;
+        // Samples per slice: about SLICE_S of simulated time, at least one.
+        let per_slice = ((SLICE_S * sample_hz).floor() as usize).max(1);
         let mut cols = Columns::default();
-        let sim = &mut self.sim;
-        py.detach(|| {
-            for k in 1..=n {
-                sim.step_until(t0 + k as f64 / sample_hz);
-                cols.push(&sim.state_row());
+        let mut k = 1;
+        while k <= n {
+            let last = (k + per_slice - 1).min(n);
+            let sim = &mut self.sim;
+            py.detach(|| {
+                for j in k..=last {
+                    sim.step_until(t0 + j as f64 / sample_hz);
+                    cols.push(&sim.state_row());
+                }
+            });
+            self.collect();
+            k = last + 1;
+            if k <= n {
+                py.check_signals()?;
             }
-        });
-        self.collect();
+        }
         let names: Vec<&'static str> = self.sim.state_row().iter().map(|(n, _)| *n).collect();
         cols.take_into(py, &names)
     }

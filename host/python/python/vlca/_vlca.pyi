@@ -62,6 +62,8 @@ class Sim:
         force_hz: int = ...,
         telemetry_fd: bool = ...,
         ideal: bool = ...,
+        instance_seed: Optional[int] = ...,
+        rx_queue_depth: int = ...,
     ) -> Sim: ...
     @staticmethod
     def leg(
@@ -75,6 +77,8 @@ class Sim:
         force_hz: int = ...,
         telemetry_fd: bool = ...,
         ideal: bool = ...,
+        instance_seed: Optional[int] = ...,
+        rx_queue_depth: int = ...,
     ) -> Sim: ...
     @property
     def kind(self) -> str: ...
@@ -84,6 +88,8 @@ class Sim:
     def node_ids(self) -> List[int]: ...
     @property
     def dropped_frames(self) -> int: ...
+    @property
+    def rx_queue_depth(self) -> int: ...
     record_telemetry: bool
     def step(self, duration_s: float) -> None: ...
     def run(self, duration_s: float, sample_hz: float = ...) -> Dict[str, np.ndarray]: ...

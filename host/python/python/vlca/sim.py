@@ -25,8 +25,13 @@ class Simulator:
     Keyword arguments are those of ``vlca._vlca.Sim.actuator`` (``output``, ``mass_kg``,
     ``damping_ns_per_m``, ``arm_m``, ``material``, ``cooling``, ``ambient_c``, ``seed``,
     ``node_id``, ``current_hz``, ``force_hz``, ``telemetry_fd``, ``ideal``: the nominal plant the
-    firmware assumes instead of the seed's draw of the simulator's spread). Time only advances in
-    :meth:`step` and :meth:`run`; the run is deterministic for a given seed.
+    firmware assumes instead of the seed's draw of the simulator's spread; ``instance_seed``: the
+    heartbeat instance nonce's seed, drawn once per process by default; ``rx_queue_depth``: the
+    received frames kept for :meth:`recv`, default 500 000). ``material`` takes the names of
+    ``vlca sim --material``: ``paper`` (default), ``spring-steel``, ``pu90a``,
+    ``silicone70a-reinforced``, ``buna-n90a``, ``viton75a``, ``pu80a``, ``epdm80a``,
+    ``silicone90a``. Time only advances in :meth:`step` and :meth:`run`; the run is
+    deterministic for a given seed.
     """
 
     def __init__(self, **kwargs: Any) -> None:
@@ -76,8 +81,18 @@ class Simulator:
         while (m := self.recv()) is not None:
             yield decode(m)
 
+    @property
+    def dropped_frames(self) -> int:
+        """Received frames dropped (oldest first) because :meth:`recv` was not called in time."""
+        return self._sim.dropped_frames
+
+    @property
+    def rx_queue_depth(self) -> int:
+        """The most received frames kept for :meth:`recv`."""
+        return self._sim.rx_queue_depth
+
     def step(self, duration_s: float) -> None:
-        """Advance by ``duration_s`` seconds of simulated time."""
+        """Advance by ``duration_s`` seconds of simulated time (Ctrl-C interrupts it)."""
         self._sim.step(float(duration_s))
 
     def run(self, duration_s: float, sample_hz: float = 1000.0) -> Dict[str, np.ndarray]:
@@ -108,7 +123,8 @@ class LegSimulator(Simulator):
     """``vlca_sim::LegSim``: the two-DOF leg, ankle = node 1 and knee = node 2, on one bus.
 
     Keyword arguments: ``payload_kg`` (at the hip, default 10), ``material``, ``cooling``,
-    ``ambient_c``, ``seed``, ``current_hz``, ``force_hz``, ``telemetry_fd``, ``ideal``. :meth:`run` and
+    ``ambient_c``, ``seed``, ``current_hz``, ``force_hz``, ``telemetry_fd``, ``ideal``,
+    ``instance_seed``, ``rx_queue_depth``. :meth:`run` and
     :meth:`state` report the joint angles, the hip position, joint torques and powers, and every
     actuator field prefixed ``ankle_`` / ``knee_``. No host controller runs inside: you send
     every frame.
