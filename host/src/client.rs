@@ -96,6 +96,11 @@ impl Known {
         self.0 & Self::slot(index) != 0
     }
 
+    /// The slot of the estimated winding temperature.
+    pub const WINDING_TEMP: u8 = vlca_protocol::TelemetrySlot::WindingTemp { temp_c: 0.0 }.index();
+    /// The slot of the measured housing temperature.
+    pub const HOUSING_TEMP: u8 = vlca_protocol::TelemetrySlot::HousingTemp { temp_c: 0.0 }.index();
+
     /// True when the fast fields have arrived.
     pub const fn has_fast(self) -> bool {
         self.0 & Self::FAST != 0

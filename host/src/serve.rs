@@ -125,36 +125,25 @@ pub struct SimSetup {
     pub seed: u64,
     /// The nominal plant the firmware assumes, without the spread (docs/sim.md, "Spread").
     pub ideal: bool,
+    /// Seed of the nodes' heartbeat instance nonces; `None` = from `seed`. A simulator that
+    /// shares a bus with others takes [`vlca_sim::scheduler::process_instance_seed`], so that
+    /// two with one physics seed still show up as two (the seed decides the physics, not the
+    /// identity).
+    pub instance_seed: Option<u64>,
 }
 
-/// Material names accepted on the command line.
-pub const MATERIALS: [(&str, Material); 8] = [
-    ("spring-steel", Material::SpringSteel),
-    ("pu90a", Material::Polyurethane90A),
-    ("silicone70a-reinforced", Material::ReinforcedSilicone70A),
-    ("buna-n90a", Material::BunaN90A),
-    ("viton75a", Material::Viton75A),
-    ("pu80a", Material::Polyurethane80A),
-    ("epdm80a", Material::Epdm80A),
-    ("silicone90a", Material::Silicone90A),
-];
-
-/// Parses a material name (`paper` = the identified linear model).
+/// Parses a material name: `paper` (the identified linear model) or a
+/// [`vlca_sim::Material::name`], the one table the CLI and the Python package share.
 pub fn parse_material(name: &str) -> Result<Option<Material>> {
-    if name == "paper" {
-        return Ok(None);
+    match ElastomerChoice::from_name(name) {
+        Some(ElastomerChoice::PaperLinear) => Ok(None),
+        Some(ElastomerChoice::Installed(m)) => Ok(Some(m)),
+        // `from_name` names no custom model; the arm keeps the match total.
+        Some(ElastomerChoice::Custom(_)) | None => Err(HostError::Input(format!(
+            "unknown material `{name}` ({})",
+            ElastomerChoice::names()
+        ))),
     }
-    MATERIALS
-        .iter()
-        .find(|(n, _)| *n == name)
-        .map(|(_, m)| Some(*m))
-        .ok_or_else(|| {
-            let names: Vec<&str> = MATERIALS.iter().map(|(n, _)| *n).collect();
-            HostError::Input(format!(
-                "unknown material `{name}` (paper, {})",
-                names.join(", ")
-            ))
-        })
 }
 
 /// Builds the simulation.
@@ -176,6 +165,7 @@ pub fn build(setup: &SimSetup) -> Result<Box<dyn ServedSim>> {
                 cooling,
                 material,
                 seed: setup.seed,
+                instance_seed: setup.instance_seed,
                 spread: if setup.ideal {
                     Spread::IDEAL
                 } else {
@@ -191,6 +181,7 @@ pub fn build(setup: &SimSetup) -> Result<Box<dyn ServedSim>> {
                 cooling,
                 material,
                 seed: setup.seed,
+                instance_seed: setup.instance_seed,
                 ..if setup.ideal {
                     LegSimConfig::ideal()
                 } else {
@@ -584,6 +575,7 @@ mod tests {
             material: None,
             seed: 1,
             ideal: true,
+            instance_seed: None,
         })
         .unwrap();
         let clock = Arc::new(AtomicU64::new(0));

@@ -265,7 +265,8 @@ impl Session {
         mut cycle: impl FnMut(&mut Session, u64, f64) -> Result<()>,
     ) -> Result<PacingStats> {
         let n = (duration.as_secs_f64() / period.as_secs_f64()).round() as u64;
-        let mut late = Vec::with_capacity(n as usize);
+        // Reserve for up to ~17 min at 1 kHz; a longer run grows the vector as it goes.
+        let mut late = Vec::with_capacity(n.min(1 << 20) as usize);
         let start = Instant::now() + period;
         for k in 0..n {
             if stop.load(Ordering::Relaxed) {
@@ -291,7 +292,7 @@ impl Session {
             late.push(Instant::now().duration_since(due).as_secs_f64() * 1e6);
             cycle(self, k, (k as f64) * period.as_secs_f64())?;
         }
-        let mut v = late.clone();
+        let mut v = late;
         Ok(PacingStats {
             cycles: n,
             period_us: period.as_secs_f64() * 1e6,

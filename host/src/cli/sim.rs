@@ -4,6 +4,8 @@ use anyhow::Result;
 use clap::{Args, ValueEnum};
 use vlca_host::error::exit;
 use vlca_host::serve::{self, ServeOptions, SimKind, SimSetup};
+use vlca_host::transport::{iceoryx, BusSpec};
+use vlca_sim::scheduler::process_instance_seed;
 
 use super::{print_json, Ctx};
 
@@ -28,14 +30,18 @@ pub struct SimArgs {
     /// Liquid cooling off (the pump stopped).
     #[arg(long)]
     pub no_cooling: bool,
-    /// Elastomer: `paper` (identified linear model) or a material (pu90a, pu80a, buna-n90a,
-    /// viton75a, epdm80a, silicone90a, silicone70a-reinforced, spring-steel).
+    /// Elastomer: `paper` (identified linear model) or a material (spring-steel, pu90a,
+    /// silicone70a-reinforced, buna-n90a, viton75a, pu80a, epdm80a, silicone90a: the names of
+    /// `vlca_sim::Material::name`, also Python's).
     #[arg(long, default_value = "paper")]
     pub material: String,
     /// Node id of the single actuator.
     #[arg(long, default_value_t = 1)]
     pub node: u8,
-    /// Seed of the sensor noise and of the plant's draw of the simulator's spread.
+    /// Seed of the sensor noise and of the plant's draw of the simulator's spread. It decides the
+    /// physics, not the boards' identity: each `vlca sim` process draws its own heartbeat
+    /// instance nonces, so two of them with one seed and node id show up as a duplicate in
+    /// `vlca scan`.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Simulate the nominal plant the firmware assumes: no spread of the thermal network and
@@ -68,7 +74,15 @@ impl SimArgs {
             material: serve::parse_material(&self.material)?,
             seed: self.seed,
             ideal: self.ideal,
+            instance_seed: Some(process_instance_seed()),
         })
+    }
+}
+
+fn announced_bus(spec: &BusSpec) -> String {
+    match spec {
+        BusSpec::Iceoryx2 { .. } => format!("{spec} (prefix {})", iceoryx::prefix()),
+        other => other.to_string(),
     }
 }
 
@@ -83,7 +97,7 @@ pub fn run(ctx: &Ctx, a: SimArgs) -> Result<i32> {
             "vlca sim: serving {:?} (nodes {:?}) on {} at {}x real time{}",
             a.model,
             nodes,
-            bus.describe(),
+            announced_bus(&ctx.bus),
             a.speed,
             if a.duration.is_none() {
                 "; Ctrl-C to stop"
@@ -99,7 +113,14 @@ pub fn run(ctx: &Ctx, a: SimArgs) -> Result<i32> {
     };
     let stats = serve::serve(sim.as_mut(), bus.as_mut(), &opts, &ctx.stop, |_| {})?;
     if ctx.json {
-        print_json(&serde_json::to_value(&stats)?);
+        let mut v = serde_json::to_value(&stats)?;
+        if let Some(o) = v.as_object_mut() {
+            o.insert("bus".into(), ctx.bus.to_string().into());
+            if matches!(ctx.bus, BusSpec::Iceoryx2 { .. }) {
+                o.insert("prefix".into(), iceoryx::prefix().into());
+            }
+        }
+        print_json(&v);
     } else {
         eprintln!(
             "served {:.2} s: {} frames in, {} frames out, {} dropped (senders that outran the bus), \
