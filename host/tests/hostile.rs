@@ -475,5 +475,15 @@ fn an_interrupted_replay_disables_the_nodes_it_enabled() {
     let seen = watch(&mut obs, Duration::from_millis(1000));
     let out = wait_output(replay, Duration::from_secs(3), "vlca replay");
     assert_disabled_by_the_host("replay", code(&out), &seen);
+    // Review finding: `replay --all` sent the node's own frames to the live node, which faulted
+    // with `duplicate_node_id`, and exited 0.
+    let out = on(&name, &["replay", "--all", f]).output().unwrap();
+    assert_eq!(code(&out), 7, "{}", text(&out));
+    assert!(text(&out).contains("duplicate_node_id"), "{}", text(&out));
+    let seen = watch(&mut obs, Duration::from_millis(300));
+    assert!(
+        seen.iter().all(|s| s.2 != FaultCode::DuplicateNodeId),
+        "the refused replay still faulted the node: {seen:?}"
+    );
     let _ = std::fs::remove_dir_all(dir);
 }

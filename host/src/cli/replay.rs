@@ -65,6 +65,9 @@ pub fn run(ctx: &Ctx, a: ReplayArgs) -> Result<i32> {
         }
     }
     let mut bus = ctx.open()?;
+    if a.all {
+        refuse_live_nodes(bus.as_mut(), &frames)?;
+    }
     let result = send_paced(ctx, &a, &frames, bus.as_mut());
     let mut disabled = Ok(());
     for n in &enabled {
@@ -107,6 +110,42 @@ pub fn run(ctx: &Ctx, a: ReplayArgs) -> Result<i32> {
     } else {
         exit::OK
     })
+}
+
+/// With `--all`, the recording's node frames go out too: a live node that hears its own id
+/// from another station faults with `duplicate_node_id`. Listens for 150 ms (more than one
+/// heartbeat period) and refuses, exit 7, when a node whose frames the recording holds answers.
+fn refuse_live_nodes(
+    bus: &mut dyn vlca_host::transport::Transport,
+    frames: &[(u64, vlca_protocol::CanFrame)],
+) -> Result<(), HostError> {
+    let mut recorded = std::collections::BTreeSet::new();
+    for (_, f) in frames {
+        if let Ok((n, m)) = vlca_protocol::decode(f) {
+            if m.kind().def().direction == Direction::NodeToHost && !n.is_broadcast() {
+                recorded.insert(n.raw());
+            }
+        }
+    }
+    if recorded.is_empty() {
+        return Ok(());
+    }
+    let end = Instant::now() + Duration::from_millis(150);
+    while let Some(left) = end.checked_duration_since(Instant::now()) {
+        let Some(f) = bus.recv_timeout(left)? else {
+            break;
+        };
+        if let Ok((n, Message::Heartbeat { .. })) = vlca_protocol::decode(&f) {
+            if recorded.contains(&n.raw()) {
+                return Err(HostError::Check(format!(
+                    "node {n} is live on this bus, and the recording holds its own frames: \
+                     replaying them (--all) would make it fault with duplicate_node_id. Replay \
+                     without --all (host frames only), or on a bus without that node"
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Sends `frames` at their log times (scaled by `--speed`) until the end or a stop; returns how
