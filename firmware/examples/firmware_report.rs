@@ -245,17 +245,29 @@ fn main() {
     println!();
     println!("## Safety");
     println!(
-        "watchdog {} ms, damped stop {} ms, bus {}..{} V",
+        "watchdog {} ms, damped stop {} ms, bus {}..{} V, braking threshold {} V (no regeneration above it)",
         c.safety.watchdog_timeout_ms,
         c.safety.damping_time_ms,
         c.safety.bus_under_v,
-        c.safety.bus_over_v
+        c.safety.bus_over_v,
+        c.safety.bus_brake_v
     );
     println!();
     println!("## Faults (code | name | detection | reaction)");
     for &f in FaultCode::ALL.iter().skip(1) {
         let r = match reaction(f) {
             FaultReaction::BridgeOff => "bridge off at once".to_string(),
+            FaultReaction::ActiveShortAtSpeed => {
+                let s = vlca_firmware::safety::ActiveShort::new(&c);
+                let w = s.rectifier_speed_rad_s(c.safety.bus_over_v);
+                format!(
+                    "active short (all low sides on) if |w_m| >= {:.2} x the rectifier speed ({:.0} rad/s at {} V), held until below {:.2} x; else bridge off at once",
+                    vlca_firmware::safety::SHORT_ENTER_FRACTION,
+                    w,
+                    c.safety.bus_over_v,
+                    vlca_firmware::safety::SHORT_RELEASE_FRACTION
+                )
+            }
             FaultReaction::DampThenOff => format!(
                 "motor damping i_q = -K_d,m w_m / N for {} ms (if the bridge was on), then off",
                 c.safety.damping_time_ms

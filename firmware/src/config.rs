@@ -317,6 +317,13 @@ pub struct Safety {
     pub bus_under_v: f32,
     /// Bus over-voltage trip, V.
     pub bus_over_v: f32,
+    /// Braking threshold, V: above it the current loop stops regenerating (a q current that
+    /// opposes the motor's rotation, `i_q ω_m < 0`, is replaced by zero), because a bench
+    /// supply cannot sink current and the regenerated energy only charges the bus capacitance.
+    /// Must lie strictly between the two trips. Default 56 V: above the simulated brake
+    /// chopper's 52 V (which then acts first) and 2 V below the 58 V trip. Set by the board
+    /// (`vlca_board_config::BusSense::brake_v`), not a protocol parameter.
+    pub bus_brake_v: f32,
     /// Highest bus voltage the board's sense reads with headroom, V: both bus limits must lie
     /// at or below it, or the trip could never fire (the B-G431B-ESC1's divider reads at most
     /// 34.3 V, so the core's 58 V default is refused there). Set by the board
@@ -462,6 +469,7 @@ impl Default for Config {
                 damping_time_ms: 200,
                 bus_under_v: 20.0,
                 bus_over_v: 58.0,
+                bus_brake_v: 56.0,
                 bus_measurable_max_v: 100.0,
                 bus_persist_samples: 10,
             },
@@ -502,7 +510,8 @@ pub enum ConfigError {
     MotorPosition,
     /// Thermal parameters bad (limits must satisfy soft < hard < 155 °C).
     Thermal,
-    /// Watchdog, damping time or bus limits bad.
+    /// Watchdog, damping time or bus limits bad (under-voltage < braking threshold <
+    /// over-voltage ≤ measurable).
     Safety,
 }
 
@@ -738,7 +747,8 @@ impl Config {
                 && s.damping_time_ms <= 5000
                 && pos(s.bus_under_v)
                 && pos(s.bus_over_v)
-                && s.bus_under_v < s.bus_over_v
+                && s.bus_under_v < s.bus_brake_v
+                && s.bus_brake_v < s.bus_over_v
                 && s.bus_over_v <= s.bus_measurable_max_v
                 && s.bus_measurable_max_v <= 100.0
                 && (1..=1000).contains(&s.bus_persist_samples),
@@ -801,7 +811,7 @@ mod tests {
     #[test]
     fn each_bad_value_gives_its_error() {
         type Case = (fn(&mut Config), ConfigError);
-        let cases: [Case; 16] = [
+        let cases: [Case; 19] = [
             (|c| c.node_id = 0, ConfigError::NodeId),
             (
                 |c| c.rates.current_loop_hz = 50_000,
@@ -842,6 +852,9 @@ mod tests {
             ),
             (|c| c.thermal.hard_limit_c = 160.0, ConfigError::Thermal),
             (|c| c.safety.watchdog_timeout_ms = 0, ConfigError::Safety),
+            (|c| c.safety.bus_brake_v = 58.0, ConfigError::Safety),
+            (|c| c.safety.bus_brake_v = 20.0, ConfigError::Safety),
+            (|c| c.safety.bus_brake_v = f32::NAN, ConfigError::Safety),
         ];
         for (mutate, want) in cases {
             let mut c = Config::default();

@@ -35,6 +35,14 @@ pub struct CurrentSample {
 }
 
 /// Three PWM duty cycles in `[0, 1]`, the only output of the current loop.
+///
+/// Three bridge states: switching (`enabled`, the duties), open (`!enabled`, all six switches
+/// off: the body diodes rectify any back-EMF above the bus into it) and the active short
+/// ([`PhaseDuties::ACTIVE_SHORT`]: all three low sides on, all high sides off, so the phase
+/// voltages are zero and the back-EMF drives current through the winding, not into the bus).
+/// The short is `enabled` with zero duties, which is what it is to a consumer that reads only
+/// the duties; `active_short` says it explicitly, so that a board maps it to the timer without
+/// rounding (every compare at 0) and a plant without a dead-time error.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PhaseDuties {
     /// Phase A duty.
@@ -45,6 +53,19 @@ pub struct PhaseDuties {
     pub c: f32,
     /// False when the bridge must be switched off (all switches open).
     pub enabled: bool,
+    /// All three low-side switches on, all high sides off (with `enabled` and zero duties).
+    pub active_short: bool,
+}
+
+impl PhaseDuties {
+    /// The active short circuit: every low side on (duty 0 on every phase), no switching.
+    pub const ACTIVE_SHORT: PhaseDuties = PhaseDuties {
+        a: 0.0,
+        b: 0.0,
+        c: 0.0,
+        enabled: true,
+        active_short: true,
+    };
 }
 
 /// Sampled at the force/position-loop interrupt.

@@ -25,7 +25,7 @@
 //! | host → target | `b<kind:1><n:4>` | bench: `n` steps of kind 0 (current) or 1 (force) |
 //! | host → target | `q<code:2>` | quit QEMU (semihosting exit; 0 is success) |
 //! | target → host | `t...` / `d...` | a frame from `Node::poll_tx` |
-//! | target → host | `J<a><b><c><en:1>` | duties of the current tick (after its frames) |
+//! | target → host | `J<a><b><c><en:1>` | duties of the current tick (after its frames); `en` 0 open, 1 switching, 2 the active short |
 //! | target → host | `K` | the force tick is done (after its frames) |
 //! | target → host | `B<ticks:8><cal:8>` | bench: SysTick ticks for the steps and for the calibration loop |
 //! | target → host | `z` / `\r` / `\x07` | SLCAN transmit ack / ok / error |
@@ -421,7 +421,12 @@ pub fn encode_target(line: &TargetLine) -> LineBuf {
             out.f32(d.a);
             out.f32(d.b);
             out.f32(d.c);
-            out.byte(if d.enabled { b'1' } else { b'0' });
+            // 0 open, 1 switching, 2 the active short (all low sides on).
+            out.byte(match (d.enabled, d.active_short) {
+                (_, true) => b'2',
+                (true, false) => b'1',
+                (false, false) => b'0',
+            });
         }
         TargetLine::ForceDone => out.byte(b'K'),
         TargetLine::Bench { steps, calibration } => {
@@ -461,6 +466,7 @@ pub fn decode_target(s: &[u8]) -> Result<TargetLine, WireError> {
                 b: f32_at(s, 9)?,
                 c: f32_at(s, 17)?,
                 enabled: hex_n(s, 25, 1)? != 0,
+                active_short: hex_n(s, 25, 1)? == 2,
             }))
         }
         b'K' => exact(1).map(|_| TargetLine::ForceDone),
@@ -552,7 +558,9 @@ mod tests {
                 b: 0.25,
                 c: 1.0,
                 enabled: true,
+                active_short: false,
             }),
+            TargetLine::Duties(PhaseDuties::ACTIVE_SHORT),
             TargetLine::ForceDone,
             TargetLine::Bench {
                 steps: 123,

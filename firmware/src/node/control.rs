@@ -135,16 +135,34 @@ impl ControlConfig {
 
 impl Node {
     /// Current-loop step: phase currents and rotor position in, three duties out.
+    ///
+    /// Two reactions to a rising bus act here, every period: above the braking threshold a q
+    /// reference that would regenerate (`i_q ω_m < 0`) is replaced by zero, and an over-voltage
+    /// at speed shorts the motor ([`crate::safety::ActiveShort`]) instead of opening the bridge.
     pub fn current_step(&mut self, now: Instant, sample: &CurrentSample) -> PhaseDuties {
         let i = [sample.i_a_a, sample.i_b_a, sample.i_c_a];
-        if let Some(code) =
-            self.derived
-                .checks
-                .elec
-                .check(i, sample.bus_v, self.state.bridge_active())
-        {
+        let fault = self
+            .derived
+            .checks
+            .elec
+            .check(i, sample.bus_v, self.state.bridge_active());
+        if let Some(code) = fault {
             self.raise_fault(now, code, 0);
         }
+        let over_voltage = fault == Some(FaultCode::BusOverVoltage);
+        if (over_voltage || self.kept.short.on)
+            && self
+                .kept
+                .short
+                .update(over_voltage, sample.bus_v, self.t.motor_vel_rad_s)
+        {
+            self.kept.foc.reset();
+            self.last_foc = FocOutput::default();
+            self.t.bridge_enabled = false;
+            self.t.active_short = true;
+            return PhaseDuties::ACTIVE_SHORT;
+        }
+        self.t.active_short = false;
         let active = self.state.bridge_active() || (self.state == State::Fault && self.damping);
         if self.state == State::Calibrating {
             match self.kept.foc.offsets.add(i) {
@@ -163,15 +181,20 @@ impl Node {
             self.kept.foc.reset();
             self.last_foc = FocOutput::default();
             self.t.bridge_enabled = false;
+            self.t.regen_limited = false;
             return PhaseDuties::default();
         }
-        let out = self.kept.foc.step(
-            i,
-            sample.motor_counts,
-            sample.bus_v,
-            self.i_q_ref_a,
-            self.t.motor_vel_rad_s,
-        );
+        // A bench supply cannot sink current: above the braking threshold, a reference that
+        // opposes the rotation (it would turn mechanical energy into charge on the bus) is
+        // replaced by zero, and the motor coasts instead.
+        let w = self.t.motor_vel_rad_s;
+        let regen = sample.bus_v > self.derived.checks.elec.brake_v && self.i_q_ref_a * w < 0.0;
+        self.t.regen_limited = regen;
+        let i_q_ref = if regen { 0.0 } else { self.i_q_ref_a };
+        let out = self
+            .kept
+            .foc
+            .step(i, sample.motor_counts, sample.bus_v, i_q_ref, w);
         self.i2_sum += out.i_d_a * out.i_d_a + out.i_q_a * out.i_q_a;
         self.i2_count = self.i2_count.saturating_add(1);
         self.last_foc = out;
@@ -182,6 +205,7 @@ impl Node {
             b,
             c,
             enabled: true,
+            active_short: false,
         }
     }
 

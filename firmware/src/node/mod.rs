@@ -49,6 +49,7 @@ use crate::io::{ForceSample, Instant};
 use crate::modes::Setpoint;
 use crate::safety::state::State;
 use crate::safety::watchdog::Watchdog;
+use crate::safety::ActiveShort;
 use crate::sensing::calibration::{CalibrationError, StiffnessCalibration, StiffnessFit};
 use crate::thermal::ThermalObserver;
 use control::ControlConfig;
@@ -125,6 +126,12 @@ pub struct NodeTelemetry {
     pub duties: [f32; 3],
     /// Bridge switching.
     pub bridge_enabled: bool,
+    /// The bridge is in the active short (all low sides on; `bridge_enabled` is false): the
+    /// over-voltage reaction at speed.
+    pub active_short: bool,
+    /// This current step's q reference was replaced by zero because the bus is above the
+    /// braking threshold and it would have regenerated (`i_q ω_m < 0`).
+    pub regen_limited: bool,
     /// Bus voltage, V.
     pub bus_v: f32,
     /// Estimated winding temperature, °C.
@@ -170,6 +177,8 @@ impl Default for NodeTelemetry {
             i_d_a: 0.0,
             duties: [0.0; 3],
             bridge_enabled: false,
+            active_short: false,
+            regen_limited: false,
             bus_v: 0.0,
             winding_temp_c: 0.0,
             housing_temp_c: 0.0,
@@ -236,6 +245,9 @@ struct Kept {
     foc: CurrentController,
     force: ForceState,
     thermal: ThermalObserver,
+    /// The over-voltage's active short: a physical state (the rotor is still turning), so no
+    /// configuration change or fault clear ends it; only the motor slowing down does.
+    short: ActiveShort,
 }
 
 impl Kept {
@@ -244,6 +256,7 @@ impl Kept {
             foc: CurrentController::new(c),
             force: ForceState::new(c.force.controller),
             thermal: ThermalObserver::new(c),
+            short: ActiveShort::new(c),
         }
     }
 }

@@ -171,6 +171,7 @@ impl Node {
             self.t.force_n,
         );
         k.thermal.configure(&c);
+        k.short.configure(&c);
         self.derived = derived;
         if live {
             // A lowered current limit applies at once, not at the next thermal update.

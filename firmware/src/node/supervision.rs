@@ -118,8 +118,9 @@ impl Node {
             return;
         }
         if self.state == State::Fault {
-            // Latched: the first fault stays; an electrical fault still opens the bridge.
-            if reaction(code) == FaultReaction::BridgeOff {
+            // Latched: the first fault stays; an electrical fault still opens the bridge (an
+            // over-voltage at speed shorts it, in the current step).
+            if reaction(code) != FaultReaction::DampThenOff {
                 self.damping = false;
             }
             return;

@@ -1271,3 +1271,104 @@ fn telemetry_joint_velocity_is_fused_from_the_motor_encoder() {
         "fused noise {sd_f} rad/s is not well below the encoder's {sd_e} rad/s"
     );
 }
+
+/// One millisecond with the motor turning `counts` encoder counts (2048 per revolution).
+fn spin_ms(r: &mut Rig, counts: i32) {
+    r.force.motor_counts = r.force.motor_counts.wrapping_add(counts);
+    r.current.motor_counts = r.force.motor_counts;
+    r.ms(1);
+}
+
+/// A configuration for a motor that turns while its joint and elastomer stand still (the
+/// consistency check would call that a lost encoder).
+fn spinning_config() -> Config {
+    let mut c = Config::default();
+    c.joint.encoder_consistency_rad_s = 0.0;
+    c
+}
+
+#[test]
+fn above_the_braking_threshold_a_regenerating_q_reference_is_replaced_by_zero() {
+    // 65 counts per ms = 199 rad/s. The same run commanded −5 A (braking a positive rotation,
+    // i_q ω < 0) and 0 A: on a bus above the 56 V threshold both must drive the same duties.
+    let run = |i_q_a: f32, bus_v: f32| {
+        let mut r = Rig::enabled(spinning_config());
+        r.current.bus_v = bus_v;
+        r.force.bus_v = bus_v;
+        let mut duties = Vec::new();
+        let mut limited = false;
+        for _ in 0..20 {
+            r.send(&Message::CurrentSetpoint { i_q_a });
+            spin_ms(&mut r, 65);
+            duties.push(r.last_duties);
+            limited |= r.node.telemetry().regen_limited;
+        }
+        assert_eq!(r.node.state(), State::Enabled, "no trip below 58 V");
+        (duties, limited, r.node.telemetry().i_q_ref_a)
+    };
+    let (braking, limited, i_ref) = run(-5.0, 57.0);
+    let (coasting, _, _) = run(0.0, 57.0);
+    assert!(limited, "the braking reference was limited");
+    assert_eq!(
+        i_ref, -5.0,
+        "the force loop's reference itself is unchanged"
+    );
+    assert_eq!(braking, coasting);
+    // Below the threshold the brake acts, and a motoring reference is never limited.
+    let (below, limited, _) = run(-5.0, 55.0);
+    assert!(!limited);
+    assert_ne!(below, coasting);
+    let (_, limited, _) = run(5.0, 57.0);
+    assert!(!limited, "i_q ω > 0 draws from the bus");
+}
+
+#[test]
+fn an_over_voltage_at_speed_shorts_the_motor_until_it_has_slowed() {
+    // Back-driven with the bridge off (disabled): 358 counts per ms = 1098 rad/s, above
+    // 0.8 × the 1160 rad/s at which the open bridge rectifies into a 60 V bus.
+    let mut r = Rig::new(spinning_config());
+    for _ in 0..5 {
+        spin_ms(&mut r, 358);
+    }
+    assert!(!r.last_duties.enabled);
+    r.current.bus_v = 60.0;
+    r.force.bus_v = 60.0;
+    spin_ms(&mut r, 358);
+    assert_eq!(r.node.fault(), FaultCode::BusOverVoltage);
+    assert_eq!(r.last_duties, PhaseDuties::ACTIVE_SHORT);
+    assert!(r.node.telemetry().active_short && !r.node.telemetry().bridge_enabled);
+    // Held while the bus stays high and through a fault clear: the rotor still turns.
+    r.send(&Message::Nmt(NmtCommand::ClearFaults));
+    for _ in 0..50 {
+        spin_ms(&mut r, 358);
+        assert_eq!(r.last_duties, PhaseDuties::ACTIVE_SHORT);
+    }
+    // Even with the bus back: held until the speed is below 0.6 × the rectifier speed
+    // (696 rad/s at 60 V, 557 at 48 V).
+    r.current.bus_v = 48.0;
+    r.force.bus_v = 48.0;
+    spin_ms(&mut r, 200);
+    assert_eq!(r.last_duties, PhaseDuties::ACTIVE_SHORT, "614 rad/s: held");
+    // 460 rad/s: open after three force periods below the release speed.
+    for _ in 0..3 {
+        spin_ms(&mut r, 150);
+        assert_eq!(r.last_duties, PhaseDuties::ACTIVE_SHORT);
+    }
+    spin_ms(&mut r, 150);
+    assert!(!r.last_duties.enabled, "460 rad/s: open");
+    assert!(!r.last_duties.active_short && !r.node.telemetry().active_short);
+}
+
+#[test]
+fn an_over_voltage_below_the_rectifier_speed_opens_the_bridge() {
+    // 0.79 × 1160 rad/s: the open bridge cannot pump the bus, so the reaction is to open it.
+    let mut r = Rig::enabled(spinning_config());
+    r.current.bus_v = 60.0;
+    r.force.bus_v = 60.0;
+    for _ in 0..3 {
+        r.send(&Message::CurrentSetpoint { i_q_a: 0.0 });
+        spin_ms(&mut r, 298);
+    }
+    assert_eq!(r.node.fault(), FaultCode::BusOverVoltage);
+    assert!(!r.last_duties.enabled && !r.last_duties.active_short);
+}

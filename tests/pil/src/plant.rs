@@ -224,6 +224,7 @@ mod bridge_tests {
             b: 0.52,
             c: 0.48,
             enabled: true,
+            active_short: false,
         };
         for _ in 0..200 {
             p.step(&d, 50e-6, 10, 48.0);
