@@ -318,8 +318,9 @@ pub struct Safety {
     /// Bus over-voltage trip, V.
     pub bus_over_v: f32,
     /// Braking threshold, V: above it the current loop stops regenerating (a q current that
-    /// opposes the motor's rotation, `i_q ω_m < 0`, is replaced by zero), because a bench
-    /// supply cannot sink current and the regenerated energy only charges the bus capacitance.
+    /// opposes the motor's rotation, `i_q ω_m < 0`, is replaced by zero, and scaled down over
+    /// the 1 V below, `safety::BRAKE_RAMP_V`), because a bench supply cannot sink current and
+    /// the regenerated energy only charges the bus capacitance.
     /// Must lie strictly between the two trips. Default 56 V: above the simulated brake
     /// chopper's 52 V (which then acts first) and 2 V below the 58 V trip. Set by the board
     /// (`vlca_board_config::BusSense::brake_v`), not a protocol parameter.

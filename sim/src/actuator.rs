@@ -256,7 +256,14 @@ impl ActuatorPlant {
             f64::from(self.duties.c),
         ];
         let temp_c = self.thermal.state.winding_c;
-        if self.duties.enabled {
+        if self.duties.active_short {
+            // All three low sides on, no switching (so no dead-time error): the phase
+            // voltages are zero, the back-EMF drives the short-circuit current through the
+            // winding, which brakes the rotor in its own resistance, and the bus sees nothing.
+            self.motor.step(dt_s, 0.0, 0.0, self.omega_m, temp_c);
+            self.last_bus_a = 0.0;
+            self.last_elec_w = 0.0;
+        } else if self.duties.enabled {
             let out: BridgeOutput = self.inverter.output(d, true, self.i_abc, bus_v);
             let (v_d, v_q) = abc_to_dq_sc(out.v_abc[0], out.v_abc[1], out.v_abc[2], self.sc);
             let before = self.motor.state;

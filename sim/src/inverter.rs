@@ -7,6 +7,9 @@
 //! i_bus = Σ d_x i_x
 //! ```
 //!
+//! In the active short (`PhaseDuties::active_short`: every low side on) the phase voltages are
+//! zero and the bus current is zero; the plant ([`crate::actuator`]) applies it directly.
+//!
 //! With the bridge disabled the plant ([`crate::actuator`]) uses a rectifier model instead:
 //! no current below the bus, and a q-axis clamp at `V_bus/√3` (six-pulse diode rectification,
 //! averaged) when the back-EMF exceeds it. [`Inverter::output`] with `enabled = false` gives

@@ -184,13 +184,24 @@ impl Node {
             self.t.regen_limited = false;
             return PhaseDuties::default();
         }
-        // A bench supply cannot sink current: above the braking threshold, a reference that
-        // opposes the rotation (it would turn mechanical energy into charge on the bus) is
-        // replaced by zero, and the motor coasts instead.
+        // A bench supply cannot sink current: a reference that opposes the rotation (it
+        // turns mechanical energy into charge on the bus) is scaled down over the ramp below
+        // the braking threshold and is zero above it; the motor coasts instead. A ramp, not a
+        // step, so that the current loop follows it: a step at the threshold leaves the
+        // winding's current to decay into the bus after the bus is already there.
         let w = self.t.motor_vel_rad_s;
-        let regen = sample.bus_v > self.derived.checks.elec.brake_v && self.i_q_ref_a * w < 0.0;
+        let mut i_q_ref = self.i_q_ref_a;
+        let mut regen = false;
+        if i_q_ref * w < 0.0 {
+            let room = (self.derived.checks.elec.brake_v - sample.bus_v)
+                * (1.0 / crate::safety::BRAKE_RAMP_V);
+            if !(room >= 1.0) {
+                regen = true;
+                // NaN (an unreadable bus) gives no regeneration at all.
+                i_q_ref *= if room > 0.0 { room } else { 0.0 };
+            }
+        }
         self.t.regen_limited = regen;
-        let i_q_ref = if regen { 0.0 } else { self.i_q_ref_a };
         let out = self
             .kept
             .foc

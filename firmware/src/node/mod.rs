@@ -129,8 +129,9 @@ pub struct NodeTelemetry {
     /// The bridge is in the active short (all low sides on; `bridge_enabled` is false): the
     /// over-voltage reaction at speed.
     pub active_short: bool,
-    /// This current step's q reference was replaced by zero because the bus is above the
-    /// braking threshold and it would have regenerated (`i_q ω_m < 0`).
+    /// This current step's q reference would have regenerated (`i_q ω_m < 0`) and was scaled
+    /// down, because the bus is inside the ramp below the braking threshold, or replaced by
+    /// zero, because it is above.
     pub regen_limited: bool,
     /// Bus voltage, V.
     pub bus_v: f32,

@@ -50,6 +50,12 @@ pub const fn reaction(code: FaultCode) -> FaultReaction {
     }
 }
 
+/// Width of the ramp below the braking threshold over which a regenerating q reference is
+/// scaled from all of it down to zero, V. 1 V: at the ESC1's 26 V threshold the ramp starts
+/// at its 25 V rating, and a 1 mF bus rising at a 10 A brake (about 4.5 V/ms) crosses it in
+/// about 0.2 ms, slower than the current loop's 0.16 ms time constant.
+pub const BRAKE_RAMP_V: f32 = 1.0;
+
 /// √3.
 const SQRT_3: f32 = 1.732_050_8;
 
