@@ -530,6 +530,12 @@ pub struct BusSense {
     /// Over-voltage trip, V: above the rated supply (a full supply never trips it), inside the
     /// measurable range (or it never fires).
     pub over_v: f32,
+    /// Braking threshold, V (the core's `safety.bus_brake_v`): above it the current loop stops
+    /// regenerating, over the 1 V below it it regenerates less. Above the rated supply (or a
+    /// full supply could never brake) and below the over-voltage trip, inside the measurable
+    /// range: a bench supply cannot sink the energy of a braked or back-driven motor, so the
+    /// bus must stop rising before it trips.
+    pub brake_v: f32,
     /// Under-voltage trip, V.
     pub under_v: f32,
 }
@@ -615,6 +621,8 @@ pub enum ConfigError {
     },
     /// The over-voltage trip is below the rated supply: a full supply would trip it.
     BusTripBelowRated,
+    /// The braking threshold is not above the rated supply and below the over-voltage trip.
+    BusBrake,
     /// A PLL value is outside RM0440's ranges, or SYSCLK is not what the timings assume.
     Clock,
     /// A bit-timing field is outside the FDCAN's range, or SJW > tseg2.
@@ -674,6 +682,9 @@ impl fmt::Display for ConfigError {
             ConfigError::BusTripBelowRated => {
                 f.write_str("over-voltage trip below the board's rated supply")
             }
+            ConfigError::BusBrake => f.write_str(
+                "braking threshold not between the rated supply and the over-voltage trip",
+            ),
             ConfigError::Clock => f.write_str("PLL outside RM0440's ranges"),
             ConfigError::CanField => f.write_str("CAN bit-timing field out of range"),
             ConfigError::CanBitrate { got } => write!(f, "CAN bit timing gives {got} bit/s"),
@@ -716,6 +727,7 @@ impl BoardConfig {
         config.load_cell.check_enabled = false;
         config.safety.bus_over_v = self.bus.over_v;
         config.safety.bus_under_v = self.bus.under_v;
+        config.safety.bus_brake_v = self.bus.brake_v;
         config.safety.bus_measurable_max_v =
             self.bus.full_scale_v(self.adc.vref_v) * BUS_TRIP_HEADROOM;
         config.current.modulation_limit = self.bridge.modulation_limit;
@@ -832,7 +844,7 @@ impl BoardConfig {
     fn check_bus(&self) -> Result<(), ConfigError> {
         let b = &self.bus;
         let full_scale_v = b.full_scale_v(self.adc.vref_v);
-        for limit_v in [b.under_v, b.over_v] {
+        for limit_v in [b.under_v, b.brake_v, b.over_v] {
             if !(limit_v > 0.0 && limit_v <= full_scale_v * BUS_TRIP_HEADROOM) {
                 return Err(ConfigError::BusLimit {
                     limit_v,
@@ -848,6 +860,9 @@ impl BoardConfig {
         }
         if b.over_v <= b.rated_max_v {
             return Err(ConfigError::BusTripBelowRated);
+        }
+        if !(b.brake_v > b.rated_max_v && b.brake_v < b.over_v) {
+            return Err(ConfigError::BusBrake);
         }
         Ok(())
     }
@@ -1117,6 +1132,10 @@ impl BoardConfig {
             bottom_ohm: 18_000.0,
             rated_max_v: 25.0,
             over_v: 27.0,
+            // Halfway between the rating and the trip: regeneration is scaled down from 25 V
+            // and stops at 26 V, so a braked or back-driven motor leaves the bus below the
+            // trip (the simulated ESC1 bench, `sim/tests/regen.rs`).
+            brake_v: 26.0,
             under_v: 10.0,
         },
         analog: ESC1_ANALOG,

@@ -168,6 +168,29 @@ fn an_over_voltage_trip_below_the_rated_supply_is_refused() {
 }
 
 #[test]
+fn the_braking_threshold_lies_between_the_rated_supply_and_the_trip() {
+    for board in BOARDS {
+        let b = board.bus;
+        assert!(b.rated_max_v < b.brake_v && b.brake_v < b.over_v, "{}", board.name);
+        assert_eq!(board.core_config().safety.bus_brake_v, b.brake_v);
+        assert_eq!(board.core_config().validate(), Ok(()), "{}", board.name);
+    }
+    for brake_v in [25.0, 24.0, 27.0, 30.0] {
+        let mut b = ESC1;
+        b.bus.brake_v = brake_v;
+        assert_eq!(b.validate(), Err(ConfigError::BusBrake), "{brake_v} V");
+    }
+    let mut b = ESC1;
+    b.bus.brake_v = f32::NAN;
+    assert!(matches!(b.validate(), Err(ConfigError::BusLimit { .. })));
+    // Above what the divider reads: the range check names it first.
+    let mut b = ESC1;
+    b.bus.brake_v = 40.0;
+    b.bus.over_v = 41.0;
+    assert!(matches!(b.validate(), Err(ConfigError::BusLimit { .. })));
+}
+
+#[test]
 fn can_timing_gives_1_mbit_with_an_80_percent_sample_point() {
     for board in BOARDS {
         let t = board.can.timing;

@@ -268,6 +268,7 @@ fn reaction_name(code: FaultCode) -> &'static str {
     match reaction(code) {
         FaultReaction::BridgeOff => "bridge off",
         FaultReaction::DampThenOff => "damped stop, then bridge off",
+        FaultReaction::ActiveShortAtSpeed => "active short at speed, else bridge off",
     }
 }
 

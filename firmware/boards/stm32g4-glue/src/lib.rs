@@ -403,18 +403,33 @@ impl Control {
                 motor_counts,
             },
         );
-        // A failed zero calibration never lets the bridge on (and keeps the node in its fault).
-        let enabled = duties.enabled && self.zero.ok;
+        // A failed zero calibration never lets the bridge switch (and keeps the node in its
+        // fault); the active short needs no current measurement and is always applied.
+        let short = duties.active_short;
+        let enabled = (duties.enabled && self.zero.ok) || short;
         let ccr = |d: f32| (d.clamp(0.0, 1.0) * self.max_duty) as u32;
         let pwm = &mut self.parts.pwm;
-        pwm.set_duty(Channel::Ch1, ccr(duties.a));
-        pwm.set_duty(Channel::Ch2, ccr(duties.b));
-        pwm.set_duty(Channel::Ch3, ccr(duties.c));
+        if short {
+            // The active short (the over-voltage reaction at speed): every compare at 0, so in
+            // PWM mode 1 each OCxREF stays low, CHx (high side) off and CHxN (low side) on for
+            // the whole period. Entered from switching, the low side turns on through the
+            // dead-time generator after its high side turned off, as at any edge; entered from
+            // MOE = 0, both outputs leave the idle (off) state (RM0440, "Complementary outputs
+            // and dead-time insertion").
+            for ch in [Channel::Ch1, Channel::Ch2, Channel::Ch3] {
+                pwm.set_duty(ch, 0);
+            }
+        } else {
+            pwm.set_duty(Channel::Ch1, ccr(duties.a));
+            pwm.set_duty(Channel::Ch2, ccr(duties.b));
+            pwm.set_duty(Channel::Ch3, ccr(duties.c));
+        }
         if enabled != self.bridge_on {
             pwm.set_master_output_enable(enabled);
             self.bridge_on = enabled;
         }
-        self.last_duty = if enabled {
+        // In the short every low-side window is the whole period: [0; 3] as for an open bridge.
+        self.last_duty = if enabled && !short {
             [duties.a, duties.b, duties.c].map(|d| d.clamp(0.0, 1.0))
         } else {
             [0.0; 3]
