@@ -252,6 +252,24 @@ fn main() {
         c.safety.bus_over_v,
         c.safety.bus_brake_v
     );
+    {
+        let s = vlca_firmware::safety::ActiveShort::new(&c);
+        let psi = c.motor.flux_linkage_wb() * c.motor.pole_pairs as f32;
+        let (r, l) = (c.motor.phase_resistance_ohm(), c.motor.phase_inductance_h());
+        // The short-circuit current psi w / |R + j w L| reaches the over-current trip at
+        // w = R I / sqrt(psi^2 - (L I)^2).
+        let i = c.current.i_trip_a;
+        let w_trip = r * i / (psi * psi - l * l * i * i).sqrt();
+        println!(
+            "rectifier speed V_bus/(sqrt3 psi p): {:.0} rad/s at 48 V, {:.0} rad/s at 27 V; braking ramp {} V; current-loop closed-loop time constant L/K_p {:.3} ms; active-short current reaches the {} A trip at {:.0} rad/s",
+            s.rectifier_speed_rad_s(48.0),
+            s.rectifier_speed_rad_s(27.0),
+            vlca_firmware::safety::BRAKE_RAMP_V,
+            l / c.current.kp_v_per_a * 1e3,
+            i,
+            w_trip
+        );
+    }
     println!();
     println!("## Faults (code | name | detection | reaction)");
     for &f in FaultCode::ALL.iter().skip(1) {

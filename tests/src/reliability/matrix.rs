@@ -1190,38 +1190,18 @@ fn s12_regen(brake: bool, id: &'static str, desc: &'static str) -> Result<Outcom
             "tolerated: lowering at up to {peak_speed:.2} m/s, the brake chopper holds the bus at {v:.1} V peak"
         );
     } else {
-        let got = b.sim.node().fault();
-        o.check(format!("bus rose above {over} V (peak {v:.1} V)"), v > over);
+        // A supply that cannot sink: the core stops regenerating at its braking threshold
+        // (docs/firmware.md, "Safety"), so the bus stops below the trip and the drivetrain's
+        // friction, not the bus, takes the payload's energy.
+        let brake_v = f64::from(b.sim.node().config().safety.bus_brake_v);
+        o.check("no fault", enabled_throughout(&b, from));
         o.check(
-            format!("fault BusOverVoltage (got {got:?})"),
-            got == FaultCode::BusOverVoltage,
+            format!("bus peak {v:.1} V below {over} V and above {brake_v} V − 1 V"),
+            v < over && v > brake_v - 1.0,
         );
-        o.check("bridge off", !b.telemetry().bridge_enabled);
-        let persist = f64::from(b.sim.node().config().safety.bus_persist_samples);
-        let tick_ms = b.sim.rates().tick_ns() as f64 * 1e-6;
-        let limit = (persist + 1.0) * tick_ms;
-        o.limit_ms = Some(limit);
-        let ms = match (cross_us, trip_us) {
-            (Some(c), Some(t)) => Some(t.saturating_sub(c) as f64 * 1e-3),
-            _ => None,
-        };
-        o.detection_ms = ms;
-        o.check(
-            format!("tripped within {limit} ms of crossing {over} V ({ms:?})"),
-            ms.is_some_and(|m| m <= limit + 1e-9),
-        );
-        // Without a brake nothing discharges the bus: the node must refuse to re-enable.
-        b.nmt(NmtCommand::ClearFaults)?;
-        b.run(0.01, none())?;
-        let bus_now = b.sim.bus_voltage_v();
-        let ok = b.enable(force(w))?;
-        o.check(
-            format!("enable refused while the bus stays at {bus_now:.1} V"),
-            !ok || bus_now <= over,
-        );
+        o.check("no trip", cross_us.is_none() && trip_us.is_none());
         o.reaction = format!(
-            "BusOverVoltage: {}; stays disabled while the bus is at {bus_now:.1} V",
-            reaction_name(got)
+            "tolerated: regeneration stops at the {brake_v} V braking threshold (bus peak {v:.1} V, below the {over} V trip); the payload lowers at up to {peak_speed:.2} m/s on the drivetrain's friction"
         );
     }
     o.finish(&b);
