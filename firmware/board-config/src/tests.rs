@@ -171,7 +171,11 @@ fn an_over_voltage_trip_below_the_rated_supply_is_refused() {
 fn the_braking_threshold_lies_between_the_rated_supply_and_the_trip() {
     for board in BOARDS {
         let b = board.bus;
-        assert!(b.rated_max_v < b.brake_v && b.brake_v < b.over_v, "{}", board.name);
+        assert!(
+            b.rated_max_v < b.brake_v && b.brake_v < b.over_v,
+            "{}",
+            board.name
+        );
         assert_eq!(board.core_config().safety.bus_brake_v, b.brake_v);
         assert_eq!(board.core_config().validate(), Ok(()), "{}", board.name);
     }
