@@ -958,6 +958,20 @@ fn sample_time(st: vlca_board_config::SampleTime) -> SampleTime {
     }
 }
 
+/// The HAL's PGA gain for the board data's (`BoardConfig::validate` accepts only 2..=64 in
+/// powers of two; anything else falls back to ×16, which the register read-back then reports
+/// as a mismatch against the data).
+fn pga_gain(gain: u8) -> OpAmpGain {
+    match gain {
+        2 => OpAmpGain::Mul2,
+        4 => OpAmpGain::Mul4,
+        8 => OpAmpGain::Mul8,
+        32 => OpAmpGain::Mul32,
+        64 => OpAmpGain::Mul64,
+        _ => OpAmpGain::Mul16,
+    }
+}
+
 /// The board's sample time for `role` (6.5 cycles if the data has no such input, which
 /// `BoardConfig::validate` would not pass for a slow input).
 fn sample_time_of(board: &BoardConfig, role: AnalogRole) -> SampleTime {
@@ -997,7 +1011,7 @@ where
     let op_u = OPAMP_U.init(OpAmp::new(pins.opamp_u, OpAmpSpeed::HighSpeed));
     let op_v = OPAMP_V.init(OpAmp::new(pins.opamp_v, OpAmpSpeed::HighSpeed));
     let op_w = OPAMP_W.init(OpAmp::new(pins.opamp_w, OpAmpSpeed::HighSpeed));
-    let gain = OpAmpGain::Mul16;
+    let gain = pga_gain(board.current.pga_gain);
     let i_u = op_u.pga_biased_int(pins.i_u, pins.bias_u, gain);
     let i_v = op_v.pga_biased_int(pins.i_v, pins.bias_v, gain);
     let i_w = op_w.pga_biased_int(pins.i_w, pins.bias_w, gain);

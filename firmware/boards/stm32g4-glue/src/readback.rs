@@ -64,7 +64,17 @@ pub fn report(board: &BoardConfig) -> bool {
         m.icf(0) == f && m.icf(1) == f && d.icf(0) == f && d.icf(1) == f,
     );
 
-    // Op-amps: enabled, biased PGA ×16 (PGA_GAIN 0b01011, VM_SEL PGA), internal output.
+    // Op-amps: enabled, biased PGA at the board data's gain (×16 on both boards: PGA_GAIN
+    // 0b01011, VM_SEL PGA), internal output.
+    use pac::opamp::vals::PgaGain;
+    let gain = match board.current.pga_gain {
+        2 => PgaGain::GAIN2_INPUT_VINM0,
+        4 => PgaGain::GAIN4_INPUT_VINM0,
+        8 => PgaGain::GAIN8_INPUT_VINM0,
+        32 => PgaGain::GAIN32_INPUT_VINM0,
+        64 => PgaGain::GAIN64_INPUT_VINM0,
+        _ => PgaGain::GAIN16_INPUT_VINM0,
+    };
     for (i, opamp) in [pac::OPAMP1, pac::OPAMP2, pac::OPAMP3]
         .into_iter()
         .enumerate()
@@ -72,10 +82,10 @@ pub fn report(board: &BoardConfig) -> bool {
         let csr = opamp.csr().read();
         defmt::info!("vlca: OPAMP{} CSR {=u32:#010x}", i + 1, csr.0);
         let ok = csr.opampen()
-            && csr.pga_gain() == pac::opamp::vals::PgaGain::GAIN16_INPUT_VINM0
+            && csr.pga_gain() == gain
             && csr.vm_sel() == pac::opamp::vals::VmSel::PGA
             && csr.opaintoen();
-        check("OPAMP enabled, biased PGA x16", ok);
+        check("OPAMP enabled, biased PGA at the board's gain", ok);
     }
 
     // Clock: PLL source and SYSCLK from the PLL.
