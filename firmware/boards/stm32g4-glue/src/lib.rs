@@ -403,18 +403,33 @@ impl Control {
                 motor_counts,
             },
         );
-        // A failed zero calibration never lets the bridge on (and keeps the node in its fault).
-        let enabled = duties.enabled && self.zero.ok;
+        // A failed zero calibration never lets the bridge switch (and keeps the node in its
+        // fault); the active short needs no current measurement and is always applied.
+        let short = duties.active_short;
+        let enabled = (duties.enabled && self.zero.ok) || short;
         let ccr = |d: f32| (d.clamp(0.0, 1.0) * self.max_duty) as u32;
         let pwm = &mut self.parts.pwm;
-        pwm.set_duty(Channel::Ch1, ccr(duties.a));
-        pwm.set_duty(Channel::Ch2, ccr(duties.b));
-        pwm.set_duty(Channel::Ch3, ccr(duties.c));
+        if short {
+            // The active short (the over-voltage reaction at speed): every compare at 0, so in
+            // PWM mode 1 each OCxREF stays low, CHx (high side) off and CHxN (low side) on for
+            // the whole period. Entered from switching, the low side turns on through the
+            // dead-time generator after its high side turned off, as at any edge; entered from
+            // MOE = 0, both outputs leave the idle (off) state (RM0440, "Complementary outputs
+            // and dead-time insertion").
+            for ch in [Channel::Ch1, Channel::Ch2, Channel::Ch3] {
+                pwm.set_duty(ch, 0);
+            }
+        } else {
+            pwm.set_duty(Channel::Ch1, ccr(duties.a));
+            pwm.set_duty(Channel::Ch2, ccr(duties.b));
+            pwm.set_duty(Channel::Ch3, ccr(duties.c));
+        }
         if enabled != self.bridge_on {
             pwm.set_master_output_enable(enabled);
             self.bridge_on = enabled;
         }
-        self.last_duty = if enabled {
+        // In the short every low-side window is the whole period: [0; 3] as for an open bridge.
+        self.last_duty = if enabled && !short {
             [duties.a, duties.b, duties.c].map(|d| d.clamp(0.0, 1.0))
         } else {
             [0.0; 3]
@@ -943,6 +958,20 @@ fn sample_time(st: vlca_board_config::SampleTime) -> SampleTime {
     }
 }
 
+/// The HAL's PGA gain for the board data's (`BoardConfig::validate` accepts only 2..=64 in
+/// powers of two; anything else falls back to ×16, which the register read-back then reports
+/// as a mismatch against the data).
+fn pga_gain(gain: u8) -> OpAmpGain {
+    match gain {
+        2 => OpAmpGain::Mul2,
+        4 => OpAmpGain::Mul4,
+        8 => OpAmpGain::Mul8,
+        32 => OpAmpGain::Mul32,
+        64 => OpAmpGain::Mul64,
+        _ => OpAmpGain::Mul16,
+    }
+}
+
 /// The board's sample time for `role` (6.5 cycles if the data has no such input, which
 /// `BoardConfig::validate` would not pass for a slow input).
 fn sample_time_of(board: &BoardConfig, role: AnalogRole) -> SampleTime {
@@ -982,7 +1011,7 @@ where
     let op_u = OPAMP_U.init(OpAmp::new(pins.opamp_u, OpAmpSpeed::HighSpeed));
     let op_v = OPAMP_V.init(OpAmp::new(pins.opamp_v, OpAmpSpeed::HighSpeed));
     let op_w = OPAMP_W.init(OpAmp::new(pins.opamp_w, OpAmpSpeed::HighSpeed));
-    let gain = OpAmpGain::Mul16;
+    let gain = pga_gain(board.current.pga_gain);
     let i_u = op_u.pga_biased_int(pins.i_u, pins.bias_u, gain);
     let i_v = op_v.pga_biased_int(pins.i_v, pins.bias_v, gain);
     let i_w = op_w.pga_biased_int(pins.i_w, pins.bias_w, gain);
