@@ -333,13 +333,33 @@ pub fn panels_png(
         return Err(err(path, "no points"));
     }
     let n = u32::try_from(panels.len()).map_err(|e| err(path, e))?;
-    let caption_px = 40;
-    let root = BitMapBackend::new(path, (1000, caption_px + PANEL_PX * n)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(path, e))?;
-    let root = root.titled(title, (FONT, 22)).map_err(|e| err(path, e))?;
+    let root = BitMapBackend::new(path, (1000, CAPTION_PX + PANEL_PX * n)).into_drawing_area();
+    draw_panels(&root, title, x_label, panels).map_err(|e| err(path, e))?;
+    root.present().map_err(|e| err(path, e))?;
+    Ok(())
+}
+
+/// Height of the figure's caption, px.
+const CAPTION_PX: u32 = 40;
+
+/// A plotting area in pixels: (x range, y range).
+type PixelArea = (std::ops::Range<i32>, std::ops::Range<i32>);
+
+/// Draws [`panels_png`]'s figure on `root`; returns each panel's plotting area, the frame that
+/// every point must lie in.
+fn draw_panels<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    x_label: &str,
+    panels: &[Panel],
+) -> Result<Vec<PixelArea>, String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let root = root.titled(title, (FONT, caption_px(title))).map_err(e)?;
     let all: Vec<Series> = panels.iter().flat_map(|p| p.series.clone()).collect();
     let (x0, x1) = range(&all, |p| p.0);
     let areas = root.split_evenly((panels.len(), 1));
+    let mut frames = Vec::with_capacity(panels.len());
     let mut color = 0usize;
     for (panel, area) in panels.iter().zip(areas.iter()) {
         let (y0, y1) = range(&panel.series, |p| p.1);
@@ -349,14 +369,14 @@ pub fn panels_png(
             .x_label_area_size(40)
             .y_label_area_size(80)
             .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|e| err(path, e))?;
+            .map_err(e)?;
         chart
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(panel.y_label.as_str())
             .label_style((FONT, 14))
             .draw()
-            .map_err(|e| err(path, e))?;
+            .map_err(e)?;
         for s in &panel.series {
             let c = COLORS[color % COLORS.len()];
             color += 1;
@@ -367,16 +387,16 @@ pub fn panels_png(
                 .filter(|(x, y)| x.is_finite() && y.is_finite());
             chart
                 .draw_series(LineSeries::new(pts, c.stroke_width(2)))
-                .map_err(|e| err(path, e))?
+                .map_err(e)?
                 .label(s.name.clone())
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
                 });
         }
-        draw_legend(&mut chart).map_err(|e| err(path, e))?;
+        draw_legend(&mut chart).map_err(e)?;
+        frames.push(chart.plotting_area().get_pixel_range());
     }
-    root.present().map_err(|e| err(path, e))?;
-    Ok(())
+    Ok(frames)
 }
 
 #[cfg(test)]
@@ -429,6 +449,72 @@ mod tests {
     }
 
     #[test]
+    fn every_trace_stays_inside_its_panels_frame() {
+        register_font();
+        // A spike, a NaN, an infinity and a far outlier in x: all finite points set the axes,
+        // the rest are left out, so no series pixel may lie outside a plotting area.
+        let spiky = Series {
+            name: "spiky".into(),
+            points: (0..200)
+                .map(|i| {
+                    let x = f64::from(i) * 1e-2;
+                    let y = match i {
+                        50 => 1e4,
+                        60 => f64::NAN,
+                        70 => f64::INFINITY,
+                        _ => (x * 9.0).sin(),
+                    };
+                    (x, y)
+                })
+                .chain([(50.0, 0.0)])
+                .collect(),
+        };
+        let panels = [
+            Panel {
+                y_label: "a [N]".into(),
+                series: vec![spiky.clone()],
+            },
+            Panel {
+                y_label: "b [degC]".into(),
+                series: vec![Series {
+                    name: "flat".into(),
+                    points: vec![(0.0, 25.0), (1.0, 25.0)],
+                }],
+            },
+        ];
+        let (w, h) = (1000u32, CAPTION_PX + 2 * PANEL_PX);
+        let mut buf = vec![0u8; (w * h * 3) as usize];
+        let frames = {
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            let f = draw_panels(&root, "frame", "t [s]", &panels).unwrap();
+            root.present().unwrap();
+            f
+        };
+        assert_eq!(frames.len(), 2);
+        let series_colors = [COLORS[0], COLORS[1]];
+        let mut inside = 0usize;
+        for y in 0..h as i32 {
+            for x in 0..w as i32 {
+                let i = ((y as u32 * w + x as u32) * 3) as usize;
+                let px = RGBColor(buf[i], buf[i + 1], buf[i + 2]);
+                if !series_colors.contains(&px) {
+                    continue;
+                }
+                let in_frame = frames
+                    .iter()
+                    .any(|(fx, fy)| fx.contains(&x) && fy.contains(&y));
+                // The legend's sample lines are drawn in the series colours too, inside the frame.
+                assert!(
+                    in_frame,
+                    "a trace pixel at ({x}, {y}) lies outside every frame"
+                );
+                inside += 1;
+            }
+        }
+        assert!(inside > 500, "the traces were not drawn: {inside} pixels");
+    }
+
+    #[test]
     fn writes_one_panel_per_unit_and_refuses_nothing_to_draw() {
         let dir = std::env::temp_dir().join(format!("vlca-analysis-panels-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -462,7 +548,7 @@ mod tests {
         assert_eq!(&bytes[1..4], b"PNG");
         // Two panels: the image is two panel heights tall (PNG IHDR height, big-endian).
         let h = u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]);
-        assert_eq!(h, 40 + 2 * PANEL_PX);
+        assert_eq!(h, CAPTION_PX + 2 * PANEL_PX);
         assert!(panels_png(&dir.join("none.png"), "t", "x", &[]).is_err());
         std::fs::remove_dir_all(&dir).ok();
     }
