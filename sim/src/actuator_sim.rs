@@ -19,6 +19,7 @@ use crate::bus::{BusConfig, CanBus};
 use crate::drivetrain::DrivetrainParams;
 use crate::elastomer::{ElastomerParams, Material};
 use crate::inverter::{BusParams, DcBus, InverterParams};
+use crate::motor::MotorParams;
 use crate::scheduler::{firmware_config, HostPort, NodeSlot, Rates, SimError};
 use crate::sensors::SensorParams;
 use crate::sensors::Snapshot;
@@ -89,6 +90,9 @@ pub struct ActuatorSimConfig {
     pub sensors: SensorParams,
     /// Drivetrain.
     pub drivetrain: DrivetrainParams,
+    /// Motor (default: `MotorParams::default()`, the paper's motor; `crate::plant_params`
+    /// varies it).
+    pub motor: MotorParams,
     /// Thermal network.
     pub thermal: ThermalParams,
     /// Bridge.
@@ -134,6 +138,7 @@ impl Default for ActuatorSimConfig {
             bus: BusConfig::default(),
             sensors: SensorParams::default(),
             drivetrain: DrivetrainParams::default(),
+            motor: MotorParams::default(),
             thermal: ThermalParams::default(),
             inverter: InverterParams::default(),
             power: BusParams::default(),
@@ -204,10 +209,10 @@ fn actuator_parts(cfg: &ActuatorSimConfig) -> Result<(ActuatorPlant, DcBus, Conf
     let params = ActuatorParams {
         inverter,
         drivetrain: cfg.drivetrain,
+        motor: cfg.motor,
         elastomer: e,
         thermal: cfg.drawn().0,
         output: cfg.output,
-        ..ActuatorParams::default()
     };
     let fw = cfg
         .firmware

@@ -13,6 +13,7 @@ use crate::bus::{BusConfig, CanBus};
 use crate::drivetrain::DrivetrainParams;
 use crate::inverter::{BusParams, DcBus, InverterParams};
 use crate::leg::{JointLimits, LegModel, LegParams, Linkage, UP_DOWN_CENTER_M};
+use crate::motor::MotorParams;
 use crate::osc::{HipRef, OscGains, OscLoop, OscLoopState, Trajectory};
 use crate::scheduler::{firmware_config, HostPort, NodeSlot, Rates, SimError};
 use crate::sensors::{SensorParams, Snapshot};
@@ -59,6 +60,8 @@ pub struct LegSimConfig {
     pub sensors: SensorParams,
     /// Drivetrain (both actuators).
     pub drivetrain: DrivetrainParams,
+    /// Motor (both actuators; default `MotorParams::default()`, the paper's motor).
+    pub motor: MotorParams,
     /// Thermal network (both actuators).
     pub thermal: ThermalParams,
     /// Bridges.
@@ -114,6 +117,7 @@ impl Default for LegSimConfig {
             bus: BusConfig::default(),
             sensors: SensorParams::default(),
             drivetrain: DrivetrainParams::default(),
+            motor: MotorParams::default(),
             thermal: ThermalParams::default(),
             inverter: InverterParams::default(),
             power: BusParams::default(),
@@ -241,10 +245,10 @@ impl LegSim {
                 ..cfg.inverter
             },
             drivetrain: cfg.drivetrain,
+            motor: cfg.motor,
             elastomer: cfg.material.params(),
             thermal: cfg.thermal,
             output: Output::External,
-            ..ActuatorParams::default()
         };
         if !(cfg.host_model_error >= 0.0 && cfg.host_model_error < 0.5) {
             return Err(SimError::InvalidConfig(format!(

@@ -44,6 +44,7 @@ pub mod leg;
 pub mod leg_sim;
 pub mod motor;
 pub mod osc;
+pub mod plant_params;
 pub mod rng;
 pub mod scheduler;
 pub mod sensors;
@@ -59,6 +60,7 @@ pub use actuator_sim::{
 pub use bus::{BusConfig, CanBus, ErrorState};
 pub use elastomer::{ElastomerParams, Material};
 pub use leg_sim::{HostOsc, LegSim, LegSimConfig, LegState, LegWorld, ANKLE_NODE_ID, KNEE_NODE_ID};
+pub use plant_params::{PlantParam, PLANT_PARAMS};
 pub use scheduler::{Pacer, Rates, SimError, Simulation};
 pub use thermal::Cooling;
 pub use world::{Clock, ControlCore, Plant, World, WorldSim};
