@@ -92,7 +92,7 @@ fn decode_frame<'py>(
     Ok((msg.name(), node.raw(), fields_to_py(py, &fields)?))
 }
 
-fn input_of(name: &str, v: &Bound<'_, PyAny>) -> PyResult<Input> {
+pub(crate) fn input_of(name: &str, v: &Bound<'_, PyAny>) -> PyResult<Input> {
     if v.is_instance_of::<PyBool>() {
         return Ok(Input::Int(i64::from(v.extract::<bool>()?)));
     }
@@ -168,6 +168,25 @@ fn enum_tables(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
 }
 
 /// The extension module `vlca._vlca`.
+/// The plant parameters a Monte Carlo run varies (`vlca_sim::plant_params::PLANT_PARAMS`): one
+/// dict per row with `path`, `unit`, `default`, `min`, `max`, `source`, `doc`.
+#[pyfunction]
+fn plant_parameters(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
+    let out = PyList::empty(py);
+    for p in vlca_sim::PLANT_PARAMS {
+        let d = PyDict::new(py);
+        d.set_item("path", p.path)?;
+        d.set_item("unit", p.unit)?;
+        d.set_item("default", p.default_value())?;
+        d.set_item("min", p.min)?;
+        d.set_item("max", p.max)?;
+        d.set_item("source", p.source)?;
+        d.set_item("doc", p.doc)?;
+        out.append(d)?;
+    }
+    Ok(out)
+}
+
 #[pymodule]
 fn _vlca(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -192,5 +211,7 @@ fn _vlca(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(enum_tables, m)?)?;
     m.add_class::<bus::PyIceoryxBus>()?;
     m.add_class::<sim::PySim>()?;
+    m.add_function(wrap_pyfunction!(sim::rust_stream_rate, m)?)?;
+    m.add_function(wrap_pyfunction!(plant_parameters, m)?)?;
     Ok(())
 }

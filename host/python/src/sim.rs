@@ -9,13 +9,14 @@
 
 use std::collections::{HashMap, VecDeque};
 
-use numpy::PyArray1;
+use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use vlca_leg::model::Linkage;
-use vlca_protocol::{CanFrame, Message, TelemetrySnapshot};
+use vlca_protocol::{CanFrame, Message, NodeId, TelemetrySnapshot};
 use vlca_sim::leg_sim::{leg_firmware_config, TABLE_RANGE_RAD};
+use vlca_sim::plant_params::{set_param, PlantConfig};
 use vlca_sim::scheduler::{firmware_config, process_instance_seed};
 use vlca_sim::spread::Spread;
 use vlca_sim::{
@@ -23,7 +24,7 @@ use vlca_sim::{
     LegState, Output, Rates, ANKLE_NODE_ID, KNEE_NODE_ID,
 };
 
-use crate::codec::{snapshot_fields, Value};
+use crate::codec::{message_from_fields, snapshot_fields, Input, Value};
 use crate::errors::SimError;
 use crate::frame::{frame_from_parts, frame_to_tuple, FrameTuple};
 
@@ -40,6 +41,11 @@ const SLICE_S: f64 = 0.05;
 /// Most samples one `run` returns: each is a row of 20 (actuator) to 54 (leg) float64 columns,
 /// so 10^6 samples are 160 to 430 MB.
 const MAX_RUN_SAMPLES: f64 = 1.0e6;
+/// Most periods one `stream` sends: 10^6 periods bring up to 10^6 telemetry rows per node, the
+/// same bound as `run` (1000 s at 1 kHz).
+const MAX_STREAM_PERIODS: usize = 1_000_000;
+/// Highest `stream` rate, Hz: the nodes' force loop runs at most at the current-loop rate.
+const MAX_STREAM_HZ: f64 = 100_000.0;
 
 /// The fields of `ActuatorState`, in order, as `(name, getter)`.
 type StateField = (&'static str, fn(&ActuatorState) -> f64);
@@ -329,11 +335,14 @@ pub struct PySim {
     merged: HashMap<u8, TelemetrySnapshot>,
     telemetry: Columns,
     record: bool,
+    /// The boards' heartbeat instance seed this simulation was built with.
+    instance_seed: u64,
 }
 
 impl PySim {
-    fn wrap(sim: Backend, depth: usize) -> Self {
+    fn wrap(sim: Backend, depth: usize, instance_seed: u64) -> Self {
         Self {
+            instance_seed,
             sim,
             queue: VecDeque::new(),
             depth,
@@ -395,8 +404,25 @@ fn queue_depth(depth: usize) -> PyResult<usize> {
 
 /// The boards' instance seed: the caller's, else the process's own draw (two processes serving
 /// one seed on one bus then differ; one process stays reproducible).
-fn instance_seed_of(seed: Option<u64>) -> Option<u64> {
-    Some(seed.unwrap_or_else(process_instance_seed))
+fn instance_seed_of(seed: Option<u64>) -> u64 {
+    seed.unwrap_or_else(process_instance_seed)
+}
+
+/// Writes the `plant` argument (`{path: value}`, `vlca_sim::plant_params`) into `cfg`, in the
+/// dict's order; an unknown path, a non-number or a value out of range raises `ValueError`
+/// naming the path.
+fn apply_plant(cfg: &mut impl PlantConfig, plant: Option<&Bound<'_, PyDict>>) -> PyResult<()> {
+    let Some(plant) = plant else { return Ok(()) };
+    for (k, v) in plant.iter() {
+        let path: String = k
+            .extract()
+            .map_err(|_| PyValueError::new_err("plant: keys must be parameter paths (str)"))?;
+        let x: f64 = v.extract().map_err(|_| {
+            PyValueError::new_err(format!("plant parameter {path}: expected a number"))
+        })?;
+        set_param(cfg, &path, x).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    }
+    Ok(())
 }
 
 fn check_duration(duration_s: f64) -> PyResult<()> {
@@ -429,14 +455,16 @@ impl PySim {
     /// - `instance_seed`: seed of the heartbeat instance nonce; `None` = drawn once per process,
     ///   so two processes with the same `seed` on one bus are told apart (`vlca scan`);
     /// - `rx_queue_depth`: received frames kept for `recv` (oldest dropped beyond it and
-    ///   counted in `dropped_frames`), 1..=10^7, default 500 000.
+    ///   counted in `dropped_frames`), 1..=10^7, default 500 000;
+    /// - `plant`: `{path: value}` of `vlca_sim::plant_params::PLANT_PARAMS` (the nominal plant;
+    ///   written after `material`, so `elastomer.*` changes that material's numbers).
     ///
-    /// Raises `SimError` for a bad value (`ValueError` for a bad `rx_queue_depth`).
+    /// Raises `SimError` for a bad value (`ValueError` for a bad `rx_queue_depth` or `plant`).
     #[staticmethod]
     #[pyo3(signature = (*, output="blocked", mass_kg=10.0, damping_ns_per_m=0.0, arm_m=0.0,
         material="paper", cooling=true, ambient_c=25.0, seed=0, node_id=1,
         current_hz=20_000, force_hz=1_000, telemetry_fd=false, ideal=false, instance_seed=None,
-        rx_queue_depth=DEFAULT_QUEUE_DEPTH))]
+        rx_queue_depth=DEFAULT_QUEUE_DEPTH, plant=None))]
     #[allow(clippy::too_many_arguments)]
     fn actuator(
         output: &str,
@@ -454,8 +482,10 @@ impl PySim {
         ideal: bool,
         instance_seed: Option<u64>,
         rx_queue_depth: usize,
+        plant: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let depth = queue_depth(rx_queue_depth)?;
+        let id_seed = instance_seed_of(instance_seed);
         let output = match output {
             "blocked" => Output::Blocked,
             "free_mass" => Output::FreeMass {
@@ -477,7 +507,7 @@ impl PySim {
         let rates = rates_of(current_hz, force_hz)?;
         let mut fw = firmware_config(node_id, rates);
         fw.rates.telemetry_fd = telemetry_fd;
-        let cfg = ActuatorSimConfig {
+        let mut cfg = ActuatorSimConfig {
             output,
             material: parse_material(material)?,
             cooling: cooling_of(cooling, ambient_c)?,
@@ -490,11 +520,12 @@ impl PySim {
             } else {
                 Spread::TYPICAL
             },
-            instance_seed: instance_seed_of(instance_seed),
+            instance_seed: Some(id_seed),
             ..ActuatorSimConfig::default()
         };
+        apply_plant(&mut cfg, plant)?;
         let sim = ActuatorSim::new(cfg).map_err(sim_err)?;
-        Ok(Self::wrap(Backend::Actuator(Box::new(sim)), depth))
+        Ok(Self::wrap(Backend::Actuator(Box::new(sim)), depth, id_seed))
     }
 
     /// The two-DOF leg (`vlca_sim::LegSim`): ankle = node 1, knee = node 2, one bus and supply,
@@ -503,7 +534,7 @@ impl PySim {
     #[staticmethod]
     #[pyo3(signature = (*, payload_kg=10.0, material="paper", cooling=true,
         ambient_c=25.0, seed=0, current_hz=20_000, force_hz=1_000, telemetry_fd=false,
-        ideal=false, instance_seed=None, rx_queue_depth=DEFAULT_QUEUE_DEPTH))]
+        ideal=false, instance_seed=None, rx_queue_depth=DEFAULT_QUEUE_DEPTH, plant=None))]
     #[allow(clippy::too_many_arguments)]
     fn leg(
         payload_kg: f64,
@@ -517,8 +548,10 @@ impl PySim {
         ideal: bool,
         instance_seed: Option<u64>,
         rx_queue_depth: usize,
+        plant: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let depth = queue_depth(rx_queue_depth)?;
+        let id_seed = instance_seed_of(instance_seed);
         if !(payload_kg.is_finite() && payload_kg >= 0.0) {
             return Err(SimError::new_err(format!(
                 "payload {payload_kg} kg: must be finite and non-negative"
@@ -533,22 +566,23 @@ impl PySim {
         for c in fw.iter_mut() {
             c.rates.telemetry_fd = telemetry_fd;
         }
-        let cfg = LegSimConfig {
+        let mut cfg = LegSimConfig {
             payload_kg,
             material: parse_material(material)?,
             cooling: cooling_of(cooling, ambient_c)?,
             seed,
             rates,
             firmware: Some(fw),
-            instance_seed: instance_seed_of(instance_seed),
+            instance_seed: Some(id_seed),
             ..if ideal {
                 LegSimConfig::ideal()
             } else {
                 LegSimConfig::default()
             }
         };
+        apply_plant(&mut cfg, plant)?;
         let sim = LegSim::new(cfg).map_err(sim_err)?;
-        Ok(Self::wrap(Backend::Leg(Box::new(sim)), depth))
+        Ok(Self::wrap(Backend::Leg(Box::new(sim)), depth, id_seed))
     }
 
     /// `"actuator"` or `"leg"`.
@@ -558,6 +592,13 @@ impl PySim {
             Backend::Actuator(_) => "actuator",
             Backend::Leg(_) => "leg",
         }
+    }
+
+    /// The boards' heartbeat instance seed the simulation was built with (the constructor's
+    /// `instance_seed`, or the process's draw): a copy built with it is identical.
+    #[getter]
+    fn instance_seed(&self) -> u64 {
+        self.instance_seed
     }
 
     /// Simulated time, s.
@@ -668,6 +709,177 @@ impl PySim {
         cols.take_into(py, &names)
     }
 
+    /// Streams a setpoint profile from the host at `rate_hz` without a Python round trip per
+    /// period (`vlca.Simulator.stream` broadcasts and checks the arguments).
+    ///
+    /// - `kind`: the message of every period (a `Message` variant name); `nodes`: its
+    ///   addressees; `names`, `columns`: per node, per field, the `n` values, in
+    ///   `columns[node_index * len(names) + field_index]`; `fixed`: fields with one value
+    ///   (enumeration names, integers);
+    /// - `writes`: `(t_s, arbitration_id, data, is_fd)` frames (parameter writes) sent, in time
+    ///   order, before the setpoint of the first period at or after `t_s` from the start;
+    /// - `enable`: before anything else, the first setpoint then `Nmt enable` to each node.
+    ///
+    /// Period `k` sends at `t0 + k / rate_hz` and the simulation ends at `t0 + n / rate_hz`.
+    /// Returns the telemetry received (as `telemetry()`). Ctrl-C raises `KeyboardInterrupt`
+    /// between 50 ms slices (the simulation stays where the slice ended). Bad lengths and rates
+    /// raise `ValueError`, values that do not encode `EncodeError` (before anything is sent).
+    #[pyo3(signature = (kind, nodes, names, columns, n, rate_hz, fixed=None, writes=Vec::new(),
+        enable=true, is_fd=false))]
+    #[allow(clippy::too_many_arguments)]
+    fn stream_native<'py>(
+        &mut self,
+        py: Python<'py>,
+        kind: &str,
+        nodes: Vec<u8>,
+        names: Vec<String>,
+        columns: Vec<PyReadonlyArray1<'py, f64>>,
+        n: usize,
+        rate_hz: f64,
+        fixed: Option<&Bound<'py, PyDict>>,
+        writes: Vec<(f64, u32, Vec<u8>, bool)>,
+        enable: bool,
+        is_fd: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= MAX_STREAM_HZ) {
+            return Err(PyValueError::new_err(format!(
+                "rate_hz {rate_hz}: must be in (0, {MAX_STREAM_HZ}]"
+            )));
+        }
+        if n == 0 || n > MAX_STREAM_PERIODS {
+            return Err(PyValueError::new_err(format!(
+                "stream of {n} periods: must be 1..={MAX_STREAM_PERIODS} per call (split a \
+                 longer profile into several calls)"
+            )));
+        }
+        if nodes.is_empty() || columns.len() != nodes.len() * names.len() {
+            return Err(PyValueError::new_err(format!(
+                "{} columns for {} node(s) and {} field(s)",
+                columns.len(),
+                nodes.len(),
+                names.len()
+            )));
+        }
+        let mut cols: Vec<Vec<f64>> = Vec::with_capacity(columns.len());
+        for (c, a) in columns.iter().enumerate() {
+            let v = a.as_slice()?;
+            let name = &names[c % names.len().max(1)];
+            if v.len() != n {
+                return Err(PyValueError::new_err(format!(
+                    "field {name}: {} values for {n} periods",
+                    v.len()
+                )));
+            }
+            if let Some(k) = v.iter().position(|x| !x.is_finite()) {
+                return Err(crate::errors::EncodeError::new_err(format!(
+                    "{kind}: field `{name}` period {k} is {}",
+                    v[k]
+                )));
+            }
+            cols.push(v.to_vec());
+        }
+        let mut base: HashMap<String, Input> = HashMap::new();
+        if let Some(fixed) = fixed {
+            for (k, v) in fixed.iter() {
+                let name: String = k.extract()?;
+                let input = crate::input_of(&name, &v)?;
+                base.insert(name, input);
+            }
+        }
+        let mut addrs = Vec::with_capacity(nodes.len());
+        for &node in &nodes {
+            addrs.push(NodeId::new(node).ok_or_else(|| {
+                crate::errors::EncodeError::new_err(format!("node {node} is not 0..=15"))
+            })?);
+        }
+        let mut frames = Vec::with_capacity(writes.len());
+        let period_s = 1.0 / rate_hz;
+        for (t_s, id, data, fd) in writes {
+            // A write due after the last period would never be sent.
+            if !(t_s.is_finite() && t_s >= 0.0 && t_s < n as f64 * period_s) {
+                return Err(PyValueError::new_err(format!(
+                    "parameter write at {t_s} s: outside the stream's 0..{} s",
+                    n as f64 * period_s
+                )));
+            }
+            frames.push((t_s, frame_from_parts(id, &data, fd)?));
+        }
+        frames.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut maps: Vec<HashMap<String, Input>> = nodes.iter().map(|_| base.clone()).collect();
+        let enable_frames = nodes
+            .iter()
+            .zip(&addrs)
+            .map(|(_, a)| {
+                vlca_protocol::encode(*a, &Message::Nmt(vlca_protocol::NmtCommand::Enable), false)
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| crate::errors::EncodeError::new_err(e.to_string()))?;
+        let nf = names.len();
+        // Encodes period `k` of node `i` (the maps keep their keys, only values change).
+        let encode_at = move |maps: &mut [HashMap<String, Input>],
+                              cols: &[Vec<f64>],
+                              i: usize,
+                              k: usize|
+              -> Result<CanFrame, String> {
+            let map = &mut maps[i];
+            for (j, name) in names.iter().enumerate() {
+                let x = cols[i * nf + j][k];
+                match map.get_mut(name) {
+                    Some(slot) => *slot = Input::Float(x),
+                    None => {
+                        map.insert(name.clone(), Input::Float(x));
+                    }
+                }
+            }
+            let msg = message_from_fields(kind, map).map_err(|e| e.to_string())?;
+            vlca_protocol::encode(addrs[i], &msg, is_fd)
+                .map_err(|e| format!("{kind} to node {}: {e}", addrs[i].raw()))
+        };
+        // Period 0 encodes before anything is sent, so a bad kind or field changes nothing.
+        for i in 0..nodes.len() {
+            encode_at(&mut maps, &cols, i, 0).map_err(crate::errors::EncodeError::new_err)?;
+        }
+        let t0 = self.sim.time_s();
+        let per_slice = ((SLICE_S * rate_hz).floor() as usize).max(1);
+        let mut k = 0;
+        let mut w = 0;
+        while k < n {
+            let end = (k + per_slice).min(n);
+            let sim = &mut self.sim;
+            let (maps_ref, cols_ref, frames_ref) = (&mut maps, &cols, &frames);
+            let enc = &encode_at;
+            let en = &enable_frames;
+            let res: Result<(), String> = py.detach(|| {
+                for j in k..end {
+                    let rel = j as f64 * period_s;
+                    // The tolerance keeps a write at exactly k / rate_hz in period k.
+                    while w < frames_ref.len() && frames_ref[w].0 <= rel + 1e-9 * period_s {
+                        sim.send(frames_ref[w].1).map_err(|e| e.to_string())?;
+                        w += 1;
+                    }
+                    for i in 0..maps_ref.len() {
+                        let f = enc(maps_ref, cols_ref, i, j)?;
+                        sim.send(f).map_err(|e| e.to_string())?;
+                    }
+                    if j == 0 && enable {
+                        for f in en {
+                            sim.send(*f).map_err(|e| e.to_string())?;
+                        }
+                    }
+                    sim.step_until(t0 + (j + 1) as f64 * period_s);
+                }
+                Ok(())
+            });
+            self.collect();
+            res.map_err(SimError::new_err)?;
+            k = end;
+            if k < n {
+                py.check_signals()?;
+            }
+        }
+        self.telemetry.take_into(py, &TELEMETRY_COLUMNS)
+    }
+
     /// Sends a frame from the host: `(arbitration_id, data, is_fd)`. It reaches the nodes
     /// through the simulated bus on the next steps. Raises `FrameError` or `SimError` (the bus
     /// refused it: its transmit queue is full).
@@ -760,4 +972,48 @@ impl PySim {
             self.sim.time_s()
         )
     }
+}
+
+/// The Rust side of the sweep bench's comparison (`host/python/bench/sweep_bench.py`): the loop
+/// of `cargo bench -p vlca-sim --bench throughput` for the same simulator `vlca.Simulator(seed,
+/// ideal=False)` builds: Enable, then a `force_n` setpoint every 1 ms for `duration_s`, received
+/// frames drained, timed in Rust with the GIL released. Returns simulated seconds per wall
+/// second.
+#[pyfunction]
+#[pyo3(signature = (duration_s, force_n=500.0, seed=0))]
+pub fn rust_stream_rate(py: Python<'_>, duration_s: f64, force_n: f32, seed: u64) -> PyResult<f64> {
+    check_duration(duration_s)?;
+    if duration_s > 1.0e4 {
+        return Err(PyValueError::new_err("duration_s: at most 1e4 s"));
+    }
+    let node = NodeId::actuator(1).ok_or_else(|| SimError::new_err("node 1"))?;
+    let rates = Rates::default();
+    let cfg = ActuatorSimConfig {
+        seed,
+        firmware: Some(firmware_config(1, rates)),
+        instance_seed: Some(instance_seed_of(None)),
+        ..ActuatorSimConfig::default()
+    };
+    let mut sim = ActuatorSim::new(cfg).map_err(sim_err)?;
+    let set = vlca_protocol::encode(node, &Message::ForceSetpoint { force_n, ff_n: 0.0 }, false)
+        .map_err(sim_err)?;
+    let enable = vlca_protocol::encode(
+        node,
+        &Message::Nmt(vlca_protocol::NmtCommand::Enable),
+        false,
+    )
+    .map_err(sim_err)?;
+    py.detach(|| -> Result<f64, vlca_sim::SimError> {
+        let start = std::time::Instant::now();
+        let n = (duration_s * 1e3).round() as u64;
+        sim.send(set)?;
+        sim.send(enable)?;
+        for k in 1..=n {
+            sim.step_until(k as f64 * 1e-3);
+            sim.send(set)?;
+            while sim.recv().is_some() {}
+        }
+        Ok(duration_s / start.elapsed().as_secs_f64())
+    })
+    .map_err(sim_err)
 }
