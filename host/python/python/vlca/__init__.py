@@ -8,6 +8,8 @@
   done by ``vlca-protocol`` itself.
 - ``Simulator`` (one actuator) and ``LegSimulator`` (the two-DOF leg): the real firmware nodes
   against the plant models; telemetry as numpy arrays.
+- ``plant_parameters()``: the plant parameters of a Monte Carlo run (``plant={path: value}``);
+  ``vlca.sweep``: picklable trials run on any ``concurrent.futures`` executor (docs/sweeps.md).
 - ``vlca.can_interface.VlcaBus``: the python-can interface ``vlca`` (``can.Bus(interface="vlca",
   channel="leg")``) on the iceoryx2 bus that ``vlca sim`` serves; ``IceoryxBus`` is the same bus
   without python-can.
@@ -37,6 +39,15 @@ from ._vlca import (
 )
 from .messages import ENUMS, Message, decode, decode_frame, encode, encode_frame
 from .sim import LegSimulator, Simulator
+
+
+def plant_parameters() -> List[Dict[str, Any]]:
+    """The plant parameters a Monte Carlo run varies (``vlca_sim::plant_params``), one dict
+    per row: ``path`` (the key of the simulators' ``plant={...}`` argument), ``unit``,
+    ``default``, ``min``/``max`` (what a write accepts), ``source`` (as docs/sim.md cites it)
+    and ``doc``."""
+    return list(_vlca.plant_parameters())
+
 
 __version__: str = _vlca.__version__
 
@@ -89,5 +100,6 @@ __all__: List[str] = [
     "decode_frame",
     "encode",
     "encode_frame",
+    "plant_parameters",
     "__version__",
 ]

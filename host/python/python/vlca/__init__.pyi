@@ -57,6 +57,9 @@ def encode(kind: str, node: int = ..., is_fd: bool = ..., **fields: Any) -> can.
 def encode_frame(kind: str, node: int = ..., is_fd: bool = ..., **fields: Any) -> Tuple[int, bytes, bool]:
     """Like encode, returning (arbitration_id, data, is_fd)."""
 
+def plant_parameters() -> List[Dict[str, Any]]:
+    """The plant parameters a Monte Carlo run varies (path, unit, default, min, max, source, doc)."""
+
 def decode(msg: can.Message) -> Message:
     """Decode with vlca_protocol::decode; raises FrameError or DecodeError."""
 

@@ -9,14 +9,16 @@
 
 from __future__ import annotations
 
-from typing import Any, Dict, Iterator, List, Optional
+import enum
+
+from typing import Any, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple, Union
 
 import can
 import numpy as np
 
 from . import _vlca
 from .frames import message_to_tuple, tuple_to_message
-from .messages import Message, decode
+from .messages import ENUMS, Message, decode
 
 
 class Simulator:
@@ -27,15 +29,50 @@ class Simulator:
     ``node_id``, ``current_hz``, ``force_hz``, ``telemetry_fd``, ``ideal``: the nominal plant the
     firmware assumes instead of the seed's draw of the simulator's spread; ``instance_seed``: the
     heartbeat instance nonce's seed, drawn once per process by default; ``rx_queue_depth``: the
-    received frames kept for :meth:`recv`, default 500 000). ``material`` takes the names of
+    received frames kept for :meth:`recv`, default 500 000; ``plant``: ``{path: value}`` of
+    :func:`vlca.plant_parameters`, the nominal plant). ``material`` takes the names of
     ``vlca sim --material``: ``paper`` (default), ``spring-steel``, ``pu90a``,
     ``silicone70a-reinforced``, ``buna-n90a``, ``viton75a``, ``pu80a``, ``epdm80a``,
     ``silicone90a``. Time only advances in :meth:`step` and :meth:`run`; the run is
     deterministic for a given seed.
     """
 
+    _FACTORY = "actuator"
+
     def __init__(self, **kwargs: Any) -> None:
-        self._sim = _vlca.Sim.actuator(**kwargs)
+        self._sim = getattr(_vlca.Sim, self._FACTORY)(**kwargs)
+        # What a pickle carries: the arguments (with the instance seed the boards were given,
+        # so that a copy sends the same heartbeat nonces) and what was applied before the
+        # first step.
+        self._kwargs = dict(kwargs, instance_seed=self._sim.instance_seed)
+        if "plant" in kwargs:
+            self._kwargs["plant"] = dict(kwargs["plant"])
+        self._applied: List[Tuple[str, tuple]] = []
+
+    def __reduce__(self) -> Tuple[Any, ...]:
+        if self._sim.time_s > 0.0:
+            raise TypeError(
+                f"{type(self).__name__} at t = {self._sim.time_s:.6f} s cannot be pickled: only a "
+                "simulator that has not stepped pickles (as its arguments and what was sent "
+                "before the first step); pickle it before step/run/stream, or ship a "
+                "vlca.sweep.TrialSpec"
+            )
+        return (_rebuild, (type(self), self._kwargs, list(self._applied)))
+
+    def _replay(self, applied: Iterable[Tuple[str, tuple]]) -> None:
+        for name, args in applied:
+            if name == "send":
+                self._sim.send(*args)
+            elif name == "external_force":
+                self._sim.set_external_force_n(*args)
+            elif name == "record_telemetry":
+                self._sim.record_telemetry = args[0]
+            self._applied.append((name, args))
+
+    @property
+    def instance_seed(self) -> int:
+        """The boards' heartbeat instance seed (given, or drawn once per process)."""
+        return self._sim.instance_seed
 
     @property
     def native(self) -> "_vlca.Sim":
@@ -59,7 +96,10 @@ class Simulator:
 
     def send(self, msg: can.Message) -> None:
         """Send a frame from the host (a ``can.Message``, e.g. from :func:`vlca.encode`)."""
-        self._sim.send(*message_to_tuple(msg))
+        t = message_to_tuple(msg)
+        self._sim.send(*t)
+        if self._sim.time_s == 0.0:
+            self._applied.append(("send", (t[0], bytes(t[1]), t[2])))
 
     def recv(self) -> Optional[can.Message]:
         """The next frame the host received (timestamp = simulated arrival time), or ``None``."""
@@ -110,6 +150,124 @@ class Simulator:
     def set_external_force_n(self, force_n: float) -> None:
         """External force on a free-mass output, N."""
         self._sim.set_external_force_n(float(force_n))
+        if self._sim.time_s == 0.0:
+            self._applied.append(("external_force", (float(force_n),)))
+
+    @property
+    def record_telemetry(self) -> bool:
+        """Whether received telemetry is recorded for :meth:`telemetry` (default true)."""
+        return self._sim.record_telemetry
+
+    @record_telemetry.setter
+    def record_telemetry(self, on: bool) -> None:
+        self._sim.record_telemetry = bool(on)
+        if self._sim.time_s == 0.0:
+            self._applied.append(("record_telemetry", (bool(on),)))
+
+    def stream(
+        self,
+        kind: str = "ForceSetpoint",
+        *,
+        rate_hz: float = 1000.0,
+        duration_s: Optional[float] = None,
+        node: Union[None, int, Sequence[int]] = None,
+        params: Iterable[Tuple[float, Any, float]] = (),
+        enable: bool = True,
+        is_fd: bool = False,
+        **fields: Any,
+    ) -> Dict[str, np.ndarray]:
+        """Stream a setpoint profile at ``rate_hz`` in Rust, one frame per period and node, and
+        return the telemetry received (as :meth:`telemetry`: since its last call).
+
+        ``fields`` are the message's fields (``force_n=array``): a scalar (held), an array of
+        one value per period, or, for several nodes, an array of shape ``(periods, nodes)``;
+        a string is an enumeration member's name, held. The number of periods is the arrays'
+        length, else ``round(duration_s * rate_hz)``. ``node``: the addressee(s), default
+        every node of the simulation. ``params``: ``(t_s, param, value)`` parameter writes
+        (``ParamWrite`` to every addressee, ``param`` a :class:`vlca.ParamId` member, name or
+        number), sent before the setpoint of the first period at or after ``t_s`` from the
+        start. ``enable``: first the first setpoint, then ``Nmt enable``, as ``vlca stream``
+        does. At most 10^6 periods per call (``ValueError``); Ctrl-C interrupts it between
+        50 ms slices.
+        """
+        from .messages import encode  # the package's encoder (enum names, checks)
+
+        if node is None:
+            nodes = self.node_ids
+        elif isinstance(node, (int, np.integer)):
+            nodes = [int(node)]
+        else:
+            nodes = [int(n) for n in node]
+        if not nodes:
+            raise ValueError("stream: no node")
+        rate = float(rate_hz)
+        if not (np.isfinite(rate) and rate > 0.0):
+            raise ValueError(f"rate_hz {rate_hz}: must be a positive number")
+        fixed: Dict[str, Any] = {}
+        numeric: Dict[str, np.ndarray] = {}
+        for name, v in fields.items():
+            # Names, enumeration members and integers are held as given (an enumeration field
+            # takes no float); every other value is a float array or scalar.
+            if isinstance(v, (str, int, enum.Enum)) and not isinstance(v, float):
+                fixed[name] = v
+            else:
+                numeric[name] = np.asarray(v, dtype=np.float64)
+        lengths = {a.shape[0] for a in numeric.values() if a.ndim >= 1}
+        if len(lengths) > 1:
+            raise ValueError(f"stream: fields of different lengths {sorted(lengths)}")
+        if lengths:
+            n = lengths.pop()
+            if duration_s is not None and n != round(float(duration_s) * rate):
+                raise ValueError(
+                    f"stream: {n} values but duration_s * rate_hz = {float(duration_s) * rate:g}"
+                )
+        elif duration_s is not None:
+            d = float(duration_s)
+            if not (np.isfinite(d) and d > 0.0):
+                raise ValueError(f"duration_s {duration_s}: must be a positive number")
+            n = round(d * rate)
+        else:
+            raise ValueError("stream: give duration_s, or one array of values per period")
+        if not 1 <= n <= MAX_STREAM_PERIODS:
+            raise ValueError(
+                f"stream of {n} periods: must be 1..={MAX_STREAM_PERIODS} per call (split a "
+                "longer profile into several calls)"
+            )
+        names = list(numeric)
+        columns: List[np.ndarray] = []
+        for i in range(len(nodes)):
+            for name in names:
+                a = numeric[name]
+                if a.ndim == 2:
+                    if a.shape[1] != len(nodes):
+                        raise ValueError(
+                            f"field {name}: shape {a.shape} for {len(nodes)} node(s)"
+                        )
+                    col = a[:, i]
+                elif a.ndim <= 1:
+                    col = np.broadcast_to(a, (n,))
+                else:
+                    raise ValueError(f"field {name}: {a.ndim} dimensions")
+                columns.append(np.ascontiguousarray(col, dtype=np.float64))
+        writes = []
+        param_ids = ENUMS["ParamId"]
+        for t_s, param, value in params:
+            if isinstance(param, str):
+                try:
+                    param = param_ids[param.upper()]
+                except KeyError:
+                    raise ValueError(
+                        f"unknown parameter {param!r} (vlca.ParamId: "
+                        f"{', '.join(m.name for m in param_ids)})"
+                    ) from None
+            for nd in nodes:
+                a_id, data, fd = message_to_tuple(
+                    encode("ParamWrite", node=nd, id=param, value=float(value))
+                )
+                writes.append((float(t_s), a_id, bytes(data), fd))
+        return self._sim.stream_native(
+            kind, nodes, names, columns, n, rate, fixed or None, writes, bool(enable), bool(is_fd)
+        )
 
     def bus_stats(self) -> Dict[str, int]:
         """Counters of the simulated bus."""
@@ -117,6 +275,18 @@ class Simulator:
 
     def __repr__(self) -> str:
         return repr(self._sim)
+
+
+#: Most periods one :meth:`Simulator.stream` sends (as ``run``'s 10^6 samples).
+MAX_STREAM_PERIODS = 1_000_000
+
+
+def _rebuild(cls: type, kwargs: Dict[str, Any], applied: List[Tuple[str, tuple]]) -> "Simulator":
+    """Unpickles a :class:`Simulator`: the same arguments, then what was applied before it
+    first stepped."""
+    sim = cls(**kwargs)
+    sim._replay(applied)
+    return sim
 
 
 class LegSimulator(Simulator):
@@ -133,9 +303,10 @@ class LegSimulator(Simulator):
     ANKLE = 1
     KNEE = 2
 
-    def __init__(self, **kwargs: Any) -> None:  # noqa: D107 - documented on the class
-        self._sim = _vlca.Sim.leg(**kwargs)
+    _FACTORY = "leg"
 
     def set_external_force_n(self, fx_n: float, fy_n: float = 0.0) -> None:  # type: ignore[override]
         """External force on the hip, N."""
         self._sim.set_external_force_n(float(fx_n), float(fy_n))
+        if self._sim.time_s == 0.0:
+            self._applied.append(("external_force", (float(fx_n), float(fy_n))))
