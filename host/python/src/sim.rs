@@ -92,6 +92,17 @@ impl Columns {
         }
     }
 
+    /// Appends one row of `names.len()` values (the names fix the columns on the first row).
+    fn push_values(&mut self, names: &[&'static str], values: &[f64]) {
+        if self.names.is_empty() {
+            self.names = names.to_vec();
+            self.data = vec![Vec::new(); names.len()];
+        }
+        for (col, v) in self.data.iter_mut().zip(values) {
+            col.push(*v);
+        }
+    }
+
     fn take_into<'py>(
         &mut self,
         py: Python<'py>,
@@ -112,7 +123,36 @@ impl Columns {
     }
 }
 
+/// Telemetry as a row of numbers in `TELEMETRY_COLUMNS` order, read from the snapshot's fields
+/// directly: the schema walk of [`telemetry_row`] costs about a fifth of a streamed simulation's
+/// time, and `fast_row_is_the_schema_row` pins the two together.
+fn telemetry_values(t_s: f64, node: u8, s: &TelemetrySnapshot) -> [f64; 19] {
+    let st = s.status;
+    [
+        t_s,
+        f64::from(node),
+        f64::from(s.force_n),
+        f64::from(s.load_cell_n),
+        f64::from(s.motor_pos_rad),
+        f64::from(s.motor_vel_rad_s),
+        f64::from(s.joint_pos_rad),
+        f64::from(s.joint_vel_rad_s),
+        f64::from(s.i_q_a),
+        f64::from(s.bus_v),
+        f64::from(s.winding_temp_c),
+        f64::from(s.housing_temp_c),
+        f64::from(s.time_to_derate_s),
+        f64::from(s.command_age_s),
+        f64::from(s.sequence),
+        f64::from(st.state.number()),
+        f64::from(st.mode.number()),
+        f64::from(st.controller.number()),
+        f64::from(st.fault.code()),
+    ]
+}
+
 /// Telemetry as rows of numbers: the arrival time, the node, then every snapshot field.
+#[cfg_attr(not(test), allow(dead_code))]
 fn telemetry_row(t_s: f64, node: u8, snap: &TelemetrySnapshot) -> Vec<(&'static str, f64)> {
     let mut row = vec![("time_s", t_s), ("node", f64::from(node))];
     for (name, v) in snapshot_fields(snap) {
@@ -367,8 +407,10 @@ impl PySim {
                     _ => None,
                 };
                 if let (Some(s), true) = (snap, self.record) {
-                    self.telemetry
-                        .push(&telemetry_row(t_ns as f64 * 1e-9, node.raw(), &s));
+                    self.telemetry.push_values(
+                        &TELEMETRY_COLUMNS,
+                        &telemetry_values(t_ns as f64 * 1e-9, node.raw(), &s),
+                    );
                 }
             }
             if self.queue.len() >= self.depth {
@@ -1016,4 +1058,56 @@ pub fn rust_stream_rate(py: Python<'_>, duration_s: f64, force_n: f32, seed: u64
         Ok(duration_s / start.elapsed().as_secs_f64())
     })
     .map_err(sim_err)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vlca_protocol::{ControlMode, FaultCode, ForceController, NodeState, NodeStatus};
+
+    #[test]
+    fn fast_row_is_the_schema_row() {
+        let mut snaps = vec![TelemetrySnapshot::default()];
+        // Every enumeration member and values of both signs, through the wire (so they are
+        // what a decoded frame holds).
+        for k in 0..40u16 {
+            let x = f32::from(k) * 13.7 - 250.0;
+            let s = TelemetrySnapshot {
+                force_n: x,
+                load_cell_n: -x,
+                motor_pos_rad: x * 0.01,
+                motor_vel_rad_s: x * 0.3,
+                joint_pos_rad: x * 0.001,
+                joint_vel_rad_s: -x * 0.002,
+                i_q_a: x * 0.02,
+                bus_v: 48.0 + x * 0.01,
+                winding_temp_c: 25.0 + x * 0.1,
+                housing_temp_c: 25.0 - x * 0.05,
+                time_to_derate_s: f32::from(k),
+                command_age_s: f32::from(k) * 1e-3,
+                sequence: k * 1000,
+                status: NodeStatus {
+                    state: NodeState::ALL[usize::from(k) % NodeState::ALL.len()],
+                    mode: ControlMode::ALL[usize::from(k) % ControlMode::ALL.len()],
+                    controller: ForceController::ALL[usize::from(k) % ForceController::ALL.len()],
+                    fault: FaultCode::ALL[usize::from(k) % FaultCode::ALL.len()],
+                },
+            };
+            let node = NodeId::actuator(1).unwrap();
+            let f = vlca_protocol::encode(node, &Message::TelemetryFd(s), true).unwrap();
+            match vlca_protocol::decode(&f).unwrap().1 {
+                Message::TelemetryFd(d) => snaps.push(d),
+                other => panic!("{other:?}"),
+            }
+        }
+        for s in &snaps {
+            let slow = telemetry_row(1.5, 3, s);
+            let fast = telemetry_values(1.5, 3, s);
+            let names: Vec<&str> = slow.iter().map(|(n, _)| *n).collect();
+            assert_eq!(names, TELEMETRY_COLUMNS);
+            for ((n, a), b) in slow.iter().zip(fast) {
+                assert_eq!(a.to_bits(), b.to_bits(), "{n}");
+            }
+        }
+    }
 }
