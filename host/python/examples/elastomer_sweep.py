@@ -33,6 +33,9 @@ def main() -> None:
     df = vs.run_trials(vs.seeded(specs, entropy=5))
     cols = ["bandwidth_hz", "phase_margin_deg", "peak_db", "tracking_rms_n", "faults"]
     table = df.groupby("tag.material", sort=False)[cols].median()
+    # The first fault a material's trials reported ("" for none).
+    table["fault"] = df.groupby("tag.material", sort=False)["fault"].agg(
+        lambda f: next((x for x in f if isinstance(x, str) and x), ""))
     errors = df[df["error"] != ""]
     print(table.to_string(float_format=lambda v: f"{v:.2f}"))
     if len(errors):

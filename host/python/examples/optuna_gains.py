@@ -5,8 +5,8 @@ with the firmware's DOB on), several processes sharing one journal file.
     python host/python/examples/optuna_gains.py --trials 40 --jobs 2 --journal gains.log
 
 Each Optuna trial writes the two gains at the start of a stream (``ParamWrite`` before the
-enable takes effect) and chirps the loop; the objective is the tracking error of the chirp,
-with a penalty below a 45° phase margin. ``--jobs`` processes run ``study.optimize`` on the
+enable takes effect) and chirps the loop; the objective is the force bandwidth, maximised
+(minimised negated) with a penalty of 2 Hz per degree below a 45° phase margin. ``--jobs`` processes run ``study.optimize`` on the
 same study through ``JournalStorage`` on a file (``JournalFileBackend``; safe across processes
 and machines that share the file system). Prints the best trials and plots the search.
 """
@@ -41,11 +41,12 @@ def objective(trial, duration_s: float) -> float:
     row = vs.run_trial(spec)
     if row["error"] or row["faults"]:
         return math.inf
-    for k in ("bandwidth_hz", "phase_margin_deg"):
+    for k in ("bandwidth_hz", "phase_margin_deg", "tracking_rms_n"):
         trial.set_user_attr(k, row[k])
-    pm = row["phase_margin_deg"]
-    penalty = 0.0 if pm >= MIN_PHASE_MARGIN_DEG else 10.0 * (MIN_PHASE_MARGIN_DEG - pm)
-    return row["tracking_rms_n"] + (penalty if math.isfinite(pm) else 1e3)
+    bw, pm = row["bandwidth_hz"], row["phase_margin_deg"]
+    if not (math.isfinite(bw) and math.isfinite(pm)):
+        return math.inf
+    return -bw + 2.0 * max(0.0, MIN_PHASE_MARGIN_DEG - pm)
 
 
 def worker(journal: str, study: str, n: int, duration_s: float, seed: int) -> int:
@@ -89,9 +90,13 @@ def main() -> None:
     fig, ax = plt.subplots(figsize=(6, 5))
     sc = ax.scatter(done["params_force_kp"], done["params_force_kd_m"],
                     c=done["value"].clip(upper=done["value"].quantile(0.9)), s=14)
+    best = done.iloc[0]
+    ax.plot(best["params_force_kp"], best["params_force_kd_m"], "r*", ms=14, label="best")
+    ax.plot(4.0, 15.0, "kx", ms=10, label="firmware default")
+    ax.legend()
     ax.set_xlabel("K_p (FORCE_KP)")
     ax.set_ylabel("K_d,m (FORCE_KD_M)")
-    fig.colorbar(sc, label="objective: tracking RMS N (+ margin penalty)")
+    fig.colorbar(sc, label="objective: -bandwidth Hz (+ margin penalty)")
     fig.tight_layout()
     fig.savefig(args.out, dpi=100)
     print(f"wrote {args.out}")
