@@ -85,6 +85,28 @@ def test_stream_broadcasts_scalars_and_refuses_bad_arguments() -> None:
     assert tm["mode"][-1] == vlca.ControlMode.CURRENT
 
 
+@pytest.mark.parametrize("kind, mode", [
+    ("CurrentSetpoint", "CURRENT"), ("ForceSetpoint", "FORCE"),
+    ("JointPositionSetpoint", "JOINT_POSITION"), ("MotorPositionSetpoint", "MOTOR_POSITION"),
+    ("JointImpedanceSetpoint", "JOINT_IMPEDANCE"),
+])
+def test_every_per_node_setpoint_kind_streams(kind: str, mode: str) -> None:
+    names = [f["name"] for f in vlca.MESSAGES[kind]["fields"] if f["name"] != "e2e_crc"]
+    sim = vlca.Simulator(seed=1)
+    tm = sim.stream(kind, duration_s=0.05, **{n: np.linspace(0.0, 0.1, 50) for n in names})
+    assert tm["mode"][-1] == vlca.ControlMode[mode]
+    assert tm["state"][-1] == vlca.NodeState.ENABLED
+
+
+def test_a_group_setpoint_streams_after_a_per_node_setpoint_chose_the_mode() -> None:
+    sim = vlca.Simulator(seed=1)
+    sim.stream("ForceSetpoint", duration_s=0.05, force_n=100.0, params=[(0.0, "GROUP_SLOT", 0)])
+    empty = -32768  # "no setpoint in this slot"
+    tm = sim.stream("GroupSetpoint", node=0, group=0, slot0=np.full(300, 1200.0), slot1=empty,
+                    slot2=empty, slot3=empty, enable=False)
+    assert abs(tm["force_n"][-1] - 1200 * 0.25) < 5.0  # force mode: 0.25 N per count
+
+
 def test_stream_sends_parameter_writes_at_their_time() -> None:
     sim = vlca.Simulator(seed=2)
     sim.stream("ForceSetpoint", duration_s=0.3, force_n=200.0,
