@@ -764,8 +764,9 @@ impl PySim {
     ///
     /// Period `k` sends at `t0 + k / rate_hz` and the simulation ends at `t0 + n / rate_hz`.
     /// Returns the telemetry received (as `telemetry()`). Ctrl-C raises `KeyboardInterrupt`
-    /// between 50 ms slices (the simulation stays where the slice ended). Bad lengths and rates
-    /// raise `ValueError`, values that do not encode `EncodeError` (before anything is sent).
+    /// between 50 ms slices (the simulation stays where the slice ended and the telemetry so
+    /// far waits for `telemetry()`). Bad lengths and rates raise `ValueError`, values that do
+    /// not encode `EncodeError` (before anything is sent).
     #[pyo3(signature = (kind, nodes, names, columns, n, rate_hz, fixed=None, writes=Vec::new(),
         enable=true, is_fd=false))]
     #[allow(clippy::too_many_arguments)]

@@ -325,3 +325,15 @@ def test_examples_print_a_table_and_draw_a_plot(tmp_path, script, args, expect) 
     assert r.returncode == 0, r.stdout + r.stderr
     assert re.search(expect, r.stdout, re.S), r.stdout
     assert out.stat().st_size > 5000
+
+
+def test_a_step_profile_gives_tracking_metrics_and_a_tqdm_bar(capsys) -> None:
+    step = np.where(np.arange(600) < 100, 0.0, 400.0)
+    spec = vs.TrialSpec(profile=vs.Profile(fields={"force_n": step}), duration_s=0.6,
+                        settle_s=0.3, sim={"seed": 2})
+    df = vs.run_trials([spec], progress=True)
+    row = df.iloc[0]
+    assert row["error"] == "" and "bandwidth_hz" not in df
+    # Settled on 400 N after 0.3 s: within the noise of the load cell and the loop.
+    assert row["tracking_rms_n"] < 15.0 and row["faults"] == 0
+    assert "1/1" in capsys.readouterr().err

@@ -42,8 +42,8 @@ class Simulator:
     def __init__(self, **kwargs: Any) -> None:
         self._sim = getattr(_vlca.Sim, self._FACTORY)(**kwargs)
         # What a pickle carries: the arguments (with the instance seed the boards were given,
-        # so that a copy sends the same heartbeat nonces) and what was applied before the
-        # first step.
+        # so that a copy sends the same heartbeat nonces) and what was applied through this
+        # object's methods before the first step (not what went through ``native``).
         self._kwargs = dict(kwargs, instance_seed=self._sim.instance_seed)
         if "plant" in kwargs:
             self._kwargs["plant"] = dict(kwargs["plant"])
@@ -188,7 +188,9 @@ class Simulator:
         number), sent before the setpoint of the first period at or after ``t_s`` from the
         start. ``enable``: first the first setpoint, then ``Nmt enable``, as ``vlca stream``
         does. At most 10^6 periods per call (``ValueError``); Ctrl-C interrupts it between
-        50 ms slices.
+        50 ms slices (the simulation stays where it stopped; the telemetry so far waits for
+        :meth:`telemetry`). The received frames also wait for :meth:`recv`, as after
+        :meth:`step`.
         """
         from .messages import encode  # the package's encoder (enum names, checks)
 
