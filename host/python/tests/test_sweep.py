@@ -234,7 +234,7 @@ def small_specs(n: int = 4):
 
 
 def comparable(df):
-    return df.drop(columns=["wall_s"]).reset_index(drop=True)
+    return df.drop(columns=["wall_s", "cpu_s"]).reset_index(drop=True)
 
 
 def test_metrics_recover_a_known_response() -> None:

@@ -244,11 +244,12 @@ def trial_metrics(
 
 
 def run_trial(spec: TrialSpec) -> Dict[str, Any]:
-    """Runs one trial; returns its row (metrics, ``wall_s``, ``error`` = "" on success). Never
-    raises for a failing trial: the error is the row's ``error``."""
+    """Runs one trial; returns its row (metrics, ``wall_s`` and ``cpu_s`` of the trial,
+    ``error`` = "" on success). Never raises for a failing trial: the error is the row's
+    ``error``."""
     import vlca
 
-    wall = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.thread_time()
     row: Dict[str, Any] = {"error": ""}
     try:
         kwargs = dict(spec.sim)
@@ -278,6 +279,7 @@ def run_trial(spec: TrialSpec) -> Dict[str, Any]:
         row["error"] = f"{type(e).__name__}: {e}"
         row["traceback"] = traceback.format_exc(limit=3)
     row["wall_s"] = time.perf_counter() - wall
+    row["cpu_s"] = time.thread_time() - cpu
     return row
 
 
@@ -320,7 +322,7 @@ def run_trials(
     ``concurrent.futures.Executor`` (``ProcessPoolExecutor``, Dask's
     ``client.get_executor()``). ``progress``: a callable ``(done, total)``, or ``True`` for a
     tqdm bar when tqdm is installed. Columns: ``trial``, ``seed``, ``tag.*``, ``plant.*``, the
-    metrics of :func:`trial_metrics`, ``wall_s``, ``error`` ("" when the trial ran; a failed
+    metrics of :func:`trial_metrics`, ``wall_s``, ``cpu_s``, ``error`` ("" when the trial ran; a failed
     trial keeps its row; a trial whose worker was lost reports the executor's error).
     """
     specs = list(specs)
