@@ -182,10 +182,29 @@ def sweep_rate(n: int, workers: int, duration_s: float) -> Tuple[float, float, f
     return n / wall, float(df["cpu_s"].mean()), parent / n
 
 
+def report(runs, got, repeat: int, load0: float, load1: float) -> None:
+    """Prints the table of the streaming runs and the ratios of deliverable (a)/(c)."""
+    print(f"sweep bench: 1 actuator, force setpoints at 1 kHz; median of {repeat} rounds; "
+          f"load average {load0:.1f} before, {load1:.1f} after, {os.cpu_count()} CPUs")
+    print(f"{'run (x real time)':55} {'CPU':>8} {'min':>8} {'max':>8} {'wall':>8} {'sim s':>6}")
+    for (label, _, dur), rates in zip(runs, got):
+        cpu = [r[1] for r in rates]
+        wall = [r[0] for r in rates]
+        print(f"{label:55} {statistics.median(cpu):8.1f} {min(cpu):8.1f} {max(cpu):8.1f} "
+              f"{statistics.median(wall):8.1f} {dur:6.1f}")
+    for clock, j in (("CPU", 1), ("wall", 0)):
+        ratios = [a[j] / c[j] for a, c in zip(got[0], got[3])]
+        print(f"(a)/(c) Python stream over Rust, {clock} time, median of the rounds' ratios: "
+              f"{statistics.median(ratios):.3f} (goal >= 0.80); per round: "
+              f"{' '.join(f'{r:.3f}' for r in ratios)}")
+    ab = statistics.median(a[1] / b[1] for a, b in zip(got[0], got[2]))
+    print(f"(a)/(b) stream over the per-period loop, CPU time: {ab:.1f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--duration-s", type=float, default=20.0)
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=5, help="rounds; 0: the sweep part only")
     ap.add_argument("--ivp-duration-s", type=float, default=1.0,
                     help="simulated time of (d), which runs far slower")
     ap.add_argument("--trials", type=int, default=0,
@@ -203,6 +222,8 @@ def main() -> None:
          args.ivp_duration_s),
         ("(e) linear plant + PD_m, ZOH-discretised, numpy", rate_numpy, d),
     ]
+    if args.repeat == 0:  # the sweep part only
+        runs = []
     load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
     for _, f, dur in runs:
         f(min(dur, 0.5))  # warm-up
@@ -213,21 +234,8 @@ def main() -> None:
         for i, (_, f, dur) in enumerate(runs):
             got[i].append(f(dur))
     load1 = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
-    print(f"sweep bench: 1 actuator, force setpoints at 1 kHz; median of {args.repeat} rounds; "
-          f"load average {load0:.1f} before, {load1:.1f} after, {os.cpu_count()} CPUs")
-    print(f"{'run (x real time)':55} {'CPU':>8} {'min':>8} {'max':>8} {'wall':>8} {'sim s':>6}")
-    for (label, _, dur), rates in zip(runs, got):
-        cpu = [r[1] for r in rates]
-        wall = [r[0] for r in rates]
-        print(f"{label:55} {statistics.median(cpu):8.1f} {min(cpu):8.1f} {max(cpu):8.1f} "
-              f"{statistics.median(wall):8.1f} {dur:6.1f}")
-    for clock, j in (("CPU", 1), ("wall", 0)):
-        ratios = [a[j] / c[j] for a, c in zip(got[0], got[3])]
-        print(f"(a)/(c) Python stream over Rust, {clock} time, median of the rounds' ratios: "
-              f"{statistics.median(ratios):.3f} (goal >= 0.80); per round: "
-              f"{' '.join(f'{r:.3f}' for r in ratios)}")
-    ab = statistics.median(a[1] / b[1] for a, b in zip(got[0], got[2]))
-    print(f"(a)/(b) stream over the per-period loop, CPU time: {ab:.1f}")
+    if runs:
+        report(runs, got, args.repeat, load0, load1)
     if args.trials:
         r1: List[Tuple[float, float, float]] = []
         r2: List[Tuple[float, float, float]] = []
