@@ -9,37 +9,9 @@ use std::time::{Duration, Instant};
 
 use vlca_host::record::OnCorrupt;
 
-const VLCA: &str = env!("CARGO_BIN_EXE_vlca");
+mod common;
 
-/// The tests that run a real-time simulator take turns: on a 2-core machine, two paced
-/// simulators and their hosts spinning at once would measure the scheduler, not vlca.
-static REALTIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn realtime() -> std::sync::MutexGuard<'static, ()> {
-    REALTIME.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn prefix(tag: &str) -> String {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.subsec_nanos())
-        .unwrap_or(0);
-    format!("e2e-{tag}-{}-{nanos:x}", std::process::id())
-}
-
-fn vlca(prefix: &str, args: &[&str]) -> Command {
-    let mut c = Command::new(VLCA);
-    c.env("VLCA_BUS_PREFIX", prefix).args(args);
-    c
-}
-
-struct Killed(Child);
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+use common::{prefix, realtime, vlca, Killed, VLCA};
 
 fn tmpdir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("vlca-e2e-{tag}-{}", std::process::id()));

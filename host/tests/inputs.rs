@@ -3,31 +3,12 @@
 //! a panic (101), an abort or a silent acceptance. Each test runs on a bus prefix of its own.
 
 use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Output, Stdio};
 use std::time::{Duration, Instant};
 
-const VLCA: &str = env!("CARGO_BIN_EXE_vlca");
+mod common;
 
-/// The tests that run a real-time simulator take turns (as in e2e.rs).
-static REALTIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn realtime() -> std::sync::MutexGuard<'static, ()> {
-    REALTIME.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn prefix(tag: &str) -> String {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.subsec_nanos())
-        .unwrap_or(0);
-    format!("inputs-{tag}-{}-{nanos:x}", std::process::id())
-}
-
-fn vlca(prefix: &str, args: &[&str]) -> Command {
-    let mut c = Command::new(VLCA);
-    c.env("VLCA_BUS_PREFIX", prefix).args(args);
-    c
-}
+use common::{prefix, realtime, vlca, Killed};
 
 fn run(prefix: &str, args: &[&str]) -> Output {
     vlca(prefix, args).output().expect("vlca runs")
@@ -45,14 +26,6 @@ fn assert_usage(prefix: &str, args: &[&str], needles: &[&str]) {
     assert!(!err.contains("panicked"), "{args:?}: {err}");
     for n in needles {
         assert!(err.contains(n), "{args:?}: no `{n}` in: {err}");
-    }
-}
-
-struct Killed(Child);
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
     }
 }
 
