@@ -90,6 +90,40 @@ fn detection(c: &Config, code: FaultCode) -> String {
         FaultCode::BusOff | FaultCode::ImageHeaderInvalid => {
             "raised by the board (CAN controller, boot check), not by the core".into()
         }
+        FaultCode::NotCommissioned => {
+            "an enable while the commissioned flag is clear (no commissioning data)".into()
+        }
+        FaultCode::RotorAngleUnknown => {
+            "an enable with an incremental encoder before this power cycle's commissioning".into()
+        }
+        FaultCode::CommissionResistance => format!(
+            "commissioning: R ph-ph outside [{}, {}] Ohm or the three axes spread > {} of their mean",
+            c.commissioning.resistance_range_ohm[0],
+            c.commissioning.resistance_range_ohm[1],
+            c.commissioning.resistance_spread
+        ),
+        FaultCode::CommissionInductance => format!(
+            "commissioning: L ph-ph outside [{:.3}, {:.3}] mH, or no ripple",
+            c.commissioning.inductance_range_h[0] * 1e3,
+            c.commissioning.inductance_range_h[1] * 1e3
+        ),
+        FaultCode::CommissionPhaseOpen => format!(
+            "commissioning: an axis does not reach half its test current at <= {} V",
+            c.commissioning.max_voltage_v
+        ),
+        FaultCode::CommissionEncoder => format!(
+            "commissioning: counts over one electrical turn off by > {} of cpr/pole pairs",
+            c.commissioning.counts_tolerance
+        ),
+        FaultCode::CommissionMotion => format!(
+            "commissioning: |F_k| > {} N, or offset samples with RMS > {} rad",
+            c.commissioning.force_limit_n, c.commissioning.offset_rms_max_rad
+        ),
+        FaultCode::CommissionTimeout => format!(
+            "commissioning longer than {} s",
+            c.commissioning.timeout_s
+        ),
+        FaultCode::HallInvalid => "reserved for the Hall-sensor start (not raised yet)".into(),
     }
 }
 

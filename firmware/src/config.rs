@@ -55,8 +55,19 @@ pub struct Motor {
     /// Motor quadrature encoder counts per mechanical revolution (2048 = 512 CPT x4, common
     /// conventions).
     pub encoder_counts_per_rev: u32,
-    /// Electrical angle at zero encoder counts, rad (calibrated; default 0).
+    /// Electrical angle at zero encoder counts, rad: measured by commissioning
+    /// ([`crate::commission`]); with an incremental encoder it holds for one power cycle only.
     pub electrical_offset_rad: f32,
+    /// The encoder counts down when the field turns forward (measured by commissioning). The
+    /// core negates the counts at its input, so every angle and velocity follows the field.
+    pub encoder_reversed: bool,
+    /// The encoder loses its zero at power-up (a quadrature encoder): the offset must be found
+    /// again every power cycle before an enable. False for an absolute encoder, and for the
+    /// simulator's ideal wiring whose encoder zero is the electrical zero.
+    pub encoder_incremental: bool,
+    /// Resistance, inductance, direction and current-loop gains were measured (a commissioning
+    /// run) or are the data sheet's for an ideal plant. A node refuses to enable without.
+    pub commissioned: bool,
     /// Speed above which the encoder is considered implausible, rad/s (1.5 x the no-load speed
     /// 10 100 rpm = 1058 rad/s, `docs/paper.md` §1).
     pub max_speed_rad_s: f32,
@@ -102,6 +113,42 @@ pub struct CurrentLoop {
     /// Number of current samples averaged for the offset at enable (16..=4096; 64 = 3.2 ms at
     /// 20 kHz).
     pub offset_samples: u32,
+    /// Closed-loop bandwidth the gains are designed for, Hz (1 kHz, see `kp_v_per_a`):
+    /// commissioning sets `K_p = L ω_c`, `K_i = R ω_c` from the measured R and L.
+    pub bandwidth_hz: f32,
+}
+
+/// Limits of a commissioning run ([`crate::commission`]; docs/firmware.md "Commissioning").
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Commissioning {
+    /// Test current, A (6 A: 0.27 N·m of alignment torque, 19 % of the 31 A peak, 28 W of
+    /// copper loss in the 0.515 Ω phase, well under the winding's continuous rating).
+    pub current_a: f32,
+    /// Highest test voltage vector, V (8 V: 6 A through a 1.03 Ω phase, the upper resistance
+    /// bound, takes 6.2 V; a current still missing at 8 V means an open phase).
+    pub max_voltage_v: f32,
+    /// Square-wave amplitude of the inductance step, V (2 V: about 1 A of ripple in 0.102 mH
+    /// at 20 kHz).
+    pub inductance_voltage_v: f32,
+    /// Speed of the open-loop rotation, electrical turns per second (1: one turn forward and
+    /// one back take 2 s).
+    pub speed_turns_per_s: f32,
+    /// Elastomer force that stops the run, N (300: a blocked or loaded output; the rotation
+    /// would otherwise load the elastomer).
+    pub force_limit_n: f32,
+    /// Whole run, s.
+    pub timeout_s: f32,
+    /// Plausible phase-to-phase resistance, Ω (half and twice the EC-max 40's 1.03 Ω).
+    pub resistance_range_ohm: [f32; 2],
+    /// Plausible phase-to-phase inductance, H (half and twice the EC-max 40's 0.204 mH).
+    pub inductance_range_h: [f32; 2],
+    /// Largest spread of the three axes' resistances, as a fraction of their mean (0.15).
+    pub resistance_spread: f32,
+    /// Largest relative error of the counted counts per electrical turn (0.05).
+    pub counts_tolerance: f32,
+    /// Largest RMS deviation of the offset samples from their mean, rad (0.2: 11 electrical
+    /// degrees; a rotor that does not follow the field spreads over the whole turn).
+    pub offset_rms_max_rad: f32,
 }
 
 /// Drivetrain and nominal fixed-output plant (`docs/paper.md` §1).
@@ -350,6 +397,8 @@ pub struct Config {
     pub motor: Motor,
     /// Current loop.
     pub current: CurrentLoop,
+    /// Commissioning limits.
+    pub commissioning: Commissioning,
     /// Drivetrain / nominal plant.
     pub drivetrain: Drivetrain,
     /// Force loop.
@@ -389,6 +438,9 @@ impl Default for Config {
                 pole_pairs: 1,
                 encoder_counts_per_rev: 2048,
                 electrical_offset_rad: 0.0,
+                encoder_reversed: false,
+                encoder_incremental: false,
+                commissioned: true,
                 max_speed_rad_s: 1587.0,
             },
             current: CurrentLoop {
@@ -399,6 +451,20 @@ impl Default for Config {
                 modulation_limit: 0.95,
                 offset_max_a: 2.0,
                 offset_samples: 64,
+                bandwidth_hz: 1_000.0,
+            },
+            commissioning: Commissioning {
+                current_a: 6.0,
+                max_voltage_v: 8.0,
+                inductance_voltage_v: 2.0,
+                speed_turns_per_s: 1.0,
+                force_limit_n: 300.0,
+                timeout_s: 8.0,
+                resistance_range_ohm: [0.515, 2.06],
+                inductance_range_h: [0.102e-3, 0.408e-3],
+                resistance_spread: 0.15,
+                counts_tolerance: 0.05,
+                offset_rms_max_rad: 0.2,
             },
             drivetrain: Drivetrain {
                 screw_efficiency: 0.9,
@@ -493,6 +559,9 @@ pub enum ConfigError {
     Motor,
     /// A current-loop gain or limit is bad.
     CurrentLoop,
+    /// A commissioning limit is non-positive, non-finite, an empty range, or a test current
+    /// above half the current limit.
+    Commissioning,
     /// Drivetrain parameter non-positive or non-finite.
     Drivetrain,
     /// A force-loop gain or limit is negative, non-finite or makes a filter degenerate.
@@ -527,6 +596,7 @@ impl core::fmt::Display for ConfigError {
             ConfigError::TelemetryRate => "telemetry or heartbeat rate out of range",
             ConfigError::Motor => "motor parameter out of range",
             ConfigError::CurrentLoop => "current-loop bandwidth or limit out of range",
+            ConfigError::Commissioning => "commissioning limit out of range",
             ConfigError::Drivetrain => "drivetrain parameter out of range",
             ConfigError::ForceGains => "force-loop gain or limit out of range",
             ConfigError::Elastomer => "elastomer parameter out of range",
@@ -620,8 +690,33 @@ impl Config {
                 && c.modulation_limit > 0.1
                 && c.modulation_limit <= 1.0
                 && pos(c.offset_max_a)
-                && (16..=4096).contains(&c.offset_samples),
+                && (16..=4096).contains(&c.offset_samples)
+                && pos(c.bandwidth_hz)
+                && c.bandwidth_hz * 10.0 <= r.current_loop_hz as f32,
             E::CurrentLoop,
+        )?;
+
+        let k = &self.commissioning;
+        let range = |[lo, hi]: [f32; 2]| pos(lo) && hi.is_finite() && lo < hi;
+        check(
+            pos(k.current_a)
+                && k.current_a <= 0.5 * c.i_max_a
+                && pos(k.max_voltage_v)
+                && k.max_voltage_v <= 48.0
+                && pos(k.inductance_voltage_v)
+                && k.inductance_voltage_v < k.max_voltage_v
+                && pos(k.speed_turns_per_s)
+                && k.speed_turns_per_s <= 10.0
+                && pos(k.force_limit_n)
+                && pos(k.timeout_s)
+                && k.timeout_s <= 60.0
+                && range(k.resistance_range_ohm)
+                && range(k.inductance_range_h)
+                && pos(k.resistance_spread)
+                && pos(k.counts_tolerance)
+                && k.counts_tolerance < 0.5
+                && pos(k.offset_rms_max_rad),
+            E::Commissioning,
         )?;
 
         let d = &self.drivetrain;

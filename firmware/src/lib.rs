@@ -9,6 +9,7 @@
 //! - [`sensing`]: elastomer force from two deflection sensors, stiffness calibration, creep
 //!   compensation, the load-cell cross-check;
 //! - [`thermal`]: the two-node winding observer, derating and time-to-derate;
+//! - [`commission`]: measuring R, L, the encoder's direction and the electrical offset;
 //! - [`safety`]: the CiA 402-style state machine, the command watchdog and the fault checks;
 //! - [`modes`]: joint position, motor position, joint impedance and the moment-arm map;
 //! - [`node`]: the [`Node`] that ties them to CAN frames; the driver seam is in [`io`].
@@ -41,6 +42,7 @@
     )
 )]
 
+pub mod commission;
 pub mod config;
 pub mod fastmath;
 pub mod filter;

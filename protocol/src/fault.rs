@@ -47,11 +47,35 @@ pub enum FaultCode {
     BusOff = 18,
     /// The firmware image header failed its check at boot.
     ImageHeaderInvalid = 19,
+    /// Enable refused: the motor's resistance, inductance and encoder direction were never
+    /// measured (no commissioning data).
+    NotCommissioned = 20,
+    /// Enable refused: the encoder is incremental and this power cycle has not found the
+    /// rotor's electrical angle yet (commission, or wait for the Hall or index reference).
+    RotorAngleUnknown = 21,
+    /// Commissioning: the resistance is out of its plausible range or differs between axes.
+    CommissionResistance = 22,
+    /// Commissioning: the inductance is out of its plausible range.
+    CommissionInductance = 23,
+    /// Commissioning: the test current could not be established on one axis at the voltage
+    /// limit (a phase left unconnected).
+    CommissionPhaseOpen = 24,
+    /// Commissioning: the encoder counted too few or a wrong number of counts per electrical
+    /// turn (a wrong counts-per-revolution setting, a dead encoder).
+    CommissionEncoder = 25,
+    /// Commissioning: the rotor did not follow the field (blocked output, force over the
+    /// commissioning limit, offsets that disagree).
+    CommissionMotion = 26,
+    /// Commissioning took longer than its timeout.
+    CommissionTimeout = 27,
+    /// The Hall sensors read an impossible state (all high or all low) or never change while
+    /// the rotor turns.
+    HallInvalid = 28,
 }
 
 impl FaultCode {
     /// Every code, in numeric order.
-    pub const ALL: [FaultCode; 20] = [
+    pub const ALL: [FaultCode; 29] = [
         FaultCode::None,
         FaultCode::OverCurrent,
         FaultCode::BusOverVoltage,
@@ -72,6 +96,15 @@ impl FaultCode {
         FaultCode::ConfigInvalid,
         FaultCode::BusOff,
         FaultCode::ImageHeaderInvalid,
+        FaultCode::NotCommissioned,
+        FaultCode::RotorAngleUnknown,
+        FaultCode::CommissionResistance,
+        FaultCode::CommissionInductance,
+        FaultCode::CommissionPhaseOpen,
+        FaultCode::CommissionEncoder,
+        FaultCode::CommissionMotion,
+        FaultCode::CommissionTimeout,
+        FaultCode::HallInvalid,
     ];
 
     /// The stable wire number.
@@ -107,6 +140,15 @@ impl FaultCode {
             FaultCode::ConfigInvalid => "config_invalid",
             FaultCode::BusOff => "bus_off",
             FaultCode::ImageHeaderInvalid => "image_header_invalid",
+            FaultCode::NotCommissioned => "not_commissioned",
+            FaultCode::RotorAngleUnknown => "rotor_angle_unknown",
+            FaultCode::CommissionResistance => "commission_resistance",
+            FaultCode::CommissionInductance => "commission_inductance",
+            FaultCode::CommissionPhaseOpen => "commission_phase_open",
+            FaultCode::CommissionEncoder => "commission_encoder",
+            FaultCode::CommissionMotion => "commission_motion",
+            FaultCode::CommissionTimeout => "commission_timeout",
+            FaultCode::HallInvalid => "hall_invalid",
         }
     }
 }

@@ -54,5 +54,6 @@ pub use message::{
 pub use param::{ParamId, ParamInfo, WhileEnabled, PARAMS, PARAM_ACK_SAVE_ID, PARAM_SAVE_KEY};
 pub use schema::{MessageKind, PROTOCOL_HASH};
 pub use types::{
-    ControlMode, ForceController, FwVersion, NmtCommand, NodeId, NodeState, NodeStatus, ParamStatus,
+    CommissionStep, ControlMode, ForceController, FwVersion, NmtCommand, NodeId, NodeState,
+    NodeStatus, ParamStatus,
 };

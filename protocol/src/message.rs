@@ -484,7 +484,7 @@ mod tests {
         assert_eq!(decode(&f), Err(DecodeError::WrongLength));
         let f = CanFrame::from_parts(0x021, &[0], false).unwrap();
         assert_eq!(decode(&f), Err(DecodeError::OutOfRangeEnum));
-        let f = CanFrame::from_parts(0x021, &[4], false).unwrap();
+        let f = CanFrame::from_parts(0x021, &[5], false).unwrap();
         assert_eq!(decode(&f), Err(DecodeError::OutOfRangeEnum));
         // VersionReply byte 3 is reserved.
         let f = CanFrame::from_parts(0x321, &[1, 0, 0, 0x80, 0, 0, 0, 0], false).unwrap();

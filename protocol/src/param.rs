@@ -151,6 +151,22 @@ params! {
     CurrentOffsetA = 34, "current_offset_a_a", "A", -100.0, 100.0, false, true, Never, "phase A offset";
     /// Phase B current offset measured at enable (read-only).
     CurrentOffsetB = 35, "current_offset_b_a", "A", -100.0, 100.0, false, true, Never, "phase B offset";
+    /// Motor phase-to-phase resistance at 25 °C (EC-max 40: 1.03 Ω, docs/paper.md §1); written by
+    /// commissioning.
+    MotorResistanceOhm = 36, "motor_resistance_ohm", "Ohm", 0.01, 100.0, false, false, Never, "phase-to-phase resistance at 25 degC";
+    /// Motor phase-to-phase inductance (EC-max 40: 0.204 mH, docs/paper.md §1); written by
+    /// commissioning.
+    MotorInductanceH = 37, "motor_inductance_h", "H", 1.0e-6, 0.1, false, false, Never, "phase-to-phase inductance";
+    /// The motor encoder counts down when the field turns forward (1) or up (0).
+    EncoderReversed = 38, "encoder_reversed", "", 0.0, 1.0, true, false, Never, "encoder counts against the field";
+    /// Electrical angle at zero encoder counts (with an incremental encoder: this power cycle's).
+    ElectricalOffsetRad = 39, "electrical_offset_rad", "rad", -7.0, 7.0, false, false, Never, "electrical angle at zero counts";
+    /// Commissioning data present (1): set by a successful commissioning run (read-only).
+    Commissioned = 40, "commissioned", "", 0.0, 1.0, true, true, Never, "commissioning data present";
+    /// The encoder keeps its zero across power cycles (0, absolute) or not (1, incremental).
+    EncoderIncremental = 41, "encoder_incremental", "", 0.0, 1.0, true, false, Never, "encoder loses its zero at power-up";
+    /// Test current of the commissioning run.
+    CommissionCurrentA = 42, "commission_current_a", "A", 0.5, 20.0, false, false, Never, "commissioning test current";
 }
 
 /// The key `ParamSave` must carry (the bytes "SAVE"); any other key is answered `Locked`.

@@ -21,7 +21,8 @@ use crate::message::{Telemetry, TelemetrySlot, TelemetrySnapshot};
 use crate::scale as s;
 use crate::schema::{Addressing, Direction, Field, MessageDef, FAULT_NAMES, TELEMETRY_SLOT_NAMES};
 use crate::types::{
-    ControlMode, ForceController, FwVersion, NmtCommand, NodeState, NodeStatus, ParamStatus,
+    CommissionStep, ControlMode, ForceController, FwVersion, NmtCommand, NodeState, NodeStatus,
+    ParamStatus,
 };
 #[cfg(any(test, feature = "std"))]
 use crate::{
@@ -649,6 +650,57 @@ messages! {
         golden: [
             "SelectController pd_m_dob", node 1, classic, 0x091, "03"
                 => Message::SelectController { controller: ForceController::PdMDob };
+        ],
+    }
+
+    /// Progress and outcome of a commissioning run (`NmtCommand::Commission`).
+    CommissionStatus {
+        /// The step running, or how the run ended.
+        step: CommissionStep,
+        /// Progress through the whole run, percent (0..=100).
+        progress_pct: u8,
+        /// The fault that stopped the run (`FaultCode::None` unless `step` is `Failed`).
+        fault: FaultCode,
+    } = 0x24 {
+        len: 3, classic, Node, NodeToHost,
+        doc: "commissioning progress at 10 Hz and once at the end",
+        fields: [
+            /// CommissionStatus: the step.
+            COMM_STEP = Field::enumerated(
+                "step", 0, 8, &CommissionStep::NAMES, "step running, or how the run ended",
+            ),
+            /// CommissionStatus: progress.
+            COMM_PROGRESS = Field::integer(
+                "progress_pct", 8, 8, false, "progress through the whole run, percent",
+            ),
+            /// CommissionStatus: the fault that stopped the run.
+            COMM_FAULT = Field::enumerated(
+                "fault", 16, 8, &FAULT_NAMES, "fault that stopped the run (none otherwise)",
+            ),
+        ],
+        write(w) Message::CommissionStatus { step, progress_pct, fault } => {
+            w.int(&COMM_STEP, i64::from(step.number()))?;
+            w.int(&COMM_PROGRESS, i64::from(*progress_pct))?;
+            w.int(&COMM_FAULT, i64::from(fault.code()))?;
+        },
+        read(r, low) Message::CommissionStatus {
+            step: en(r, &COMM_STEP, CommissionStep::from_u8)?,
+            progress_pct: r.int(&COMM_PROGRESS)? as u8,
+            fault: en(r, &COMM_FAULT, FaultCode::from_code)?,
+        },
+        golden: [
+            "CommissionStatus rotation 60 %", node 1, classic, 0x241, "03 3c 00"
+                => Message::CommissionStatus {
+                    step: CommissionStep::Rotation,
+                    progress_pct: 60,
+                    fault: FaultCode::None,
+                };
+            "CommissionStatus failed, phase open", node 2, classic, 0x242, "05 0a 18"
+                => Message::CommissionStatus {
+                    step: CommissionStep::Failed,
+                    progress_pct: 10,
+                    fault: FaultCode::CommissionPhaseOpen,
+                };
         ],
     }
 

@@ -124,8 +124,11 @@ wire_enum! {
         Stopping = 3 => "stopping",
         /// Latched fault; leaving it takes `NmtCommand::ClearFaults`.
         Fault = 4 => "fault",
+        /// Measuring the motor and its encoder (`NmtCommand::Commission`): the bridge drives
+        /// bounded test currents, setpoints are ignored; then `Ready`.
+        Commissioning = 5 => "commissioning",
     }
-    names: 5
+    names: 6
 }
 
 wire_enum! {
@@ -165,6 +168,27 @@ wire_enum! {
 }
 
 wire_enum! {
+    /// The step a commissioning run is in, or how it ended (the `CommissionStatus` message).
+    pub enum CommissionStep {
+        /// Phase-current offsets, bridge off.
+        Offsets = 0 => "offsets",
+        /// Phase resistance on three axes, two currents each.
+        Resistance = 1 => "resistance",
+        /// Inductance from the current ripple of a square-wave voltage.
+        Inductance = 2 => "inductance",
+        /// Slow open-loop rotation: encoder direction, counts per turn, electrical offset.
+        Rotation = 3 => "rotation",
+        /// Finished: the results are in the parameter table.
+        Done = 4 => "done",
+        /// Stopped by a fault (the message's `fault` says which).
+        Failed = 5 => "failed",
+        /// Stopped by a disable or a lost bus voltage; nothing was changed.
+        Aborted = 6 => "aborted",
+    }
+    names: 7
+}
+
+wire_enum! {
     /// Node-management commands (the `Nmt` message). 0 is deliberately invalid so that an
     /// all-zero payload never enables a node.
     pub enum NmtCommand {
@@ -174,8 +198,11 @@ wire_enum! {
         Disable = 2 => "disable",
         /// Fault -> Disabled, if the cause is gone.
         ClearFaults = 3 => "clear_faults",
+        /// Ready -> Commissioning: measure R, L, the encoder's direction and counts and the
+        /// electrical offset (the motor turns; docs/firmware.md "Commissioning").
+        Commission = 4 => "commission",
     }
-    names: 4
+    names: 5
 }
 
 wire_enum! {

@@ -40,7 +40,7 @@ pub struct FocParams {
     /// `counts_per_rev − 1` when it is a power of two (the default 2048), else 0: the angle
     /// then needs one AND instead of a division.
     pub counts_mask: i32,
-    /// Electrical turns per encoder count.
+    /// Electrical turns per encoder count (negative for a reversed encoder).
     pub turns_per_count: f32,
     /// Electrical offset, turns.
     pub offset_turns: f32,
@@ -71,7 +71,11 @@ impl FocParams {
             } else {
                 0
             },
-            turns_per_count: c.motor.pole_pairs as f32 / cpr as f32,
+            // A reversed encoder counts against the field: the sign folds into the scale, so
+            // the current step pays nothing for it.
+            turns_per_count: if c.motor.encoder_reversed { -1.0 } else { 1.0 }
+                * c.motor.pole_pairs as f32
+                / cpr as f32,
             offset_turns: c.motor.electrical_offset_rad * (1.0 / fastmath::TAU),
             v_max_per_bus: c.current.modulation_limit * svm::INV_SQRT3,
             i_max_a: c.current.i_max_a,

@@ -145,7 +145,7 @@ impl Node {
             .derived
             .checks
             .elec
-            .check(i, sample.bus_v, self.state.bridge_active());
+            .check(i, sample.bus_v, self.state.drives_bridge());
         if let Some(code) = fault {
             self.raise_fault(now, code, 0);
         }
@@ -163,6 +163,9 @@ impl Node {
             return PhaseDuties::ACTIVE_SHORT;
         }
         self.t.active_short = false;
+        if self.state == State::Commissioning {
+            return self.commission_current_step(now, sample, i);
+        }
         let active = self.state.bridge_active() || (self.state == State::Fault && self.damping);
         if self.state == State::Calibrating {
             match self.kept.foc.offsets.add(i) {

@@ -49,7 +49,8 @@ impl Node {
     pub(super) fn measure(&mut self, now: Instant, s: &ForceSample) {
         let c = &self.config;
         let rate = c.rates.force_loop_hz as f32;
-        let rad_per_count = fastmath::TAU / c.motor.encoder_counts_per_rev as f32;
+        let sign = if c.motor.encoder_reversed { -1.0 } else { 1.0 };
+        let rad_per_count = sign * fastmath::TAU / c.motor.encoder_counts_per_rev as f32;
         let dc = match self.measure.last_motor_counts {
             Some(last) => s.motor_counts.wrapping_sub(last),
             None => 0,

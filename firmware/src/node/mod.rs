@@ -24,6 +24,7 @@
 //! - [`params`]: the protocol's parameters on the [`Config`], and applying a new configuration;
 //! - [`supervision`]: the state machine, the command watchdog, the fault checks and the
 //!   thermal observer;
+//! - [`commission`]: the commissioning run's state, current step and status frames;
 //! - [`measure`]: samples to physical quantities (force, positions, velocities);
 //! - [`control`]: the protocol-free controller, which steps on those quantities and knows no
 //!   frames, and the current step;
@@ -34,6 +35,7 @@
 //! change; the current offsets, the thermal estimate, the selected force controller and the
 //! integrators live in a state that no configuration change or fault clear rebuilds.
 
+pub mod commission;
 pub mod control;
 pub mod dispatch;
 pub mod measure;
@@ -42,6 +44,7 @@ pub mod publish;
 pub mod supervision;
 pub mod tx;
 
+use crate::commission::{CommissionResult, Commissioner};
 use crate::config::Config;
 use crate::foc::{CurrentController, FocOutput};
 use crate::force::ForceState;
@@ -202,6 +205,7 @@ pub const fn wire_state(s: State) -> NodeState {
         State::Enabled => NodeState::Enabled,
         State::Stopping => NodeState::Stopping,
         State::Fault => NodeState::Fault,
+        State::Commissioning => NodeState::Commissioning,
     }
 }
 
@@ -322,6 +326,15 @@ pub struct Node {
     encode_failures: u32,
     config: Config,
     node_id: NodeId,
+    /// Commissioning: the run in progress (after its current offsets), whether the offsets are
+    /// still being measured, the last run's results, and when the next status frame is due.
+    commissioner: Option<Commissioner>,
+    commission_offsets: bool,
+    commission_result: Option<CommissionResult>,
+    next_commission_status_us: u64,
+    /// This power cycle found the rotor's electrical angle (a commissioning run): what an
+    /// incremental encoder needs before an enable.
+    angle_known: bool,
 }
 
 impl Node {
@@ -366,6 +379,11 @@ impl Node {
             save_requested: false,
             tx: TxQueue::default(),
             encode_failures: 0,
+            commissioner: None,
+            commission_offsets: false,
+            commission_result: None,
+            next_commission_status_us: 0,
+            angle_known: false,
             t: NodeTelemetry {
                 controller: working.force.controller,
                 current_limit_a: working.current.i_max_a,
@@ -421,6 +439,28 @@ impl Node {
     /// [`Node::config`] and calls this to clear the request.
     pub fn take_save_request(&mut self) -> bool {
         core::mem::replace(&mut self.save_requested, false)
+    }
+
+    /// The results of the last successful commissioning run since boot.
+    pub fn commission_result(&self) -> Option<&CommissionResult> {
+        self.commission_result.as_ref()
+    }
+
+    /// The step and progress of the commissioning run in progress.
+    pub fn commission_progress(&self) -> Option<(vlca_protocol::CommissionStep, u8)> {
+        match (self.state, self.commissioner.as_ref()) {
+            (State::Commissioning, _) if self.commission_offsets => {
+                Some((vlca_protocol::CommissionStep::Offsets, 0))
+            }
+            (State::Commissioning, Some(c)) => Some(c.progress()),
+            _ => None,
+        }
+    }
+
+    /// True when the rotor's electrical angle is known: an absolute encoder, or an incremental
+    /// one whose offset this power cycle measured.
+    pub fn rotor_angle_known(&self) -> bool {
+        !self.config.motor.encoder_incremental || self.angle_known
     }
 
     /// Switches the force controller (bumpless).

@@ -55,6 +55,13 @@ pub fn read(c: &Config, id: ParamId, offsets_a: [f32; 3]) -> f32 {
         P::BusUnderVoltageV => c.safety.bus_under_v,
         P::CurrentOffsetA => oa,
         P::CurrentOffsetB => ob,
+        P::MotorResistanceOhm => c.motor.resistance_ph_ph_ohm,
+        P::MotorInductanceH => c.motor.inductance_ph_ph_h,
+        P::EncoderReversed => flag(c.motor.encoder_reversed),
+        P::ElectricalOffsetRad => c.motor.electrical_offset_rad,
+        P::Commissioned => flag(c.motor.commissioned),
+        P::EncoderIncremental => flag(c.motor.encoder_incremental),
+        P::CommissionCurrentA => c.commissioning.current_a,
     }
 }
 
@@ -109,16 +116,30 @@ pub fn write(c: &mut Config, id: ParamId, v: f32) -> bool {
         P::LoadCellToleranceN => c.load_cell.tolerance_n = v,
         P::BusOverVoltageV => c.safety.bus_over_v = v,
         P::BusUnderVoltageV => c.safety.bus_under_v = v,
-        P::CurrentOffsetA | P::CurrentOffsetB => return false,
+        P::MotorResistanceOhm => c.motor.resistance_ph_ph_ohm = v,
+        P::MotorInductanceH => c.motor.inductance_ph_ph_h = v,
+        P::EncoderReversed => c.motor.encoder_reversed = as_u32 != 0,
+        P::ElectricalOffsetRad => c.motor.electrical_offset_rad = v,
+        P::EncoderIncremental => c.motor.encoder_incremental = as_u32 != 0,
+        P::CommissionCurrentA => c.commissioning.current_a = v,
+        P::CurrentOffsetA | P::CurrentOffsetB | P::Commissioned => return false,
     }
     true
+}
+
+const fn flag(b: bool) -> f32 {
+    if b {
+        1.0
+    } else {
+        0.0
+    }
 }
 
 impl Node {
     /// True while the bridge may drive the winding (enabled, stopping, calibrating, or a fault
     /// with the damping brake): structural writes and saves wait until it is not.
     pub(crate) fn energized(&self) -> bool {
-        self.state.bridge_active()
+        self.state.drives_bridge()
             || self.state == State::Calibrating
             || (self.state == State::Fault && self.damping)
     }
@@ -151,7 +172,7 @@ impl Node {
     /// simulator). Refused while the bridge is enabled; an invalid one is refused with its error.
     pub fn set_config(&mut self, c: Config) -> Result<(), ConfigError> {
         c.validate()?;
-        if self.state.bridge_active() || self.state == State::Calibrating {
+        if self.energized() {
             return Err(ConfigError::Safety);
         }
         self.apply_config(c, false);

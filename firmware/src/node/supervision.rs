@@ -63,16 +63,30 @@ impl Node {
                     self.transition(now, Event::ChecksOk);
                 }
                 if self.state == State::Ready {
+                    if let Some(code) = self.enable_refusal() {
+                        self.raise_fault(now, code, 0);
+                        return;
+                    }
                     self.kept.foc.offsets.start();
                     self.transition(now, Event::Enable);
                 }
             }
             NmtCommand::Disable => {
+                if self.state == State::Commissioning {
+                    self.abort_commissioning(now, Event::Disable);
+                    return;
+                }
                 if self.state == State::Enabled {
                     self.stop_until_us =
                         now.micros + self.config.safety.damping_time_ms as u64 * 1000;
                 }
                 self.transition(now, Event::Disable);
+            }
+            NmtCommand::Commission => {
+                if self.state == State::Disabled && self.ready_conditions() {
+                    self.transition(now, Event::ChecksOk);
+                }
+                self.start_commissioning(now);
             }
             NmtCommand::ClearFaults => {
                 if self.state == State::Fault {
@@ -174,10 +188,12 @@ impl Node {
         let implied = self.config.drivetrain.reduction_rad_per_m
             * (self.t.moment_arm_m * self.t.joint_vel_rad_s
                 + self.measure.sensor.last().deflection_rate_m_s);
+        // Not while commissioning: the encoder's direction is what it measures.
         if let Some(code) = self
             .measure
             .enc_check
             .update(self.t.motor_vel_rad_s, implied)
+            .filter(|_| self.state != State::Commissioning)
         {
             self.raise_fault(now, code, 0);
         }
@@ -219,8 +235,10 @@ impl Node {
             State::Disabled if self.bus_ok => self.transition(now, Event::ChecksOk),
             State::Ready if !self.bus_ok => self.transition(now, Event::ChecksBad),
             State::Calibrating if !self.bus_ok => self.transition(now, Event::ChecksBad),
+            State::Commissioning if !self.bus_ok => self.abort_commissioning(now, Event::ChecksBad),
             _ => {}
         }
+        self.supervise_commissioning(now);
         // Watchdog and the ends of damped stops.
         if self.state == State::Enabled && self.watchdog.expired(now) {
             self.watchdog.disarm();

@@ -35,6 +35,17 @@ pub const fn reaction(code: FaultCode) -> FaultReaction {
         | FaultCode::CurrentOffsetCalibration
         | FaultCode::ConfigInvalid
         | FaultCode::ImageHeaderInvalid
+        // Commissioning faults arise with the bridge driving test currents in its own frame,
+        // before the encoder's direction and offset are known: damping would need them.
+        | FaultCode::NotCommissioned
+        | FaultCode::RotorAngleUnknown
+        | FaultCode::CommissionResistance
+        | FaultCode::CommissionInductance
+        | FaultCode::CommissionPhaseOpen
+        | FaultCode::CommissionEncoder
+        | FaultCode::CommissionMotion
+        | FaultCode::CommissionTimeout
+        | FaultCode::HallInvalid
         | FaultCode::None => FaultReaction::BridgeOff,
         FaultCode::WindingOverTemp
         | FaultCode::CommandTimeout

@@ -8,10 +8,13 @@
 //!     │◀──────────────────────────────────── Ready ◀── ─ ─ ─       Stopping (zero force,
 //!     │           stop done                                          motor damping)
 //!     └──── ClearFaults ──── Fault ◀──── any fault, from every state ────┘
+//!
+//!  Ready ── Commission ──▶ Commissioning ── done / Disable / checks bad ──▶ Ready
 //! ```
 //!
 //! `Calibrating` is reported as `Ready` on the wire (it lasts a few milliseconds). Leaving
-//! `Fault` takes an explicit `ClearFaults`.
+//! `Fault` takes an explicit `ClearFaults`. `Commissioning` drives the bridge with test
+//! currents in a frame of its own ([`crate::commission`]), never setpoints.
 
 use vlca_protocol::FaultCode;
 
@@ -30,6 +33,8 @@ pub enum State {
     Stopping,
     /// Latched fault; bridge off (after the damped stop for faults that allow it).
     Fault,
+    /// Bridge on with commissioning's test currents; then `Ready`.
+    Commissioning,
 }
 
 /// What can happen to the state machine.
@@ -53,6 +58,10 @@ pub enum Event {
     Fault(FaultCode),
     /// Clear-faults command.
     ClearFaults,
+    /// Commission command.
+    Commission,
+    /// Commissioning finished and its results are in the configuration.
+    CommissionDone,
 }
 
 impl State {
@@ -68,6 +77,10 @@ impl State {
             (S::Disabled, E::ChecksOk) => S::Ready,
             (S::Ready, E::ChecksBad) => S::Disabled,
             (S::Ready, E::Enable) => S::Calibrating,
+            (S::Ready, E::Commission) => S::Commissioning,
+            (S::Commissioning, E::CommissionDone)
+            | (S::Commissioning, E::Disable)
+            | (S::Commissioning, E::ChecksBad) => S::Ready,
             (S::Calibrating, E::CalibrationDone) => S::Enabled,
             (S::Calibrating, E::Disable) | (S::Calibrating, E::ChecksBad) => S::Ready,
             (S::Enabled, E::Disable) | (S::Enabled, E::WatchdogExpired) => S::Stopping,
@@ -81,14 +94,24 @@ impl State {
         matches!(self, State::Enabled | State::Stopping)
     }
 
+    /// True when the bridge switches for any reason: current control, or commissioning's test
+    /// currents (the electrical checks arm the under-voltage trip on it).
+    pub const fn drives_bridge(self) -> bool {
+        matches!(
+            self,
+            State::Enabled | State::Stopping | State::Commissioning
+        )
+    }
+
     /// Every state.
-    pub const ALL: [State; 6] = [
+    pub const ALL: [State; 7] = [
         State::Disabled,
         State::Ready,
         State::Calibrating,
         State::Enabled,
         State::Stopping,
         State::Fault,
+        State::Commissioning,
     ];
 }
 
@@ -98,7 +121,11 @@ pub const fn legal(from: State, to: State) -> bool {
     matches!(
         (from, to),
         (S::Disabled, S::Disabled | S::Ready | S::Fault)
-            | (S::Ready, S::Ready | S::Disabled | S::Calibrating | S::Fault)
+            | (
+                S::Ready,
+                S::Ready | S::Disabled | S::Calibrating | S::Fault | S::Commissioning
+            )
+            | (S::Commissioning, S::Commissioning | S::Ready | S::Fault)
             | (
                 S::Calibrating,
                 S::Calibrating | S::Ready | S::Enabled | S::Fault
@@ -145,6 +172,14 @@ mod tests {
             (S::Fault, E::ClearFaults, S::Disabled),
             (S::Fault, E::Enable, S::Fault),
             (S::Fault, E::ChecksOk, S::Fault),
+            (S::Ready, E::Commission, S::Commissioning),
+            (S::Disabled, E::Commission, S::Disabled),
+            (S::Enabled, E::Commission, S::Enabled),
+            (S::Commissioning, E::CommissionDone, S::Ready),
+            (S::Commissioning, E::Disable, S::Ready),
+            (S::Commissioning, E::ChecksBad, S::Ready),
+            (S::Commissioning, E::Enable, S::Commissioning),
+            (S::Commissioning, f, S::Fault),
             (S::Enabled, E::Fault(FaultCode::None), S::Enabled),
         ];
         for (from, ev, to) in table {
@@ -153,6 +188,8 @@ mod tests {
         }
         assert!(!legal(State::Fault, State::Enabled));
         assert!(!legal(State::Disabled, State::Enabled));
+        assert!(!legal(State::Commissioning, State::Enabled));
+        assert!(!legal(State::Fault, State::Commissioning));
     }
 
     fn any_event() -> impl Strategy<Value = Event> {
@@ -165,7 +202,9 @@ mod tests {
             Just(Event::WatchdogExpired),
             Just(Event::StopDone),
             Just(Event::ClearFaults),
-            (0u8..20)
+            Just(Event::Commission),
+            Just(Event::CommissionDone),
+            (0u8..30)
                 .prop_map(|c| Event::Fault(FaultCode::from_code(c).unwrap_or(FaultCode::None))),
         ]
     }
