@@ -1372,3 +1372,141 @@ fn an_over_voltage_below_the_rectifier_speed_opens_the_bridge() {
     assert_eq!(r.node.fault(), FaultCode::BusOverVoltage);
     assert!(!r.last_duties.enabled && !r.last_duties.active_short);
 }
+
+// Commissioning on the node: the enable's gates, entry and abort, and the results written into
+// the configuration (the run itself: `crate::commission` tests and `sim/tests/commissioning.rs`).
+
+fn statuses(r: &Rig) -> Vec<(vlca_protocol::CommissionStep, FaultCode)> {
+    r.out
+        .iter()
+        .filter_map(|m| match m {
+            Message::CommissionStatus { step, fault, .. } => Some((*step, *fault)),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn an_uncommissioned_node_refuses_to_enable_with_its_fault() {
+    let mut c = Config::default();
+    c.motor.commissioned = false;
+    let mut r = Rig::new(c);
+    r.ms(2);
+    r.send(&Message::Nmt(NmtCommand::Enable));
+    assert_eq!(r.node.state(), State::Fault);
+    assert_eq!(r.faults(), [FaultCode::NotCommissioned]);
+    r.ms(5);
+    assert!(!r.last_duties.enabled);
+    // The fault clears; the refusal stays.
+    r.send(&Message::Nmt(NmtCommand::ClearFaults));
+    r.ms(2);
+    assert_eq!(r.node.state(), State::Ready);
+    r.send(&Message::Nmt(NmtCommand::Enable));
+    assert_eq!(r.node.fault(), FaultCode::NotCommissioned);
+}
+
+#[test]
+fn an_incremental_encoder_needs_this_power_cycles_angle() {
+    let mut c = Config::default();
+    c.motor.encoder_incremental = true;
+    let mut r = Rig::new(c);
+    assert!(!r.node.rotor_angle_known());
+    r.ms(2);
+    r.send(&Message::Nmt(NmtCommand::Enable));
+    assert_eq!(r.faults(), [FaultCode::RotorAngleUnknown]);
+    // A hand-written offset is not this power cycle's measurement.
+    let mut r = Rig::new(c);
+    r.ms(2);
+    assert_eq!(
+        r.node.write_param(ParamId::ElectricalOffsetRad, 1.0),
+        ParamStatus::Accepted
+    );
+    r.send(&Message::Nmt(NmtCommand::Enable));
+    assert_eq!(r.node.fault(), FaultCode::RotorAngleUnknown);
+}
+
+#[test]
+fn commissioning_starts_only_from_ready_and_a_disable_aborts_it() {
+    let mut r = Rig::new(Config::default());
+    // Before the first force step the node is not ready: the command is ignored.
+    r.send(&Message::Nmt(NmtCommand::Commission));
+    assert_eq!(r.node.state(), State::Disabled);
+    r.ms(2);
+    r.send(&Message::Nmt(NmtCommand::Commission));
+    assert_eq!(r.node.state(), State::Commissioning);
+    assert_eq!(r.last_heartbeat().unwrap().state, NodeState::Commissioning);
+    // Offsets first, bridge open; then the run drives the bridge.
+    r.ms(1);
+    assert!(!r.last_duties.enabled || r.node.commission_progress().is_some());
+    r.ms(20);
+    assert!(r.last_duties.enabled, "test currents flow");
+    // Setpoints and enables do nothing meanwhile; parameters are refused.
+    r.send(&Message::CurrentSetpoint { i_q_a: 5.0 });
+    r.send(&Message::Nmt(NmtCommand::Enable));
+    assert_eq!(r.node.state(), State::Commissioning);
+    assert_eq!(
+        r.node.write_param(ParamId::CurrentKp, 1.0),
+        ParamStatus::NotWhileEnabled
+    );
+    r.ms(200);
+    let (_, pct) = r.node.commission_progress().unwrap();
+    assert!(pct > 0, "{pct}");
+    r.send(&Message::Nmt(NmtCommand::Disable));
+    assert_eq!(r.node.state(), State::Ready);
+    r.ms(1);
+    assert!(!r.last_duties.enabled);
+    let s = statuses(&r);
+    assert!(s.len() >= 2, "status frames at 10 Hz: {s:?}");
+    assert_eq!(
+        s.last(),
+        Some(&(vlca_protocol::CommissionStep::Aborted, FaultCode::None))
+    );
+    assert!(r.node.commission_result().is_none());
+    // Nothing was written.
+    assert_eq!(r.node.config(), &Config::default());
+}
+
+#[test]
+fn a_rotor_that_never_turns_fails_commissioning_and_opens_the_bridge() {
+    // The fixed samples of the rig: the encoder never moves and no current flows, so the
+    // first level finds an open phase.
+    let mut r = Rig::new(Config::default());
+    r.ms(2);
+    r.send(&Message::Nmt(NmtCommand::Commission));
+    r.ms(1000);
+    assert_eq!(r.node.state(), State::Fault);
+    assert_eq!(r.faults(), [FaultCode::CommissionPhaseOpen]);
+    assert_eq!(
+        statuses(&r).last(),
+        Some(&(
+            vlca_protocol::CommissionStep::Failed,
+            FaultCode::CommissionPhaseOpen
+        ))
+    );
+    r.ms(1);
+    assert!(!r.last_duties.enabled);
+}
+
+#[test]
+fn a_loaded_output_stops_commissioning_at_the_force_limit() {
+    let mut r = Rig::new(Config::default());
+    r.ms(2);
+    r.send(&Message::Nmt(NmtCommand::Commission));
+    r.ms(10);
+    // 400 N on the elastomer: the absolute sensor at 1 µm per count, k = 5.5e6 N/m.
+    r.force.deflection_abs_counts = 73;
+    r.force.deflection_quad_counts = 730;
+    r.ms(50);
+    assert_eq!(r.faults(), [FaultCode::CommissionMotion]);
+}
+
+#[test]
+fn a_reversed_encoder_flips_the_motor_angle_and_velocity() {
+    let mut c = Config::default();
+    c.motor.encoder_reversed = true;
+    let mut r = Rig::new(c);
+    r.force.motor_counts = 512;
+    r.ms(3);
+    let t = *r.node.telemetry();
+    assert!((t.motor_pos_rad + fastmath::PI / 2.0).abs() < 1e-4, "{}", t.motor_pos_rad);
+}
