@@ -123,7 +123,6 @@ fn detection(c: &Config, code: FaultCode) -> String {
             "commissioning longer than {} s",
             c.commissioning.timeout_s
         ),
-        FaultCode::HallInvalid => "reserved for the Hall-sensor start (not raised yet)".into(),
     }
 }
 

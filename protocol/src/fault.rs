@@ -68,14 +68,11 @@ pub enum FaultCode {
     CommissionMotion = 26,
     /// Commissioning took longer than its timeout.
     CommissionTimeout = 27,
-    /// The Hall sensors read an impossible state (all high or all low) or never change while
-    /// the rotor turns.
-    HallInvalid = 28,
 }
 
 impl FaultCode {
     /// Every code, in numeric order.
-    pub const ALL: [FaultCode; 29] = [
+    pub const ALL: [FaultCode; 28] = [
         FaultCode::None,
         FaultCode::OverCurrent,
         FaultCode::BusOverVoltage,
@@ -104,7 +101,6 @@ impl FaultCode {
         FaultCode::CommissionEncoder,
         FaultCode::CommissionMotion,
         FaultCode::CommissionTimeout,
-        FaultCode::HallInvalid,
     ];
 
     /// The stable wire number.
@@ -148,7 +144,6 @@ impl FaultCode {
             FaultCode::CommissionEncoder => "commission_encoder",
             FaultCode::CommissionMotion => "commission_motion",
             FaultCode::CommissionTimeout => "commission_timeout",
-            FaultCode::HallInvalid => "hall_invalid",
         }
     }
 }

@@ -170,6 +170,11 @@ pub struct ActuatorPlant {
     i_abc: [f64; 3],
     /// (sin, cos) of the electrical angle, refreshed whenever θ_m changes.
     sc: (f64, f64),
+    /// The magnets' electrical angle at θ_m = 0, the power-up position where the incremental
+    /// encoder starts counting, rad ([`ActuatorPlant::set_electrical_phase`]).
+    electrical_phase_rad: f64,
+    /// A phase left unconnected (0, 1, 2 = a, b, c; fault injection): no current flows in it.
+    pub open_phase: Option<usize>,
 }
 
 impl ActuatorPlant {
@@ -200,7 +205,45 @@ impl ActuatorPlant {
             last_elec_w: 0.0,
             i_abc: [0.0; 3],
             sc: (0.0, 1.0),
+            electrical_phase_rad: 0.0,
+            open_phase: None,
         }
+    }
+
+    /// Sets where the magnets are at power-up: the electrical angle at θ_m = 0, where the
+    /// motor encoder's count starts (a board's random rotor angle, docs/sim.md "Bring-up").
+    pub fn set_electrical_phase(&mut self, rad: f64) {
+        self.electrical_phase_rad = rad;
+        self.refresh_angle();
+    }
+
+    /// The electrical angle at θ_m = 0, rad.
+    pub fn electrical_phase_rad(&self) -> f64 {
+        self.electrical_phase_rad
+    }
+
+    /// Replaces the output attachment mid-run, keeping the output where it is (the output
+    /// freed for commissioning, then bolted to the test stand).
+    pub fn set_output_attachment(&mut self, output: Output) {
+        self.params.output = output;
+        self.v_o = 0.0;
+    }
+
+    /// An open phase: the current component along that phase's axis cannot flow (with one
+    /// phase open the other two carry the same current in series, which is the component
+    /// orthogonal to the open phase's axis).
+    fn constrain_open_phase(&mut self) {
+        let Some(p) = self.open_phase.filter(|p| *p < 3) else {
+            return;
+        };
+        let s = self.motor.state;
+        let (sn, cs) = self.sc;
+        let (a, b) = (s.i_d_a * cs - s.i_q_a * sn, s.i_d_a * sn + s.i_q_a * cs);
+        let (us, uc) = (std::f64::consts::TAU * p as f64 / 3.0).sin_cos();
+        let along = a * uc + b * us;
+        let (a, b) = (a - along * uc, b - along * us);
+        self.motor.state.i_d_a = a * cs + b * sn;
+        self.motor.state.i_q_a = -a * sn + b * cs;
     }
 
     /// Sets the duties the bridge applies from the next step on.
@@ -268,6 +311,7 @@ impl ActuatorPlant {
             let (v_d, v_q) = abc_to_dq_sc(out.v_abc[0], out.v_abc[1], out.v_abc[2], self.sc);
             let before = self.motor.state;
             self.motor.step(dt_s, v_d, v_q, self.omega_m, temp_c);
+            self.constrain_open_phase();
             self.last_bus_a = Inverter::bus_current_a(out.v_abc, self.i_abc, bus_v);
             self.last_elec_w = 1.5 * (v_d * before.i_d_a + v_q * before.i_q_a);
         } else {
@@ -354,7 +398,7 @@ impl ActuatorPlant {
     }
 
     fn theta_e(&self) -> f64 {
-        self.theta_m * f64::from(self.params.motor.pole_pairs)
+        self.theta_m * f64::from(self.params.motor.pole_pairs) + self.electrical_phase_rad
     }
 
     /// Joint angle the joint encoder would read, rad (0 when blocked).

@@ -15,6 +15,7 @@
 //! ```
 
 use crate::actuator::{ActuatorParams, ActuatorPlant, ActuatorState, Output};
+use crate::bringup::{BoardDraw, BringUp};
 use crate::bus::{BusConfig, CanBus};
 use crate::drivetrain::DrivetrainParams;
 use crate::elastomer::{ElastomerParams, Material};
@@ -110,6 +111,9 @@ pub struct ActuatorSimConfig {
     /// a shared bus gives [`crate::scheduler::process_instance_seed`]: the seed decides the
     /// physics, not the board's identity.
     pub instance_seed: Option<u64>,
+    /// How the board comes out of the box ([`BringUp::Commissioned`] by default; a
+    /// [`BringUp::Raw`] board must commission before it can enable).
+    pub bring_up: BringUp,
 }
 
 impl ActuatorSimConfig {
@@ -118,11 +122,30 @@ impl ActuatorSimConfig {
     /// Each node id draws its own (the same as that node of a [`crate::leg_sim::LegSim`] with
     /// the same seed).
     pub fn drawn(&self) -> (ThermalParams, SensorParams) {
-        self.spread.apply(
-            self.seed ^ (u64::from(self.node_id) << 32),
-            self.thermal,
-            self.sensors,
-        )
+        let (t, mut s) = self
+            .spread
+            .apply(self.board_seed(), self.thermal, self.sensors);
+        s.motor_reversed ^= self.board().encoder_reversed;
+        (t, s)
+    }
+
+    /// The bring-up draw of this actuator ([`BringUp::draw`] of its own seed).
+    pub fn board(&self) -> BoardDraw {
+        self.bring_up.draw(self.board_seed())
+    }
+
+    /// The plant's motor: `motor` with the bring-up's resistance and inductance.
+    pub fn drawn_motor(&self) -> MotorParams {
+        let b = self.board();
+        MotorParams {
+            r_phase_ohm: self.motor.r_phase_ohm * b.resistance_factor,
+            l_phase_h: self.motor.l_phase_h * b.inductance_factor,
+            ..self.motor
+        }
+    }
+
+    fn board_seed(&self) -> u64 {
+        self.seed ^ (u64::from(self.node_id) << 32)
     }
 }
 
@@ -145,6 +168,7 @@ impl Default for ActuatorSimConfig {
             firmware: None,
             spread: Spread::default(),
             instance_seed: None,
+            bring_up: BringUp::default(),
         }
     }
 }
@@ -209,19 +233,21 @@ fn actuator_parts(cfg: &ActuatorSimConfig) -> Result<(ActuatorPlant, DcBus, Conf
     let params = ActuatorParams {
         inverter,
         drivetrain: cfg.drivetrain,
-        motor: cfg.motor,
+        motor: cfg.drawn_motor(),
         elastomer: e,
         thermal: cfg.drawn().0,
         output: cfg.output,
     };
-    let fw = cfg
+    let mut fw = cfg
         .firmware
         .unwrap_or_else(|| firmware_config(cfg.node_id, cfg.rates));
-    Ok((
-        ActuatorPlant::new(params, cfg.cooling),
-        DcBus::new(cfg.power),
-        fw,
-    ))
+    let mut plant = ActuatorPlant::new(params, cfg.cooling);
+    if cfg.bring_up == BringUp::Raw {
+        plant.set_electrical_phase(cfg.board().electrical_phase_rad);
+        fw.motor.commissioned = false;
+        fw.motor.encoder_incremental = true;
+    }
+    Ok((plant, DcBus::new(cfg.power), fw))
 }
 
 impl ActuatorSim {

@@ -36,6 +36,7 @@
 
 pub mod actuator;
 pub mod actuator_sim;
+pub mod bringup;
 pub mod bus;
 pub mod drivetrain;
 pub mod elastomer;
@@ -57,6 +58,7 @@ pub use actuator::{ActuatorParams, ActuatorPlant, ActuatorState, Output};
 pub use actuator_sim::{
     ActuatorBank, ActuatorSim, ActuatorSimConfig, ElastomerChoice, MultiActuatorSim, OneActuator,
 };
+pub use bringup::BringUp;
 pub use bus::{BusConfig, CanBus, ErrorState};
 pub use elastomer::{ElastomerParams, Material};
 pub use leg_sim::{HostOsc, LegSim, LegSimConfig, LegState, LegWorld, ANKLE_NODE_ID, KNEE_NODE_ID};

@@ -56,6 +56,9 @@ impl Channel {
 pub struct SensorParams {
     /// Motor encoder counts per mechanical revolution (2048).
     pub motor_counts_per_rev: u32,
+    /// The motor encoder counts down when the rotor turns forward (its A and B channels
+    /// swapped in the wiring; docs/sim.md "Bring-up").
+    pub motor_reversed: bool,
     /// Motor encoder latency, ticks.
     pub motor_latency_ticks: usize,
     /// Phase currents, A.
@@ -92,6 +95,7 @@ impl Default for SensorParams {
     fn default() -> Self {
         Self {
             motor_counts_per_rev: 2048,
+            motor_reversed: false,
             motor_latency_ticks: 0,
             phase_current: Channel::new(0.03, 80.0 / 4096.0, 0),
             phase_current_offset_a: [0.0; 3],
@@ -276,6 +280,7 @@ impl Sensors {
         }
         let cpr = f64::from(self.params.motor_counts_per_rev);
         let c = floor_i64(pos_rad * cpr / std::f64::consts::TAU);
+        let c = if self.params.motor_reversed { -c } else { c };
         self.frozen_motor_counts = c as i32; // accumulated counts wrap like a 32-bit timer
         self.frozen_motor_counts
     }

@@ -61,6 +61,24 @@ const SWEEP_SKIP_TURNS: f32 = 0.25;
 const RAMP_DOWN_S: f32 = 0.05;
 /// One offset sample every this many periods of a sweep.
 const SAMPLE_EVERY: u32 = 8;
+/// Damping ratio the back-EMF damping gives the rotor in the field's alignment torque.
+const DAMPING_RATIO: f32 = 1.0;
+/// Cutoff of the back-EMF speed estimate, Hz (far above the 13 Hz alignment mode).
+const SPEED_CUTOFF_HZ: f32 = 300.0;
+
+/// The damping gain, A per electrical rad/s: the field's alignment stiffness at the test
+/// current is `k = 1.5 p² ψ I` per mechanical radian, the rotor and drivetrain inertia
+/// `J = M / N_m²` from the configured reflected mass, and `b = 2 ζ √(k J)` is the damping
+/// that a q current of `b / (1.5 p² ψ)` per electrical rad/s adds. Without it the rotor rings
+/// in the alignment torque: the drivetrain alone damps it at a ratio of about 0.03.
+fn damping_gain(c: &Config) -> f32 {
+    let p = c.motor.pole_pairs.max(1) as f32;
+    let kt = 1.5 * p * p * c.motor.flux_linkage_wb();
+    let n = c.drivetrain.reduction_rad_per_m;
+    let j = c.drivetrain.reflected_mass_kg / (n * n);
+    let k = kt * c.commissioning.current_a;
+    fastmath::finite_or(2.0 * DAMPING_RATIO * fastmath::sqrt(k * j) / kt, 0.0)
+}
 
 /// What commissioning measured. Resistances and inductances are phase-to-phase, like the data
 /// sheet's.
@@ -147,6 +165,12 @@ struct Plan {
     mask: i32,
     pole_pairs: i32,
     modulation: f32,
+    /// Damping: q current per electrical rad/s of the rotor's speed relative to the field.
+    kd_a_s: f32,
+    /// Back-EMF speed estimate: phase resistance, 1/ψ and the low-pass factor per period.
+    r_phase: f32,
+    inv_psi: f32,
+    w_alpha: f32,
 }
 
 fn periods(s: f32, hz: f32) -> u32 {
@@ -203,6 +227,10 @@ impl Plan {
             },
             pole_pairs: c.motor.pole_pairs.clamp(1, 50) as i32,
             modulation: c.current.modulation_limit * svm::INV_SQRT3,
+            kd_a_s: damping_gain(c),
+            r_phase: c.motor.phase_resistance_ohm(),
+            inv_psi: 1.0 / c.motor.flux_linkage_wb(),
+            w_alpha: 1.0 - fastmath::exp(-fastmath::TAU * SPEED_CUTOFF_HZ / hz),
         }
     }
 
@@ -237,6 +265,10 @@ pub struct Commissioner {
     theta: f32,
     pi_d: PiState,
     pi_q: PiState,
+    /// The rotor's electrical speed from the back-EMF on the field's q axis, and the field's
+    /// own speed, rad/s: their difference is damped (docs/firmware.md "Commissioning").
+    w_est: f32,
+    w_field: f32,
     /// Sums of the present level's averaging window.
     acc: Level,
     /// The low level of the present axis (mean voltage and current).
@@ -281,6 +313,8 @@ impl Commissioner {
             theta: 0.0,
             pi_d: PiState::default(),
             pi_q: PiState::default(),
+            w_est: 0.0,
+            w_field: 0.0,
             acc: Level::default(),
             low: Level::default(),
             hold: Vec2::default(),
@@ -413,10 +447,12 @@ impl Commissioner {
                 }
             }
             Phase::Move { axis } => {
+                self.w_field = p.turns_per_period * fastmath::TAU / p.period_s;
                 let goal = f32::from(axis) * (1.0 / 3.0);
                 self.theta = (self.theta + p.turns_per_period).min(goal);
                 let v = self.regulate(i, p.i_test, v_lim);
                 if self.theta >= goal {
+                    self.w_field = 0.0;
                     self.enter(Phase::Settle { axis });
                 }
                 v
@@ -442,6 +478,8 @@ impl Commissioner {
             Phase::Sweep { forward } => {
                 // Forward from 1 to 2 + skip turns, sampling beyond 1 + skip; back to 1,
                 // sampling below 2: one whole turn sampled each way.
+                let w = p.turns_per_period * fastmath::TAU / p.period_s;
+                self.w_field = if forward { w } else { -w };
                 let (sampling, end) = if forward {
                     self.theta += p.turns_per_period;
                     (
@@ -466,6 +504,7 @@ impl Commissioner {
                 v
             }
             Phase::RampDown => {
+                self.w_field = 0.0;
                 let left = 1.0 - (n as f32 / p.ramp_down as f32).min(1.0);
                 let v = self.regulate(i, p.i_test * left, v_lim);
                 if n + 1 >= p.ramp_down {
@@ -491,15 +530,22 @@ impl Commissioner {
         Outcome::Failed(code)
     }
 
-    /// The d/q PI of the field frame: d to `target`, q to zero.
+    /// The d/q PI of the field frame: d to `target`, q to the damping current. The damping
+    /// opposes the rotor's speed relative to the field, estimated from the back-EMF the q
+    /// axis needs (`v_q − R i_q = ψ ω_e` with the rotor near the field), so it needs neither
+    /// the encoder's direction nor its offset, which the run is measuring.
     fn regulate(&mut self, i: Vec2, target: f32, v_lim: f32) -> Vec2 {
-        let g = self.plan.gains;
-        let (e_d, e_q) = (target - i.x, -i.y);
+        let p = self.plan;
+        let g = p.gains;
+        let i_q = fastmath::clamp_sym(-p.kd_a_s * (self.w_est - self.w_field), 0.5 * p.i_test);
+        let (e_d, e_q) = (target - i.x, i_q - i.y);
         let (vd, int_d) = self.pi_d.propose(&g, e_d, v_lim);
         let (vq, int_q) = self.pi_q.propose(&g, e_q, v_lim);
         let (v, limited) = svm::limit_circle(Vec2 { x: vd, y: vq }, v_lim);
         self.pi_d.commit(int_d, e_d, limited);
         self.pi_q.commit(int_q, e_q, limited);
+        let w = (v.y - p.r_phase * i.y) * p.inv_psi;
+        self.w_est = fastmath::finite_or(self.w_est + p.w_alpha * (w - self.w_est), 0.0);
         v
     }
 

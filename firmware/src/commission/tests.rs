@@ -130,9 +130,9 @@ fn recovers_resistance_inductance_direction_and_offset() {
         assert!(off_err.abs() < 1.0, "case {k}: offset error {off_err} deg");
         assert_eq!(r.encoder_reversed, reversed, "case {k}");
         // Two static holds, each anywhere in the Coulomb band: ±asin(τ_c / k_τ I) = ±1.06°,
-        // so up to 12 counts apart.
+        // 6 counts, plus one count of quantisation at each end: up to 14 counts apart.
         let counted = r.counts_per_turn.unsigned_abs() as i32;
-        assert!((counted - 2048).abs() <= 12, "case {k}: {counted} counts");
+        assert!((counted - 2048).abs() <= 14, "case {k}: {counted} counts");
         assert_eq!(r.counts_per_turn < 0, reversed, "case {k}");
         let w = fastmath::TAU * c.current.bandwidth_hz;
         assert!((r.kp_v_per_a - b.l * w).abs() < 0.03 * b.l * w);

@@ -1508,5 +1508,9 @@ fn a_reversed_encoder_flips_the_motor_angle_and_velocity() {
     r.force.motor_counts = 512;
     r.ms(3);
     let t = *r.node.telemetry();
-    assert!((t.motor_pos_rad + fastmath::PI / 2.0).abs() < 1e-4, "{}", t.motor_pos_rad);
+    assert!(
+        (t.motor_pos_rad + fastmath::PI / 2.0).abs() < 1e-4,
+        "{}",
+        t.motor_pos_rad
+    );
 }

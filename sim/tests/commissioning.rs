@@ -1,0 +1,214 @@
+//! Commissioning with the real core on raw simulated boards (docs/firmware.md
+//! "Commissioning", docs/sim.md "Bring-up"): each board powers up at its own electrical angle,
+//! with its own encoder direction and its own R and L, and the firmware is never told any of
+//! them. The bridge has a dead time, so the resistance step must cancel it.
+//!
+//! `cargo test -p vlca-sim --test commissioning -- --nocapture` prints the errors per seed.
+
+use vlca_firmware::safety::state::State;
+use vlca_protocol::{encode, CommissionStep, FaultCode, Message, NmtCommand, NodeId};
+use vlca_sim::inverter::InverterParams;
+use vlca_sim::{ActuatorSim, ActuatorSimConfig, BringUp, Output};
+
+/// Boards of the many-seeds test.
+const SEEDS: u64 = 32;
+/// Longest run: the firmware's plan is 4.8 s at the default 1 electrical turn per second.
+const RUN_S: f64 = 6.0;
+
+fn raw(seed: u64) -> ActuatorSimConfig {
+    ActuatorSimConfig {
+        // Commissioning turns the motor: the output is free (a 5 kg carriage, no joint angle).
+        output: Output::FreeMass {
+            mass_kg: 5.0,
+            damping_ns_per_m: 200.0,
+            arm_m: 0.0,
+        },
+        seed,
+        bring_up: BringUp::Raw,
+        // 200 ns of dead time: about 0.2 V of error at 48 V and 20 kHz, constant in sign.
+        inverter: InverterParams {
+            dead_time_s: 200e-9,
+            ..InverterParams::default()
+        },
+        ..ActuatorSimConfig::default()
+    }
+}
+
+fn nmt(sim: &mut ActuatorSim, cmd: NmtCommand) {
+    let node = NodeId::actuator(1).unwrap();
+    sim.send(encode(node, &Message::Nmt(cmd), false).unwrap())
+        .unwrap();
+}
+
+fn statuses(sim: &mut ActuatorSim) -> Vec<(CommissionStep, u8, FaultCode)> {
+    let mut out = Vec::new();
+    while let Some(f) = sim.recv() {
+        if let Ok((
+            _,
+            Message::CommissionStatus {
+                step,
+                progress_pct,
+                fault,
+            },
+        )) = vlca_protocol::decode(&f)
+        {
+            out.push((step, progress_pct, fault));
+        }
+    }
+    out
+}
+
+fn wrap_deg(rad: f64) -> f64 {
+    let t = rad / std::f64::consts::TAU;
+    (t - (t + 0.5).floor()) * 360.0
+}
+
+/// Commissions a raw board: (offset error deg, R error, L error, reversed right).
+fn commission(seed: u64) -> (f64, f64, f64, bool) {
+    let cfg = raw(seed);
+    let board = cfg.board();
+    let motor = cfg.drawn_motor();
+    let mut sim = ActuatorSim::new(cfg).unwrap();
+    sim.step_until(0.02);
+    // A raw board refuses to enable.
+    nmt(&mut sim, NmtCommand::Enable);
+    sim.step_until(0.03);
+    assert_eq!(
+        sim.node().fault(),
+        FaultCode::NotCommissioned,
+        "seed {seed}"
+    );
+    nmt(&mut sim, NmtCommand::ClearFaults);
+    sim.step_until(0.05);
+    nmt(&mut sim, NmtCommand::Commission);
+    sim.step_until(0.06);
+    assert_eq!(sim.node().state(), State::Commissioning, "seed {seed}");
+    sim.step_until(0.06 + RUN_S);
+    let st = statuses(&mut sim);
+    assert_eq!(
+        sim.node().state(),
+        State::Ready,
+        "seed {seed}: {:?}, statuses {:?}",
+        sim.node().fault(),
+        st.last()
+    );
+    assert_eq!(st.last().map(|s| s.0), Some(CommissionStep::Done));
+    assert!(st.len() > 40, "status at 10 Hz: {}", st.len());
+    let r = *sim.node().commission_result().unwrap();
+    let c = sim.node().config();
+    assert!(c.motor.commissioned && sim.node().rotor_angle_known());
+    // The firmware's offset is the electrical angle at zero counts, the plant's power-up phase.
+    let off = wrap_deg(f64::from(r.electrical_offset_rad) - board.electrical_phase_rad);
+    let r_err = f64::from(r.resistance_ph_ph_ohm) / (2.0 * motor.r_phase_ohm) - 1.0;
+    let l_err = f64::from(r.inductance_ph_ph_h) / (2.0 * motor.l_phase_h) - 1.0;
+    (
+        off,
+        r_err,
+        l_err,
+        r.encoder_reversed == board.encoder_reversed,
+    )
+}
+
+#[test]
+fn commissioning_recovers_offset_direction_r_and_l_over_many_seeds() {
+    let mut worst = (0.0_f64, 0.0_f64, 0.0_f64);
+    let mut reversed = 0;
+    println!("seed  offset_err_deg  R_err_%  L_err_%");
+    for seed in 0..SEEDS {
+        let (off, r, l, dir_ok) = commission(seed);
+        println!("{seed:4}  {off:14.3}  {:7.2}  {:7.2}", r * 100.0, l * 100.0);
+        assert!(dir_ok, "seed {seed}: direction");
+        reversed += usize::from(raw(seed).board().encoder_reversed);
+        worst = (
+            worst.0.max(off.abs()),
+            worst.1.max(r.abs()),
+            worst.2.max(l.abs()),
+        );
+    }
+    println!(
+        "worst over {SEEDS} seeds: offset {:.3} deg, R {:.2} %, L {:.2} %; {reversed} reversed encoders",
+        worst.0,
+        worst.1 * 100.0,
+        worst.2 * 100.0
+    );
+    // The requirement: 2 electrical degrees, 5 % on R and L.
+    assert!(worst.0 < 2.0, "offset {worst:?}");
+    assert!(worst.1 < 0.05 && worst.2 < 0.05, "R, L {worst:?}");
+    // The seeds cover both directions, so both paths ran.
+    assert!(reversed > 0 && reversed < SEEDS as usize, "{reversed}");
+}
+
+#[test]
+fn a_phase_left_unconnected_fails_with_its_fault() {
+    for phase in 0..3 {
+        let mut sim = ActuatorSim::new(raw(3)).unwrap();
+        sim.plant_mut().open_phase = Some(phase);
+        sim.step_until(0.02);
+        nmt(&mut sim, NmtCommand::Commission);
+        sim.step_until(RUN_S);
+        assert_eq!(
+            sim.node().fault(),
+            FaultCode::CommissionPhaseOpen,
+            "phase {phase}"
+        );
+        assert!(!sim.node().telemetry().bridge_enabled);
+        let st = statuses(&mut sim);
+        assert_eq!(
+            st.last(),
+            Some(&(
+                CommissionStep::Failed,
+                st.last().unwrap().1,
+                FaultCode::CommissionPhaseOpen
+            ))
+        );
+    }
+}
+
+#[test]
+fn a_wrong_counts_per_revolution_setting_fails_with_its_fault() {
+    let mut cfg = raw(4);
+    let mut fw = vlca_sim::scheduler::firmware_config(1, cfg.rates);
+    fw.motor.encoder_counts_per_rev = 1024; // the encoder counts 2048
+    cfg.firmware = Some(fw);
+    let mut sim = ActuatorSim::new(cfg).unwrap();
+    sim.step_until(0.02);
+    nmt(&mut sim, NmtCommand::Commission);
+    sim.step_until(RUN_S);
+    assert_eq!(sim.node().fault(), FaultCode::CommissionEncoder);
+}
+
+#[test]
+fn a_blocked_output_stops_at_the_force_limit() {
+    let mut sim = ActuatorSim::new(ActuatorSimConfig {
+        output: Output::Blocked,
+        ..raw(5)
+    })
+    .unwrap();
+    sim.step_until(0.02);
+    nmt(&mut sim, NmtCommand::Commission);
+    sim.step_until(RUN_S);
+    assert_eq!(sim.node().fault(), FaultCode::CommissionMotion);
+    // It stopped early, before the elastomer took more than the limit plus one force period.
+    let f = sim.state().elastomer_force_n.abs();
+    assert!(f < 1000.0, "{f} N");
+}
+
+#[test]
+fn a_disable_aborts_and_changes_nothing() {
+    let mut sim = ActuatorSim::new(raw(6)).unwrap();
+    let before = *sim.node().config();
+    sim.step_until(0.02);
+    nmt(&mut sim, NmtCommand::Commission);
+    sim.step_until(1.0);
+    nmt(&mut sim, NmtCommand::Disable);
+    sim.step_until(1.01);
+    assert_eq!(sim.node().state(), State::Ready);
+    assert_eq!(sim.node().config(), &before);
+    assert_eq!(
+        statuses(&mut sim).last().map(|s| (s.0, s.2)),
+        Some((CommissionStep::Aborted, FaultCode::None))
+    );
+    nmt(&mut sim, NmtCommand::Enable);
+    sim.step_until(1.02);
+    assert_eq!(sim.node().fault(), FaultCode::NotCommissioned);
+}
