@@ -105,6 +105,13 @@ pub enum SimKind {
         /// Node id.
         node_id: u8,
     },
+    /// One raw actuator as the assembly line ships it (docs/sim.md "Bring-up"): its output
+    /// free, a random power-up angle, encoder direction, R and L, and no commissioning data,
+    /// so it must be commissioned (`vlca calibrate`) before it enables.
+    Bringup {
+        /// Node id.
+        node_id: u8,
+    },
     /// The two-DOF leg (ankle = node 1, knee = node 2) with a payload at the hip.
     Leg {
         /// Payload, kg.
@@ -170,6 +177,23 @@ pub fn build(setup: &SimSetup) -> Result<Box<dyn ServedSim>> {
                     Spread::IDEAL
                 } else {
                     Spread::TYPICAL
+                },
+                ..ActuatorSimConfig::default()
+            })
+            .map_err(sim_err)?,
+        ),
+        SimKind::Bringup { node_id } => Box::new(
+            ActuatorSim::new(ActuatorSimConfig {
+                node_id,
+                cooling,
+                material,
+                seed: setup.seed,
+                instance_seed: setup.instance_seed,
+                bring_up: vlca_sim::BringUp::Raw,
+                output: vlca_sim::Output::FreeMass {
+                    mass_kg: 5.0,
+                    damping_ns_per_m: 200.0,
+                    arm_m: 0.0,
                 },
                 ..ActuatorSimConfig::default()
             })

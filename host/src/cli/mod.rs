@@ -2,6 +2,7 @@
 
 pub mod args;
 #[cfg(feature = "sim")]
+mod calibrate;
 mod demo;
 mod monitor;
 mod nmt;
@@ -80,6 +81,8 @@ enum Command {
     /// Read, write, save or list parameters.
     #[command(subcommand)]
     Param(param::ParamCommand),
+    /// Commission a node's motor and encoder: R, L, direction, offset, current-loop gains.
+    Calibrate(calibrate::CalibrateArgs),
     /// Enable nodes.
     Enable(nmt::NodesArgs),
     /// Disable nodes.
@@ -177,6 +180,7 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::Monitor(a) => monitor::run(&ctx, a),
         Command::Scan(a) => scan::run(&ctx, a),
         Command::Param(a) => param::run(&ctx, a),
+        Command::Calibrate(a) => calibrate::run(&ctx, a),
         Command::Enable(a) => nmt::run(&ctx, a, nmt::Action::Enable),
         Command::Disable(a) => nmt::run(&ctx, a, nmt::Action::Disable),
         Command::Clear(a) => nmt::run(&ctx, a, nmt::Action::Clear),

@@ -16,6 +16,8 @@ pub enum Model {
     Leg,
     /// One actuator with its output blocked.
     Actuator,
+    /// One raw, uncommissioned actuator with its output free (`vlca calibrate` it first).
+    Bringup,
 }
 
 /// Arguments of `vlca sim`.
@@ -69,6 +71,7 @@ impl SimArgs {
                     payload_kg: self.payload_kg,
                 },
                 Model::Actuator => SimKind::Actuator { node_id: self.node },
+                Model::Bringup => SimKind::Bringup { node_id: self.node },
             },
             cooling: !self.no_cooling,
             material: serve::parse_material(&self.material)?,
