@@ -193,7 +193,7 @@ pub fn build(setup: &SimSetup) -> Result<Box<dyn ServedSim>> {
                 output: vlca_sim::Output::FreeMass {
                     mass_kg: 5.0,
                     damping_ns_per_m: 200.0,
-                    arm_m: 0.0,
+                    arm_m: 0.0458,
                 },
                 ..ActuatorSimConfig::default()
             })

@@ -17,11 +17,12 @@ const RUN_S: f64 = 6.0;
 
 fn raw(seed: u64) -> ActuatorSimConfig {
     ActuatorSimConfig {
-        // Commissioning turns the motor: the output is free (a 5 kg carriage, no joint angle).
+        // Commissioning turns the motor: the output is free (a 5 kg carriage on the default
+        // 45.8 mm moment arm, so the joint encoder sees it move).
         output: Output::FreeMass {
             mass_kg: 5.0,
             damping_ns_per_m: 200.0,
-            arm_m: 0.0,
+            arm_m: 0.0458,
         },
         seed,
         bring_up: BringUp::Raw,

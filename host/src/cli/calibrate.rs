@@ -33,8 +33,14 @@ pub struct CalibrateArgs {
 /// text). The ranges are the firmware's default plausibility bounds (EC-max 40, docs/paper.md
 /// §1).
 const RESULTS: [(ParamId, &str); 7] = [
-    (ParamId::MotorResistanceOhm, "0.515..2.06 Ohm (data sheet 1.03)"),
-    (ParamId::MotorInductanceH, "0.102..0.408 mH (data sheet 0.204)"),
+    (
+        ParamId::MotorResistanceOhm,
+        "0.515..2.06 Ohm (data sheet 1.03)",
+    ),
+    (
+        ParamId::MotorInductanceH,
+        "0.102..0.408 mH (data sheet 0.204)",
+    ),
     (ParamId::EncoderReversed, "0 or 1"),
     (ParamId::ElectricalOffsetRad, "-pi..pi"),
     (ParamId::CurrentKp, "L w_c"),
@@ -92,7 +98,9 @@ pub fn run(ctx: &Ctx, a: CalibrateArgs) -> Result<i32> {
     let outcome = loop {
         if ctx.stopped() {
             client::nmt(bus.as_mut(), node, NmtCommand::Disable)?;
-            break Err(HostError::Check("interrupted: commissioning aborted".into()));
+            break Err(HostError::Check(
+                "interrupted: commissioning aborted".into(),
+            ));
         }
         if start.elapsed() > RUN_TIMEOUT {
             break Err(HostError::NoResponse {
