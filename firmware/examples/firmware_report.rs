@@ -126,9 +126,46 @@ fn detection(c: &Config, code: FaultCode) -> String {
     }
 }
 
+fn commissioning(c: &Config) {
+    let run = vlca_firmware::commission::Commissioner::new(c, 25.0);
+    let p = c.motor.pole_pairs as f32;
+    let kt = 1.5 * p * p * c.motor.flux_linkage_wb();
+    let nm = c.drivetrain.reduction_rad_per_m;
+    let j = c.drivetrain.reflected_mass_kg / (nm * nm);
+    let k = kt * c.commissioning.current_a;
+    let wn = (k / j).sqrt();
+    // The drivetrain's own damping at the motor, without the elastomer's (a free output moves
+    // with the rotor): docs/sim.md "Drivetrain".
+    let b = (c.drivetrain.reflected_damping_ns_per_m - 2.0e4) / (nm * nm);
+    println!("## Commissioning");
+    println!(
+        "planned run       {:.2} s (timeout {} s)",
+        run.planned_s(),
+        c.commissioning.timeout_s
+    );
+    println!(
+        "alignment mode    {:.1} Hz at {} A (J = {:.2e} kg m^2, k = {:.3} N m/rad)",
+        wn / std::f32::consts::TAU,
+        c.commissioning.current_a,
+        j,
+        k
+    );
+    println!(
+        "drivetrain zeta   {:.3} (b_m = {:.2e} N m s/rad)",
+        b / (2.0 * (k * j).sqrt()),
+        b
+    );
+    println!(
+        "damping gain      {:.3} A per electrical rad/s (zeta 1)",
+        run.damping_gain()
+    );
+    println!();
+}
+
 fn main() {
     let c = Config::default();
     let n = c.force_per_amp();
+    commissioning(&c);
     println!("# vlca-firmware report (Config::default)");
     println!();
     println!("## Rates");

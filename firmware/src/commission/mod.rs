@@ -338,6 +338,16 @@ impl Commissioner {
         }
     }
 
+    /// The run's planned duration without a fault, s.
+    pub fn planned_s(&self) -> f32 {
+        self.plan.expected as f32 * self.plan.period_s
+    }
+
+    /// The damping gain, A per electrical rad/s.
+    pub fn damping_gain(&self) -> f32 {
+        self.plan.kd_a_s
+    }
+
     /// The step running and the progress through the whole run, percent.
     pub fn progress(&self) -> (CommissionStep, u8) {
         let step = match self.phase {
