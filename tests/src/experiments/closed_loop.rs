@@ -41,6 +41,12 @@ pub fn measure(c: ForceController) -> Result<Vec<FrfPoint>, RigError> {
         seed: SEED,
         ..ActuatorSimConfig::default()
     })?;
+    measure_on(&mut rig, c)
+}
+
+/// Measures `F_k / F_r` of controller `c` on a rig built by the caller (a blocked output; a
+/// board commissioned by the caller, say), from enabling it on.
+pub fn measure_on(rig: &mut Rig, c: ForceController) -> Result<Vec<FrfPoint>, RigError> {
     rig.enable()?;
     rig.select_controller(c)?;
     let warm = (1.5 / rig.period_s()).round() as usize;
