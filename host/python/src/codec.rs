@@ -24,8 +24,8 @@ use vlca_protocol::schema::{
 };
 use vlca_protocol::table::{FieldSink, FieldSource};
 use vlca_protocol::{
-    CanFrame, ControlMode, FaultCode, ForceController, Message, NmtCommand, NodeState, ParamStatus,
-    TelemetrySnapshot,
+    CanFrame, CommissionStep, ControlMode, FaultCode, ForceController, Message, NmtCommand,
+    NodeState, ParamStatus, TelemetrySnapshot,
 };
 
 /// The enumerations a field can hold; Python maps each to its `IntEnum` class of the same name.
@@ -45,11 +45,13 @@ pub enum EnumType {
     ParamStatus,
     /// The classic telemetry slot selector (`vlca_protocol::schema::TELEMETRY_SLOT_NAMES`).
     TelemetrySlot,
+    /// `vlca_protocol::CommissionStep`.
+    CommissionStep,
 }
 
 impl EnumType {
     /// Every enumeration.
-    pub const ALL: [EnumType; 7] = [
+    pub const ALL: [EnumType; 8] = [
         EnumType::FaultCode,
         EnumType::NodeState,
         EnumType::ControlMode,
@@ -57,6 +59,7 @@ impl EnumType {
         EnumType::NmtCommand,
         EnumType::ParamStatus,
         EnumType::TelemetrySlot,
+        EnumType::CommissionStep,
     ];
 
     /// The Python class name.
@@ -69,6 +72,7 @@ impl EnumType {
             EnumType::NmtCommand => "NmtCommand",
             EnumType::ParamStatus => "ParamStatus",
             EnumType::TelemetrySlot => "TelemetrySlot",
+            EnumType::CommissionStep => "CommissionStep",
         }
     }
 
@@ -96,6 +100,10 @@ impl EnumType {
                 .map(|c| (c.name(), c.number()))
                 .collect(),
             EnumType::ParamStatus => ParamStatus::ALL
+                .iter()
+                .map(|c| (c.name(), c.number()))
+                .collect(),
+            EnumType::CommissionStep => CommissionStep::ALL
                 .iter()
                 .map(|c| (c.name(), c.number()))
                 .collect(),

@@ -161,7 +161,7 @@ fn param_table(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
 }
 
 /// `{EnumName: [(MEMBER_NAME, number), ...]}` for FaultCode, NodeState, ControlMode,
-/// ForceController, NmtCommand, ParamStatus and TelemetrySlot.
+/// ForceController, NmtCommand, ParamStatus, TelemetrySlot and CommissionStep.
 #[pyfunction]
 fn enum_tables(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     tables::enums(py)

@@ -499,14 +499,17 @@ impl PySim {
     /// - `rx_queue_depth`: received frames kept for `recv` (oldest dropped beyond it and
     ///   counted in `dropped_frames`), 1..=10^7, default 500 000;
     /// - `plant`: `{path: value}` of `vlca_sim::plant_params::PLANT_PARAMS` (the nominal plant;
-    ///   written after `material`, so `elastomer.*` changes that material's numbers).
+    ///   written after `material`, so `elastomer.*` changes that material's numbers);
+    /// - `bring_up`: `commissioned` (default: the factory's board) or `raw` (a random power-up
+    ///   angle, encoder direction, R and L, and no commissioning data: commission it with
+    ///   `Simulator.calibrate` before it enables; docs/sim.md "Bring-up").
     ///
     /// Raises `SimError` for a bad value (`ValueError` for a bad `rx_queue_depth` or `plant`).
     #[staticmethod]
     #[pyo3(signature = (*, output="blocked", mass_kg=10.0, damping_ns_per_m=0.0, arm_m=0.0,
         material="paper", cooling=true, ambient_c=25.0, seed=0, node_id=1,
         current_hz=20_000, force_hz=1_000, telemetry_fd=false, ideal=false, instance_seed=None,
-        rx_queue_depth=DEFAULT_QUEUE_DEPTH, plant=None))]
+        rx_queue_depth=DEFAULT_QUEUE_DEPTH, plant=None, bring_up="commissioned"))]
     #[allow(clippy::too_many_arguments)]
     fn actuator(
         output: &str,
@@ -525,9 +528,19 @@ impl PySim {
         instance_seed: Option<u64>,
         rx_queue_depth: usize,
         plant: Option<&Bound<'_, PyDict>>,
+        bring_up: &str,
     ) -> PyResult<Self> {
         let depth = queue_depth(rx_queue_depth)?;
         let id_seed = instance_seed_of(instance_seed);
+        let bring_up = match bring_up {
+            "commissioned" => vlca_sim::BringUp::Commissioned,
+            "raw" => vlca_sim::BringUp::Raw,
+            other => {
+                return Err(SimError::new_err(format!(
+                    "unknown bring_up `{other}` (commissioned or raw)"
+                )))
+            }
+        };
         let output = match output {
             "blocked" => Output::Blocked,
             "free_mass" => Output::FreeMass {
@@ -563,6 +576,7 @@ impl PySim {
                 Spread::TYPICAL
             },
             instance_seed: Some(id_seed),
+            bring_up,
             ..ActuatorSimConfig::default()
         };
         apply_plant(&mut cfg, plant)?;

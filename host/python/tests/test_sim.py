@@ -121,3 +121,39 @@ def test_leg_holds_its_payload_and_reports_both_nodes() -> None:
     d = leg.run(0.01, sample_hz=1000.0)
     assert {"hip_x_m", "hip_y_m", "ankle_q_rad", "knee_winding_c"} <= set(d)
     assert len(d["hip_y_m"]) == 10
+
+
+def test_calibrate_commissions_a_raw_board_which_then_enables():
+    """A raw board (docs/sim.md "Bring-up") refuses to enable until it is commissioned."""
+    sim = vlca.Simulator(output="free_mass", mass_kg=5.0, damping_ns_per_m=200.0, arm_m=0.0458,
+                         bring_up="raw", seed=4)
+    sim.step(0.02)
+    sim.send(vlca.encode("Nmt", node=1, command="enable"))
+    sim.step(0.02)
+    faults = [m.code.name.lower() for m in sim.messages() if m.kind == "Fault"]
+    assert faults == ["not_commissioned"]
+    sim.send(vlca.encode("Nmt", node=1, command="clear_faults"))
+    sim.step(0.02)
+    r = sim.calibrate()
+    # The plant's R and L are the data sheet's (1.03 ohm, 0.204 mH) within +-20 %.
+    assert 0.8 * 1.03 * 0.97 <= r["motor_resistance_ohm"] <= 1.2 * 1.03 * 1.03
+    assert 0.8 * 0.204e-3 * 0.95 <= r["motor_inductance_h"] <= 1.2 * 0.204e-3 * 1.05
+    assert r["commissioned"] == 1.0
+    steps = [s for s, _ in r["statuses"]]
+    assert steps[-1] == "done" and "rotation" in steps and "resistance" in steps
+    sim.send(vlca.encode("Nmt", node=1, command="enable"))
+    sim.step(0.02)
+    states = [m.state.name.lower() for m in sim.messages() if m.kind == "Heartbeat"]
+    assert states[-1] == "enabled"
+
+
+def test_calibrate_reports_a_blocked_output():
+    sim = vlca.Simulator(bring_up="raw", seed=4)
+    sim.step(0.02)
+    with pytest.raises(vlca.SimError, match="commission_motion"):
+        sim.calibrate()
+
+
+def test_an_unknown_bring_up_is_refused():
+    with pytest.raises(vlca.SimError, match="bring_up"):
+        vlca.Simulator(bring_up="half")

@@ -57,9 +57,6 @@ def encode(kind: str, node: int = ..., is_fd: bool = ..., **fields: Any) -> can.
 def encode_frame(kind: str, node: int = ..., is_fd: bool = ..., **fields: Any) -> Tuple[int, bytes, bool]:
     """Like encode, returning (arbitration_id, data, is_fd)."""
 
-def plant_parameters() -> List[Dict[str, Any]]:
-    """The plant parameters a Monte Carlo run varies (path, unit, default, min, max, source, doc)."""
-
 def decode(msg: can.Message) -> Message:
     """Decode with vlca_protocol::decode; raises FrameError or DecodeError."""
 
@@ -89,6 +86,14 @@ class FaultCode(IntEnum):
     CONFIG_INVALID = 17
     BUS_OFF = 18
     IMAGE_HEADER_INVALID = 19
+    NOT_COMMISSIONED = 20
+    ROTOR_ANGLE_UNKNOWN = 21
+    COMMISSION_RESISTANCE = 22
+    COMMISSION_INDUCTANCE = 23
+    COMMISSION_PHASE_OPEN = 24
+    COMMISSION_ENCODER = 25
+    COMMISSION_MOTION = 26
+    COMMISSION_TIMEOUT = 27
 
 class ParamId(IntEnum):
     """Parameter ids (vlca_protocol::ParamId); details in vlca.PARAMS."""
@@ -128,6 +133,13 @@ class ParamId(IntEnum):
     BUS_UNDER_VOLTAGE_V = 33
     CURRENT_OFFSET_A_A = 34
     CURRENT_OFFSET_B_A = 35
+    MOTOR_RESISTANCE_OHM = 36
+    MOTOR_INDUCTANCE_H = 37
+    ENCODER_REVERSED = 38
+    ELECTRICAL_OFFSET_RAD = 39
+    COMMISSIONED = 40
+    ENCODER_INCREMENTAL = 41
+    COMMISSION_CURRENT_A = 42
 
 class NodeState(IntEnum):
     """The node state machine (vlca_protocol::NodeState), CiA 402 style."""
@@ -137,6 +149,7 @@ class NodeState(IntEnum):
     ENABLED = 2
     STOPPING = 3
     FAULT = 4
+    COMMISSIONING = 5
 
 class ControlMode(IntEnum):
     """What a node controls (vlca_protocol::ControlMode)."""
@@ -162,6 +175,7 @@ class NmtCommand(IntEnum):
     ENABLE = 1
     DISABLE = 2
     CLEAR_FAULTS = 3
+    COMMISSION = 4
 
 class ParamStatus(IntEnum):
     """Answers to parameter requests (vlca_protocol::ParamStatus)."""

@@ -67,6 +67,7 @@ class Sim:
         instance_seed: Optional[int] = ...,
         rx_queue_depth: int = ...,
         plant: Optional[Dict[str, float]] = ...,
+        bring_up: str = ...,
     ) -> Sim: ...
     @staticmethod
     def leg(

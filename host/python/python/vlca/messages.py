@@ -25,6 +25,7 @@ def _build_enums() -> Dict[str, Type[enum.IntEnum]]:
         "NmtCommand": "Node-management commands (vlca_protocol::NmtCommand).",
         "ParamStatus": "Answers to parameter requests (vlca_protocol::ParamStatus).",
         "TelemetrySlot": "The slow field a classic Telemetry frame carries (its `slot`).",
+        "CommissionStep": "Steps and outcomes of a commissioning run (vlca_protocol::CommissionStep).",
     }
     out: Dict[str, Type[enum.IntEnum]] = {}
     for name, members in _vlca.enum_tables().items():

@@ -271,6 +271,57 @@ class Simulator:
             kind, nodes, names, columns, n, rate, fixed or None, writes, bool(enable), bool(is_fd)
         )
 
+    _COMMISSION_RESULTS = (
+        "motor_resistance_ohm",
+        "motor_inductance_h",
+        "encoder_reversed",
+        "electrical_offset_rad",
+        "current_kp",
+        "current_ki",
+        "commissioned",
+    )
+
+    def calibrate(self, node: Optional[int] = None, timeout_s: float = 10.0) -> Dict[str, Any]:
+        """Commission ``node``'s motor and encoder, as ``vlca calibrate`` does, through frames.
+
+        Sends ``Nmt commission``, steps until the node's ``CommissionStatus`` says ``done``, then
+        reads the results from the parameter table: ``{"motor_resistance_ohm": ...,
+        "motor_inductance_h": ..., "encoder_reversed": ..., "electrical_offset_rad": ...,
+        "current_kp": ..., "current_ki": ..., "commissioned": ..., "statuses": [(step,
+        progress_pct), ...]}``. The output must be free (``output="free_mass"``): the motor
+        turns. Raises ``SimError`` when the run fails (with the fault's name), is aborted, or
+        does not end within ``timeout_s`` of simulated time.
+        """
+        node = self.node_id if node is None else int(node)
+        from .messages import encode
+
+        self.send(encode("Nmt", node=node, command="commission"))
+        end = self.time_s + float(timeout_s)
+        statuses: List[Tuple[str, int]] = []
+        last = None
+        while self.time_s < end:
+            self.step(0.05)
+            for m in self.messages():
+                if m.kind == "CommissionStatus" and m.node == node:
+                    last = m
+                    statuses.append((m.step.name.lower(), int(m.progress_pct)))
+            if last is not None and last.step.name.lower() in ("done", "failed", "aborted"):
+                break
+        if last is None or last.step.name.lower() != "done":
+            why = "no status" if last is None else f"{last.step.name.lower()} ({last.fault.name.lower()})"
+            raise _vlca.SimError(f"node {node}: commissioning did not finish: {why}")
+        out: Dict[str, Any] = {}
+        for name in self._COMMISSION_RESULTS:
+            pid = int(ENUMS["ParamId"][name.upper()])
+            self.send(encode("ParamRead", node=node, id=pid))
+            self.step(0.005)
+            ack = [m for m in self.messages() if m.kind == "ParamAck" and m.node == node and m.id == pid]
+            if not ack:
+                raise _vlca.SimError(f"node {node}: no answer to the read of {name}")
+            out[name] = float(ack[-1].value)
+        out["statuses"] = statuses
+        return out
+
     def bus_stats(self) -> Dict[str, int]:
         """Counters of the simulated bus."""
         return self._sim.bus_stats()
