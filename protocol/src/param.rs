@@ -63,7 +63,7 @@ macro_rules! params {
                 integer: $int,
                 read_only: $ro,
                 while_enabled: WhileEnabled::$we,
-                doc: $doc,
+                doc: crate::schema::host_only($doc),
             } ),+
         ];
 

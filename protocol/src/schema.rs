@@ -103,6 +103,17 @@ pub struct Field {
     pub doc: &'static str,
 }
 
+/// `text` with the `names` feature, `""` without: descriptions are host-only (DBC comments,
+/// docs tables, CLI help), and a string that only reaches this `const fn` is never linked. The
+/// protocol hash does not cover descriptions, so it is the same either way.
+pub const fn host_only(text: &'static str) -> &'static str {
+    if cfg!(feature = "names") {
+        text
+    } else {
+        ""
+    }
+}
+
 impl Field {
     /// A scaled physical field.
     pub const fn scaled(
@@ -123,7 +134,7 @@ impl Field {
             unit,
             kind: FieldKind::Scaled,
             mux: Mux::None,
-            doc,
+            doc: host_only(doc),
         }
     }
 

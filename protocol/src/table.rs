@@ -183,7 +183,7 @@ macro_rules! messages {
                 addressing: Addressing::$addr,
                 direction: Direction::$dir,
                 fields: &[$( $fname ),*],
-                doc: $mdoc,
+                doc: crate::schema::host_only($mdoc),
             },
         )*];
 

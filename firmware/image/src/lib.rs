@@ -63,6 +63,7 @@ pub const MIN_IMAGE_LEN: usize = HEADER_OFFSET + HEADER_LEN;
 
 /// The chip an image was built for. The numbers are stable (they are in deployed headers).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 #[repr(u32)]
 pub enum ChipId {
     /// STM32G431CBU6, the chip of the ST B-G431B-ESC1 board (128 KiB flash, 32 KiB RAM).
@@ -210,6 +211,7 @@ pub struct Header {
 
 /// Why a header or image was rejected.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum ImageError {
     /// Fewer bytes than the header needs.
     TooShort,

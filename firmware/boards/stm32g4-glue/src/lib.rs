@@ -125,7 +125,7 @@ pub fn unique_id() -> [u8; 12] {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, defmt::Format)]
 pub enum BootError {
     /// The header or the image failed its check.
-    Image(#[defmt(Debug2Format)] ImageError),
+    Image(ImageError),
     /// `DBGMCU_IDCODE` names another device than the header's chip.
     WrongDevice {
         /// DEV_ID the header's chip has.

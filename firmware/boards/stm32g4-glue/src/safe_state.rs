@@ -80,13 +80,23 @@ pub fn freeze_in_debug() {
     pac::DBGMCU.apb1lfzr().modify(|w| w.set_iwdg(true));
 }
 
-/// The panic path: bridge off first, then the message, then a HardFault (`udf`), which
+/// The panic path: bridge off first, then the location, then a HardFault (`udf`), which
 /// `probe-rs run` reports with a backtrace and which ends in [`HardFault`]'s loop until the
 /// IWDG resets the chip.
+///
+/// The message is not formatted: that would link `core::fmt` (about 3 KiB of flash) for a path
+/// the control code never takes. The file and line, and the backtrace, find the panic.
 #[panic_handler]
 fn panic(info: &core::panic::PanicInfo) -> ! {
     open_bridge();
-    defmt::error!("vlca: panic, bridge off: {}", defmt::Display2Format(info));
+    match info.location() {
+        Some(at) => defmt::error!(
+            "vlca: panic at {=str}:{=u32}, bridge off",
+            at.file(),
+            at.line()
+        ),
+        None => defmt::error!("vlca: panic, bridge off"),
+    }
     cortex_m::asm::udf()
 }
 
