@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Builds every board image (each board crate is its own workspace with its own target dir),
 # seals it (length + CRC into the image header), prints flash and RAM use as a markdown table,
-# and fails if an image does not fit its chip (B-G431B-ESC1: 128 KiB flash, 32 KiB RAM).
+# and fails if an image does not fit its flash (the ACTIVE partition behind a bootloader) or
+# RAM. A board with a bootloader crate (<board>-boot) gets its bootloader built and checked
+# against the BOOTLOADER partition too (docs/flashing.md, "Partition maps").
 #
 #   firmware/boards/build-all.sh            # all boards
 #   BOARDS="qemu" firmware/boards/build-all.sh
@@ -40,6 +42,15 @@ for b in $boards; do
   "$tool" seal "$elf" --chip "$chip" -o "$sealed" >&2
   row="$("$tool" size "$sealed" --chip "$chip" --name "$b")"
   rows+=("$row")
+  if [[ -d "$here/$b-boot" ]]; then
+    boot_target="${BOARDS_TARGET_PREFIX:+${BOARDS_TARGET_PREFIX}$b-boot}"
+    boot_target="${boot_target:-$here/$b-boot/target}"
+    echo "==> building $b-boot ($chip bootloader)" >&2
+    (cd "$here/$b-boot" && env -u RUSTFLAGS CARGO_TARGET_DIR="$boot_target" cargo build --release -q)
+    row="$("$tool" size "$boot_target/thumbv7em-none-eabihf/release/vlca-boot-$b" --chip "$chip" \
+      --name "$b-boot" --bootloader)"
+    rows+=("$row")
+  fi
 done
 
 # Clippy on the shared STM32G4 glue. It is a path dependency of the board crates, and clippy in a

@@ -153,12 +153,13 @@ fn flash_map(chip: ChipId) -> (u32, u8) {
     (map.flash_origin, map.fill)
 }
 
-/// The flash origins an image can start at: the STM32G4s' (which share one) and QEMU's, each
-/// with the largest flash of its chips, so the header can be found before the chip is known.
-fn origins() -> [(u32, u32, u8); 2] {
-    [ChipId::Stm32g431cb, ChipId::Mps2An386].map(|c| {
+/// The flash origins an image can start at: each chip's application origin (the G474's is
+/// its ACTIVE partition, behind the bootloader), each with the largest flash of the chips, so
+/// the header can be found before the chip is known.
+fn origins() -> [(u32, u32, u8); 3] {
+    ChipId::ALL.map(|c| {
         let (origin, fill) = flash_map(c);
-        let size = ChipId::Stm32g474re.flash_bytes().max(c.flash_bytes());
+        let size = ChipId::Stm32g474re.chip_flash().len.max(c.flash_bytes());
         (origin, size, fill)
     })
 }

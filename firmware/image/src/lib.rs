@@ -121,9 +121,10 @@ impl ChipId {
         }
     }
 
-    /// Where the chip's flash and RAM lie: the one memory map of the tree. The boards'
+    /// Where the application's flash and RAM lie: the one memory map of the tree. The boards'
     /// `memory.x` files are checked against it (`tests/memory_x.rs`), and the image tools
-    /// (sealing, size checks, `vlca flash`) read it.
+    /// (sealing, size checks, `vlca flash`) read it. On a chip whose application boots through
+    /// the bootloader ([`ChipId::boots_from_active`]) the flash is the ACTIVE partition.
     pub const fn memory_map(self) -> MemoryMap {
         match self {
             // DS12589: 128 KiB flash; 32 KiB SRAM as SRAM1 (16 KiB) + SRAM2 (6 KiB) + CCM SRAM
@@ -137,9 +138,11 @@ impl ChipId {
             },
             // DS12288, single-bank mode: 512 KiB flash; 128 KiB SRAM as SRAM1 (80 KiB) + SRAM2
             // (16 KiB) + CCM SRAM (32 KiB) aliased contiguously from 0x2000_0000.
+            // The application is linked for the ACTIVE partition ([`ChipId::partitions`]); the
+            // bootloader owns the flash below it.
             ChipId::Stm32g474re => MemoryMap {
-                flash_origin: 0x0800_0000,
-                flash_len: 512 * 1024,
+                flash_origin: G474_PARTITIONS.active.origin,
+                flash_len: G474_PARTITIONS.active.len,
                 ram_origin: 0x2000_0000,
                 ram_len: 128 * 1024,
                 fill: 0xFF,
@@ -157,6 +160,44 @@ impl ChipId {
         }
     }
 
+    /// The bootloader's partition map, for the chips that have a bootloader crate
+    /// (`firmware/boards/<board>-boot`). `None` for QEMU.
+    pub const fn partitions(self) -> Option<Partitions> {
+        match self {
+            ChipId::Stm32g431cb => Some(G431_PARTITIONS),
+            ChipId::Stm32g474re => Some(G474_PARTITIONS),
+            ChipId::Mps2An386 => None,
+        }
+    }
+
+    /// The whole flash of the chip (for the STM32G4s from 0x0800_0000; DS12589, DS12288).
+    pub const fn chip_flash(self) -> Region {
+        match self {
+            ChipId::Stm32g431cb => Region {
+                origin: 0x0800_0000,
+                len: 128 * 1024,
+            },
+            ChipId::Stm32g474re => Region {
+                origin: 0x0800_0000,
+                len: 512 * 1024,
+            },
+            ChipId::Mps2An386 => Region {
+                origin: 0,
+                len: 512 * 1024,
+            },
+        }
+    }
+
+    /// True when the application is linked for the ACTIVE partition and boots through the
+    /// bootloader; false when it is linked for the whole flash (QEMU, and the G431 until its
+    /// image fits ACTIVE).
+    pub const fn boots_from_active(self) -> bool {
+        match self.partitions() {
+            Some(p) => self.memory_map().flash_origin == p.active.origin,
+            None => false,
+        }
+    }
+
     /// Flash size in bytes, from [`ChipId::memory_map`].
     pub const fn flash_bytes(self) -> u32 {
         self.memory_map().flash_len
@@ -167,6 +208,116 @@ impl ChipId {
         self.memory_map().ram_len
     }
 }
+
+/// One flash partition: absolute origin and length in bytes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Region {
+    /// First address.
+    pub origin: u32,
+    /// Length, bytes.
+    pub len: u32,
+}
+
+impl Region {
+    /// One past the last address.
+    pub const fn end(&self) -> u32 {
+        self.origin + self.len
+    }
+}
+
+/// The bootloader's flash layout of a chip (embassy-boot's four partitions, in address order).
+/// The bootloader crate's and the application's `memory.x` both write it out, and
+/// `tests/memory_x.rs` checks them against it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Partitions {
+    /// The bootloader's code, from the flash origin.
+    pub bootloader: Region,
+    /// embassy-boot's state: the magic word and the swap progress.
+    pub state: Region,
+    /// The running application.
+    pub active: Region,
+    /// The download slot, one page larger than ACTIVE (embassy-boot's swap needs the spare page).
+    pub dfu: Region,
+    /// The flash page (erase unit), bytes; every partition is a whole number of pages.
+    pub page: u32,
+    /// The flash programming unit, bytes (a double word on the STM32G4).
+    pub write: u32,
+}
+
+impl Partitions {
+    /// The four partitions in address order.
+    pub const fn regions(&self) -> [Region; 4] {
+        [self.bootloader, self.state, self.active, self.dfu]
+    }
+
+    /// Whether the layout meets embassy-boot's rules: partitions page-aligned, contiguous
+    /// and inside `flash`; DFU at least one page larger than ACTIVE; and the state partition
+    /// large enough for the swap progress (2 + 4 words per ACTIVE page, `assert_partitions` in
+    /// embassy-boot's `boot_loader.rs`).
+    pub const fn check(&self, flash: Region) -> bool {
+        let r = self.regions();
+        let mut i = 0;
+        let mut next = flash.origin;
+        while i < r.len() {
+            if r[i].origin != next || r[i].len == 0 || r[i].len % self.page != 0 {
+                return false;
+            }
+            next = r[i].end();
+            i += 1;
+        }
+        let pages = self.active.len / self.page;
+        next <= flash.end()
+            && self.dfu.len >= self.active.len + self.page
+            && 2 + 4 * pages <= self.state.len / self.write
+    }
+}
+
+/// STM32G431CB: 128 KiB in 64 pages of 2 KiB (RM0440 §3.3.1, category 2). The application
+/// needs at most 54 KiB for this layout; the image does not fit it yet (docs/flashing.md,
+/// "Image sizes"), so on this chip the application is still linked for the whole flash.
+const G431_PARTITIONS: Partitions = Partitions {
+    bootloader: Region {
+        origin: 0x0800_0000,
+        len: 16 * 1024,
+    },
+    state: Region {
+        origin: 0x0800_4000,
+        len: 2 * 1024,
+    },
+    active: Region {
+        origin: 0x0800_4800,
+        len: 54 * 1024,
+    },
+    dfu: Region {
+        origin: 0x0801_2000,
+        len: 56 * 1024,
+    },
+    page: 2 * 1024,
+    write: 8,
+};
+
+/// STM32G474RE in single-bank mode: 512 KiB in 128 pages of 4 KiB (RM0440 §3.3.1,
+/// category 3, DBANK = 0).
+const G474_PARTITIONS: Partitions = Partitions {
+    bootloader: Region {
+        origin: 0x0800_0000,
+        len: 24 * 1024,
+    },
+    state: Region {
+        origin: 0x0800_6000,
+        len: 4 * 1024,
+    },
+    active: Region {
+        origin: 0x0800_7000,
+        len: 240 * 1024,
+    },
+    dfu: Region {
+        origin: 0x0804_3000,
+        len: 244 * 1024,
+    },
+    page: 4 * 1024,
+    write: 8,
+};
 
 /// A chip's memory map as the linker sees it (the `MEMORY` block of its board's `memory.x`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

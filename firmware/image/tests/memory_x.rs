@@ -1,7 +1,9 @@
 //! Every board's `memory.x` agrees with [`ChipId::memory_map`], the one memory map of the tree,
-//! and places the image header where [`HEADER_OFFSET`] says.
+//! and places the image header where [`HEADER_OFFSET`] says; every bootloader crate's
+//! `memory.x` and the application's agree with [`ChipId::partitions`], which meets
+//! embassy-boot's rules.
 use std::path::{Path, PathBuf};
-use vlca_image::{ChipId, MemoryMap, HEADER_LEN, HEADER_OFFSET};
+use vlca_image::{ChipId, MemoryMap, Partitions, Region, HEADER_LEN, HEADER_OFFSET};
 
 /// The chip of each board crate under `firmware/boards/` (as `build-all.sh` names them).
 const BOARDS: [(&str, ChipId); 3] = [
@@ -9,6 +11,15 @@ const BOARDS: [(&str, ChipId); 3] = [
     ("stm32g474", ChipId::Stm32g474re),
     ("qemu", ChipId::Mps2An386),
 ];
+
+/// The bootloader crates (`firmware/boards/<board>-boot`) and their chips.
+const BOOTLOADERS: [(&str, ChipId); 2] = [
+    ("b-g431b-esc1-boot", ChipId::Stm32g431cb),
+    ("stm32g474-boot", ChipId::Stm32g474re),
+];
+
+/// Where the bootloader puts the update public key, from the BOOTLOADER origin.
+const UPDATE_KEY_OFFSET: u32 = 0x400;
 
 fn boards_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../boards")
@@ -95,6 +106,137 @@ fn every_memory_x_matches_the_memory_map() {
     }
 }
 
+/// The four partitions as a `memory.x` writes them.
+fn partitions_of(text: &str) -> [Region; 4] {
+    ["BOOTLOADER", "BOOTLOADER_STATE", "ACTIVE", "DFU"].map(|name| {
+        let (origin, len) = region(text, name);
+        Region { origin, len }
+    })
+}
+
+fn read(crate_dir: &str) -> String {
+    let path = boards_dir().join(crate_dir).join("memory.x");
+    std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn every_partition_map_meets_embassy_boots_rules() {
+    for chip in ChipId::ALL {
+        let Some(p) = chip.partitions() else { continue };
+        assert!(p.check(chip.chip_flash()), "{chip}: {p:?}");
+        // The update key and the code after it fit the bootloader's first page.
+        assert!(UPDATE_KEY_OFFSET + 32 <= p.page, "{chip}");
+    }
+}
+
+#[test]
+fn the_partition_check_refuses_what_embassy_boot_refuses() {
+    let good = ChipId::Stm32g474re.partitions().expect("G474 partitions");
+    let flash = ChipId::Stm32g474re.chip_flash();
+    assert!(good.check(flash));
+    let dfu_too_small = Partitions {
+        dfu: Region {
+            len: good.active.len,
+            ..good.dfu
+        },
+        ..good
+    };
+    assert!(
+        !dfu_too_small.check(flash),
+        "DFU must be a page larger than ACTIVE"
+    );
+    let gap = Partitions {
+        active: Region {
+            origin: good.active.origin + good.page,
+            ..good.active
+        },
+        ..good
+    };
+    assert!(!gap.check(flash), "partitions must be contiguous");
+    let unaligned = Partitions {
+        bootloader: Region {
+            len: good.bootloader.len + 8,
+            ..good.bootloader
+        },
+        ..good
+    };
+    assert!(!unaligned.check(flash), "page-aligned");
+    let overflow = Partitions {
+        dfu: Region {
+            len: good.dfu.len + good.page,
+            ..good.dfu
+        },
+        ..good
+    };
+    assert!(!overflow.check(flash), "inside the chip's flash");
+    // 4 KiB of state holds 512 double words: 2 + 4 per ACTIVE page allows 127 pages.
+    let state_short = Partitions {
+        state: Region {
+            len: 0,
+            ..good.state
+        },
+        ..good
+    };
+    assert!(
+        !state_short.check(flash),
+        "state too small for the swap progress"
+    );
+}
+
+#[test]
+fn bootloader_memory_x_matches_the_partitions() {
+    for (krate, chip) in BOOTLOADERS {
+        let text = read(krate);
+        let p = chip
+            .partitions()
+            .expect("a chip with a bootloader crate has partitions");
+        assert_eq!(partitions_of(&text), p.regions(), "{krate}/memory.x");
+        let (origin, len) = region(&text, "FLASH");
+        assert_eq!(
+            Region { origin, len },
+            p.bootloader,
+            "{krate}: FLASH is BOOTLOADER"
+        );
+        assert_eq!(
+            flash_offset(&text, ".update_key") as u32,
+            UPDATE_KEY_OFFSET,
+            "{krate}"
+        );
+        assert_eq!(
+            flash_offset(&text, "_stext") as u32,
+            UPDATE_KEY_OFFSET + 32,
+            "{krate}"
+        );
+    }
+}
+
+#[test]
+fn an_application_linked_for_active_has_the_bootloaders_map() {
+    let mut linked_for_active = 0;
+    for (board, chip) in BOARDS {
+        if !chip.boots_from_active() {
+            continue;
+        }
+        linked_for_active += 1;
+        let text = read(board);
+        let p = chip.partitions().expect("partitions");
+        assert_eq!(partitions_of(&text), p.regions(), "{board}/memory.x");
+        assert_eq!(chip.memory_map().flash_origin, p.active.origin, "{board}");
+        assert_eq!(chip.memory_map().flash_len, p.active.len, "{board}");
+        let key = text
+            .lines()
+            .find(|l| l.trim_start().starts_with("__vlca_update_key"))
+            .unwrap_or_else(|| panic!("{board}: no __vlca_update_key"));
+        assert!(
+            key.contains(&format!("ORIGIN(BOOTLOADER) + {UPDATE_KEY_OFFSET:#x}")),
+            "{board}: {key}"
+        );
+    }
+    // The G474 runs behind its bootloader (the G431's image does not fit ACTIVE yet).
+    assert!(ChipId::Stm32g474re.boots_from_active());
+    assert!(linked_for_active >= 1);
+}
+
 #[test]
 fn every_board_with_a_memory_x_is_listed() {
     let mut found: Vec<String> = std::fs::read_dir(boards_dir())
@@ -104,7 +246,11 @@ fn every_board_with_a_memory_x_is_listed() {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .collect();
     found.sort();
-    let mut listed: Vec<String> = BOARDS.iter().map(|(b, _)| b.to_string()).collect();
+    let mut listed: Vec<String> = BOARDS
+        .iter()
+        .chain(BOOTLOADERS.iter())
+        .map(|(b, _)| b.to_string())
+        .collect();
     listed.sort();
     assert_eq!(found, listed, "add the new board and its chip to BOARDS");
 }

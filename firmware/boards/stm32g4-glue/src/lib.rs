@@ -95,9 +95,6 @@ pub use vlca_board_config;
 /// The protocol hash this image speaks, as the header stores it (u64, zero-extended).
 pub const PROTOCOL_HASH: u64 = vlca_protocol::PROTOCOL_HASH as u64;
 
-/// Flash origin of every STM32G4 (RM0440 §2.2).
-pub const FLASH_ORIGIN: usize = 0x0800_0000;
-
 /// The header every image links in at `HEADER_OFFSET` (see the board's `memory.x`).
 pub const fn image_header(chip: ChipId) -> [u8; HEADER_LEN] {
     Header::unsealed(chip, PROTOCOL_HASH, [0, 1, 0]).to_bytes()
@@ -155,10 +152,13 @@ pub fn check_image(chip: ChipId) -> Result<Header, BootError> {
         }
     }
     // Volatile reads: the header is an immutable static the compiler would otherwise fold.
+    // The application's start: the flash origin, or the ACTIVE partition behind the
+    // bootloader (`ChipId::memory_map`); the header offset is relative to it.
+    let origin = chip.memory_map().flash_origin as usize;
     let mut hdr = [0u8; HEADER_LEN];
     for (i, b) in hdr.iter_mut().enumerate() {
         // SAFETY: inside the flash of every STM32G4; flash is always readable.
-        *b = unsafe { ((FLASH_ORIGIN + HEADER_OFFSET + i) as *const u8).read_volatile() };
+        *b = unsafe { ((origin + HEADER_OFFSET + i) as *const u8).read_volatile() };
     }
     let header = Header::parse(&hdr).map_err(BootError::Image)?;
     if !header.is_sealed() {
@@ -167,7 +167,7 @@ pub fn check_image(chip: ChipId) -> Result<Header, BootError> {
     let len = (header.image_len as usize).min(chip.flash_bytes() as usize);
     // SAFETY: `len` is clamped to the chip's flash, which is mapped and never written while
     // the image runs.
-    let image = unsafe { core::slice::from_raw_parts(FLASH_ORIGIN as *const u8, len) };
+    let image = unsafe { core::slice::from_raw_parts(origin as *const u8, len) };
     vlca_image::verify(image, Some(chip), PROTOCOL_HASH).map_err(BootError::Image)
 }
 
@@ -358,7 +358,11 @@ fn restart_can() {
     }
 }
 
-static CONTROL: Mutex<RefCell<Option<Control>>> = Mutex::new(RefCell::new(None));
+/// The current-loop interrupt's state. It lives in a `StaticCell` and `CONTROL` holds only a
+/// reference: `None` of a reference is all zeros, so both land in `.bss`, while an
+/// `Option<Control>` has a non-zero `None` and would put its 3 KiB initial value in flash.
+static CONTROL_CELL: StaticCell<Control> = StaticCell::new();
+static CONTROL: Mutex<RefCell<Option<&'static mut Control>>> = Mutex::new(RefCell::new(None));
 /// Frames from the bus to the node (drained at every force step).
 static RX: Queue<CriticalSectionRawMutex, CanFrame, 16> = Queue::new();
 /// Frames from the node to the bus.
@@ -630,7 +634,11 @@ fn start(
         bus_off_seen: 0,
         can_restart_at_us: None,
     };
-    critical_section::with(|cs| CONTROL.borrow_ref_mut(cs).replace(control));
+    // `start` runs once (`run` calls it once, before the executor starts), so the cell is
+    // empty; a second call would find it full and leave the running loop as it is.
+    if let Some(control) = CONTROL_CELL.try_init(control) {
+        critical_section::with(|cs| CONTROL.borrow_ref_mut(cs).replace(control));
+    }
     use embassy_stm32::interrupt::{InterruptExt, Priority};
     // Ordered: the current loop pre-empts everything; FDCAN's interrupts only move frames and
     // count bus-offs; the time driver (TIM15, sharing its vector with TIM1's break) wakes tasks.

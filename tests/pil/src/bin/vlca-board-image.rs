@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! vlca-board-image seal <elf> --chip <chip> [-o <out.elf>]   patch length and CRC into the header
-//! vlca-board-image size <elf> --chip <chip> [--name <label>] print flash/RAM use; exit 1 if too big
+//! vlca-board-image size <elf> --chip <chip> [--name <label>] [--bootloader] print flash/RAM use; exit 1 if too big
 //! ```
 //! Chips: stm32g431cb, stm32g474re, mps2-an386.
 use anyhow::{bail, Context};
@@ -41,6 +41,10 @@ enum Cmd {
         /// Label for the row (default: the file name).
         #[arg(long)]
         name: Option<String>,
+        /// The ELF is the chip's bootloader: measure it against the BOOTLOADER partition
+        /// (`ChipId::partitions`) instead of the application's flash.
+        #[arg(long)]
+        bootloader: bool,
     },
 }
 
@@ -70,11 +74,23 @@ fn main() -> anyhow::Result<()> {
                 header.chip
             );
         }
-        Cmd::Size { elf, chip: c, name } => {
+        Cmd::Size {
+            elf,
+            chip: c,
+            name,
+            bootloader,
+        } => {
             let chip = chip(&c)?;
             let bytes = std::fs::read(&elf).with_context(|| elf.display().to_string())?;
-            // Limits are the chip's real memories (for QEMU, the sizes its memory.x gives).
-            let map = memory_map(chip);
+            // Limits are the application's flash (the ACTIVE partition behind a bootloader)
+            // and the chip's RAM (for QEMU, the sizes its memory.x gives).
+            let mut map = memory_map(chip);
+            let parts = chip.partitions();
+            if bootloader {
+                let p = parts.with_context(|| format!("{chip} has no bootloader partitions"))?;
+                map.flash_origin = p.bootloader.origin;
+                map.flash_len = p.bootloader.len;
+            }
             let size =
                 measure(&bytes, &map).map_err(|e| anyhow::anyhow!("{}: {e}", elf.display()))?;
             let label = name.unwrap_or_else(|| {
@@ -94,6 +110,17 @@ fn main() -> anyhow::Result<()> {
             );
             if !size.fits(&map) {
                 bail!("{label} does not fit {chip}");
+            }
+            // An application still linked for the whole flash: how far it is from ACTIVE.
+            if let (false, false, Some(p)) = (bootloader, chip.boots_from_active(), parts) {
+                let over = size.flash_bytes as i64 - p.active.len as i64;
+                eprintln!(
+                    "note: {label} is linked for the whole flash; the A/B ACTIVE partition is \
+                     {} B, {} by {} B",
+                    p.active.len,
+                    if over > 0 { "too large" } else { "fits" },
+                    over.abs()
+                );
             }
         }
     }

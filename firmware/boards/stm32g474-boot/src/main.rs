@@ -1,0 +1,25 @@
+//! The bootloader of the vlca STM32G474RE image: embassy-boot's power-fail-safe A/B swap with
+//! trial boot and rollback, on the partition map of `memory.x` (docs/flashing.md, "Partition
+//! maps"). Flash it once with the probe (`cargo run --release`); the application goes to ACTIVE.
+#![no_std]
+#![no_main]
+
+/// The G474's flash page in single-bank mode (RM0440 §3.3.1).
+const PAGE_SIZE: usize = 4096;
+
+/// The six gate-driver inputs of the generic G474 board (docs/flashing.md, "Pin map").
+macro_rules! bridge_pins {
+    ($p:ident) => {
+        [
+            $p.PA8.into(),
+            $p.PB13.into(),
+            $p.PA9.into(),
+            $p.PB14.into(),
+            $p.PA10.into(),
+            $p.PB15.into(),
+        ]
+    };
+}
+
+#[path = "../../boot-common.rs"]
+mod common;
