@@ -12,6 +12,7 @@
 pub mod client;
 pub mod error;
 pub mod flash;
+pub mod image_sign;
 pub mod record;
 pub mod transport;
 

@@ -221,7 +221,7 @@ pub struct Region {
 impl Region {
     /// One past the last address.
     pub const fn end(&self) -> u32 {
-        self.origin + self.len
+        self.origin.saturating_add(self.len)
     }
 }
 
@@ -255,21 +255,35 @@ impl Partitions {
     /// large enough for the swap progress (2 + 4 words per ACTIVE page, `assert_partitions` in
     /// embassy-boot's `boot_loader.rs`).
     pub const fn check(&self, flash: Region) -> bool {
-        let r = self.regions();
-        let mut i = 0;
-        let mut next = flash.origin;
-        while i < r.len() {
-            if r[i].origin != next || r[i].len == 0 || r[i].len % self.page != 0 {
-                return false;
-            }
-            next = r[i].end();
-            i += 1;
-        }
-        let pages = self.active.len / self.page;
-        next <= flash.end()
-            && self.dfu.len >= self.active.len + self.page
-            && 2 + 4 * pages <= self.state.len / self.write
+        let [boot, state, active, dfu] = self.regions();
+        let Some(pages) = active.len.checked_div(self.page) else {
+            return false;
+        };
+        let Some(words) = state.len.checked_div(self.write) else {
+            return false;
+        };
+        self.whole_pages(boot)
+            && self.whole_pages(state)
+            && self.whole_pages(active)
+            && self.whole_pages(dfu)
+            && boot.origin == flash.origin
+            && state.origin as u64 == end_of(boot)
+            && active.origin as u64 == end_of(state)
+            && dfu.origin as u64 == end_of(active)
+            && end_of(dfu) <= end_of(flash)
+            && dfu.len as u64 >= active.len as u64 + self.page as u64
+            && 2 + 4 * (pages as u64) <= words as u64
     }
+
+    /// A non-empty whole number of pages.
+    const fn whole_pages(&self, r: Region) -> bool {
+        r.len != 0 && matches!(r.len.checked_rem(self.page), Some(0))
+    }
+}
+
+/// One past the last address, without overflow.
+const fn end_of(r: Region) -> u64 {
+    r.origin as u64 + r.len as u64
 }
 
 /// STM32G431CB: 128 KiB in 64 pages of 2 KiB (RM0440 §3.3.1, category 2). The application

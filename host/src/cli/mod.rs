@@ -3,6 +3,7 @@
 pub mod args;
 #[cfg(feature = "sim")]
 mod demo;
+mod image;
 mod monitor;
 mod nmt;
 mod param;
@@ -98,6 +99,9 @@ enum Command {
     Plot(plot::PlotArgs),
     /// Check a firmware image's header and flash it with probe-rs.
     Flash(vlca_host::flash::FlashArgs),
+    /// Update keys and image signatures: keygen, sign, verify.
+    #[command(subcommand)]
+    Image(image::ImageCommand),
 }
 
 /// After a first stop signal, how long further signals are absorbed while the safe stop runs.
@@ -186,6 +190,7 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::Sysid(a) => sysid::run(&ctx, a),
         Command::Plot(a) => plot::run(&ctx, a),
         Command::Flash(a) => flash(&ctx, a),
+        Command::Image(c) => image::run(&ctx, c),
     }
 }
 
