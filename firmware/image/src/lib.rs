@@ -63,6 +63,7 @@ pub const MIN_IMAGE_LEN: usize = HEADER_OFFSET + HEADER_LEN;
 
 /// The chip an image was built for. The numbers are stable (they are in deployed headers).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 #[repr(u32)]
 pub enum ChipId {
     /// STM32G431CBU6, the chip of the ST B-G431B-ESC1 board (128 KiB flash, 32 KiB RAM).
@@ -120,9 +121,10 @@ impl ChipId {
         }
     }
 
-    /// Where the chip's flash and RAM lie: the one memory map of the tree. The boards'
+    /// Where the application's flash and RAM lie: the one memory map of the tree. The boards'
     /// `memory.x` files are checked against it (`tests/memory_x.rs`), and the image tools
-    /// (sealing, size checks, `vlca flash`) read it.
+    /// (sealing, size checks, `vlca flash`) read it. On a chip whose application boots through
+    /// the bootloader ([`ChipId::boots_from_active`]) the flash is the ACTIVE partition.
     pub const fn memory_map(self) -> MemoryMap {
         match self {
             // DS12589: 128 KiB flash; 32 KiB SRAM as SRAM1 (16 KiB) + SRAM2 (6 KiB) + CCM SRAM
@@ -136,9 +138,11 @@ impl ChipId {
             },
             // DS12288, single-bank mode: 512 KiB flash; 128 KiB SRAM as SRAM1 (80 KiB) + SRAM2
             // (16 KiB) + CCM SRAM (32 KiB) aliased contiguously from 0x2000_0000.
+            // The application is linked for the ACTIVE partition ([`ChipId::partitions`]); the
+            // bootloader owns the flash below it.
             ChipId::Stm32g474re => MemoryMap {
-                flash_origin: 0x0800_0000,
-                flash_len: 512 * 1024,
+                flash_origin: G474_PARTITIONS.active.origin,
+                flash_len: G474_PARTITIONS.active.len,
                 ram_origin: 0x2000_0000,
                 ram_len: 128 * 1024,
                 fill: 0xFF,
@@ -156,6 +160,44 @@ impl ChipId {
         }
     }
 
+    /// The bootloader's partition map, for the chips that have a bootloader crate
+    /// (`firmware/boards/<board>-boot`). `None` for QEMU.
+    pub const fn partitions(self) -> Option<Partitions> {
+        match self {
+            ChipId::Stm32g431cb => Some(G431_PARTITIONS),
+            ChipId::Stm32g474re => Some(G474_PARTITIONS),
+            ChipId::Mps2An386 => None,
+        }
+    }
+
+    /// The whole flash of the chip (for the STM32G4s from 0x0800_0000; DS12589, DS12288).
+    pub const fn chip_flash(self) -> Region {
+        match self {
+            ChipId::Stm32g431cb => Region {
+                origin: 0x0800_0000,
+                len: 128 * 1024,
+            },
+            ChipId::Stm32g474re => Region {
+                origin: 0x0800_0000,
+                len: 512 * 1024,
+            },
+            ChipId::Mps2An386 => Region {
+                origin: 0,
+                len: 512 * 1024,
+            },
+        }
+    }
+
+    /// True when the application is linked for the ACTIVE partition and boots through the
+    /// bootloader; false when it is linked for the whole flash (QEMU, and the G431 until its
+    /// image fits ACTIVE).
+    pub const fn boots_from_active(self) -> bool {
+        match self.partitions() {
+            Some(p) => self.memory_map().flash_origin == p.active.origin,
+            None => false,
+        }
+    }
+
     /// Flash size in bytes, from [`ChipId::memory_map`].
     pub const fn flash_bytes(self) -> u32 {
         self.memory_map().flash_len
@@ -166,6 +208,130 @@ impl ChipId {
         self.memory_map().ram_len
     }
 }
+
+/// One flash partition: absolute origin and length in bytes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Region {
+    /// First address.
+    pub origin: u32,
+    /// Length, bytes.
+    pub len: u32,
+}
+
+impl Region {
+    /// One past the last address.
+    pub const fn end(&self) -> u32 {
+        self.origin.saturating_add(self.len)
+    }
+}
+
+/// The bootloader's flash layout of a chip (embassy-boot's four partitions, in address order).
+/// The bootloader crate's and the application's `memory.x` both write it out, and
+/// `tests/memory_x.rs` checks them against it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Partitions {
+    /// The bootloader's code, from the flash origin.
+    pub bootloader: Region,
+    /// embassy-boot's state: the magic word and the swap progress.
+    pub state: Region,
+    /// The running application.
+    pub active: Region,
+    /// The download slot, one page larger than ACTIVE (embassy-boot's swap needs the spare page).
+    pub dfu: Region,
+    /// The flash page (erase unit), bytes; every partition is a whole number of pages.
+    pub page: u32,
+    /// The flash programming unit, bytes (a double word on the STM32G4).
+    pub write: u32,
+}
+
+impl Partitions {
+    /// The four partitions in address order.
+    pub const fn regions(&self) -> [Region; 4] {
+        [self.bootloader, self.state, self.active, self.dfu]
+    }
+
+    /// Whether the layout meets embassy-boot's rules: partitions page-aligned, contiguous
+    /// and inside `flash`; DFU at least one page larger than ACTIVE; and the state partition
+    /// large enough for the swap progress (2 + 4 words per ACTIVE page, `assert_partitions` in
+    /// embassy-boot's `boot_loader.rs`).
+    pub const fn check(&self, flash: Region) -> bool {
+        let [boot, state, active, dfu] = self.regions();
+        let Some(pages) = active.len.checked_div(self.page) else {
+            return false;
+        };
+        let Some(words) = state.len.checked_div(self.write) else {
+            return false;
+        };
+        self.whole_pages(boot)
+            && self.whole_pages(state)
+            && self.whole_pages(active)
+            && self.whole_pages(dfu)
+            && boot.origin == flash.origin
+            && state.origin as u64 == end_of(boot)
+            && active.origin as u64 == end_of(state)
+            && dfu.origin as u64 == end_of(active)
+            && end_of(dfu) <= end_of(flash)
+            && dfu.len as u64 >= active.len as u64 + self.page as u64
+            && 2 + 4 * (pages as u64) <= words as u64
+    }
+
+    /// A non-empty whole number of pages.
+    const fn whole_pages(&self, r: Region) -> bool {
+        r.len != 0 && matches!(r.len.checked_rem(self.page), Some(0))
+    }
+}
+
+/// One past the last address, without overflow.
+const fn end_of(r: Region) -> u64 {
+    r.origin as u64 + r.len as u64
+}
+
+/// STM32G431CB: 128 KiB in 64 pages of 2 KiB (RM0440 §3.3.1, category 2). The application
+/// needs at most 54 KiB for this layout; the image does not fit it yet (docs/flashing.md,
+/// "Image sizes"), so on this chip the application is still linked for the whole flash.
+const G431_PARTITIONS: Partitions = Partitions {
+    bootloader: Region {
+        origin: 0x0800_0000,
+        len: 16 * 1024,
+    },
+    state: Region {
+        origin: 0x0800_4000,
+        len: 2 * 1024,
+    },
+    active: Region {
+        origin: 0x0800_4800,
+        len: 54 * 1024,
+    },
+    dfu: Region {
+        origin: 0x0801_2000,
+        len: 56 * 1024,
+    },
+    page: 2 * 1024,
+    write: 8,
+};
+
+/// STM32G474RE in single-bank mode: 512 KiB in 128 pages of 4 KiB (RM0440 §3.3.1,
+/// category 3, DBANK = 0).
+const G474_PARTITIONS: Partitions = Partitions {
+    bootloader: Region {
+        origin: 0x0800_0000,
+        len: 24 * 1024,
+    },
+    state: Region {
+        origin: 0x0800_6000,
+        len: 4 * 1024,
+    },
+    active: Region {
+        origin: 0x0800_7000,
+        len: 240 * 1024,
+    },
+    dfu: Region {
+        origin: 0x0804_3000,
+        len: 244 * 1024,
+    },
+    page: 4 * 1024,
+    write: 8,
+};
 
 /// A chip's memory map as the linker sees it (the `MEMORY` block of its board's `memory.x`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -210,6 +376,7 @@ pub struct Header {
 
 /// Why a header or image was rejected.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum ImageError {
     /// Fewer bytes than the header needs.
     TooShort,
