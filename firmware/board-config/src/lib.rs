@@ -732,6 +732,12 @@ impl BoardConfig {
             self.bus.full_scale_v(self.adc.vref_v) * BUS_TRIP_HEADROOM;
         config.current.modulation_limit = self.bridge.modulation_limit;
         config.rates.current_loop_hz = self.bridge.pwm_hz;
+        // A real board starts uncommissioned, with its incremental quadrature encoder: it
+        // refuses to enable until commissioning has measured R, L, the direction and this
+        // power cycle's offset (docs/firmware.md "Commissioning"), and saved parameters
+        // restore the first three.
+        config.motor.commissioned = false;
+        config.motor.encoder_incremental = true;
         config
     }
 
