@@ -58,6 +58,7 @@ fn steps(c: &mut Criterion) {
                 i_c_a: -0.5,
                 bus_v: 48.0,
                 motor_counts: k,
+                hall: 0,
             };
             black_box(node.current_step(Instant::from_micros(t), black_box(&s)))
         })

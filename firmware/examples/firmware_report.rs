@@ -123,6 +123,11 @@ fn detection(c: &Config, code: FaultCode) -> String {
             "commissioning longer than {} s",
             c.commissioning.timeout_s
         ),
+        FaultCode::HallInvalid => format!(
+            "Halls in state 0 or 7 for {} current steps, or commissioning sees not the six states of the pattern within {} deg",
+            vlca_firmware::commission::hall::HALL_INVALID_PERSIST,
+            vlca_firmware::commission::hall::HALL_TOLERANCE_DEG
+        ),
     }
 }
 

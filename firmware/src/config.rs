@@ -68,6 +68,13 @@ pub struct Motor {
     /// Resistance, inductance, direction and current-loop gains were measured (a commissioning
     /// run) or are the data sheet's for an ideal plant. A node refuses to enable without.
     pub commissioned: bool,
+    /// The board reads the motor's Hall sensors ([`crate::io::CurrentSample::hall`]).
+    pub hall_sensors: bool,
+    /// Electrical angle where the Hall pattern's first sector (state A·C) starts, rad
+    /// (measured by commissioning; docs/firmware.md "Commissioning").
+    pub hall_offset_rad: f32,
+    /// The Hall pattern runs against the field (measured by commissioning).
+    pub hall_reversed: bool,
     /// Speed above which the encoder is considered implausible, rad/s (1.5 x the no-load speed
     /// 10 100 rpm = 1058 rad/s, `docs/paper.md` §1).
     pub max_speed_rad_s: f32,
@@ -441,6 +448,9 @@ impl Default for Config {
                 encoder_reversed: false,
                 encoder_incremental: false,
                 commissioned: true,
+                hall_sensors: false,
+                hall_offset_rad: 0.0,
+                hall_reversed: false,
                 max_speed_rad_s: 1587.0,
             },
             current: CurrentLoop {
@@ -673,6 +683,8 @@ impl Config {
                 && (16..=1 << 24).contains(&m.encoder_counts_per_rev)
                 && m.electrical_offset_rad.is_finite()
                 && m.electrical_offset_rad.abs() <= fastmath::TAU
+                && m.hall_offset_rad.is_finite()
+                && m.hall_offset_rad.abs() <= fastmath::TAU
                 && pos(m.max_speed_rad_s),
             E::Motor,
         )?;

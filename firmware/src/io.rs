@@ -32,6 +32,9 @@ pub struct CurrentSample {
     pub bus_v: f32,
     /// Motor quadrature encoder, accumulated counts (wraps).
     pub motor_counts: i32,
+    /// Motor Hall sensors, one bit each (bit 0 = A, 1 = B, 2 = C); 0 when the board reads none
+    /// (`Config::motor.hall_sensors` says whether it does).
+    pub hall: u8,
 }
 
 /// Three PWM duty cycles in `[0, 1]`, the only output of the current loop.

@@ -68,11 +68,14 @@ pub enum FaultCode {
     CommissionMotion = 26,
     /// Commissioning took longer than its timeout.
     CommissionTimeout = 27,
+    /// The Hall sensors read an impossible state (all high or all low), or do not show the
+    /// six states of the 120° pattern over a turn (a stuck or miswired sensor).
+    HallInvalid = 28,
 }
 
 impl FaultCode {
     /// Every code, in numeric order.
-    pub const ALL: [FaultCode; 28] = [
+    pub const ALL: [FaultCode; 29] = [
         FaultCode::None,
         FaultCode::OverCurrent,
         FaultCode::BusOverVoltage,
@@ -101,6 +104,7 @@ impl FaultCode {
         FaultCode::CommissionEncoder,
         FaultCode::CommissionMotion,
         FaultCode::CommissionTimeout,
+        FaultCode::HallInvalid,
     ];
 
     /// The stable wire number.
@@ -144,6 +148,7 @@ impl FaultCode {
             FaultCode::CommissionEncoder => "commission_encoder",
             FaultCode::CommissionMotion => "commission_motion",
             FaultCode::CommissionTimeout => "commission_timeout",
+            FaultCode::HallInvalid => "hall_invalid",
         }
     }
 }

@@ -167,6 +167,13 @@ params! {
     EncoderIncremental = 41, "encoder_incremental", "", 0.0, 1.0, true, false, Never, "encoder loses its zero at power-up";
     /// Test current of the commissioning run.
     CommissionCurrentA = 42, "commission_current_a", "A", 0.5, 20.0, false, false, Never, "commissioning test current";
+    /// The board reads the motor's Hall sensors (1): commissioning measures their pattern and
+    /// an incremental encoder starts from them without an alignment move.
+    HallSensors = 43, "hall_sensors", "", 0.0, 1.0, true, false, Never, "Hall sensors read";
+    /// Electrical angle where the Hall pattern's first sector starts; written by commissioning.
+    HallOffsetRad = 44, "hall_offset_rad", "rad", -7.0, 7.0, false, false, Never, "Hall pattern angle";
+    /// The Hall pattern runs against the field (1); written by commissioning.
+    HallReversed = 45, "hall_reversed", "", 0.0, 1.0, true, false, Never, "Hall pattern reversed";
 }
 
 /// The key `ParamSave` must carry (the bytes "SAVE"); any other key is answered `Locked`.

@@ -593,7 +593,7 @@ mod tests {
         // Changing the wire definition must change this number: update it deliberately, and the
         // firmware, host and image-header owners learn of it from the failing test.
         assert_eq!(PROTOCOL_HASH, compute_hash());
-        assert_eq!(PROTOCOL_HASH, 0xc6d7_1fed);
+        assert_eq!(PROTOCOL_HASH, 0xb8c5_bacf);
         let f = fields::FORCE_SP;
         let h = hash_field(FNV_OFFSET, &f);
         let variants = [

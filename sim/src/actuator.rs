@@ -421,6 +421,7 @@ impl ActuatorPlant {
             joint_pos_rad: joint_rad.unwrap_or_else(|| self.joint_angle_rad()),
             load_cell_n: self.load_cell_n(),
             housing_c: self.thermal.state.housing_c,
+            electrical_rad: self.theta_e(),
         }
     }
 

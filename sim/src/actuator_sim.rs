@@ -114,6 +114,9 @@ pub struct ActuatorSimConfig {
     /// How the board comes out of the box ([`BringUp::Commissioned`] by default; a
     /// [`BringUp::Raw`] board must commission before it can enable).
     pub bring_up: BringUp,
+    /// Which power-up of the board this is (0 = the first): a raw board keeps its direction,
+    /// R, L and Hall placement across cycles, and its rotor stops at a new angle for each.
+    pub power_cycle: u64,
 }
 
 impl ActuatorSimConfig {
@@ -131,7 +134,7 @@ impl ActuatorSimConfig {
 
     /// The bring-up draw of this actuator ([`BringUp::draw`] of its own seed).
     pub fn board(&self) -> BoardDraw {
-        self.bring_up.draw(self.board_seed())
+        self.bring_up.draw_cycle(self.board_seed(), self.power_cycle)
     }
 
     /// The plant's motor: `motor` with the bring-up's resistance and inductance.
@@ -169,6 +172,7 @@ impl Default for ActuatorSimConfig {
             spread: Spread::default(),
             instance_seed: None,
             bring_up: BringUp::default(),
+            power_cycle: 0,
         }
     }
 }
@@ -244,8 +248,13 @@ fn actuator_parts(cfg: &ActuatorSimConfig) -> Result<(ActuatorPlant, DcBus, Conf
     let mut plant = ActuatorPlant::new(params, cfg.cooling);
     if cfg.bring_up == BringUp::Raw {
         plant.set_electrical_phase(cfg.board().electrical_phase_rad);
-        fw.motor.commissioned = false;
-        fw.motor.encoder_incremental = true;
+        // The board's own firmware configuration, unless the caller gives one (parameters
+        // saved after a commissioning, say).
+        if cfg.firmware.is_none() {
+            fw.motor.commissioned = false;
+            fw.motor.encoder_incremental = true;
+            fw.motor.hall_sensors = cfg.sensors.hall.present;
+        }
     }
     Ok((plant, DcBus::new(cfg.power), fw))
 }

@@ -61,19 +61,33 @@ impl BoardDraw {
     };
 }
 
+/// Stream of the power-up angle of a power cycle after the first.
+const POWER_CYCLE_STREAM: u64 = 0x5057_5243;
+
 impl BringUp {
     /// The draw of `seed` ([`BoardDraw::NOMINAL`] for a commissioned board).
     pub fn draw(self, seed: u64) -> BoardDraw {
+        self.draw_cycle(seed, 0)
+    }
+
+    /// The draw of `seed` at power cycle `cycle`: the same board (direction, R, L) with the
+    /// rotor at another angle for every cycle after the first.
+    pub fn draw_cycle(self, seed: u64, cycle: u64) -> BoardDraw {
         match self {
             BringUp::Commissioned => BoardDraw::NOMINAL,
             BringUp::Raw => {
                 let mut rng = SimRng::new(seed, STREAM);
-                BoardDraw {
+                let mut d = BoardDraw {
                     electrical_phase_rad: std::f64::consts::TAU * rng.uniform(),
                     encoder_reversed: rng.uniform() < 0.5,
                     resistance_factor: 1.0 + RL_SPREAD * (2.0 * rng.uniform() - 1.0),
                     inductance_factor: 1.0 + RL_SPREAD * (2.0 * rng.uniform() - 1.0),
+                };
+                if cycle > 0 {
+                    let mut r = SimRng::new(seed ^ cycle.rotate_left(17), POWER_CYCLE_STREAM);
+                    d.electrical_phase_rad = std::f64::consts::TAU * r.uniform();
                 }
+                d
             }
         }
     }

@@ -89,6 +89,8 @@ pub struct SensorParams {
     pub load_cell_bandwidth_hz: f64,
     /// Housing temperature, °C.
     pub housing_temp: Channel,
+    /// Motor Hall sensors.
+    pub hall: HallParams,
 }
 
 impl Default for SensorParams {
@@ -109,6 +111,7 @@ impl Default for SensorParams {
             load_cell: Channel::new(2.0, 0.1, 2),
             load_cell_bandwidth_hz: 500.0,
             housing_temp: Channel::new(0.1, 0.0625, 20),
+            hall: HallParams::default(),
         }
     }
 }
@@ -130,6 +133,7 @@ impl SensorParams {
             c.latency_ticks = 0;
         }
         p.load_cell_bandwidth_hz = 0.0;
+        p.hall.jitter_rad = 0.0;
         p
     }
 }
@@ -151,7 +155,38 @@ pub struct Snapshot {
     pub load_cell_n: f64,
     /// Housing temperature, °C.
     pub housing_c: f64,
+    /// Electrical angle of the rotor's magnets, rad (what the Hall sensors see).
+    pub electrical_rad: f64,
 }
+
+/// The motor's Hall sensors: three switches 120 electrical degrees apart, each high over half
+/// an electrical turn (the EC-max 40 has them, data sheet part 283870; docs/sim.md "Bring-up").
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HallParams {
+    /// Whether the motor's Halls are read at all.
+    pub present: bool,
+    /// Each sensor's placement error, rad (drawn by the spread).
+    pub placement_rad: [f64; 3],
+    /// Hysteresis of each switch, rad (1 electrical degree, chosen).
+    pub hysteresis_rad: f64,
+    /// Edge jitter: Gaussian noise on the angle each switch sees, rad (0.3 electrical degree,
+    /// chosen: smaller than the hysteresis, so an edge does not chatter).
+    pub jitter_rad: f64,
+}
+
+impl Default for HallParams {
+    fn default() -> Self {
+        Self {
+            present: true,
+            placement_rad: [0.0; 3],
+            hysteresis_rad: 1.0_f64.to_radians(),
+            jitter_rad: 0.3_f64.to_radians(),
+        }
+    }
+}
+
+/// The RNG stream of the Hall jitter (its own, so the other sensors' noise is unchanged).
+const HALL_STREAM: u64 = 0x4841_4C4C;
 
 /// The sensor suite of one actuator.
 #[derive(Clone, Debug)]
@@ -175,6 +210,10 @@ pub struct Sensors {
     /// Added to the phase-current readings, A (a failing shunt amplifier, or a fake short).
     pub phase_current_fault_a: [f64; 3],
     frozen_motor_counts: i32,
+    /// A Hall sensor stuck at a level (fault injection; index 0, 1, 2 = A, B, C).
+    pub hall_stuck: [Option<bool>; 3],
+    hall_state: [bool; 3],
+    hall_rng: SimRng,
     /// The load cell's own dynamics: its filtered force, N (`None` before the first tick).
     load_cell_state: Option<f64>,
     /// Current-loop tick, s (the load cell's low-pass is integrated per tick).
@@ -231,6 +270,9 @@ impl Sensors {
             load_cell_fault_n: 0.0,
             phase_current_fault_a: [0.0; 3],
             frozen_motor_counts: 0,
+            hall_stuck: [None; 3],
+            hall_state: [false; 3],
+            hall_rng: SimRng::new(seed, HALL_STREAM ^ stream),
             load_cell_state: None,
             tick_s: 50e-6,
             load_cell_alpha: (f64::NAN, f64::NAN, 1.0),
@@ -300,7 +342,37 @@ impl Sensors {
             i_c_a: channel(&mut self.rng, &p.phase_current, sense(2) + f[2]) as f32,
             bus_v: channel(&mut self.rng, &p.bus_voltage, s_v.bus_v) as f32,
             motor_counts: self.motor_counts(s_m.motor_pos_rad),
+            hall: self.hall(s_m.electrical_rad),
         }
+    }
+
+    /// The Hall state at electrical angle `theta_e` (bit k = sensor k), with placement,
+    /// hysteresis, jitter and stuck sensors; 0 without Halls.
+    fn hall(&mut self, theta_e: f64) -> u8 {
+        let h = self.params.hall;
+        if !h.present {
+            return 0;
+        }
+        let tau = std::f64::consts::TAU;
+        let mut bits = 0u8;
+        for k in 0..3 {
+            let seen = theta_e - tau * k as f64 / 3.0 - h.placement_rad[k]
+                + h.jitter_rad * self.hall_rng.gaussian();
+            // Signed distance from the nearest switching angle (0 or π), positive while high.
+            let sn = seen.sin();
+            let level = if sn > (0.5 * h.hysteresis_rad).sin() {
+                true
+            } else if sn < -(0.5 * h.hysteresis_rad).sin() {
+                false
+            } else {
+                self.hall_state[k]
+            };
+            self.hall_state[k] = level;
+            if self.hall_stuck[k].unwrap_or(level) {
+                bits |= 1 << k;
+            }
+        }
+        bits
     }
 
     /// The force-loop sample (encoders, deflection sensors, load cell, temperature, bus).

@@ -11,6 +11,7 @@
 //! | each thermal-network resistance and capacity | ±15 % | production spread of a motor's thermal data and of how it is mounted in the jacket |
 //! | each phase's current-sense offset | ±50 mA | op-amp offset through a 3 mΩ shunt at ×16 gain |
 //! | each phase's current-sense gain | ±1 % | shunt tolerance and gain-resistor mismatch |
+//! | each Hall sensor's placement | ±3 electrical degrees | the sensors' position on the motor's circuit board |
 //!
 //! Draws are uniform in the half-width, from a stream of their own, so a spread does not
 //! change the noise of the sensors with the same seed.
@@ -32,6 +33,8 @@ pub struct Spread {
     pub current_offset_a: f64,
     /// Relative half-width of each phase's current-sense gain error.
     pub current_gain: f64,
+    /// Half-width of each Hall sensor's placement error, rad.
+    pub hall_placement_rad: f64,
 }
 
 impl Spread {
@@ -40,6 +43,7 @@ impl Spread {
         thermal: 0.0,
         current_offset_a: 0.0,
         current_gain: 0.0,
+        hall_placement_rad: 0.0,
     };
 
     /// The default spread (module docs).
@@ -47,6 +51,7 @@ impl Spread {
         thermal: 0.15,
         current_offset_a: 0.05,
         current_gain: 0.01,
+        hall_placement_rad: 3.0 * std::f64::consts::PI / 180.0,
     };
 
     /// Whether every half-width is zero.
@@ -80,6 +85,10 @@ impl Spread {
         for k in 0..3 {
             s.phase_current_offset_a[k] += u(self.current_offset_a.abs());
             s.phase_current_gain[k] *= 1.0 + u(self.current_gain.abs().min(0.5));
+        }
+        // Drawn after the others, so that adding it left their draws unchanged.
+        for k in 0..3 {
+            s.hall.placement_rad[k] += u(self.hall_placement_rad.abs().min(0.5));
         }
         (th, s)
     }

@@ -64,10 +64,16 @@ fn wrap_deg(rad: f64) -> f64 {
     (t - (t + 0.5).floor()) * 360.0
 }
 
-/// Commissions a raw board: (offset error deg, R error, L error, reversed right).
-fn commission(seed: u64) -> (f64, f64, f64, bool) {
+/// The Hall pattern's zero of a board, rad: the mean of its sensors' placements.
+fn hall_zero(cfg: &ActuatorSimConfig) -> f64 {
+    cfg.drawn().1.hall.placement_rad.iter().sum::<f64>() / 3.0
+}
+
+/// Commissions a raw board: (offset error deg, R error, L error, reversed right, Hall error deg).
+fn commission(seed: u64) -> (f64, f64, f64, bool, f64) {
     let cfg = raw(seed);
     let board = cfg.board();
+    let zero = hall_zero(&cfg);
     let motor = cfg.drawn_motor();
     let mut sim = ActuatorSim::new(cfg).unwrap();
     sim.step_until(0.02);
@@ -102,22 +108,26 @@ fn commission(seed: u64) -> (f64, f64, f64, bool) {
     let off = wrap_deg(f64::from(r.electrical_offset_rad) - board.electrical_phase_rad);
     let r_err = f64::from(r.resistance_ph_ph_ohm) / (2.0 * motor.r_phase_ohm) - 1.0;
     let l_err = f64::from(r.inductance_ph_ph_h) / (2.0 * motor.l_phase_h) - 1.0;
-    (
-        off,
-        r_err,
-        l_err,
-        r.encoder_reversed == board.encoder_reversed,
-    )
+    let h = r.hall.expect("the raw board reads Halls");
+    assert!(!h.reversed, "seed {seed}: the simulated Halls run with the field");
+    let hall = wrap_deg(f64::from(h.offset_turns) * std::f64::consts::TAU - zero);
+    (off, r_err, l_err, r.encoder_reversed == board.encoder_reversed, hall)
 }
 
 #[test]
 fn commissioning_recovers_offset_direction_r_and_l_over_many_seeds() {
     let mut worst = (0.0_f64, 0.0_f64, 0.0_f64);
+    let mut worst_hall = 0.0_f64;
     let mut reversed = 0;
-    println!("seed  offset_err_deg  R_err_%  L_err_%");
+    println!("seed  offset_err_deg  R_err_%  L_err_%  hall_err_deg");
     for seed in 0..SEEDS {
-        let (off, r, l, dir_ok) = commission(seed);
-        println!("{seed:4}  {off:14.3}  {:7.2}  {:7.2}", r * 100.0, l * 100.0);
+        let (off, r, l, dir_ok, hall) = commission(seed);
+        println!(
+            "{seed:4}  {off:14.3}  {:7.2}  {:7.2}  {hall:12.3}",
+            r * 100.0,
+            l * 100.0
+        );
+        worst_hall = worst_hall.max(hall.abs());
         assert!(dir_ok, "seed {seed}: direction");
         reversed += usize::from(raw(seed).board().encoder_reversed);
         worst = (
@@ -132,6 +142,8 @@ fn commissioning_recovers_offset_direction_r_and_l_over_many_seeds() {
         worst.1 * 100.0,
         worst.2 * 100.0
     );
+    println!("worst Hall pattern error: {worst_hall:.3} deg");
+    assert!(worst_hall < 1.0, "Hall pattern {worst_hall} deg");
     // The requirement: 2 electrical degrees, 5 % on R and L.
     assert!(worst.0 < 2.0, "offset {worst:?}");
     assert!(worst.1 < 0.05 && worst.2 < 0.05, "R, L {worst:?}");
@@ -212,4 +224,79 @@ fn a_disable_aborts_and_changes_nothing() {
     nmt(&mut sim, NmtCommand::Enable);
     sim.step_until(1.02);
     assert_eq!(sim.node().fault(), FaultCode::NotCommissioned);
+}
+
+/// The same board after another power-up: its commissioning data saved, its rotor somewhere
+/// else. The Halls give the angle at once (no alignment move), to within a sector's half
+/// width; the first edge refines it.
+#[test]
+fn after_a_power_cycle_the_halls_start_without_an_alignment_move() {
+    let mut errors = Vec::new();
+    for seed in [1_u64, 8, 21] {
+        let cfg = raw(seed);
+        let mut sim = ActuatorSim::new(cfg.clone()).unwrap();
+        sim.step_until(0.02);
+        nmt(&mut sim, NmtCommand::Commission);
+        sim.step_until(RUN_S);
+        assert_eq!(sim.node().state(), State::Ready, "seed {seed}");
+        let saved = *sim.node().config();
+        // Power-up 1: the saved parameters, the rotor at a new angle.
+        let cycle = ActuatorSimConfig {
+            power_cycle: 1,
+            firmware: Some(saved),
+            ..cfg
+        };
+        let truth = cycle.board().electrical_phase_rad;
+        let mut sim = ActuatorSim::new(cycle).unwrap();
+        sim.step_until(0.01);
+        assert!(sim.node().rotor_angle_known() && !sim.node().rotor_angle_exact());
+        let coarse = wrap_deg(f64::from(sim.node().config().motor.electrical_offset_rad) - truth);
+        // An enable with no move: the rotor stays where it is until a setpoint asks.
+        let before = sim.state().motor_pos_rad;
+        nmt(&mut sim, NmtCommand::Enable);
+        let node = NodeId::actuator(1).unwrap();
+        let sp = Message::CurrentSetpoint { i_q_a: 0.0 };
+        for k in 0..30 {
+            sim.send(encode(node, &sp, false).unwrap()).unwrap();
+            sim.step_until(0.01 + 0.001 * f64::from(k + 1));
+        }
+        assert_eq!(sim.node().state(), State::Enabled, "seed {seed}");
+        let still = (sim.state().motor_pos_rad - before).abs();
+        // 1.5 A forward: the rotor turns forward, and crosses an edge.
+        let sp = Message::CurrentSetpoint { i_q_a: 1.5 };
+        let mut moved_forward = false;
+        for k in 0..300 {
+            sim.send(encode(node, &sp, false).unwrap()).unwrap();
+            sim.step_until(0.04 + 0.001 * f64::from(k + 1));
+            moved_forward |= sim.state().motor_vel_rad_s > 1.0;
+            if sim.node().rotor_angle_exact() {
+                break;
+            }
+        }
+        assert!(sim.node().rotor_angle_exact(), "seed {seed}: no edge");
+        assert!(moved_forward, "seed {seed}: the torque had the wrong sign");
+        let exact = wrap_deg(f64::from(sim.node().config().motor.electrical_offset_rad) - truth);
+        println!(
+            "seed {seed}: coarse {coarse:.2} deg, after the first edge {exact:.2} deg, still {still:.4} rad at enable"
+        );
+        // A sector is 60° wide: its centre is within 30° plus the sensors' placement (±3°).
+        assert!(coarse.abs() < 33.0, "seed {seed}: coarse {coarse}");
+        assert!(still < 0.01, "seed {seed}: the enable moved the rotor {still} rad");
+        errors.push(exact.abs());
+    }
+    // An edge is where its own sensor switches: the pattern's mean zero is off by that
+    // sensor's placement from the mean (up to 4° with ±3° placements) plus the hysteresis.
+    let worst = errors.iter().copied().fold(0.0, f64::max);
+    println!("worst offset after the first Hall edge: {worst:.2} deg");
+    assert!(worst < 5.0, "{errors:?}");
+}
+
+#[test]
+fn a_stuck_hall_sensor_fails_commissioning_with_its_fault() {
+    let mut sim = ActuatorSim::new(raw(9)).unwrap();
+    sim.sensors_mut().hall_stuck[1] = Some(false);
+    sim.step_until(0.02);
+    nmt(&mut sim, NmtCommand::Commission);
+    sim.step_until(RUN_S);
+    assert_eq!(sim.node().fault(), FaultCode::HallInvalid);
 }

@@ -135,7 +135,7 @@ fn op() -> impl Strategy<Value = Op> {
         1 => setpoint().prop_map(Op::Direct),
         6 => (1u8..30).prop_map(Op::Periods),
         1 => (value(), value(), value(), value(), any::<i32>()).prop_map(|(a, b, c, v, m)| {
-            Op::Current(CurrentSample { i_a_a: a, i_b_a: b, i_c_a: c, bus_v: v, motor_counts: m })
+            Op::Current(CurrentSample { i_a_a: a, i_b_a: b, i_c_a: c, bus_v: v, motor_counts: m, hall: m as u8 })
         }),
         1 => (any::<i32>(), -3000i32..3000, any::<i32>(), -9000i32..9000, value(), value(), value())
             .prop_map(|(m, da, dq, j, l, t, v)| Op::Force(ForceSample {

@@ -288,6 +288,7 @@ fuzz_target!(|input: &[u8]| {
                     i_c_a: f32_from(v.get(4..).unwrap_or(&[]), 0.01),
                     bus_v: f32_from(v.get(6..).unwrap_or(&[]), 0.01),
                     motor_counts: i32::from(v.get(8).copied().unwrap_or(0) as i8) * 64,
+                    hall: v.get(9).copied().unwrap_or(0),
                 };
                 r.current(&s);
                 r.after(false);

@@ -378,6 +378,8 @@ pub fn decode_host(s: &[u8]) -> Result<HostLine, WireError> {
                     i_c_a: f(15)?,
                     bus_v: f(19)?,
                     motor_counts: le_u32(s, 23)? as i32,
+                    // The link carries no Halls: the processor-in-the-loop boards read none.
+                    hall: 0,
                 },
             ))
         }
@@ -521,6 +523,7 @@ mod tests {
                     i_c_a: 13.25,
                     bus_v: 48.0,
                     motor_counts: -123_456,
+                    hall: 0,
                 },
             ),
             HostLine::Force(

@@ -30,6 +30,8 @@
 //! No division in the per-period step but one reciprocal at the end; no loop; the step is
 //! bounded by the configured timeout.
 
+pub mod hall;
+
 use crate::config::Config;
 use crate::fastmath;
 use crate::foc::pi::{PiGains, PiState};
@@ -40,7 +42,7 @@ use vlca_protocol::{CommissionStep, FaultCode};
 /// Alignment: ramp time of the test current, s.
 const ALIGN_RAMP_S: f32 = 0.1;
 /// Alignment: hold after the ramp, s (the rotor's alignment oscillation, about 13 Hz with a
-/// damping ratio of 0.3 at 6 A, has decayed: docs/firmware.md "Commissioning").
+/// damping ratio of 1 with the run's damping, has decayed: docs/firmware.md "Commissioning").
 const ALIGN_HOLD_S: f32 = 0.3;
 /// A resistance level: settling before averaging, s (the current loop settles in 1 ms; the
 /// rest lets the rotor come to rest after a level change).
@@ -102,6 +104,8 @@ pub struct CommissionResult {
     pub kp_v_per_a: f32,
     /// Current-loop K_i from the measured resistance, V/(A·s).
     pub ki_v_per_as: f32,
+    /// Where the Hall pattern sits (when the board reads Halls).
+    pub hall: Option<hall::HallPattern>,
 }
 
 impl CommissionResult {
@@ -115,6 +119,11 @@ impl CommissionResult {
         n.motor.commissioned = true;
         n.current.kp_v_per_a = self.kp_v_per_a;
         n.current.ki_v_per_as = self.ki_v_per_as;
+        if let Some(h) = self.hall {
+            let t = h.offset_turns - fastmath::floor(h.offset_turns + 0.5);
+            n.motor.hall_offset_rad = t * fastmath::TAU;
+            n.motor.hall_reversed = h.reversed;
+        }
         n
     }
 }
@@ -289,6 +298,8 @@ pub struct Commissioner {
     e_sum: f32,
     e_sq: f32,
     e_n: u32,
+    /// The Hall pattern's learner, when the board reads Halls.
+    hall: Option<hall::HallLearner>,
     /// Winding temperature factor `1 + α (T_w − T_ref)` at the start.
     temp_factor: f32,
     bandwidth_rad_s: f32,
@@ -328,6 +339,7 @@ impl Commissioner {
             e_sum: 0.0,
             e_sq: 0.0,
             e_n: 0,
+            hall: c.motor.hall_sensors.then(hall::HallLearner::default),
             temp_factor: (1.0 + c.thermal.tempco_per_k * dt).max(0.1),
             bandwidth_rad_s: c.current.bandwidth_hz * fastmath::TAU,
             range_r: k.resistance_range_ohm,
@@ -362,8 +374,8 @@ impl Commissioner {
     }
 
     /// One current period: the phase currents in the stationary frame (offsets removed), the
-    /// raw encoder counts and the bus voltage. Returns what the bridge must do.
-    pub fn step(&mut self, i_ab: Vec2, counts: i32, bus_v: f32) -> Outcome {
+    /// raw encoder counts, the Hall state and the bus voltage. Returns what the bridge must do.
+    pub fn step(&mut self, i_ab: Vec2, counts: i32, hall_state: u8, bus_v: f32) -> Outcome {
         self.total = self.total.saturating_add(1);
         if self.total > self.plan.timeout {
             return self.fail(FaultCode::CommissionTimeout);
@@ -502,6 +514,10 @@ impl Commissioner {
                 };
                 if sampling && n % SAMPLE_EVERY == 0 {
                     self.sample_offset(counts);
+                    let theta = self.theta;
+                    if let Some(h) = self.hall.as_mut() {
+                        h.add(hall_state, theta);
+                    }
                 }
                 let v = self.regulate(i, p.i_test, v_lim);
                 if end {
@@ -594,6 +610,11 @@ impl Commissioner {
         if !(self.e_n > 0 && rms <= self.rms_max_rad) {
             return Outcome::Failed(FaultCode::CommissionMotion);
         }
+        let hall = match self.hall.as_ref().map(hall::HallLearner::finish) {
+            Some(None) => return Outcome::Failed(FaultCode::HallInvalid),
+            Some(found) => found,
+            None => None,
+        };
         let off = self.e_ref.unwrap_or(0.0) + m;
         let off = off - fastmath::floor(off + 0.5);
         let r_ref = r_ph_ph / self.temp_factor;
@@ -608,6 +629,7 @@ impl Commissioner {
             offset_rms_rad: rms,
             kp_v_per_a: 0.5 * l_ph_ph * w,
             ki_v_per_as: 0.5 * r_ref * w,
+            hall,
         })
     }
 }

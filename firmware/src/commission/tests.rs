@@ -96,7 +96,7 @@ fn run(config: &Config, bench: &mut Bench) -> Outcome {
     let mut run = Commissioner::new(config, 25.0);
     let dt = 1.0 / config.rates.current_loop_hz as f32;
     for _ in 0..400_000 {
-        match run.step(bench.i, bench.counts(), 48.0) {
+        match run.step(bench.i, bench.counts(), 0, 48.0) {
             Outcome::Drive(v) => bench.step(v, dt),
             done => return done,
         }
@@ -270,7 +270,7 @@ fn progress_rises_to_done() {
         assert!(pct >= last && pct <= 99);
         last = pct;
         steps[step.number().min(3) as usize] = true;
-        match run_.step(b.i, b.counts(), 48.0) {
+        match run_.step(b.i, b.counts(), 0, 48.0) {
             Outcome::Drive(v) => b.step(v, dt),
             Outcome::Done(_) => break,
             Outcome::Failed(f) => panic!("{f:?}"),

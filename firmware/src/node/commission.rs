@@ -6,7 +6,9 @@
 //! bridge with its voltages and writes its results into the configuration.
 
 use super::Node;
+use crate::commission::hall::{self, HallPattern, HALL_INVALID_PERSIST};
 use crate::commission::{Commissioner, Outcome};
+use crate::fastmath;
 use crate::foc::offset::OffsetStatus;
 use crate::foc::{svm, transforms, FocOutput};
 use crate::io::{CurrentSample, Instant, PhaseDuties};
@@ -80,7 +82,7 @@ impl Node {
         let Some(run) = self.commissioner.as_mut() else {
             return PhaseDuties::default();
         };
-        match run.step(ab, sample.motor_counts, sample.bus_v) {
+        match run.step(ab, sample.motor_counts, sample.hall, sample.bus_v) {
             Outcome::Drive(v) => {
                 self.i2_sum += ab.x * ab.x + ab.y * ab.y;
                 self.i2_count = self.i2_count.saturating_add(1);
@@ -103,6 +105,7 @@ impl Node {
                 }
                 self.apply_config(c, false);
                 self.angle_known = true;
+                self.update_hall_tracking();
                 self.commission_result = Some(r);
                 self.transition(now, Event::CommissionDone);
                 self.send_commission_status(CommissionStep::Done, FaultCode::None);
@@ -143,6 +146,59 @@ impl Node {
                 self.send_commission_status(step, FaultCode::None);
             }
         }
+    }
+
+    /// Follows the Hall sensors until they give this power cycle's rotor angle: whether the
+    /// board reads them, has their pattern from commissioning, and an incremental encoder
+    /// whose offset is not known yet.
+    pub(super) fn update_hall_tracking(&mut self) {
+        let m = &self.config.motor;
+        self.hall_tracking =
+            m.hall_sensors && m.commissioned && m.encoder_incremental && !self.angle_known;
+    }
+
+    /// One current step of the Hall start: the first valid state sets the offset from its
+    /// sector's centre (±30°), the first edge between adjacent sectors sets it exactly. A state
+    /// of 0 or 7 for [`HALL_INVALID_PERSIST`] steps is `HallInvalid`.
+    #[inline(never)]
+    pub(super) fn track_hall(&mut self, now: Instant, counts: i32, state: u8) {
+        let Some(sector) = hall::sector(state) else {
+            self.hall_invalid = self.hall_invalid.saturating_add(1);
+            if self.hall_invalid >= HALL_INVALID_PERSIST {
+                self.hall_tracking = false;
+                self.raise_fault(now, FaultCode::HallInvalid, u16::from(state));
+            }
+            return;
+        };
+        self.hall_invalid = 0;
+        let m = &self.config.motor;
+        let pattern = HallPattern {
+            offset_turns: m.hall_offset_rad * (1.0 / fastmath::TAU),
+            reversed: m.hall_reversed,
+        };
+        // The encoder's electrical angle without the offset.
+        let enc = self.kept.foc.electrical_turns(counts) - self.kept.foc.params().offset_turns;
+        if !self.angle_coarse {
+            self.set_offset_turns(pattern.center_turns(sector) - enc);
+            self.angle_coarse = true;
+        } else if sector != self.hall_sector {
+            if let Some(edge) = pattern.edge_turns(self.hall_sector, sector) {
+                self.set_offset_turns(edge - enc);
+                self.angle_known = true;
+                self.hall_tracking = false;
+            }
+        }
+        self.hall_sector = sector;
+    }
+
+    /// Sets this power cycle's electrical offset, turns (wrapped to half a turn), in the
+    /// current controller and the configuration the parameters read.
+    fn set_offset_turns(&mut self, turns: f32) {
+        let t = turns - fastmath::floor(turns + 0.5);
+        let mut p = *self.kept.foc.params();
+        p.offset_turns = t;
+        self.kept.foc.set_params(p);
+        self.config.motor.electrical_offset_rad = t * fastmath::TAU;
     }
 
     fn send_commission_status(&mut self, step: CommissionStep, fault: FaultCode) {

@@ -166,6 +166,9 @@ impl Node {
         if self.state == State::Commissioning {
             return self.commission_current_step(now, sample, i);
         }
+        if self.hall_tracking {
+            self.track_hall(now, sample.motor_counts, sample.hall);
+        }
         let active = self.state.bridge_active() || (self.state == State::Fault && self.damping);
         if self.state == State::Calibrating {
             match self.kept.foc.offsets.add(i) {

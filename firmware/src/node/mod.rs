@@ -290,6 +290,9 @@ pub struct Node {
     // The current loop's fields.
     state: State,
     damping: bool,
+    /// The Hall sensors still have to give this power cycle's rotor angle (see
+    /// [`commission`]): the current step follows them until the first edge.
+    hall_tracking: bool,
     i_q_ref_a: f32,
     i2_sum: f32,
     i2_count: u32,
@@ -332,9 +335,14 @@ pub struct Node {
     commission_offsets: bool,
     commission_result: Option<CommissionResult>,
     next_commission_status_us: u64,
-    /// This power cycle found the rotor's electrical angle (a commissioning run): what an
-    /// incremental encoder needs before an enable.
+    /// This power cycle found the rotor's electrical angle (a commissioning run, or a Hall
+    /// edge): what an incremental encoder needs before an enable.
     angle_known: bool,
+    /// The Hall sector gave the angle to ±30°: enough to enable.
+    angle_coarse: bool,
+    /// The Hall sector of the last current step, and how many steps in a row were impossible.
+    hall_sector: u8,
+    hall_invalid: u32,
 }
 
 impl Node {
@@ -384,12 +392,17 @@ impl Node {
             commission_result: None,
             next_commission_status_us: 0,
             angle_known: false,
+            angle_coarse: false,
+            hall_sector: 0,
+            hall_invalid: 0,
+            hall_tracking: false,
             t: NodeTelemetry {
                 controller: working.force.controller,
                 current_limit_a: working.current.i_max_a,
                 ..NodeTelemetry::default()
             },
         };
+        n.update_hall_tracking();
         if !valid {
             n.raise_fault(Instant::default(), FaultCode::ConfigInvalid, 0);
         }
@@ -460,6 +473,12 @@ impl Node {
     /// True when the rotor's electrical angle is known: an absolute encoder, or an incremental
     /// one whose offset this power cycle measured.
     pub fn rotor_angle_known(&self) -> bool {
+        !self.config.motor.encoder_incremental || self.angle_known || self.angle_coarse
+    }
+
+    /// The rotor angle came from a commissioning run or a Hall edge this power cycle (not only
+    /// from a Hall sector's centre).
+    pub fn rotor_angle_exact(&self) -> bool {
         !self.config.motor.encoder_incremental || self.angle_known
     }
 

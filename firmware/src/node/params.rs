@@ -62,6 +62,9 @@ pub fn read(c: &Config, id: ParamId, offsets_a: [f32; 3]) -> f32 {
         P::Commissioned => flag(c.motor.commissioned),
         P::EncoderIncremental => flag(c.motor.encoder_incremental),
         P::CommissionCurrentA => c.commissioning.current_a,
+        P::HallSensors => flag(c.motor.hall_sensors),
+        P::HallOffsetRad => c.motor.hall_offset_rad,
+        P::HallReversed => flag(c.motor.hall_reversed),
     }
 }
 
@@ -122,6 +125,9 @@ pub fn write(c: &mut Config, id: ParamId, v: f32) -> bool {
         P::ElectricalOffsetRad => c.motor.electrical_offset_rad = v,
         P::EncoderIncremental => c.motor.encoder_incremental = as_u32 != 0,
         P::CommissionCurrentA => c.commissioning.current_a = v,
+        P::HallSensors => c.motor.hall_sensors = as_u32 != 0,
+        P::HallOffsetRad => c.motor.hall_offset_rad = v,
+        P::HallReversed => c.motor.hall_reversed = as_u32 != 0,
         P::CurrentOffsetA | P::CurrentOffsetB | P::Commissioned => return false,
     }
     true
@@ -204,6 +210,7 @@ impl Node {
         }
         self.watchdog.set_timeout_ms(c.safety.watchdog_timeout_ms);
         self.config = c;
+        self.update_hall_tracking();
     }
 }
 

@@ -954,6 +954,7 @@ fn closed_loop_force(kind: WireController, target_n: f32, ms: u32) -> Vec<f32> {
                 i_c_a: ic,
                 bus_v: 48.0,
                 motor_counts: counts,
+                hall: 0,
             },
         );
         // Electrical dynamics from the applied duties.
@@ -1072,7 +1073,7 @@ proptest! {
             let now = Instant::from_micros(t);
             match a {
                 Action::Current(ia, ib, ic, v, m) => {
-                    let d = node.current_step(now, &CurrentSample { i_a_a: ia, i_b_a: ib, i_c_a: ic, bus_v: v, motor_counts: m });
+                    let d = node.current_step(now, &CurrentSample { i_a_a: ia, i_b_a: ib, i_c_a: ic, bus_v: v, motor_counts: m, hall: 0 });
                     for x in [d.a, d.b, d.c] {
                         prop_assert!(x.is_finite() && (0.0..=1.0).contains(&x));
                     }
@@ -1513,4 +1514,33 @@ fn a_reversed_encoder_flips_the_motor_angle_and_velocity() {
         "{}",
         t.motor_pos_rad
     );
+}
+
+#[test]
+fn hall_start_gives_a_coarse_angle_then_an_impossible_state_faults() {
+    let mut c = Config::default();
+    c.motor.encoder_incremental = true;
+    c.motor.hall_sensors = true;
+    c.motor.hall_offset_rad = 0.0;
+    let mut r = Rig::new(c);
+    // State 1 is sector 1: its centre is 90°, with the encoder at zero counts.
+    r.current.hall = 1;
+    r.ms(2);
+    assert!(r.node.rotor_angle_known() && !r.node.rotor_angle_exact());
+    let off = r.node.config().motor.electrical_offset_rad;
+    assert!((off - fastmath::PI / 2.0).abs() < 1e-4, "{off}");
+    // The edge into sector 2 (state 3) at 120°, seen at 100 counts (17.6°): offset 102.4°.
+    r.current.hall = 3;
+    r.current.motor_counts = 100;
+    r.ms(1);
+    assert!(r.node.rotor_angle_exact());
+    let want = (120.0 - 100.0 * 360.0 / 2048.0_f32).to_radians();
+    let off = r.node.config().motor.electrical_offset_rad;
+    assert!((off - want).abs() < 1e-4, "{off} against {want}");
+    // A fresh boot whose Halls read 7 (all high: a lost supply or ground).
+    let mut r = Rig::new(c);
+    r.current.hall = 7;
+    r.ms(2);
+    assert_eq!(r.faults(), [FaultCode::HallInvalid]);
+    assert!(!r.node.rotor_angle_known());
 }

@@ -45,6 +45,7 @@ pub const fn reaction(code: FaultCode) -> FaultReaction {
         | FaultCode::CommissionEncoder
         | FaultCode::CommissionMotion
         | FaultCode::CommissionTimeout
+        | FaultCode::HallInvalid
         | FaultCode::None => FaultReaction::BridgeOff,
         FaultCode::WindingOverTemp
         | FaultCode::CommandTimeout

@@ -405,6 +405,8 @@ impl Control {
                 i_c_a: i_abc[2],
                 bus_v,
                 motor_counts,
+                // The Hall inputs are not wired yet (docs/firmware.md "Commissioning").
+                hall: 0,
             },
         );
         // A failed zero calibration never lets the bridge switch (and keeps the node in its
