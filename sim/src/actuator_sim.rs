@@ -134,7 +134,8 @@ impl ActuatorSimConfig {
 
     /// The bring-up draw of this actuator ([`BringUp::draw`] of its own seed).
     pub fn board(&self) -> BoardDraw {
-        self.bring_up.draw_cycle(self.board_seed(), self.power_cycle)
+        self.bring_up
+            .draw_cycle(self.board_seed(), self.power_cycle)
     }
 
     /// The plant's motor: `motor` with the bring-up's resistance and inductance.

@@ -109,9 +109,18 @@ fn commission(seed: u64) -> (f64, f64, f64, bool, f64) {
     let r_err = f64::from(r.resistance_ph_ph_ohm) / (2.0 * motor.r_phase_ohm) - 1.0;
     let l_err = f64::from(r.inductance_ph_ph_h) / (2.0 * motor.l_phase_h) - 1.0;
     let h = r.hall.expect("the raw board reads Halls");
-    assert!(!h.reversed, "seed {seed}: the simulated Halls run with the field");
+    assert!(
+        !h.reversed,
+        "seed {seed}: the simulated Halls run with the field"
+    );
     let hall = wrap_deg(f64::from(h.offset_turns) * std::f64::consts::TAU - zero);
-    (off, r_err, l_err, r.encoder_reversed == board.encoder_reversed, hall)
+    (
+        off,
+        r_err,
+        l_err,
+        r.encoder_reversed == board.encoder_reversed,
+        hall,
+    )
 }
 
 #[test]
@@ -281,7 +290,10 @@ fn after_a_power_cycle_the_halls_start_without_an_alignment_move() {
         );
         // A sector is 60° wide: its centre is within 30° plus the sensors' placement (±3°).
         assert!(coarse.abs() < 33.0, "seed {seed}: coarse {coarse}");
-        assert!(still < 0.01, "seed {seed}: the enable moved the rotor {still} rad");
+        assert!(
+            still < 0.01,
+            "seed {seed}: the enable moved the rotor {still} rad"
+        );
         errors.push(exact.abs());
     }
     // An edge is where its own sensor switches: the pattern's mean zero is off by that

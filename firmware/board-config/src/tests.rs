@@ -180,7 +180,11 @@ fn the_braking_threshold_lies_between_the_rated_supply_and_the_trip() {
         assert_eq!(board.core_config().validate(), Ok(()), "{}", board.name);
         // Never enabled on data-sheet guesses: commissioning comes first.
         assert!(!board.core_config().motor.commissioned, "{}", board.name);
-        assert!(board.core_config().motor.encoder_incremental, "{}", board.name);
+        assert!(
+            board.core_config().motor.encoder_incremental,
+            "{}",
+            board.name
+        );
     }
     for brake_v in [25.0, 24.0, 27.0, 30.0] {
         let mut b = ESC1;

@@ -179,7 +179,11 @@ mod tests {
             assert!(err.abs() < 0.1, "{err} deg");
             // Edges and centres where the pattern puts them.
             let e = p.edge_turns(0, 1).unwrap();
-            let want = if reversed { off - 1.0 / 6.0 } else { off + 1.0 / 6.0 };
+            let want = if reversed {
+                off - 1.0 / 6.0
+            } else {
+                off + 1.0 / 6.0
+            };
             assert!((wrap_half(e - want) * 360.0).abs() < 0.1);
             assert_eq!(p.edge_turns(0, 2), None);
             assert_eq!(p.edge_turns(5, 0), p.edge_turns(0, 5));
