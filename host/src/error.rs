@@ -126,6 +126,15 @@ pub enum HostError {
         /// What that means here.
         why: String,
     },
+    /// An error on one named bus of a map of several (`vlca_host::robot::BusMap`).
+    #[error("bus {bus}: {source}")]
+    OnBus {
+        /// The bus's name.
+        bus: String,
+        /// What went wrong there.
+        #[source]
+        source: Box<HostError>,
+    },
 }
 
 impl HostError {
@@ -143,6 +152,26 @@ impl HostError {
             HostError::Interrupted => exit::INTERRUPTED,
             HostError::Lost { .. } => exit::LOST,
             HostError::NotEnabled { .. } => exit::NOT_ENABLED,
+            HostError::OnBus { source, .. } => source.exit_code(),
+        }
+    }
+
+    /// The error itself, without the [`HostError::OnBus`] it may be wrapped in.
+    pub fn inner(&self) -> &HostError {
+        match self {
+            HostError::OnBus { source, .. } => source.inner(),
+            other => other,
+        }
+    }
+
+    /// This error on bus `name` (unchanged without a name: the one unnamed bus).
+    pub fn on_bus(self, name: Option<&str>) -> Self {
+        match name {
+            Some(bus) if !matches!(self, HostError::Interrupted) => HostError::OnBus {
+                bus: bus.to_string(),
+                source: Box::new(self),
+            },
+            _ => self,
         }
     }
 

@@ -6,13 +6,17 @@
 //!   virtual bus (what `vlca sim` serves), SocketCAN and python-can (embedded CPython).
 //! - [`client`]: requests and answers (parameters, scan, node management), telemetry assembly.
 //! - [`record`]: MCAP recording with one JSON-Schema channel per message type, and reading.
+//! - [`multibus`]: one I/O thread per bus and one paced cycle across the buses of a map.
+//! - [`robot`]: the bus map (`--bus NAME=SPEC`, `BUS/NODE`) and the robot file naming joints.
 //! - [`error`]: [`error::HostError`] and the exit codes of `vlca`.
 #![deny(unsafe_code)]
 
 pub mod client;
 pub mod error;
 pub mod flash;
+pub mod multibus;
 pub mod record;
+pub mod robot;
 pub mod transport;
 
 pub use error::{HostError, Result};

@@ -16,6 +16,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 use serde_json::{json, Map, Value};
 use vlca_protocol::schema::{FieldKind, MessageDef, Mux, MESSAGES};
@@ -247,16 +248,36 @@ pub enum Overwrite {
 /// Writes an MCAP recording frame by frame, in chunks closed by size ([`CHUNK_BYTES`]) or log
 /// time ([`CHUNK_SPAN_NS`]), so that a recorder killed mid-run leaves every closed chunk
 /// readable ([`read_frames`] and the other readers recover them).
+///
+/// One file can record several buses: [`Recorder::on_bus`] gives a handle per bus, whose topics
+/// carry the bus's name (`/vlca/<bus>/frames`, `/vlca/<bus>/node<N>/<Message>`); the handle of
+/// the one unnamed bus writes today's topics (`/vlca/frames`, ...).
 pub struct Recorder {
+    inner: Arc<Mutex<Writer>>,
+    bus: Option<String>,
+}
+
+/// The file the [`Recorder`] handles share.
+struct Writer {
     path: PathBuf,
     writer: mcap::Writer<BufWriter<File>>,
     channels: HashMap<String, u16>,
     schemas: HashMap<&'static str, u16>,
     seq: u32,
-    book: TelemetryBook,
+    /// Telemetry per bus (node ids repeat across buses).
+    books: HashMap<Option<String>, TelemetryBook>,
     frames: u64,
     /// Log time of the first message of the open chunk.
     chunk_start_ns: Option<u64>,
+}
+
+/// The topic of `rest` (`frames`, `node1/Telemetry`) on bus `bus`: `/vlca/<bus>/<rest>`, or
+/// `/vlca/<rest>` on the unnamed bus.
+pub fn bus_topic(bus: Option<&str>, rest: &str) -> String {
+    match bus {
+        Some(b) => format!("/vlca/{b}/{rest}"),
+        None => format!("/vlca/{rest}"),
+    }
 }
 
 fn mcap_err(path: &Path, e: mcap::McapError) -> HostError {
@@ -310,17 +331,69 @@ impl Recorder {
             })
             .map_err(|e| mcap_err(path, e))?;
         Ok(Self {
-            path: path.to_path_buf(),
-            writer,
-            channels: HashMap::new(),
-            schemas: HashMap::new(),
-            seq: 0,
-            book: TelemetryBook::default(),
-            frames: 0,
-            chunk_start_ns: None,
+            inner: Arc::new(Mutex::new(Writer {
+                path: path.to_path_buf(),
+                writer,
+                channels: HashMap::new(),
+                schemas: HashMap::new(),
+                seq: 0,
+                books: HashMap::new(),
+                frames: 0,
+                chunk_start_ns: None,
+            })),
+            bus: None,
         })
     }
 
+    /// A handle on the same file for bus `name` (`None`: the unnamed bus's topics). The file is
+    /// finished by the last handle's [`Recorder::finish`].
+    pub fn on_bus(&self, name: Option<&str>) -> Recorder {
+        Recorder {
+            inner: self.inner.clone(),
+            bus: name.map(str::to_string),
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Writer> {
+        // A panic while holding it cannot leave a half-written record the next lock would see
+        // as valid: the writer buffers whole records.
+        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Records one frame seen at `t_ns` (nanoseconds, any epoch; `vlca` uses Unix time).
+    pub fn record(&mut self, t_ns: u64, frame: &CanFrame) -> Result<()> {
+        let bus = self.bus.clone();
+        self.lock().record(bus.as_deref(), t_ns, frame)
+    }
+
+    /// Frames recorded so far, every bus's.
+    pub fn frames(&self) -> u64 {
+        self.lock().frames
+    }
+
+    /// Closes the open chunk and flushes the file to the OS once the chunk's first message is
+    /// [`CHUNK_SPAN_NS`] older than `now_ns` (the recording's clock). Called before every
+    /// message, and by `vlca record` between polls so that a quiet bus is flushed too. Returns
+    /// whether it flushed.
+    pub fn flush_due(&mut self, now_ns: u64) -> Result<bool> {
+        self.lock().flush_due(now_ns)
+    }
+
+    /// Writes the summary and closes the file, once this is the last handle on it; another
+    /// handle's `finish` does it otherwise.
+    pub fn finish(self) -> Result<()> {
+        match Arc::try_unwrap(self.inner) {
+            Ok(m) => {
+                let mut w = m.into_inner().unwrap_or_else(|p| p.into_inner());
+                w.writer.finish().map_err(|e| mcap_err(&w.path, e))?;
+                Ok(())
+            }
+            Err(_) => Ok(()),
+        }
+    }
+}
+
+impl Writer {
     fn channel(
         &mut self,
         topic: &str,
@@ -369,8 +442,7 @@ impl Recorder {
             .map_err(|e| mcap_err(&self.path, e))
     }
 
-    /// Records one frame seen at `t_ns` (nanoseconds, any epoch; `vlca` uses Unix time).
-    pub fn record(&mut self, t_ns: u64, frame: &CanFrame) -> Result<()> {
+    fn record(&mut self, bus: Option<&str>, t_ns: u64, frame: &CanFrame) -> Result<()> {
         self.frames += 1;
         let decoded = message_json(frame);
         let raw = json!({
@@ -379,39 +451,31 @@ impl Recorder {
             "data": frame.data(),
             "message": decoded.as_ref().map(|(_, d, _)| d.name),
         });
-        let ch = self.channel(FRAMES_TOPIC, "CanFrame", frame_schema)?;
+        let ch = self.channel(&bus_topic(bus, "frames"), "CanFrame", frame_schema)?;
         self.write(ch, t_ns, &raw)?;
         let Some((node, def, v)) = decoded else {
             return Ok(());
         };
         let topic = if node == 0 {
-            format!("/vlca/broadcast/{}", def.name)
+            bus_topic(bus, &format!("broadcast/{}", def.name))
         } else {
-            format!("/vlca/node{node}/{}", def.name)
+            bus_topic(bus, &format!("node{node}/{}", def.name))
         };
         let ch = self.channel(&topic, def.name, || message_schema(def))?;
         self.write(ch, t_ns, &v)?;
-        if let Some(n) = self.book.update_at(frame, t_ns) {
-            if let Some(s) = self.book.nodes.get(&n).copied() {
-                let topic = format!("/vlca/node{n}/TelemetrySnapshot");
+        let book = self.books.entry(bus.map(str::to_string)).or_default();
+        if let Some(n) = book.update_at(frame, t_ns) {
+            if let Some(s) = book.nodes.get(&n).copied() {
+                let v = snapshot_json(n, &s, book.instances.get(&n), book.known(n));
+                let topic = bus_topic(bus, &format!("node{n}/TelemetrySnapshot"));
                 let ch = self.channel(&topic, "TelemetrySnapshot", snapshot_schema)?;
-                let v = snapshot_json(n, &s, self.book.instances.get(&n), self.book.known(n));
                 self.write(ch, t_ns, &v)?;
             }
         }
         Ok(())
     }
 
-    /// Frames recorded so far.
-    pub fn frames(&self) -> u64 {
-        self.frames
-    }
-
-    /// Closes the open chunk and flushes the file to the OS once the chunk's first message is
-    /// [`CHUNK_SPAN_NS`] older than `now_ns` (the recording's clock). Called before every
-    /// message, and by `vlca record` between polls so that a quiet bus is flushed too. Returns
-    /// whether it flushed.
-    pub fn flush_due(&mut self, now_ns: u64) -> Result<bool> {
+    fn flush_due(&mut self, now_ns: u64) -> Result<bool> {
         match self.chunk_start_ns {
             Some(t0) if now_ns.saturating_sub(t0) >= CHUNK_SPAN_NS => {
                 self.writer.flush().map_err(|e| mcap_err(&self.path, e))?;
@@ -420,12 +484,6 @@ impl Recorder {
             }
             _ => Ok(false),
         }
-    }
-
-    /// Writes the summary and closes the file.
-    pub fn finish(mut self) -> Result<()> {
-        self.writer.finish().map_err(|e| mcap_err(&self.path, e))?;
-        Ok(())
     }
 }
 

@@ -13,12 +13,32 @@ use crate::error::{HostError, Result};
 use crate::record::Recorder;
 use crate::transport::Transport;
 
-/// Unix time in nanoseconds (the MCAP log time).
+/// The host clock's origin: one monotonic instant and the Unix time it was read at, taken once
+/// per process, so that every stamp ([`unix_ns`], [`host_ns`]) of every bus's thread is on one
+/// clock that never steps back.
+fn clock_origin() -> (Instant, u64) {
+    static ORIGIN: std::sync::OnceLock<(Instant, u64)> = std::sync::OnceLock::new();
+    *ORIGIN.get_or_init(|| {
+        let unix = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0);
+        (Instant::now(), unix)
+    })
+}
+
+/// The host clock at `at`, in Unix nanoseconds (the MCAP log time).
+pub fn host_ns(at: Instant) -> u64 {
+    let (i0, u0) = clock_origin();
+    match at.checked_duration_since(i0) {
+        Some(d) => u0.saturating_add(d.as_nanos() as u64),
+        None => u0.saturating_sub(i0.duration_since(at).as_nanos() as u64),
+    }
+}
+
+/// The host clock now, in Unix nanoseconds (the MCAP log time).
 pub fn unix_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0)
+    host_ns(Instant::now())
 }
 
 /// Jitter statistics of a paced loop.
@@ -170,8 +190,10 @@ impl Session {
 
     fn take(&mut self, frame: CanFrame) -> Result<()> {
         self.rx_frames += 1;
+        // Stamped on receipt: a bus served by its own thread says when the frame came.
+        let at = self.bus.rx_stamp().unwrap_or_else(Instant::now);
         if let Some(n) = self.book.update(&frame) {
-            self.last_seen.insert(n, Instant::now());
+            self.last_seen.insert(n, at);
             if let Some((a, b)) = self.book.duplicate(n) {
                 if self.duplicate_ids.insert(n) {
                     eprintln!(
@@ -200,7 +222,7 @@ impl Session {
             _ => {}
         }
         if let Some(r) = self.recorder.as_mut() {
-            r.record(unix_ns(), &frame)?;
+            r.record(host_ns(at), &frame)?;
         }
         Ok(())
     }

@@ -146,9 +146,14 @@ pub fn check(cli: &Cli) -> Result<(), HostError> {
             p
         }
     };
-    // A bad `--bus` is reported (exit 2) where it is parsed, in `cli::run`.
-    if let Ok(BusSpec::Iceoryx2 { name }) = cli.bus.parse::<BusSpec>() {
-        check_service_name(&prefix, &name).map_err(|e| HostError::Input(format!("--bus: {e}")))?;
+    // A bad `--bus` or robot file is reported (exit 2) where the map is built, in `cli::run`.
+    if let Ok(map) = vlca_host::robot::BusMap::from_args(&cli.bus, cli.robot.as_deref()) {
+        for b in &map.buses {
+            if let BusSpec::Iceoryx2 { name } = &b.spec {
+                check_service_name(&prefix, name)
+                    .map_err(|e| HostError::Input(format!("--bus: {e}")))?;
+            }
+        }
     }
     Ok(())
 }

@@ -21,11 +21,12 @@ use std::sync::Arc;
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use vlca_host::error::exit;
+use vlca_host::robot::BusMap;
 use vlca_host::transport::{self, BusSpec, Transport};
 use vlca_host::HostError;
 
 const AFTER_HELP: &str = "\
-Buses (--bus):
+Buses (--bus [NAME=]SPEC; repeat NAME=SPEC for several, nodes are then BUS/NODE):
   iceoryx2:NAME                 the virtual bus that `vlca sim` serves (default iceoryx2:vlca)
   socketcan:IFACE               Linux SocketCAN, classic and FD (e.g. socketcan:can0)
   python-can:INTERFACE:CHANNEL  any python-can interface (pcan, kvaser, slcan, gs_usb, virtual, ...)
@@ -44,14 +45,14 @@ Exit codes:
 #[derive(Parser, Debug)]
 #[command(version, about, after_help = AFTER_HELP, propagate_version = true)]
 pub struct Cli {
-    /// The bus to use.
-    #[arg(
-        long,
-        global = true,
-        default_value = "iceoryx2:vlca",
-        value_name = "BUS"
-    )]
-    bus: String,
+    /// The bus to use (default iceoryx2:vlca); NAME=SPEC names one, and may repeat for
+    /// several buses (nodes are then BUS/NODE).
+    #[arg(long, global = true, value_name = "[NAME=]BUS")]
+    bus: Vec<String>,
+    /// A robot file (TOML): buses by name, and joints -> (bus, node, moment-arm table), so that
+    /// `--node` takes joint names (docs/host.md, "Several buses").
+    #[arg(long, global = true, value_name = "FILE")]
+    robot: Option<std::path::PathBuf>,
     /// Service-name prefix of the iceoryx2 bus (sets VLCA_BUS_PREFIX for this process):
     /// letters, digits, `_`, `-`, `.`; with the bus name at most 247 bytes.
     #[arg(long, global = true, value_name = "PREFIX", value_parser = args::prefix)]
@@ -105,8 +106,10 @@ const QUIT_GRACE: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// Shared context of a command.
 pub struct Ctx {
-    /// Parsed bus.
+    /// The first bus of the map (the only one of a single-bus command).
     pub bus: BusSpec,
+    /// Every bus of the command line (`--bus`, `--robot`).
+    pub buses: BusMap,
     /// JSON output.
     pub json: bool,
     /// Set by Ctrl-C, SIGTERM or SIGHUP.
@@ -114,8 +117,15 @@ pub struct Ctx {
 }
 
 impl Ctx {
-    /// Opens the bus.
+    /// Opens the bus of a command that works on one bus; refuses a map of several.
     pub fn open(&self) -> Result<Box<dyn Transport>, HostError> {
+        if self.buses.buses.len() > 1 {
+            return Err(HostError::Input(format!(
+                "this command works on one bus; the map has {} ({}): pick one with --bus",
+                self.buses.buses.len(),
+                self.buses.names().join(", ")
+            )));
+        }
         Ok(transport::open(&self.bus)?)
     }
 
@@ -139,7 +149,8 @@ pub fn run(cli: Cli) -> Result<i32> {
         // Before any thread is spawned: set_var is sound here.
         std::env::set_var(vlca_host::transport::iceoryx::PREFIX_ENV, p);
     }
-    let bus: BusSpec = cli.bus.parse().map_err(HostError::from)?;
+    let buses = BusMap::from_args(&cli.bus, cli.robot.as_deref())?;
+    let bus = buses.buses[0].spec.clone();
     let stop = Arc::new(AtomicBool::new(false));
     {
         let s = stop.clone();
@@ -165,6 +176,7 @@ pub fn run(cli: Cli) -> Result<i32> {
     }
     let ctx = Ctx {
         bus,
+        buses,
         json: cli.json,
         stop,
     };

@@ -136,6 +136,13 @@ pub trait Transport: Send {
 
     /// The bus spec this transport was opened with, for messages.
     fn describe(&self) -> String;
+
+    /// When the frame the last [`Transport::try_recv`] returned arrived, for a transport that
+    /// receives on a thread of its own ([`crate::multibus::ThreadedBus`]): the receipt stamp,
+    /// not the later moment the frame was taken. `None` (the default): it arrived just now.
+    fn rx_stamp(&self) -> Option<Instant> {
+        None
+    }
 }
 
 /// Which bus to open, parsed from `--bus`.
