@@ -14,6 +14,7 @@ use vlca_sim::spread::Spread;
 use vlca_sim::SimError;
 use vlca_sim::{
     ActuatorSim, ActuatorSimConfig, Cooling, ElastomerChoice, LegSim, LegSimConfig, Material,
+    MultiActuatorSim,
 };
 
 use crate::error::{HostError, Result};
@@ -97,6 +98,38 @@ impl ServedSim for LegSim {
     }
 }
 
+impl ServedSim for MultiActuatorSim {
+    fn time_s(&self) -> f64 {
+        MultiActuatorSim::time_s(self)
+    }
+    fn step_until(&mut self, t_s: f64) {
+        MultiActuatorSim::step_until(self, t_s);
+    }
+    fn send(&mut self, frame: CanFrame) -> Result<bool> {
+        match MultiActuatorSim::send(self, frame) {
+            Ok(()) => Ok(true),
+            Err(SimError::Bus(BusError::QueueFull(_))) => Ok(false),
+            Err(e) => Err(HostError::Sim(e.to_string())),
+        }
+    }
+    fn recv(&mut self) -> Option<CanFrame> {
+        MultiActuatorSim::recv(self)
+    }
+    fn host_pending(&self) -> usize {
+        MultiActuatorSim::host_pending(self)
+    }
+    fn winding_temps_c(&self) -> Vec<f64> {
+        (0..self.len())
+            .filter_map(|i| self.state(i).map(|s| s.winding_c))
+            .collect()
+    }
+    fn node_ids(&self) -> Vec<u8> {
+        (0..self.len())
+            .filter_map(|i| self.node(i).map(|n| n.config().node_id))
+            .collect()
+    }
+}
+
 /// What to simulate.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SimKind {
@@ -104,6 +137,12 @@ pub enum SimKind {
     Actuator {
         /// Node id.
         node_id: u8,
+    },
+    /// Several actuators with their outputs blocked on one shared bus
+    /// ([`vlca_sim::MultiActuatorSim`]): one bus of a robot.
+    Actuators {
+        /// Their node ids (1..=15 of them).
+        node_ids: Vec<u8>,
     },
     /// The two-DOF leg (ankle = node 1, knee = node 2) with a payload at the hip.
     Leg {
@@ -173,6 +212,24 @@ pub fn build(setup: &SimSetup) -> Result<Box<dyn ServedSim>> {
                 },
                 ..ActuatorSimConfig::default()
             })
+            .map_err(sim_err)?,
+        ),
+        SimKind::Actuators { ref node_ids } => Box::new(
+            MultiActuatorSim::new(
+                ActuatorSimConfig {
+                    cooling,
+                    material,
+                    seed: setup.seed,
+                    instance_seed: setup.instance_seed,
+                    spread: if setup.ideal {
+                        Spread::IDEAL
+                    } else {
+                        Spread::TYPICAL
+                    },
+                    ..ActuatorSimConfig::default()
+                },
+                node_ids,
+            )
             .map_err(sim_err)?,
         ),
         SimKind::Leg { payload_kg } => Box::new(

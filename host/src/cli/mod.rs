@@ -274,7 +274,8 @@ fn clone_transport(
     }
 }
 
-/// Node ids from the command line.
+/// Node ids from the command line (of a single-bus command).
+#[allow(dead_code)] // kept for single-bus commands; the map's commands resolve `--node` per bus
 pub fn node_ids(raw: &[u8]) -> Result<Vec<vlca_protocol::NodeId>, HostError> {
     raw.iter().map(|n| vlca_host::client::node_id(*n)).collect()
 }

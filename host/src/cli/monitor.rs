@@ -4,9 +4,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use clap::{Args, ValueEnum};
+use vlca_host::client::TelemetryBook;
 use vlca_host::error::exit;
+use vlca_host::multibus::ThreadedBus;
 use vlca_host::record::message_json;
-use vlca_host::session::Session;
+use vlca_host::transport::{Transport, POLL_SLEEP, SPIN_BEFORE_SLEEP};
+use vlca_host::HostError;
+use vlca_protocol::CanFrame;
 
 use super::Ctx;
 
@@ -48,20 +52,76 @@ fn message_names() -> clap::builder::PossibleValuesParser {
     clap::builder::PossibleValuesParser::new(names)
 }
 
-/// Runs `vlca monitor`.
+/// One bus the monitor watches.
+struct Watched {
+    /// Its name in the candump lines (the spec on the unnamed bus, as before).
+    label: String,
+    /// Its name in JSON (`None`: the unnamed bus, whose rows stay as they were).
+    name: Option<String>,
+    bus: Box<dyn Transport>,
+    book: TelemetryBook,
+}
+
+/// The next frame of any bus, with the bus's index and when it arrived; waits up to 50 ms. One
+/// bus is waited on directly; several each have their own I/O thread and are polled in turn.
+fn next_frame(w: &mut [Watched]) -> Result<Option<(usize, Instant, CanFrame)>, HostError> {
+    if let [one] = w {
+        let f = one.bus.recv_timeout(Duration::from_millis(50))?;
+        return Ok(f.map(|f| (0, one.bus.rx_stamp().unwrap_or_else(Instant::now), f)));
+    }
+    let start = Instant::now();
+    loop {
+        for (i, b) in w.iter_mut().enumerate() {
+            if let Some(f) = b.bus.try_recv()? {
+                return Ok(Some((i, b.bus.rx_stamp().unwrap_or_else(Instant::now), f)));
+            }
+        }
+        let waited = start.elapsed();
+        if waited >= Duration::from_millis(50) {
+            return Ok(None);
+        }
+        if waited < SPIN_BEFORE_SLEEP {
+            std::hint::spin_loop();
+        } else {
+            std::thread::sleep(POLL_SLEEP);
+        }
+    }
+}
+
+/// Runs `vlca monitor` on every bus of the map.
 pub fn run(ctx: &Ctx, a: MonitorArgs) -> Result<i32> {
-    let mut s = Session::new(ctx.open()?, None);
+    let map = &ctx.buses;
+    let several = map.buses.len() > 1;
+    let mut w = Vec::new();
+    for (i, entry) in map.buses.iter().enumerate() {
+        let raw = vlca_host::transport::open(&entry.spec)
+            .map_err(|e| HostError::from(e).on_bus(entry.name.as_deref()))?;
+        let bus: Box<dyn Transport> = if several {
+            Box::new(ThreadedBus::spawn(raw, map.label(i))?)
+        } else {
+            raw
+        };
+        w.push(Watched {
+            label: match &entry.name {
+                Some(n) => n.clone(),
+                None => bus.describe(),
+            },
+            name: entry.name.clone(),
+            bus,
+            book: TelemetryBook::default(),
+        });
+    }
     let start = Instant::now();
     // `--duration` is within `args::MAX_DURATION_S` (the shared parser).
     let end = a.duration.map(|d| start + Duration::from_secs_f64(d));
     let mut last_table = Instant::now();
-    let bus = s.bus.describe();
     while !ctx.stopped() && end.is_none_or(|e| Instant::now() < e) {
-        let Some(f) = s.bus.recv_timeout(Duration::from_millis(50))? else {
+        let Some((i, at, f)) = next_frame(&mut w)? else {
             continue;
         };
-        s.book.update(&f);
-        let t = start.elapsed().as_secs_f64();
+        w[i].book.update(&f);
+        // Seconds since the start on the one host clock, stamped when the frame arrived.
+        let t = at.saturating_duration_since(start).as_secs_f64();
         let t_s = t;
         let decoded = message_json(&f);
         if !a.only.is_empty() {
@@ -70,12 +130,16 @@ pub fn run(ctx: &Ctx, a: MonitorArgs) -> Result<i32> {
                 continue;
             }
         }
+        let bus = &w[i];
         match a.format {
             Format::Candump if ctx.json => {
-                let v = serde_json::json!({
+                let mut v = serde_json::json!({
                     "t_s": t, "id": f.id().raw(), "fd": f.is_fd(), "data": f.data(),
                     "message": decoded.as_ref().map(|d| d.1.name), "fields": decoded.map(|d| d.2),
                 });
+                if let (Some(n), Some(o)) = (&bus.name, v.as_object_mut()) {
+                    o.insert("bus".into(), n.clone().into());
+                }
                 println!("{v}");
             }
             Format::Candump => {
@@ -86,42 +150,56 @@ pub fn run(ctx: &Ctx, a: MonitorArgs) -> Result<i32> {
                     None => "(not a protocol message)".to_string(),
                 };
                 println!(
-                    "({t:>10.6}) {bus} {:03X}{sep}{hex:<16}  {text}",
+                    "({t:>10.6}) {} {:03X}{sep}{hex:<16}  {text}",
+                    bus.label,
                     f.id().raw()
                 );
             }
             Format::Table => {
                 if last_table.elapsed() >= Duration::from_millis(500) {
                     last_table = Instant::now();
-                    for (n, t) in &s.book.nodes {
-                        let ids = s.book.instances.get(n);
-                        if ctx.json {
-                            let mut v =
-                                vlca_host::record::snapshot_json(*n, t, ids, s.book.known(*n));
-                            // The same clock as the candump lines: seconds since the start.
-                            if let Some(o) = v.as_object_mut() {
-                                o.insert("t_s".into(), serde_json::json!(t_s));
-                            }
-                            println!("{v}");
-                        } else {
-                            let dup = match s.book.duplicate(*n) {
-                                Some((a, b)) => {
-                                    format!("  <- DUPLICATE ID: instances 0x{a:04x} and 0x{b:04x}")
-                                }
-                                None => String::new(),
-                            };
-                            println!(
-                                "node {n:>2} {:<8} fault {:<12} F {:>8.1} N  q {:>7.3} rad  i_q {:>6.2} A  T_w {:>5.1} C  T_h {:>5.1} C{dup}",
-                                t.status.state.name(), t.status.fault.name(), t.force_n,
-                                t.joint_pos_rad, t.i_q_a, t.winding_temp_c, t.housing_temp_c
-                            );
-                        }
+                    for b in &w {
+                        print_table(ctx, b, t_s);
                     }
                 }
             }
         }
     }
     Ok(exit::OK)
+}
+
+/// One bus's rows of the table.
+fn print_table(ctx: &Ctx, b: &Watched, t_s: f64) {
+    for (n, t) in &b.book.nodes {
+        let ids = b.book.instances.get(n);
+        if ctx.json {
+            let mut v = vlca_host::record::snapshot_json(*n, t, ids, b.book.known(*n));
+            // The same clock as the candump lines: seconds since the start.
+            if let Some(o) = v.as_object_mut() {
+                o.insert("t_s".into(), serde_json::json!(t_s));
+                if let Some(name) = &b.name {
+                    o.insert("bus".into(), name.clone().into());
+                }
+            }
+            println!("{v}");
+        } else {
+            let dup = match b.book.duplicate(*n) {
+                Some((a, b)) => {
+                    format!("  <- DUPLICATE ID: instances 0x{a:04x} and 0x{b:04x}")
+                }
+                None => String::new(),
+            };
+            let at = match &b.name {
+                Some(name) => format!("{name}/{n}"),
+                None => format!("{n:>2}"),
+            };
+            println!(
+                "node {at} {:<8} fault {:<12} F {:>8.1} N  q {:>7.3} rad  i_q {:>6.2} A  T_w {:>5.1} C  T_h {:>5.1} C{dup}",
+                t.status.state.name(), t.status.fault.name(), t.force_n,
+                t.joint_pos_rad, t.i_q_a, t.winding_temp_c, t.housing_temp_c
+            );
+        }
+    }
 }
 
 #[cfg(test)]

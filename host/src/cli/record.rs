@@ -7,8 +7,9 @@ use anyhow::Result;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use vlca_host::error::exit;
+use vlca_host::multibus::MultiSession;
 use vlca_host::record::{self, OnCorrupt, Overwrite, Recorder};
-use vlca_host::session::{unix_ns, Session};
+use vlca_host::session::unix_ns;
 
 use super::{print_json, Ctx};
 
@@ -26,15 +27,21 @@ pub struct RecordArgs {
     pub force: bool,
 }
 
-/// Runs `vlca record`.
+/// Runs `vlca record`: every bus of the map into one file, each bus's topics under its name
+/// (`/vlca/<bus>/...`; the unnamed bus keeps `/vlca/...`).
 pub fn run(ctx: &Ctx, a: RecordArgs) -> Result<i32> {
     let overwrite = if a.force {
         Overwrite::Allow
     } else {
         Overwrite::Refuse
     };
-    let rec = Recorder::create_new(&a.out, &ctx.bus.to_string(), overwrite)?;
-    let mut s = Session::new(ctx.open()?, Some(rec));
+    let rec = Recorder::create_new(&a.out, &ctx.buses.to_string(), overwrite)?;
+    // Every bus of the map, each on its own thread when there are several, into one file.
+    let all: Vec<(usize, Vec<vlca_protocol::NodeId>)> = (0..ctx.buses.buses.len())
+        .map(|i| (i, Vec::new()))
+        .collect();
+    let mut ms = MultiSession::open(&ctx.buses, &all, Some(&rec))?;
+    let mut rec = rec;
     let pb = if ctx.json {
         ProgressBar::hidden()
     } else {
@@ -50,20 +57,20 @@ pub fn run(ctx: &Ctx, a: RecordArgs) -> Result<i32> {
         .map(|d| start + Duration::from_secs_f64(d.max(0.0)));
     let mut ticks = 0u64;
     while !ctx.stopped() && end.is_none_or(|e| Instant::now() < e) {
-        s.listen(Duration::from_millis(20))?;
+        ms.listen(Duration::from_millis(20))?;
         // A quiet bus still gets its last messages onto the disk within a chunk span.
-        if let Some(r) = s.recorder.as_mut() {
-            r.flush_due(unix_ns())?;
-        }
+        rec.flush_due(unix_ns())?;
         ticks += 1;
         if ticks.is_multiple_of(10) {
-            pb.set_message(format!("{} frames -> {}", s.rx_frames, a.out.display()));
+            let rx: u64 = ms.buses.iter().map(|b| b.session.rx_frames).sum();
+            pb.set_message(format!("{rx} frames -> {}", a.out.display()));
             pb.tick();
         }
     }
     pb.finish_and_clear();
-    let lost = s.bus.lost_frames();
-    s.finish()?;
+    let lost: u64 = ms.buses.iter().map(|b| b.session.bus.lost_frames()).sum();
+    ms.finish()?;
+    rec.finish()?;
     let info = record::inspect(&a.out, OnCorrupt::Refuse)?;
     if ctx.json {
         print_json(&serde_json::json!({"file": a.out, "info": info, "frames_lost": lost}));

@@ -5,6 +5,7 @@ use clap::{Args, ValueEnum};
 use vlca_host::error::exit;
 use vlca_host::serve::{self, ServeOptions, SimKind, SimSetup};
 use vlca_host::transport::{iceoryx, BusSpec};
+use vlca_host::HostError;
 use vlca_sim::scheduler::process_instance_seed;
 
 use super::{print_json, Ctx};
@@ -21,9 +22,19 @@ pub enum Model {
 /// Arguments of `vlca sim`.
 #[derive(Args, Debug, Clone)]
 pub struct SimArgs {
-    /// What to simulate.
-    #[arg(long, value_enum, default_value = "leg")]
-    pub model: Model,
+    /// What to simulate (default leg; --buses and --nodes serve actuators).
+    #[arg(long, value_enum)]
+    pub model: Option<Model>,
+    /// Serve this many simulated buses (1..=8) at once, `bus1`..`busN` on `iceoryx2:bus1`..,
+    /// each on its own thread and iceoryx2 service; hosts then pass `--bus bus1=iceoryx2:bus1
+    /// ...` (printed at the start). A map of named buses (`--bus NAME=SPEC`, `--robot`) is
+    /// served the same way without it.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=8))]
+    pub buses: Option<u8>,
+    /// Actuators (outputs blocked) per bus, node ids 1..=N (1..=15; four fit classic CAN at
+    /// 1 kHz). With a robot file, its joints say which node ids each bus has.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=15))]
+    pub nodes: Option<u8>,
     /// Payload at the hip, kg (leg only; the paper uses 10, 23 and 32.5).
     #[arg(long, default_value_t = 10.0)]
     pub payload_kg: f64,
@@ -63,12 +74,20 @@ impl SimArgs {
         if !(self.speed > 0.0 && self.speed.is_finite()) {
             return Err(vlca_host::HostError::Input("--speed must be > 0".into()));
         }
+        if self.model == Some(Model::Leg) && (self.buses.is_some() || self.nodes.is_some()) {
+            return Err(vlca_host::HostError::Input(
+                "--buses and --nodes serve actuators, not the leg (leave out --model leg)".into(),
+            ));
+        }
         Ok(SimSetup {
-            kind: match self.model {
-                Model::Leg => SimKind::Leg {
+            kind: match (self.nodes, self.model.unwrap_or(Model::Leg)) {
+                (Some(n), _) => SimKind::Actuators {
+                    node_ids: (1..=n).collect(),
+                },
+                (None, Model::Leg) => SimKind::Leg {
                     payload_kg: self.payload_kg,
                 },
-                Model::Actuator => SimKind::Actuator { node_id: self.node },
+                (None, Model::Actuator) => SimKind::Actuator { node_id: self.node },
             },
             cooling: !self.no_cooling,
             material: serve::parse_material(&self.material)?,
@@ -86,16 +105,168 @@ fn announced_bus(spec: &BusSpec) -> String {
     }
 }
 
+/// A bus to serve: its name, spec and node ids.
+type Served = (String, BusSpec, Vec<u8>);
+
+/// The buses to serve when there are several (or named ones); `None` for the one unnamed bus.
+fn plan(ctx: &Ctx, a: &SimArgs) -> Result<Option<Vec<Served>>, HostError> {
+    let per_bus: Vec<u8> = (1..=a.nodes.unwrap_or(1)).collect();
+    if let Some(n) = a.buses {
+        if !ctx.buses.is_single_unnamed() {
+            return Err(HostError::Input(
+                "--buses names its own buses; with --bus NAME=SPEC or --robot leave it out".into(),
+            ));
+        }
+        return Ok(Some(
+            (1..=n)
+                .map(|i| {
+                    let name = format!("bus{i}");
+                    let spec = BusSpec::Iceoryx2 { name: name.clone() };
+                    (name, spec, per_bus.clone())
+                })
+                .collect(),
+        ));
+    }
+    if ctx.buses.is_single_unnamed() {
+        return Ok(None);
+    }
+    let map = &ctx.buses;
+    let mut out = Vec::new();
+    for (i, b) in map.buses.iter().enumerate() {
+        let mut ids: Vec<u8> = map
+            .joints
+            .iter()
+            .filter(|j| j.bus == i)
+            .map(|j| j.node.raw())
+            .collect();
+        if map.joints.is_empty() {
+            ids = per_bus.clone();
+        }
+        if ids.is_empty() {
+            continue; // a bus of the robot file without joints: nothing to simulate on it
+        }
+        ids.sort_unstable();
+        out.push((map.label(i).to_string(), b.spec.clone(), ids));
+    }
+    Ok(Some(out))
+}
+
+/// Serves several buses at once, one thread each, every one paced to the wall clock.
+fn run_buses(ctx: &Ctx, a: &SimArgs, plan: Vec<Served>) -> Result<i32> {
+    if a.model == Some(Model::Leg) {
+        return Err(HostError::Input(
+            "several buses serve actuators, not the leg (leave out --model leg)".into(),
+        )
+        .into());
+    }
+    let base = a.setup()?;
+    let opts = ServeOptions {
+        speed: a.speed,
+        duration_s: a.duration,
+        ..ServeOptions::default()
+    };
+    let instance = process_instance_seed();
+    if !ctx.json {
+        eprintln!(
+            "vlca sim: serving {} buses (prefix {}) at {}x real time{}",
+            plan.len(),
+            iceoryx::prefix(),
+            a.speed,
+            if a.duration.is_none() {
+                "; Ctrl-C to stop"
+            } else {
+                ""
+            }
+        );
+        for (name, spec, ids) in &plan {
+            eprintln!("  {name} = {spec}: actuators {ids:?}");
+        }
+        let args: Vec<String> = plan
+            .iter()
+            .map(|(n, spec, _)| format!("--bus {n}={spec}"))
+            .collect();
+        eprintln!("  hosts: vlca {} ...", args.join(" "));
+    }
+    let results: Vec<Result<vlca_host::serve::ServeStats, HostError>> = std::thread::scope(|sc| {
+        let handles: Vec<_> = plan
+            .iter()
+            .enumerate()
+            .map(|(i, (_, spec, ids))| {
+                let setup = vlca_host::serve::SimSetup {
+                    kind: SimKind::Actuators {
+                        node_ids: ids.clone(),
+                    },
+                    // Each bus its own draw of the spread and its own board nonces.
+                    seed: base.seed.wrapping_add(1000 * i as u64),
+                    instance_seed: Some(instance.wrapping_add(i as u64)),
+                    ..base.clone()
+                };
+                let stop = ctx.stop.clone();
+                sc.spawn(move || {
+                    let r = (|| {
+                        let mut sim = serve::build(&setup)?;
+                        let mut bus = vlca_host::transport::open_serving(spec)?;
+                        serve::serve(sim.as_mut(), bus.as_mut(), &opts, &stop, |_| {})
+                    })();
+                    if r.is_err() {
+                        // One bus failing ends the others: a robot runs whole or not at all.
+                        stop.store(true, std::sync::atomic::Ordering::SeqCst);
+                    }
+                    r
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(HostError::Sim("a bus's thread failed".into())))
+            })
+            .collect()
+    });
+    let mut out = Vec::new();
+    for ((name, spec, ids), r) in plan.iter().zip(results) {
+        let stats = r.map_err(|e| e.on_bus(Some(name)))?;
+        if !ctx.json {
+            eprintln!(
+                "{name}: served {:.2} s: {} frames in, {} frames out, {} dropped, max lag {:.1} ms",
+                stats.sim_time_s,
+                stats.frames_in,
+                stats.frames_out,
+                stats.frames_dropped,
+                stats.max_lag_s * 1e3
+            );
+        }
+        let mut v = serde_json::to_value(&stats)?;
+        if let Some(o) = v.as_object_mut() {
+            o.insert("name".into(), name.clone().into());
+            o.insert("bus".into(), spec.to_string().into());
+            o.insert("nodes".into(), ids.clone().into());
+        }
+        out.push(v);
+    }
+    if ctx.json {
+        print_json(&serde_json::json!({"prefix": iceoryx::prefix(), "buses": out}));
+    }
+    Ok(exit::OK)
+}
+
 /// Runs `vlca sim`.
 pub fn run(ctx: &Ctx, a: SimArgs) -> Result<i32> {
+    if let Some(plan) = plan(ctx, &a)? {
+        return run_buses(ctx, &a, plan);
+    }
     let setup = a.setup()?;
     let mut sim = serve::build(&setup)?;
     let mut bus = vlca_host::transport::open_serving(&ctx.bus)?;
     let nodes = sim.node_ids();
     if !ctx.json {
         eprintln!(
-            "vlca sim: serving {:?} (nodes {:?}) on {} at {}x real time{}",
-            a.model,
+            "vlca sim: serving {} (nodes {:?}) on {} at {}x real time{}",
+            match setup.kind {
+                SimKind::Actuators { .. } => "actuators".to_string(),
+                _ => format!("{:?}", a.model.unwrap_or(Model::Leg)),
+            },
             nodes,
             announced_bus(&ctx.bus),
             a.speed,

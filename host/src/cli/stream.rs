@@ -8,13 +8,14 @@ use anyhow::Result;
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use vlca_host::error::exit;
+use vlca_host::multibus::MultiSession;
 use vlca_host::record::{Overwrite, Recorder};
-use vlca_host::session::{Liveness, Session};
+use vlca_host::session::Liveness;
 use vlca_host::waveform::{self, Waveform};
 use vlca_host::HostError;
-use vlca_protocol::{ForceController, Message, NmtCommand, NodeId};
+use vlca_protocol::{ForceController, Message, NmtCommand};
 
-use super::{node_ids, print_json, Ctx};
+use super::{print_json, Ctx};
 
 /// Control mode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -43,9 +44,11 @@ fn controller_parser() -> impl clap::builder::TypedValueParser<Value = ForceCont
 /// Arguments of `vlca stream`.
 #[derive(Args, Debug, Clone)]
 pub struct StreamArgs {
-    /// Node ids (repeat or comma-separate: --node 1,2).
-    #[arg(long, short, value_delimiter = ',', default_value = "1")]
-    pub node: Vec<u8>,
+    /// Nodes (repeat or comma-separate: --node 1,2): node ids on one bus, BUS/NODE on several
+    /// (--node left/1,right/1), or joint names of the --robot file. Default: node 1 on one bus,
+    /// every joint with a robot file.
+    #[arg(long, short, value_delimiter = ',')]
+    pub node: Vec<String>,
     /// Control mode (the unit of the waveform follows it: A, N or rad).
     #[arg(long, value_enum, default_value = "force")]
     pub mode: Mode,
@@ -197,33 +200,41 @@ pub fn setpoint(mode: Mode, v: f64, stiffness: f32, damping: f32) -> Message {
     }
 }
 
-fn live_line(s: &Session, nodes: &[NodeId]) -> String {
-    nodes
-        .iter()
-        .map(|n| match s.book.nodes.get(&n.raw()) {
-            Some(t) => format!(
-                "n{}: {} F {:.0} N q {:.3} rad i {:.1} A T {:.0} C",
-                n, t.status.state, t.force_n, t.joint_pos_rad, t.i_q_a, t.winding_temp_c
-            ),
-            None => format!("n{n}: silent"),
-        })
-        .collect::<Vec<_>>()
-        .join(" | ")
+fn live_line(ms: &MultiSession) -> String {
+    let mut parts = Vec::new();
+    for b in &ms.buses {
+        for n in &b.nodes {
+            let at = b.address(*n);
+            parts.push(match b.session.book.nodes.get(&n.raw()) {
+                Some(t) => format!(
+                    "n{}: {} F {:.0} N q {:.3} rad i {:.1} A T {:.0} C",
+                    at, t.status.state, t.force_n, t.joint_pos_rad, t.i_q_a, t.winding_temp_c
+                ),
+                None => format!("n{at}: silent"),
+            });
+        }
+    }
+    parts.join(" | ")
 }
 
 /// Runs `vlca stream`.
 pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
-    let nodes = node_ids(&a.node)?;
+    let which = ctx.buses.resolve_all(&a.node)?;
     let wave = match (&a.csv, &a.mcap) {
         (Some(p), _) => waveform::from_csv(p)?,
         (_, Some(p)) => waveform::from_mcap(p, &a.topic, &a.field)?,
         _ => a.wave_text().parse::<Waveform>()?,
     };
     let duration = validate(&a, &wave)?;
+    if !(a.telemetry_timeout.is_finite() && (0.005..=10.0).contains(&a.telemetry_timeout)) {
+        return Err(
+            HostError::Input("--telemetry-timeout must be within 0.005..=10 s".into()).into(),
+        );
+    }
     let recorder = match &a.record {
         Some(p) => Some(Recorder::create_new(
             p,
-            &ctx.bus.to_string(),
+            &ctx.buses.to_string(),
             if a.overwrite {
                 Overwrite::Allow
             } else {
@@ -232,26 +243,29 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
         )?),
         None => None,
     };
-    if !(a.telemetry_timeout.is_finite() && (0.005..=10.0).contains(&a.telemetry_timeout)) {
-        return Err(
-            HostError::Input("--telemetry-timeout must be within 0.005..=10 s".into()).into(),
-        );
-    }
     let liveness = Liveness {
         telemetry_timeout: Duration::from_secs_f64(a.telemetry_timeout),
         ..Liveness::default()
     };
-    let mut bus = ctx.open()?;
-    vlca_host::client::require_protocol(bus.as_mut(), &nodes, Duration::from_secs(3), a.force)?;
-    let mut s = Session::new(bus, recorder);
-    s.wait_for_telemetry(&nodes, Duration::from_secs(3))?;
+    let mut ms = MultiSession::open(&ctx.buses, &which, recorder.as_ref())?;
+    // The buses' handles hold the file now; the last of them closes it.
+    if let Some(r) = recorder {
+        r.finish()?;
+    }
+    ms.each(|b| {
+        vlca_host::client::require_protocol(
+            b.session.bus.as_mut(),
+            &b.nodes,
+            Duration::from_secs(3),
+            a.force,
+        )
+    })?;
+    ms.wait_for_telemetry(Duration::from_secs(3))?;
     // Another host already streaming to these nodes shows within a few of its periods.
-    s.listen(Duration::from_millis(30))?;
-    s.check_no_foreign_commands(&nodes)?;
+    ms.listen(Duration::from_millis(30))?;
+    ms.check_no_foreign_commands()?;
     if let Some(c) = a.controller {
-        for n in &nodes {
-            s.send(*n, &Message::SelectController { controller: c })?;
-        }
+        ms.send_all(&Message::SelectController { controller: c })?;
     }
     let period = Duration::from_secs_f64(1.0 / a.rate_hz);
     let pb = if ctx.json {
@@ -268,37 +282,35 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
     // Until every node reports enabled, the enable is resent to nodes still stopping from an
     // earlier run; after that every cycle checks that they follow.
     let mut confirmed = false;
-    let mut sent_at = Instant::now();
+    let mut sent_at = vec![Instant::now(); ms.buses.len()];
     let mut deadline = Instant::now() + liveness.enable_timeout;
-    let result = s.run_paced(
+    let result = ms.run_paced(
         period,
         Duration::from_secs_f64(duration),
         &ctx.stop,
-        |s, k, t| {
-            let msg = setpoint(mode, wave.value(t), k_s, d_s);
-            for n in &nodes {
-                s.send(*n, &msg)?;
-            }
+        |ms, k, t| {
+            // Every bus's setpoint of this cycle is queued before any check runs.
+            ms.send_all(&setpoint(mode, wave.value(t), k_s, d_s))?;
             // Enable right after the first setpoint, so the node never runs without one.
             if k == 0 {
                 if enable {
-                    s.nmt_all(&nodes, NmtCommand::Enable)?;
+                    ms.nmt_all(NmtCommand::Enable)?;
                 } else {
-                    s.check_following(&nodes, liveness.telemetry_timeout)?;
+                    ms.check_following(&liveness)?;
                     confirmed = true;
                 }
-                sent_at = Instant::now();
-                deadline = sent_at + liveness.enable_timeout;
+                sent_at.fill(Instant::now());
+                deadline = Instant::now() + liveness.enable_timeout;
             }
             if confirmed {
-                s.check_following(&nodes, liveness.telemetry_timeout)?;
+                ms.check_following(&liveness)?;
             } else {
-                s.check_alive(&nodes, liveness.telemetry_timeout)?;
-                confirmed = s.confirm_enabled(&nodes, &mut sent_at, deadline)?;
+                ms.check_alive(&liveness)?;
+                confirmed = ms.confirm_enabled(&mut sent_at, deadline)?;
             }
             if k.is_multiple_of(50) {
                 pb.set_position(k);
-                pb.set_message(live_line(s, &nodes));
+                pb.set_message(live_line(ms));
             }
             Ok(())
         },
@@ -306,24 +318,38 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
     pb.finish_and_clear();
     // Safe stop on every path: normal end, Ctrl-C, a lost or faulted node, a transport error.
     // It is confirmed (the nodes report they left enabled) unless the nodes are gone.
-    let disabled = match &result {
-        Err(HostError::Lost { .. }) => s.nmt_all(&nodes, NmtCommand::Disable),
-        _ => s.disable_and_confirm(&nodes, Duration::from_millis(500)),
+    let disabled = match result.as_ref().map_err(HostError::inner) {
+        Err(HostError::Lost { .. }) => ms.nmt_all(NmtCommand::Disable),
+        _ => ms.disable_and_confirm(Duration::from_millis(500)),
     };
-    let summary = live_line(&s, &nodes);
-    let nodes_json = nodes_json(&s, &nodes);
-    let faults_json: Vec<serde_json::Value> = s
-        .faults
-        .iter()
-        .map(|f| serde_json::json!({"node": f.node, "code": f.code.name()}))
-        .collect();
-    let faults: Vec<String> = s
-        .faults
-        .iter()
-        .map(|f| format!("node {}: {}", f.node, f.code))
-        .collect();
-    let (rx, tx, lost) = (s.rx_frames, s.tx_frames, s.bus.lost_frames());
-    s.finish()?;
+    let summary = live_line(&ms);
+    let nodes_json = nodes_json(&ms);
+    let mut faults_json = Vec::new();
+    let mut faults = Vec::new();
+    let (mut rx, mut tx, mut lost) = (0, 0, 0);
+    let mut buses_json = Vec::new();
+    for b in &ms.buses {
+        for f in &b.session.faults {
+            let mut v = serde_json::json!({"node": f.node, "code": f.code.name()});
+            if let (Some(name), Some(o)) = (&b.name, v.as_object_mut()) {
+                o.insert("bus".into(), name.clone().into());
+            }
+            faults_json.push(v);
+            let at = vlca_protocol::NodeId::new(f.node)
+                .map(|n| b.address(n))
+                .unwrap_or_else(|| f.node.to_string());
+            faults.push(format!("node {at}: {}", f.code));
+        }
+        let s = &b.session;
+        rx += s.rx_frames;
+        tx += s.tx_frames;
+        lost += s.bus.lost_frames();
+        buses_json.push(serde_json::json!({
+            "bus": b.name, "frames_rx": s.rx_frames, "frames_tx": s.tx_frames,
+            "frames_lost": s.bus.lost_frames(),
+        }));
+    }
+    ms.finish()?;
     let stats = match result {
         Ok(st) => st,
         Err(HostError::Interrupted) => {
@@ -347,14 +373,31 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
     };
     disabled?;
     if ctx.json {
-        print_json(&serde_json::json!({
+        let mut v = serde_json::json!({
             "pacing": stats, "frames_rx": rx, "frames_tx": tx, "frames_lost": lost,
             "faults": faults_json, "nodes": nodes_json,
-        }));
+        });
+        if !ctx.buses.is_single_unnamed() {
+            if let Some(o) = v.as_object_mut() {
+                o.insert("buses".into(), buses_json.into());
+            }
+        }
+        print_json(&v);
     } else {
         println!(
-            "streamed {} cycles at {} Hz: jitter p50 {:.1} us, p99 {:.1} us; {} frames out, {} in, {} lost",
-            stats.cycles, a.rate_hz, stats.jitter_p50_us, stats.jitter_p99_us, tx, rx, lost
+            "streamed {} cycles at {} Hz{}: jitter p50 {:.1} us, p99 {:.1} us; {} frames out, {} in, {} lost",
+            stats.cycles,
+            a.rate_hz,
+            if ctx.buses.buses.len() > 1 {
+                format!(" on {} buses", ctx.buses.buses.len())
+            } else {
+                String::new()
+            },
+            stats.jitter_p50_us,
+            stats.jitter_p99_us,
+            tx,
+            rx,
+            lost
         );
         println!("{summary}");
         for f in &faults {
@@ -368,25 +411,34 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
     })
 }
 
-/// Each node's last state and telemetry, as values (null where nothing arrived).
-fn nodes_json(s: &Session, nodes: &[NodeId]) -> serde_json::Value {
-    nodes
-        .iter()
-        .map(|n| match s.book.nodes.get(&n.raw()) {
-            Some(t) => serde_json::json!({
-                "node": n.raw(),
-                "state": t.status.state.name(),
-                "fault": t.status.fault.name(),
-                "force_n": t.force_n,
-                "joint_pos_rad": t.joint_pos_rad,
-                "i_q_a": t.i_q_a,
-                "winding_temp_c": s.book
-                    .known(n.raw())
-                    .has_slot(vlca_host::client::Known::WINDING_TEMP).then_some(t.winding_temp_c),
-            }),
-            None => serde_json::json!({"node": n.raw(), "state": null}),
-        })
-        .collect()
+/// Each node's last state and telemetry, as values (null where nothing arrived); with named
+/// buses each carries its `bus`.
+fn nodes_json(ms: &MultiSession) -> serde_json::Value {
+    let mut out = Vec::new();
+    for b in &ms.buses {
+        let s = &b.session;
+        for n in &b.nodes {
+            let mut v = match s.book.nodes.get(&n.raw()) {
+                Some(t) => serde_json::json!({
+                    "node": n.raw(),
+                    "state": t.status.state.name(),
+                    "fault": t.status.fault.name(),
+                    "force_n": t.force_n,
+                    "joint_pos_rad": t.joint_pos_rad,
+                    "i_q_a": t.i_q_a,
+                    "winding_temp_c": s.book
+                        .known(n.raw())
+                        .has_slot(vlca_host::client::Known::WINDING_TEMP).then_some(t.winding_temp_c),
+                }),
+                None => serde_json::json!({"node": n.raw(), "state": null}),
+            };
+            if let (Some(name), Some(o)) = (&b.name, v.as_object_mut()) {
+                o.insert("bus".into(), name.clone().into());
+            }
+            out.push(v);
+        }
+    }
+    out.into()
 }
 
 #[cfg(test)]
