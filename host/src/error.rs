@@ -127,13 +127,13 @@ pub enum HostError {
         why: String,
     },
     /// An error on one named bus of a map of several (`vlca_host::robot::BusMap`).
-    #[error("bus {bus}: {source}")]
+    // Not a `#[source]`: the message already holds it, and a chain would print it twice.
+    #[error("bus {bus}: {error}")]
     OnBus {
         /// The bus's name.
         bus: String,
         /// What went wrong there.
-        #[source]
-        source: Box<HostError>,
+        error: Box<HostError>,
     },
 }
 
@@ -152,14 +152,14 @@ impl HostError {
             HostError::Interrupted => exit::INTERRUPTED,
             HostError::Lost { .. } => exit::LOST,
             HostError::NotEnabled { .. } => exit::NOT_ENABLED,
-            HostError::OnBus { source, .. } => source.exit_code(),
+            HostError::OnBus { error, .. } => error.exit_code(),
         }
     }
 
     /// The error itself, without the [`HostError::OnBus`] it may be wrapped in.
     pub fn inner(&self) -> &HostError {
         match self {
-            HostError::OnBus { source, .. } => source.inner(),
+            HostError::OnBus { error, .. } => error.inner(),
             other => other,
         }
     }
@@ -169,7 +169,7 @@ impl HostError {
         match name {
             Some(bus) if !matches!(self, HostError::Interrupted) => HostError::OnBus {
                 bus: bus.to_string(),
-                source: Box::new(self),
+                error: Box::new(self),
             },
             _ => self,
         }

@@ -104,9 +104,14 @@ impl ThreadedBus {
     }
 }
 
-/// The bus thread: sends what is queued, receives and stamps, spins for
-/// [`SPIN_BEFORE_SLEEP`] after the last activity and then parks for [`POLL_SLEEP`] at a time
-/// (a send unparks it at once).
+/// How long a bus's thread spins after its last frame before it parks. Shorter than a
+/// command's own wait ([`SPIN_BEFORE_SLEEP`]): a robot's buses have a thread each, and on a
+/// 2-core machine threads that spin through the gaps between telemetry frames (250 us with
+/// four nodes at 1 kHz) take the cores the cycle and the simulators need.
+pub const IO_SPIN: Duration = Duration::from_micros(20);
+
+/// The bus thread: sends what is queued, receives and stamps, spins for [`IO_SPIN`] after the
+/// last activity and then parks for [`POLL_SLEEP`] at a time (a send unparks it at once).
 fn io_loop(
     bus: &mut dyn Transport,
     cmds: &Receiver<CanFrame>,
@@ -165,7 +170,7 @@ fn io_loop(
         }
         if busy {
             active = Instant::now();
-        } else if active.elapsed() < SPIN_BEFORE_SLEEP {
+        } else if active.elapsed() < IO_SPIN {
             std::hint::spin_loop();
         } else {
             std::thread::park_timeout(POLL_SLEEP);
@@ -378,7 +383,13 @@ impl MultiSession {
     /// Disables every node of every bus (all buses' disables out first) and waits until none
     /// reports enabled, up to `timeout` per bus.
     pub fn disable_and_confirm(&mut self, timeout: Duration) -> Result<()> {
-        let sent = self.nmt_all(NmtCommand::Disable);
+        // With one bus its own disable below is the first; with several, every bus's goes out
+        // before any bus is waited on.
+        let sent = if self.buses.len() > 1 {
+            self.nmt_all(NmtCommand::Disable)
+        } else {
+            Ok(())
+        };
         let confirmed = self.each(|b| b.session.disable_and_confirm(&b.nodes.clone(), timeout));
         sent.and(confirmed)
     }
@@ -419,6 +430,9 @@ impl MultiSession {
                 }
             }
             late.push(Instant::now().duration_since(due).as_secs_f64() * 1e6);
+            // A late cycle skips the wait: take what arrived anyway, so that the liveness
+            // checks see the receipt stamps and not a backlog.
+            self.poll()?;
             cycle(self, k, (k as f64) * period.as_secs_f64())?;
         }
         let mut v = late;
