@@ -48,6 +48,20 @@ pub fn run(ctx: &Ctx, a: ScanArgs) -> Result<i32> {
     }
     let named = !map.is_single_unnamed();
     let label = |i: usize| map.label(i).to_string();
+    // A bus where nothing answered is an error (exit 5), named when there are several; what
+    // the other buses answered goes to stderr, so stdout holds only the error.
+    if let Some((i, _)) = per_bus.iter().find(|(_, f)| f.is_empty()) {
+        if named {
+            for (j, f) in &per_bus {
+                eprintln!("bus {}: {} node(s) answered", label(*j), f.len());
+            }
+        }
+        return Err(HostError::NoNodes {
+            timeout_ms: a.window_ms,
+        }
+        .on_bus(map.buses[*i].name.as_deref())
+        .into());
+    }
     if ctx.json {
         let nodes: Vec<serde_json::Value> = per_bus
             .iter()
@@ -131,14 +145,6 @@ pub fn run(ctx: &Ctx, a: ScanArgs) -> Result<i32> {
                 vlca_protocol::PROTOCOL_HASH
             );
         }
-    }
-    // A bus where nothing answered is an error (exit 5), named when there are several.
-    if let Some((i, _)) = per_bus.iter().find(|(_, f)| f.is_empty()) {
-        return Err(HostError::NoNodes {
-            timeout_ms: a.window_ms,
-        }
-        .on_bus(map.buses[*i].name.as_deref())
-        .into());
     }
     if per_bus
         .iter()
