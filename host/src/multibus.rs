@@ -457,3 +457,113 @@ impl MultiSession {
         first
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::VecDeque;
+
+    /// An in-memory bus: logs when each frame was sent, hands out what the test put in.
+    #[derive(Clone, Default)]
+    struct Mock {
+        sent: Arc<Mutex<Vec<(Instant, CanFrame)>>>,
+        inbox: Arc<Mutex<VecDeque<CanFrame>>>,
+    }
+
+    impl Transport for Mock {
+        fn send(&mut self, f: &CanFrame) -> std::result::Result<(), TransportError> {
+            self.sent.lock().unwrap().push((Instant::now(), *f));
+            Ok(())
+        }
+        fn try_recv(&mut self) -> std::result::Result<Option<CanFrame>, TransportError> {
+            Ok(self.inbox.lock().unwrap().pop_front())
+        }
+        fn supports_fd(&self) -> bool {
+            false
+        }
+        fn describe(&self) -> String {
+            "mock".into()
+        }
+    }
+
+    fn frame(node: u8) -> CanFrame {
+        let n = NodeId::actuator(node).unwrap();
+        vlca_protocol::encode(n, &Message::Nmt(NmtCommand::Enable), false).unwrap()
+    }
+
+    #[test]
+    fn a_frame_is_stamped_when_its_bus_thread_received_it() {
+        let mock = Mock::default();
+        let mut bus = ThreadedBus::spawn(Box::new(mock.clone()), "t").unwrap();
+        let before = Instant::now();
+        mock.inbox.lock().unwrap().push_back(frame(1));
+        // The cycle takes it late: the stamp still says when it came.
+        std::thread::sleep(Duration::from_millis(30));
+        let taken = Instant::now();
+        let f = bus.try_recv().unwrap().expect("the thread received it");
+        assert_eq!(f, frame(1));
+        let at = bus.rx_stamp().unwrap();
+        assert!(at >= before, "stamped before it was put in");
+        assert!(
+            taken.duration_since(at) >= Duration::from_millis(25),
+            "stamped on take, not on receipt: {:?} before the take",
+            taken.duration_since(at)
+        );
+        // A send goes out on the thread, and dropping the handle lets it out first.
+        bus.send(&frame(2)).unwrap();
+        drop(bus);
+        assert_eq!(mock.sent.lock().unwrap().len(), 1);
+    }
+
+    #[test]
+    fn every_bus_gets_its_setpoint_in_the_same_cycle() {
+        let mocks: Vec<Mock> = (0..3).map(|_| Mock::default()).collect();
+        let mut ms = MultiSession {
+            buses: mocks
+                .iter()
+                .enumerate()
+                .map(|(i, m)| BusSession {
+                    name: Some(format!("b{i}")),
+                    nodes: vec![NodeId::actuator(1).unwrap()],
+                    session: Session::new(
+                        Box::new(ThreadedBus::spawn(Box::new(m.clone()), "t").unwrap()),
+                        None,
+                    ),
+                })
+                .collect(),
+        };
+        let stop = AtomicBool::new(false);
+        let period = Duration::from_millis(2);
+        let st = ms
+            .run_paced(period, Duration::from_millis(60), &stop, |ms, _, _| {
+                ms.send_all(&Message::ForceSetpoint {
+                    force_n: 1.0,
+                    ff_n: 0.0,
+                })
+            })
+            .unwrap();
+        drop(ms);
+        assert_eq!(st.cycles, 30);
+        let sent: Vec<Vec<Instant>> = mocks
+            .iter()
+            .map(|m| m.sent.lock().unwrap().iter().map(|(t, _)| *t).collect())
+            .collect();
+        for s in &sent {
+            assert_eq!(s.len(), 30, "one setpoint per cycle on every bus");
+        }
+        // Cycle k's frames of the three buses all left before cycle k + 1 began.
+        let mut in_cycle = 0;
+        for k in 0..29 {
+            let (lo, hi) = (
+                sent.iter().map(|s| s[k]).min().unwrap(),
+                sent.iter().map(|s| s[k]).max().unwrap(),
+            );
+            let next = sent.iter().map(|s| s[k + 1]).min().unwrap();
+            if hi < next && hi.duration_since(lo) < period {
+                in_cycle += 1;
+            }
+        }
+        // A scheduler preemption on a loaded machine may stretch one cycle, never most.
+        assert!(in_cycle >= 26, "only {in_cycle} of 29 cycles kept together");
+    }
+}

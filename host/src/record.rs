@@ -1015,7 +1015,41 @@ pub fn decode_frame(frame: &CanFrame) -> Option<Message> {
 
 #[cfg(test)]
 mod tests {
+
     use super::*;
+
+    #[test]
+    fn each_bus_handle_names_its_bus_in_the_topics() {
+        let dir = std::env::temp_dir().join(format!("vlca-rec-bus-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("two.mcap");
+        let base = Recorder::create(&path, "left=iceoryx2:l right=iceoryx2:r").unwrap();
+        let (mut left, mut right) = (base.on_bus(Some("left")), base.on_bus(Some("right")));
+        base.finish().unwrap();
+        let n = vlca_protocol::NodeId::actuator(2).unwrap();
+        let sp = vlca_protocol::encode(
+            n,
+            &Message::ForceSetpoint {
+                force_n: 5.0,
+                ff_n: 0.0,
+            },
+            false,
+        )
+        .unwrap();
+        left.record(1_000, &sp).unwrap();
+        right.record(2_000, &sp).unwrap();
+        right.record(3_000, &sp).unwrap();
+        left.finish().unwrap();
+        right.finish().unwrap();
+        let info = inspect(&path, OnCorrupt::Refuse).unwrap();
+        assert_eq!(info.damage, None, "the last handle closed the file");
+        assert_eq!(info.topics["/vlca/left/frames"], 1);
+        assert_eq!(info.topics["/vlca/right/frames"], 2);
+        assert_eq!(info.topics["/vlca/left/node2/ForceSetpoint"], 1);
+        assert_eq!(info.topics["/vlca/right/node2/ForceSetpoint"], 2);
+        assert!(!info.topics.contains_key(FRAMES_TOPIC), "{:?}", info.topics);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn field_units_come_from_the_schema_the_host_writes() {

@@ -532,6 +532,21 @@ node = 2
     }
 
     #[test]
+    fn the_example_robot_has_twelve_joints_on_three_buses() {
+        let map = BusMap::from_robot_text(include_str!("../robots/biped.toml")).unwrap();
+        assert_eq!(map.names(), ["left", "right", "torso"]);
+        assert_eq!(map.joints.len(), 12);
+        let per_bus = map.resolve_all(&[]).unwrap();
+        assert!(
+            per_bus.iter().all(|(_, nodes)| nodes.len() == 4),
+            "{per_bus:?}"
+        );
+        let knee = map.resolve("right_knee").unwrap();
+        assert_eq!(map.address(knee), "right/4");
+        assert!(map.joint_at(knee).unwrap().moment_arm.is_some());
+    }
+
+    #[test]
     fn a_robot_file_names_buses_joints_and_moment_arms() {
         let map = BusMap::from_robot_text(GOOD).unwrap();
         assert_eq!(map.names(), ["left", "right"]);

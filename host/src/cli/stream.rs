@@ -204,13 +204,17 @@ fn live_line(ms: &MultiSession) -> String {
     let mut parts = Vec::new();
     for b in &ms.buses {
         for n in &b.nodes {
-            let at = b.address(*n);
+            // `n1` on the one unnamed bus, as before; `left/1` on a named one.
+            let at = match &b.name {
+                Some(_) => b.address(*n),
+                None => format!("n{n}"),
+            };
             parts.push(match b.session.book.nodes.get(&n.raw()) {
                 Some(t) => format!(
-                    "n{}: {} F {:.0} N q {:.3} rad i {:.1} A T {:.0} C",
+                    "{}: {} F {:.0} N q {:.3} rad i {:.1} A T {:.0} C",
                     at, t.status.state, t.force_n, t.joint_pos_rad, t.i_q_a, t.winding_temp_c
                 ),
-                None => format!("n{at}: silent"),
+                None => format!("{at}: silent"),
             });
         }
     }
