@@ -910,9 +910,20 @@ fn bad_link(path: &Path, index: u64, offset: u64, e: mcap::McapError) -> HostErr
 /// yields every complete chunk, with the [`Damage`]; a corrupted chunk is refused or skipped as
 /// `on_corrupt` says.
 pub fn read_frames(path: &Path, on_corrupt: OnCorrupt) -> Result<Recovered<Vec<(u64, CanFrame)>>> {
+    read_bus_frames(path, None, on_corrupt)
+}
+
+/// The raw frames of bus `bus` of a recording of several (`/vlca/<bus>/frames`); `None`: the
+/// one unnamed bus's (`/vlca/frames`), as [`read_frames`]. Damage as there.
+pub fn read_bus_frames(
+    path: &Path,
+    bus: Option<&str>,
+    on_corrupt: OnCorrupt,
+) -> Result<Recovered<Vec<(u64, CanFrame)>>> {
+    let wanted = bus_topic(bus, "frames");
     let mut out = Vec::new();
     let scan = scan(path, on_corrupt, |topic, t, data| {
-        if topic != FRAMES_TOPIC {
+        if topic != wanted {
             return Ok(());
         }
         let v: Value = serde_json::from_slice(data)

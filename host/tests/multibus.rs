@@ -280,6 +280,33 @@ fn record_on_two_buses_names_them_in_the_topics() {
     assert!(peak > 120.0, "right_hip did not follow: {peak} N");
     let left = peak_force(&file, "/vlca/left/node1/TelemetrySnapshot");
     assert!(left < 30.0, "left_hip moved: {left} N");
+    // A replay needs to know which bus of the recording to send.
+    let f = file.to_str().unwrap().to_string();
+    let out = run(&p, &["replay".into(), f.clone()], 20, "vlca replay");
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("left, right") && err.contains("--from-bus"),
+        "{err}"
+    );
+    let replay: Vec<String> = [
+        "--bus",
+        "iceoryx2:replayed",
+        "replay",
+        &f,
+        "--from-bus",
+        "right",
+        "--speed",
+        "20",
+        "--json",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let v = ok_json(&run(&p, &replay, 30, "vlca replay"), "vlca replay");
+    // The stream's frames on the right bus: its version query, 1000 setpoints, enable, disable.
+    let sent = v["frames_sent"].as_u64().unwrap();
+    assert!((1003..1010).contains(&sent), "{v}");
 }
 
 #[test]

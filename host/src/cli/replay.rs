@@ -29,6 +29,38 @@ pub struct ReplayArgs {
     /// Skip chunks with a bad CRC (reported) instead of refusing the file.
     #[arg(long)]
     pub skip_corrupt: bool,
+    /// Of a recording of several buses, replay bus NAME's frames (`/vlca/NAME/frames`) onto
+    /// --bus.
+    #[arg(long, value_name = "NAME")]
+    pub from_bus: Option<String>,
+}
+
+/// Refuses a recording of several buses without `--from-bus` (it has no `/vlca/frames`, so a
+/// replay would send nothing and report success), naming its buses.
+fn check_one_bus(a: &ReplayArgs, on_corrupt: OnCorrupt) -> Result<(), HostError> {
+    let info = record::inspect(&a.file, on_corrupt)?;
+    let wanted = record::bus_topic(a.from_bus.as_deref(), "frames");
+    if info.topics.contains_key(&wanted) {
+        return Ok(());
+    }
+    let buses: Vec<&str> = info
+        .topics
+        .keys()
+        .filter_map(|t| t.strip_prefix("/vlca/")?.strip_suffix("/frames"))
+        .collect();
+    if buses.is_empty() {
+        // No frames at all: an empty replay, as before.
+        return Ok(());
+    }
+    Err(HostError::Input(format!(
+        "{}: {} (buses in the recording: {}; pass --from-bus NAME)",
+        a.file.display(),
+        match &a.from_bus {
+            Some(b) => format!("no bus `{b}` in the recording"),
+            None => "a recording of several buses".to_string(),
+        },
+        buses.join(", ")
+    )))
 }
 
 /// Runs `vlca replay`.
@@ -41,7 +73,11 @@ pub fn run(ctx: &Ctx, a: ReplayArgs) -> Result<i32> {
     } else {
         OnCorrupt::Refuse
     };
-    let read = record::read_frames(&a.file, on_corrupt)?;
+    if let Some(b) = &a.from_bus {
+        vlca_host::robot::check_name("--from-bus", b)?;
+    }
+    check_one_bus(&a, on_corrupt)?;
+    let read = record::read_bus_frames(&a.file, a.from_bus.as_deref(), on_corrupt)?;
     read.warn(&a.file);
     let damage = read.damage;
     let frames: Vec<_> = read
