@@ -237,6 +237,19 @@ impl Session {
         Ok(n)
     }
 
+    /// Takes the frames that arrived up to `end` (by their receipt stamps), and the first one
+    /// after it: what a recording that ends at `end` still owes when it fell behind the bus.
+    pub fn poll_until(&mut self, end: Instant) -> Result<()> {
+        while let Some(f) = self.bus.try_recv()? {
+            let at = self.bus.rx_stamp().unwrap_or_else(Instant::now);
+            self.take(f)?;
+            if at > end {
+                break;
+            }
+        }
+        Ok(())
+    }
+
     /// Receives for `d`, taking every frame.
     pub fn listen(&mut self, d: Duration) -> Result<()> {
         let end = Instant::now() + d;

@@ -68,6 +68,10 @@ pub fn run(ctx: &Ctx, a: RecordArgs) -> Result<i32> {
         }
     }
     pb.finish_and_clear();
+    // What arrived before the end but is still queued (a busy map outruns the JSON encoding)
+    // goes into the file too.
+    let ended = Instant::now();
+    ms.each(|b| b.session.poll_until(ended))?;
     let lost: u64 = ms.buses.iter().map(|b| b.session.bus.lost_frames()).sum();
     ms.finish()?;
     rec.finish()?;
