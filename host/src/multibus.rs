@@ -236,6 +236,8 @@ impl Drop for ThreadedBus {
 
 /// One bus of a [`MultiSession`].
 pub struct BusSession {
+    /// Its index in the map's [`BusMap::buses`].
+    pub index: usize,
     /// The bus's name (`None`: the one unnamed bus).
     pub name: Option<String>,
     /// The nodes the command drives on it.
@@ -286,6 +288,7 @@ impl MultiSession {
             };
             let rec = recorder.map(|r| r.on_bus(name.as_deref()));
             buses.push(BusSession {
+                index: *i,
                 name,
                 nodes: nodes.clone(),
                 session: Session::new(bus, rec),
@@ -523,6 +526,7 @@ mod tests {
                 .iter()
                 .enumerate()
                 .map(|(i, m)| BusSession {
+                    index: i,
                     name: Some(format!("b{i}")),
                     nodes: vec![NodeId::actuator(1).unwrap()],
                     session: Session::new(

@@ -192,6 +192,7 @@ moment_arm = [[-1.0, 0.030], [1.0, 0.034]]
 [joints.right_hip]
 bus = "right"
 node = 1
+moment_arm = [[-1.0, 0.05], [1.0, 0.05]]
 "#;
 
 #[test]
@@ -242,7 +243,15 @@ fn record_on_two_buses_names_them_in_the_topics() {
     .iter()
     .map(|s| s.to_string())
     .collect();
-    ok_json(&run(&p, &stream, 60, "vlca stream"), "vlca stream");
+    let v = ok_json(&run(&p, &stream, 60, "vlca stream"), "vlca stream");
+    assert_eq!(v["nodes"][0]["joint"], "right_hip", "{v}");
+    assert_eq!(v["nodes"][0]["bus"], "right", "{v}");
+    // Its effort from the robot file's moment arm: the elastomer force times 0.05 m.
+    let (f, tq) = (
+        v["nodes"][0]["force_n"].as_f64().unwrap(),
+        v["nodes"][0]["torque_nm"].as_f64().expect("torque_nm"),
+    );
+    assert!((tq - 0.05 * f).abs() < 1e-6, "{v}");
     let v = ok_json(
         &wait_output(rec, Duration::from_secs(30), "vlca record"),
         "vlca record",
@@ -316,6 +325,40 @@ fn an_estop_over_the_map_reaches_every_bus() {
     let _sim = sim(&p, &["--buses", "3", "--nodes", "2", "--duration", "30"]);
     let map = bus_args(3);
     wait_for_nodes(&p, &map, 6);
+    // The monitor's table covers every bus, each row naming its bus.
+    let monitor: Vec<String> = [
+        map.clone(),
+        [
+            "monitor",
+            "--format",
+            "table",
+            "--duration",
+            "1.2",
+            "--json",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect(),
+    ]
+    .concat();
+    let out = run(&p, &monitor, 30, "vlca monitor");
+    assert!(out.status.success(), "{out:?}");
+    let mut rows: Vec<(String, u64)> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .map(|v| {
+            (
+                v["bus"].as_str().unwrap_or("").to_string(),
+                v["node"].as_u64().unwrap_or(0),
+            )
+        })
+        .collect();
+    rows.sort();
+    rows.dedup();
+    let want: Vec<(String, u64)> = (1..=3)
+        .flat_map(|b| (1..=2).map(move |n| (format!("bus{b}"), n)))
+        .collect();
+    assert_eq!(rows, want);
     let enable: Vec<String> = [
         map.clone(),
         vec![

@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use vlca_host::error::exit;
 use vlca_host::multibus::MultiSession;
 use vlca_host::record::{Overwrite, Recorder};
+use vlca_host::robot::{BusMap, Target};
 use vlca_host::session::Liveness;
 use vlca_host::waveform::{self, Waveform};
 use vlca_host::HostError;
@@ -327,7 +328,7 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
         _ => ms.disable_and_confirm(Duration::from_millis(500)),
     };
     let summary = live_line(&ms);
-    let nodes_json = nodes_json(&ms);
+    let nodes_json = nodes_json(&ms, &ctx.buses);
     let mut faults_json = Vec::new();
     let mut faults = Vec::new();
     let (mut rx, mut tx, mut lost) = (0, 0, 0);
@@ -416,8 +417,9 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
 }
 
 /// Each node's last state and telemetry, as values (null where nothing arrived); with named
-/// buses each carries its `bus`.
-fn nodes_json(ms: &MultiSession) -> serde_json::Value {
+/// buses each carries its `bus`, and a joint of the robot file its `joint` name and, with a
+/// moment-arm table, `torque_nm`: the elastomer force times the moment arm at its angle.
+fn nodes_json(ms: &MultiSession, map: &BusMap) -> serde_json::Value {
     let mut out = Vec::new();
     for b in &ms.buses {
         let s = &b.session;
@@ -438,6 +440,17 @@ fn nodes_json(ms: &MultiSession) -> serde_json::Value {
             };
             if let (Some(name), Some(o)) = (&b.name, v.as_object_mut()) {
                 o.insert("bus".into(), name.clone().into());
+            }
+            let at = Target {
+                bus: b.index,
+                node: *n,
+            };
+            if let (Some(j), Some(o)) = (map.joint_at(at), v.as_object_mut()) {
+                o.insert("joint".into(), j.name.clone().into());
+                if let (Some(arm), Some(t)) = (&j.moment_arm, s.book.nodes.get(&n.raw())) {
+                    let torque = f64::from(t.force_n) * arm.at(f64::from(t.joint_pos_rad));
+                    o.insert("torque_nm".into(), torque.into());
+                }
             }
             out.push(v);
         }
