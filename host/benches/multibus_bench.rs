@@ -7,11 +7,13 @@
 //!   cycle's deadline) and the command-to-telemetry latency (from that send to the receipt
 //!   stamp of the node's answer), p50 and p99; then the ratio of run B's worst bus to run A.
 //!
-//! Each bus is served by a process of its own (this executable, started with
-//! `VLCA_MULTIBUS_ECHO`) that answers every setpoint with a telemetry frame of the addressed
-//! node. The firmware simulator sends telemetry on its own 1 kHz clock, whatever the command,
-//! so against it the latency would measure the phase between two clocks; the echo measures
-//! what the host's threads and the transport add. Goal: run B's p99s within 2x of run A's.
+//! The buses are served by one echo process (this executable, started with
+//! `VLCA_MULTIBUS_ECHO`), one thread polling every bus of the run, that answers every setpoint
+//! with a telemetry frame of the addressed node. The firmware simulator sends telemetry on its
+//! own 1 kHz clock, whatever the command, so against it the latency would measure the phase
+//! between two clocks; the echo measures what the host's threads and the transport add, and
+//! one echo thread for one bus or three keeps the other side's load on the cores alike in both
+//! runs. Goal: run B's p99s within 2x of run A's.
 
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -28,13 +30,19 @@ const NODES: u8 = 4;
 const CYCLES: usize = 5000;
 const PERIOD: Duration = Duration::from_millis(1);
 
-/// The echo node of one bus: answers each setpoint to node 1..=NODES with that node's
-/// telemetry frame, spinning briefly after a frame and sleeping between cycles (as a served
-/// simulator does between its slices), until `secs` pass.
-fn echo(bus_name: &str, secs: f64) {
-    let Ok(mut bus) = IceoryxBus::open(bus_name) else {
-        return;
-    };
+/// The echo nodes of every bus of a run, in one thread: answers each setpoint to node
+/// 1..=NODES with that node's telemetry frame on the same bus, polling the buses in turn,
+/// spinning briefly after a frame and sleeping between cycles (as a served simulator does
+/// between its slices), until `secs` pass. One thread for one bus or three, so that runs A and
+/// B load the machine's cores alike apart from the host's own threads.
+fn echo(bus_names: &str, secs: f64) {
+    let mut buses = Vec::new();
+    for name in bus_names.split(',') {
+        match IceoryxBus::open(name) {
+            Ok(b) => buses.push(b),
+            Err(_) => return,
+        }
+    }
     let replies: Vec<_> = (1..=NODES)
         .filter_map(|n| {
             let node = NodeId::actuator(n)?;
@@ -45,18 +53,27 @@ fn echo(bus_name: &str, secs: f64) {
     let end = Instant::now() + Duration::from_secs_f64(secs);
     let mut active = Instant::now();
     while Instant::now() < end {
-        match bus.try_recv() {
-            Ok(Some(f)) => {
-                active = Instant::now();
-                if let Ok((n, Message::ForceSetpoint { .. })) = decode(&f) {
-                    if let Some(r) = replies.get(usize::from(n.raw()).wrapping_sub(1)) {
-                        let _ = bus.send(r);
+        let mut got = false;
+        for bus in buses.iter_mut() {
+            match bus.try_recv() {
+                Ok(Some(f)) => {
+                    got = true;
+                    if let Ok((n, Message::ForceSetpoint { .. })) = decode(&f) {
+                        if let Some(r) = replies.get(usize::from(n.raw()).wrapping_sub(1)) {
+                            let _ = bus.send(r);
+                        }
                     }
                 }
+                Ok(None) => {}
+                Err(_) => return,
             }
-            Ok(None) if active.elapsed() < Duration::from_micros(200) => std::hint::spin_loop(),
-            Ok(None) => std::thread::sleep(Duration::from_micros(50)),
-            Err(_) => return,
+        }
+        if got {
+            active = Instant::now();
+        } else if active.elapsed() < Duration::from_micros(200) {
+            std::hint::spin_loop();
+        } else {
+            std::thread::sleep(Duration::from_micros(50));
         }
     }
 }
@@ -77,16 +94,13 @@ fn run(tag: &str, buses: usize) -> Option<(Vec<BusResult>, Vec<f64>)> {
         .map(|b| format!("mbb-{}-{tag}-{b}", std::process::id()))
         .collect();
     let secs = CYCLES as f64 * PERIOD.as_secs_f64() + 10.0;
-    let mut children: Vec<Child> = names
-        .iter()
-        .filter_map(|n| {
-            Command::new(&exe)
-                .env(ECHO_ENV, n)
-                .env("VLCA_MULTIBUS_SECS", secs.to_string())
-                .stdout(Stdio::null())
-                .spawn()
-                .ok()
-        })
+    let mut children: Vec<Child> = Command::new(&exe)
+        .env(ECHO_ENV, names.join(","))
+        .env("VLCA_MULTIBUS_SECS", secs.to_string())
+        .stdout(Stdio::null())
+        .spawn()
+        .ok()
+        .into_iter()
         .collect();
     let setpoint = |n: u8| {
         NodeId::actuator(n).and_then(|node| {
@@ -118,7 +132,7 @@ fn run(tag: &str, buses: usize) -> Option<(Vec<BusResult>, Vec<f64>)> {
                 break;
             }
             if start.elapsed() > Duration::from_secs(5) {
-                println!("{tag}: echo node of {n} did not attach");
+                println!("{tag}: the echo node did not attach to {n}");
                 return None;
             }
         }
@@ -243,7 +257,7 @@ fn main() {
         return;
     }
     println!(
-        "multibus bench: {NODES} echo nodes per bus, a force setpoint to every node every cycle, \
+        "multibus bench: {NODES} echo nodes per bus (one echo thread), a force setpoint to every node every cycle, \
          1 kHz, {CYCLES} cycles per run; load average {} before",
         load()
     );
