@@ -512,3 +512,24 @@ impl Session {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_stamp_is_on_one_clock_in_unix_time() {
+        let a = Instant::now();
+        let b = a + Duration::from_millis(1500);
+        // Differences are the monotonic clock's, to the nanosecond, before or after the origin.
+        assert_eq!(host_ns(b) - host_ns(a), 1_500_000_000);
+        let early = a - Duration::from_millis(3);
+        assert_eq!(host_ns(a) - host_ns(early), 3_000_000);
+        // And the clock reads Unix time.
+        let wall = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as u64;
+        assert!(unix_ns().abs_diff(wall) < 1_000_000_000);
+    }
+}
