@@ -99,9 +99,23 @@ fn stream_on_three_buses_drives_a_node_on_each_and_each_follows() {
     let dir = tmpdir("stream");
     let file = dir.join("three.mcap");
     let _ = std::fs::remove_file(&file);
-    // Two actuators per bus keep the test light on a shared 2-core machine; the benchmark
-    // (host/benches/multibus_bench.rs) runs four per bus.
-    let _sim = sim(&p, &["--buses", "3", "--nodes", "2", "--duration", "30"]);
+    // Two actuators per bus at half real time keep the test light on a shared 2-core machine
+    // (the firmware's 50 ms watchdog is then 100 ms of wall time, and the stream tolerates
+    // 1 s of silence): it checks the map, not the timing, which the benchmark
+    // (host/benches/multibus_bench.rs) measures.
+    let _sim = sim(
+        &p,
+        &[
+            "--buses",
+            "3",
+            "--nodes",
+            "2",
+            "--duration",
+            "30",
+            "--speed",
+            "0.5",
+        ],
+    );
     let map = bus_args(3);
     wait_for_nodes(&p, &map, 6);
     // One node per bus, a different id on each, so a frame on the wrong bus or node shows.
@@ -117,6 +131,8 @@ fn stream_on_three_buses_drives_a_node_on_each_and_each_follows() {
             "step:200:0.1",
             "--duration",
             "1.5",
+            "--telemetry-timeout",
+            "1",
             "--record",
             file.to_str().unwrap(),
             "--json",
@@ -133,9 +149,9 @@ fn stream_on_three_buses_drives_a_node_on_each_and_each_follows() {
     assert_eq!(buses.len(), 3, "{v}");
     for b in buses {
         // Every bus got its setpoints (one per cycle, plus enables and disables) and telemetry
-        // of its two nodes.
+        // of its two nodes (500 frames/s each at half real time).
         assert!(b["frames_tx"].as_u64().unwrap() >= 1500, "{b}");
-        assert!(b["frames_rx"].as_u64().unwrap() > 2000, "{b}");
+        assert!(b["frames_rx"].as_u64().unwrap() > 1200, "{b}");
     }
     let nodes: Vec<(String, u64)> = v["nodes"]
         .as_array()
@@ -206,7 +222,7 @@ fn record_on_two_buses_names_them_in_the_topics() {
     let _ = std::fs::remove_file(&file);
     let r = robot.to_str().unwrap();
     // The robot file says which simulated actuators each bus has: left 1 and 2, right 1.
-    let _sim = sim(&p, &["--robot", r, "--duration", "30"]);
+    let _sim = sim(&p, &["--robot", r, "--duration", "30", "--speed", "0.5"]);
     let map: Vec<String> = vec!["--robot".into(), r.into()];
     wait_for_nodes(&p, &map, 3);
     let rec = vlca(
@@ -237,6 +253,8 @@ fn record_on_two_buses_names_them_in_the_topics() {
         "--wave",
         "step:150:0",
         "--duration",
+        "1",
+        "--telemetry-timeout",
         "1",
         "--json",
     ]
