@@ -4,11 +4,22 @@
 //!   the cycle queued at once, and stamps every received frame with the host clock on receipt
 //!   ([`Transport::rx_stamp`], [`crate::session::host_ns`]), so telemetry of every bus is on
 //!   one clock however late the cycle takes it.
-//! - [`MultiSession`] is one [`Session`] per bus of a [`BusMap`], driven from one thread: every
-//!   cycle queues all buses' setpoints before any bus's thread could fall behind another's,
-//!   and the checks of a run (enable, liveness, disable) run bus by bus on what each received.
+//! - [`MultiSession`] is one [`Session`] per bus of a [`BusMap`], driven from one thread: each
+//!   cycle queues every bus's setpoints in one pass (each bus's thread is woken and sends at
+//!   once), then the checks of a run (enable, liveness, disable) run bus by bus on what each
+//!   bus received.
 //!
 //! With one bus no thread is started: the command's own thread does the I/O, as before.
+//!
+//! ```no_run
+//! use vlca_host::multibus::MultiSession;
+//! use vlca_host::robot::BusMap;
+//! let map = BusMap::from_args(&["a=iceoryx2:a".into(), "b=iceoryx2:b".into()], None)?;
+//! let nodes = map.resolve_all(&["a/1".into(), "b/1".into()])?;
+//! let mut ms = MultiSession::open(&map, &nodes, None)?;
+//! ms.wait_for_telemetry(std::time::Duration::from_secs(1))?;
+//! # Ok::<(), vlca_host::HostError>(())
+//! ```
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender, TryRecvError};
