@@ -47,7 +47,7 @@ Exit codes:
 pub struct Cli {
     /// The bus to use (default iceoryx2:vlca); NAME=SPEC names one, and may repeat for
     /// several buses (nodes are then BUS/NODE).
-    #[arg(long, global = true, value_name = "[NAME=]BUS")]
+    #[arg(long, global = true, value_name = "[NAME=]SPEC")]
     bus: Vec<String>,
     /// A robot file (TOML): buses by name, and joints -> (bus, node, moment-arm table), so that
     /// `--node` takes joint names (docs/host.md, "Several buses").
