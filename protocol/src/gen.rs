@@ -194,6 +194,17 @@ pub const SNAPSHOT: TelemetrySnapshot = TelemetrySnapshot {
     status: STATUS,
 };
 
+/// The block of the `UpdateDataFd` golden case: bytes 0, 1, ..., 61.
+pub const FD_BLOCK: [u8; crate::update::FD_BLOCK_LEN] = {
+    let mut b = [0u8; crate::update::FD_BLOCK_LEN];
+    let mut i = 0;
+    while i < b.len() {
+        b[i] = i as u8;
+        i += 1;
+    }
+    b
+};
+
 /// The classic telemetry frame of [`SNAPSHOT`] for rotation `index` (golden cases).
 pub fn tm(index: u32) -> Message {
     Message::Telemetry(Telemetry::from_snapshot(&SNAPSHOT, index))

@@ -13,6 +13,8 @@
 //!   the [`Message`] variant, how it writes and reads its fields, golden bytes).
 //! - [`schema`]: the protocol definition as data (drives the codec, the DBC, the docs and
 //!   [`PROTOCOL_HASH`]).
+//! - [`update`]: the firmware-update messages' enumerations ([`UpdateStatus`] and others)
+//!   and the transfer's constants.
 //! - [`busload`]: worst-case frame lengths with bit stuffing, classic and CAN FD.
 //! - [`fnv`]: the FNV-1a hash behind [`PROTOCOL_HASH`] (and the firmware's instance nonce).
 //!
@@ -43,6 +45,7 @@ pub mod scale;
 pub mod schema;
 pub mod table;
 pub mod types;
+pub mod update;
 mod version;
 
 pub use fault::FaultCode;
@@ -56,3 +59,4 @@ pub use schema::{MessageKind, PROTOCOL_HASH};
 pub use types::{
     ControlMode, ForceController, FwVersion, NmtCommand, NodeId, NodeState, NodeStatus, ParamStatus,
 };
+pub use update::{UpdateCommand, UpdatePhase, UpdateStatus};

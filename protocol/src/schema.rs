@@ -582,7 +582,7 @@ mod tests {
         // Changing the wire definition must change this number: update it deliberately, and the
         // firmware, host and image-header owners learn of it from the failing test.
         assert_eq!(PROTOCOL_HASH, compute_hash());
-        assert_eq!(PROTOCOL_HASH, 0xb2bc_43b2);
+        assert_eq!(PROTOCOL_HASH, 0xeb5b_8986);
         let f = fields::FORCE_SP;
         let h = hash_field(FNV_OFFSET, &f);
         let variants = [

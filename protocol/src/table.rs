@@ -23,9 +23,10 @@ use crate::schema::{Addressing, Direction, Field, MessageDef, FAULT_NAMES, TELEM
 use crate::types::{
     ControlMode, ForceController, FwVersion, NmtCommand, NodeState, NodeStatus, ParamStatus,
 };
+use crate::update::{UpdateCommand, UpdatePhase, UpdateStatus};
 #[cfg(any(test, feature = "std"))]
 use crate::{
-    gen::{tm, GoldenCase, SNAPSHOT, STATUS},
+    gen::{tm, GoldenCase, FD_BLOCK, SNAPSHOT, STATUS},
     param::{ParamId, PARAM_ACK_SAVE_ID, PARAM_SAVE_KEY},
     types::NodeId,
 };
@@ -91,6 +92,45 @@ fn write_status<S: FieldSink + ?Sized>(
     s.int(mode, i64::from(st.mode.number()))?;
     s.int(controller, i64::from(st.controller.number()))?;
     s.int(fault, i64::from(st.fault.code()))
+}
+
+/// Writes a block's bytes into `fields`, each a little-endian run of `bits / 8` bytes (a short
+/// `data` leaves the remaining fields zero).
+fn write_block<S: FieldSink + ?Sized>(
+    s: &mut S,
+    fields: &'static [Field],
+    data: &[u8],
+) -> Result<(), S::Error> {
+    let mut rest = data;
+    for f in fields {
+        let (chunk, tail) = rest.split_at(usize::from(f.bits / 8).min(rest.len()));
+        let raw = chunk
+            .iter()
+            .rev()
+            .fold(0i64, |acc, b| (acc << 8) | i64::from(*b));
+        s.int(f, raw)?;
+        rest = tail;
+    }
+    Ok(())
+}
+
+/// Reads `fields` back into a block's bytes (the inverse of [`write_block`]).
+fn read_block<S: FieldSource + ?Sized>(
+    s: &mut S,
+    fields: &'static [Field],
+    data: &mut [u8],
+) -> Result<(), S::Error> {
+    let mut rest = data;
+    for f in fields {
+        let raw = s.int(f)?;
+        let n = usize::from(f.bits / 8).min(rest.len());
+        let (chunk, tail) = core::mem::take(&mut rest).split_at_mut(n);
+        for (i, b) in chunk.iter_mut().enumerate() {
+            *b = (raw >> (8 * i)) as u8;
+        }
+        rest = tail;
+    }
+    Ok(())
 }
 
 /// Defines every message from one entry each (see the module docs for what an entry yields).
@@ -277,6 +317,14 @@ messages! {
         }
         /// Group setpoint slots 0..3.
         pub const GROUP_SLOTS: [Field; 4] = [GROUP_SLOT0, GROUP_SLOT1, GROUP_SLOT2, GROUP_SLOT3];
+        /// The block fields of `UpdateData`, in byte order.
+        pub const UPDATE_DATA_FIELDS: [Field; 2] = [UPD_D0, UPD_D1];
+        /// The block fields of `UpdateDataFd`, in byte order.
+        pub const UPDATE_DATA_FD_FIELDS: [Field; 16] = [
+            UPD_FD_W0, UPD_FD_W1, UPD_FD_W2, UPD_FD_W3, UPD_FD_W4, UPD_FD_W5, UPD_FD_W6, UPD_FD_W7,
+            UPD_FD_W8, UPD_FD_W9, UPD_FD_W10, UPD_FD_W11, UPD_FD_W12, UPD_FD_W13, UPD_FD_W14,
+            UPD_FD_W15,
+        ];
     }
 
     /// Emergency stop (id 0x000, the highest priority).
@@ -1146,6 +1194,290 @@ messages! {
         golden: [
             "BusStats 3 rx errors, 70000 tx dropped", node 1, classic, 0x331,
             "03 00 00 00 70 11 01 00" => Message::BusStats { rx_errors: 3, tx_dropped: 70_000 };
+        ],
+    }
+
+    /// Opens a firmware-update session (docs/protocol.md, "Firmware update"): accepted only by
+    /// a disabled (or ready) node, answered by an [`Message::UpdateAck`] that grants the first
+    /// window, or refused with its [`UpdateStatus`].
+    UpdateBegin {
+        /// Sealed image length, bytes (the header's `image_len`; the signature is not counted).
+        image_len: u32,
+        /// The chip the image was built for (`vlca_image::ChipId` number).
+        chip: u8,
+        /// The [`crate::PROTOCOL_HASH`] the image speaks.
+        protocol_hash: u32,
+    } = 0x40 {
+        len: 8, classic, NodeOrAll, HostToNode,
+        doc: "opens a firmware-update session (disabled node only); answered by UpdateAck",
+        fields: [
+            /// UpdateBegin: image length.
+            UPD_IMAGE_LEN = Field::integer("image_len", 0, 24, false, "sealed image length, bytes"),
+            /// UpdateBegin: chip.
+            UPD_CHIP = Field::integer("chip", 24, 8, false, "chip id of the image (vlca-image ChipId)"),
+            /// UpdateBegin: protocol hash.
+            UPD_PROTOCOL = Field::integer(
+                "protocol_hash", 32, 32, false, "PROTOCOL_HASH the image speaks",
+            ),
+        ],
+        write(w) Message::UpdateBegin { image_len, chip, protocol_hash } => {
+            w.int(&UPD_IMAGE_LEN, i64::from(*image_len))?;
+            w.int(&UPD_CHIP, i64::from(*chip))?;
+            w.int(&UPD_PROTOCOL, i64::from(*protocol_hash))?;
+        },
+        read(r, low) Message::UpdateBegin {
+            image_len: r.int(&UPD_IMAGE_LEN)? as u32,
+            chip: r.int(&UPD_CHIP)? as u8,
+            protocol_hash: r.int(&UPD_PROTOCOL)? as u32,
+        },
+        golden: [
+            "UpdateBegin 55296 B, chip 1, hash 0xdeadbeef", node 1, classic, 0x401,
+            "00 d8 00 01 ef be ad de" => Message::UpdateBegin {
+                image_len: 55_296,
+                chip: 1,
+                protocol_hash: 0xdead_beef,
+            };
+            "UpdateBegin, all nodes", node 0, classic, 0x400,
+            "00 d8 00 01 ef be ad de" => Message::UpdateBegin {
+                image_len: 55_296,
+                chip: 1,
+                protocol_hash: 0xdead_beef,
+            };
+        ],
+    }
+
+    /// One block of the transfer (the signature, then the image) in a classic frame.
+    UpdateData {
+        /// Block number, wrapping (block `n` starts at transfer byte `6 n`).
+        seq: u16,
+        /// The block's bytes (the last block is padded with zeros).
+        data: [u8; crate::update::CLASSIC_BLOCK_LEN],
+    } = 0x41 {
+        len: 8, classic, NodeOrAll, HostToNode,
+        doc: "one 6-byte block of the update transfer (signature, then image)",
+        fields: [
+            /// Update block sequence number.
+            UPD_SEQ = Field::integer("seq", 0, 16, false, "block number (wraps)"),
+            /// UpdateData: block bytes 0..=3.
+            UPD_D0 = Field::integer("d0", 16, 32, false, "block bytes 0..=3"),
+            /// UpdateData: block bytes 4..=5.
+            UPD_D1 = Field::integer("d1", 48, 16, false, "block bytes 4..=5"),
+        ],
+        write(w) Message::UpdateData { seq, data } => {
+            w.int(&UPD_SEQ, i64::from(*seq))?;
+            write_block(w, &UPDATE_DATA_FIELDS, data)?;
+        },
+        read(r, low) {
+            let seq = r.int(&UPD_SEQ)? as u16;
+            let mut data = [0u8; crate::update::CLASSIC_BLOCK_LEN];
+            read_block(r, &UPDATE_DATA_FIELDS, &mut data)?;
+            Message::UpdateData { seq, data }
+        },
+        golden: [
+            "UpdateData seq 0x0102", node 0, classic, 0x410, "02 01 10 11 12 13 14 15"
+                => Message::UpdateData { seq: 0x0102, data: [0x10, 0x11, 0x12, 0x13, 0x14, 0x15] };
+        ],
+    }
+
+    /// One block of the transfer in a CAN FD frame.
+    UpdateDataFd {
+        /// Block number, wrapping (block `n` starts at transfer byte `62 n`).
+        seq: u16,
+        /// The block's bytes (the last block is padded with zeros).
+        data: [u8; crate::update::FD_BLOCK_LEN],
+    } = 0x42 {
+        len: 64, fd_only, NodeOrAll, HostToNode,
+        doc: "CAN FD only: one 62-byte block of the update transfer",
+        fields: [
+            UPD_SEQ,
+            /// UpdateDataFd: image bytes 2..=5 of the frame, little-endian.
+            UPD_FD_W0 = Field::integer("w0", 16, 32, false, "block bytes 0..=3"),
+            /// UpdateDataFd: image bytes 6..=9 of the frame, little-endian.
+            UPD_FD_W1 = Field::integer("w1", 48, 32, false, "block bytes 4..=7"),
+            /// UpdateDataFd: image bytes 10..=13 of the frame, little-endian.
+            UPD_FD_W2 = Field::integer("w2", 80, 32, false, "block bytes 8..=11"),
+            /// UpdateDataFd: image bytes 14..=17 of the frame, little-endian.
+            UPD_FD_W3 = Field::integer("w3", 112, 32, false, "block bytes 12..=15"),
+            /// UpdateDataFd: image bytes 18..=21 of the frame, little-endian.
+            UPD_FD_W4 = Field::integer("w4", 144, 32, false, "block bytes 16..=19"),
+            /// UpdateDataFd: image bytes 22..=25 of the frame, little-endian.
+            UPD_FD_W5 = Field::integer("w5", 176, 32, false, "block bytes 20..=23"),
+            /// UpdateDataFd: image bytes 26..=29 of the frame, little-endian.
+            UPD_FD_W6 = Field::integer("w6", 208, 32, false, "block bytes 24..=27"),
+            /// UpdateDataFd: image bytes 30..=33 of the frame, little-endian.
+            UPD_FD_W7 = Field::integer("w7", 240, 32, false, "block bytes 28..=31"),
+            /// UpdateDataFd: image bytes 34..=37 of the frame, little-endian.
+            UPD_FD_W8 = Field::integer("w8", 272, 32, false, "block bytes 32..=35"),
+            /// UpdateDataFd: image bytes 38..=41 of the frame, little-endian.
+            UPD_FD_W9 = Field::integer("w9", 304, 32, false, "block bytes 36..=39"),
+            /// UpdateDataFd: image bytes 42..=45 of the frame, little-endian.
+            UPD_FD_W10 = Field::integer("w10", 336, 32, false, "block bytes 40..=43"),
+            /// UpdateDataFd: image bytes 46..=49 of the frame, little-endian.
+            UPD_FD_W11 = Field::integer("w11", 368, 32, false, "block bytes 44..=47"),
+            /// UpdateDataFd: image bytes 50..=53 of the frame, little-endian.
+            UPD_FD_W12 = Field::integer("w12", 400, 32, false, "block bytes 48..=51"),
+            /// UpdateDataFd: image bytes 54..=57 of the frame, little-endian.
+            UPD_FD_W13 = Field::integer("w13", 432, 32, false, "block bytes 52..=55"),
+            /// UpdateDataFd: image bytes 58..=61 of the frame, little-endian.
+            UPD_FD_W14 = Field::integer("w14", 464, 32, false, "block bytes 56..=59"),
+            /// UpdateDataFd: the last two block bytes.
+            UPD_FD_W15 = Field::integer("w15", 496, 16, false, "block bytes 60..=61"),
+        ],
+        write(w) Message::UpdateDataFd { seq, data } => {
+            w.int(&UPD_SEQ, i64::from(*seq))?;
+            write_block(w, &UPDATE_DATA_FD_FIELDS, data)?;
+        },
+        read(r, low) {
+            let seq = r.int(&UPD_SEQ)? as u16;
+            let mut data = [0u8; crate::update::FD_BLOCK_LEN];
+            read_block(r, &UPDATE_DATA_FD_FIELDS, &mut data)?;
+            Message::UpdateDataFd { seq, data }
+        },
+        golden: [
+            "UpdateDataFd seq 7, bytes 0..61", node 0, fd_only, 0x420,
+            "07 00 00 01 02 03 04 05 06 07 08 09 0a 0b 0c 0d 0e 0f 10 11 12 13 14 15 16 17 18 19 1a 1b 1c 1d \
+             1e 1f 20 21 22 23 24 25 26 27 28 29 2a 2b 2c 2d 2e 2f 30 31 32 33 34 35 36 37 38 39 3a 3b 3c 3d" => Message::UpdateDataFd { seq: 7, data: FD_BLOCK };
+        ],
+    }
+
+    /// Acknowledgement or refusal of update blocks, with the window the host may send next.
+    UpdateAck {
+        /// The next block the node expects.
+        next_seq: u16,
+        /// Blocks the host may send from `next_seq` on (0: wait for the next acknowledgement).
+        window: u16,
+        /// `ok`, or why the last block or begin was refused.
+        status: UpdateStatus,
+    } = 0x43 {
+        len: 5, classic, Node, NodeToHost,
+        doc: "update acknowledgement: next block expected, window granted, status",
+        fields: [
+            /// UpdateAck: next block.
+            UPD_NEXT = Field::integer("next_seq", 0, 16, false, "next block expected"),
+            /// UpdateAck: window.
+            UPD_WINDOW = Field::integer(
+                "window", 16, 16, false, "blocks the host may send from next_seq on",
+            ),
+            /// UpdateAck: status.
+            UPD_ACK_STATUS = Field::enumerated(
+                "status", 32, 8, &UpdateStatus::NAMES, "ok, or why not",
+            ),
+        ],
+        write(w) Message::UpdateAck { next_seq, window, status } => {
+            w.int(&UPD_NEXT, i64::from(*next_seq))?;
+            w.int(&UPD_WINDOW, i64::from(*window))?;
+            w.int(&UPD_ACK_STATUS, i64::from(status.number()))?;
+        },
+        read(r, low) Message::UpdateAck {
+            next_seq: r.int(&UPD_NEXT)? as u16,
+            window: r.int(&UPD_WINDOW)? as u16,
+            status: en(r, &UPD_ACK_STATUS, UpdateStatus::from_u8)?,
+        },
+        golden: [
+            "UpdateAck next 342, window 341, ok", node 1, classic, 0x431, "56 01 55 01 00"
+                => Message::UpdateAck { next_seq: 342, window: 341, status: UpdateStatus::Ok };
+            "UpdateAck window_overflow", node 1, classic, 0x431, "56 01 00 00 0c"
+                => Message::UpdateAck {
+                    next_seq: 342,
+                    window: 0,
+                    status: UpdateStatus::WindowOverflow,
+                };
+        ],
+    }
+
+    /// Ends the transfer: the node checks the image and its signature and marks the swap.
+    UpdateCommit {
+        /// The image's CRC-32, as its header carries it.
+        image_crc: u32,
+    } = 0x44 {
+        len: 4, classic, NodeOrAll, HostToNode,
+        doc: "ends the update transfer; answered by UpdateReport",
+        fields: [
+            /// UpdateCommit: the image CRC.
+            UPD_CRC = Field::integer("image_crc", 0, 32, false, "the image header's CRC-32"),
+        ],
+        write(w) Message::UpdateCommit { image_crc } => {
+            w.int(&UPD_CRC, i64::from(*image_crc))?;
+        },
+        read(r, low) Message::UpdateCommit { image_crc: r.int(&UPD_CRC)? as u32 },
+        golden: [
+            "UpdateCommit crc 0x12345678", node 2, classic, 0x442, "78 56 34 12"
+                => Message::UpdateCommit { image_crc: 0x1234_5678 };
+        ],
+    }
+
+    /// Where the node's update stands: the answer to a commit, an abort, a report request and
+    /// a confirm, and the outcome of a trial boot's self-check.
+    UpdateReport {
+        /// Outcome of the last request.
+        status: UpdateStatus,
+        /// Where the update logic stands.
+        phase: UpdatePhase,
+        /// The next block expected (0 outside a session).
+        next_seq: u16,
+        /// Image bytes written to the update partition in this session.
+        written: u32,
+    } = 0x45 {
+        len: 8, classic, Node, NodeToHost,
+        doc: "update status: outcome, phase, next block, bytes written",
+        fields: [
+            /// UpdateReport: status.
+            UPD_REP_STATUS = Field::enumerated(
+                "status", 0, 8, &UpdateStatus::NAMES, "outcome of the last request",
+            ),
+            /// UpdateReport: phase.
+            UPD_REP_PHASE = Field::enumerated(
+                "phase", 8, 8, &UpdatePhase::NAMES, "where the update stands",
+            ),
+            /// UpdateReport: next block.
+            UPD_REP_NEXT = Field::integer("next_seq", 16, 16, false, "next block expected"),
+            /// UpdateReport: bytes written.
+            UPD_REP_WRITTEN = Field::integer(
+                "written", 32, 32, false, "image bytes written to the update partition",
+            ),
+        ],
+        write(w) Message::UpdateReport { status, phase, next_seq, written } => {
+            w.int(&UPD_REP_STATUS, i64::from(status.number()))?;
+            w.int(&UPD_REP_PHASE, i64::from(phase.number()))?;
+            w.int(&UPD_REP_NEXT, i64::from(*next_seq))?;
+            w.int(&UPD_REP_WRITTEN, i64::from(*written))?;
+        },
+        read(r, low) Message::UpdateReport {
+            status: en(r, &UPD_REP_STATUS, UpdateStatus::from_u8)?,
+            phase: en(r, &UPD_REP_PHASE, UpdatePhase::from_u8)?,
+            next_seq: r.int(&UPD_REP_NEXT)? as u16,
+            written: r.int(&UPD_REP_WRITTEN)? as u32,
+        },
+        golden: [
+            "UpdateReport ok, marked, 9227, 55296 B", node 1, classic, 0x451,
+            "00 03 0b 24 00 d8 00 00" => Message::UpdateReport {
+                status: UpdateStatus::Ok,
+                phase: UpdatePhase::Marked,
+                next_seq: 9227,
+                written: 55_296,
+            };
+        ],
+    }
+
+    /// Abort the session, ask for an [`Message::UpdateReport`], or confirm a trial boot.
+    UpdateControl(UpdateCommand) = 0x46 {
+        len: 1, classic, NodeOrAll, HostToNode,
+        doc: "update control: abort, report, or confirm a trial boot",
+        fields: [
+            /// UpdateControl: the command.
+            UPD_COMMAND = Field::enumerated(
+                "command", 0, 8, &UpdateCommand::NAMES, "abort, report or confirm",
+            ),
+        ],
+        write(w) Message::UpdateControl(cmd) => {
+            w.int(&UPD_COMMAND, i64::from(cmd.number()))?;
+        },
+        read(r, low) Message::UpdateControl(en(r, &UPD_COMMAND, UpdateCommand::from_u8)?),
+        golden: [
+            "UpdateControl abort", node 1, classic, 0x461, "01"
+                => Message::UpdateControl(UpdateCommand::Abort);
+            "UpdateControl confirm, all nodes", node 0, classic, 0x460, "03"
+                => Message::UpdateControl(UpdateCommand::Confirm);
         ],
     }
 }

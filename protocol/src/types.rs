@@ -109,6 +109,9 @@ macro_rules! wire_enum {
     };
 }
 
+// The update messages' enumerations (`crate::update`) are declared with the same macro.
+pub(crate) use wire_enum;
+
 wire_enum! {
     /// The node state machine, CiA 402 style: disabled -> ready -> enabled -> fault.
     ///
