@@ -11,7 +11,9 @@
 //! - [`thermal`]: the two-node winding observer, derating and time-to-derate;
 //! - [`safety`]: the CiA 402-style state machine, the command watchdog and the fault checks;
 //! - [`modes`]: joint position, motor position, joint impedance and the moment-arm map;
-//! - [`node`]: the [`Node`] that ties them to CAN frames; the driver seam is in [`io`].
+//! - [`node`]: the [`Node`] that ties them to CAN frames; the driver seam is in [`io`];
+//! - [`update`]: firmware update over the bus (the session, its checks, the trial boot's
+//!   self-check) over a board's update partition.
 //!
 //! ```
 //! use vlca_firmware::{Config, CurrentSample, ForceSample, Instant, Node};
@@ -52,6 +54,7 @@ pub mod node;
 pub mod safety;
 pub mod sensing;
 pub mod thermal;
+pub mod update;
 
 pub use config::Config;
 pub use io::{CurrentSample, ForceSample, Instant, PhaseDuties};

@@ -22,6 +22,11 @@ impl Node {
         };
         let mine = node == self.node_id;
         match msg {
+            Message::UpdateBegin { .. }
+            | Message::UpdateData { .. }
+            | Message::UpdateDataFd { .. }
+            | Message::UpdateCommit { .. }
+            | Message::UpdateControl(_) => self.update_frame(now, node, &msg),
             Message::EmergencyStop => self.raise_fault(now, FaultCode::EmergencyStop, 0),
             Message::GroupSetpoint { group, values } => self.group_setpoint(now, group, values),
             Message::Nmt(cmd) if mine || node.is_broadcast() => self.nmt(now, cmd),

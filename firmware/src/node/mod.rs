@@ -27,7 +27,8 @@
 //! - [`measure`]: samples to physical quantities (force, positions, velocities);
 //! - [`control`]: the protocol-free controller, which steps on those quantities and knows no
 //!   frames, and the current step;
-//! - [`publish`]: telemetry, heartbeats, faults and acknowledgements out, through [`tx`].
+//! - [`publish`]: telemetry, heartbeats, faults and acknowledgements out, through [`tx`];
+//! - [`update`]: the update messages, handed to [`crate::update::Updater`], and its flash jobs.
 //!
 //! Configuration apart from state (as in quartiq's idsp): what derives from the [`Config`]
 //! (gains, limits, filter coefficients, the observer's design) is rebuilt from it on every
@@ -41,6 +42,7 @@ pub mod params;
 pub mod publish;
 pub mod supervision;
 pub mod tx;
+pub mod update;
 
 use crate::config::Config;
 use crate::foc::{CurrentController, FocOutput};
@@ -52,6 +54,7 @@ use crate::safety::watchdog::Watchdog;
 use crate::safety::ActiveShort;
 use crate::sensing::calibration::{CalibrationError, StiffnessCalibration, StiffnessFit};
 use crate::thermal::ThermalObserver;
+use crate::update::Updater;
 use control::ControlConfig;
 use measure::Measurement;
 use supervision::Checks;
@@ -322,6 +325,8 @@ pub struct Node {
     encode_failures: u32,
     config: Config,
     node_id: NodeId,
+    /// Firmware update over the bus (`crate::update`): last, away from the loops' fields.
+    update: Updater,
 }
 
 impl Node {
@@ -371,6 +376,7 @@ impl Node {
                 current_limit_a: working.current.i_max_a,
                 ..NodeTelemetry::default()
             },
+            update: Updater::new(),
         };
         if !valid {
             n.raise_fault(Instant::default(), FaultCode::ConfigInvalid, 0);

@@ -37,6 +37,10 @@ impl Node {
     /// Applies a setpoint directly (what a setpoint frame does), for the simulator and tests.
     /// A non-finite setpoint raises `NonFiniteSetpoint`.
     pub fn command(&mut self, now: Instant, sp: Setpoint) {
+        // An open update session refuses motion (the setpoint is dropped, not followed later).
+        if self.refused_by_update(false) {
+            return;
+        }
         if !sp.is_finite() {
             self.raise_fault(now, FaultCode::NonFiniteSetpoint, 0);
             return;
@@ -58,6 +62,7 @@ impl Node {
     /// Applies a node-management command directly (what an `Nmt` frame does).
     pub fn nmt(&mut self, now: Instant, cmd: NmtCommand) {
         match cmd {
+            NmtCommand::Enable if self.refused_by_update(true) => {}
             NmtCommand::Enable => {
                 if self.state == State::Disabled && self.ready_conditions() {
                     self.transition(now, Event::ChecksOk);

@@ -1,0 +1,636 @@
+//! Firmware update over the bus: the node's side of the update messages (docs/protocol.md,
+//! "Firmware update"), the checks that refuse a wrong image before the update partition is
+//! touched, and the trial boot's self-check.
+//!
+//! The [`Updater`] is a state machine over RAM only. Frames reach it through
+//! [`crate::Node::handle_frame`], which never touches flash: a received block is copied into a
+//! one-page buffer, and the flash jobs (write a page, verify and mark, mark the boot good) wait
+//! for the board's [`crate::Node::update_service`], one job per call, each bounded (one page
+//! erase and program, or one signature check). The flash itself is behind [`UpdateStorage`];
+//! [`embassy::EmbassyBootStorage`] (feature `embassy-boot`) puts it on embassy-boot's
+//! blocking updater, whose bootloader does the power-fail-safe swap and the rollback: this
+//! module has no swap logic.
+//!
+//! What is refused, and when (every refusal an [`UpdateStatus`]):
+//! - at `UpdateBegin`, before anything is buffered: a node that is not disabled or ready, a
+//!   trial boot not yet confirmed, another chip, another protocol hash, an image larger than
+//!   the active partition;
+//! - when the transfer's first 64 bytes (the signature) are in: an all-zero signature
+//!   (`unsigned`);
+//! - when the image header (bytes 0x400..0x440) is in, before the first page is written: a bad
+//!   header, and a header whose chip, protocol hash or length disagrees;
+//! - at `UpdateCommit`: a CRC-32 over the received bytes that differs from the header's or the
+//!   commit's, then a signature that does not verify (`bad_signature`): the swap is marked
+//!   only after both pass.
+//!
+//! The trial boot ([`BootState::Trial`]): after a swap the bootloader boots the new image
+//! once; it stays only if it is marked good before the next reset. The core marks it (through
+//! [`UpdateStorage::mark_booted`], in `update_service`) when its self-check passes: the node
+//! stays enabled for [`TRIAL_ENABLED_US`] without a fault, or the host sends
+//! `UpdateControl confirm` while the sensors are plausible (the node has been ready) and no
+//! fault is latched. A fault during the trial fails it: the node reports `self_check_failed`
+//! and asks for a reset ([`crate::Node::take_reset_request`]), at which the bootloader rolls
+//! back.
+
+pub mod storage;
+
+#[cfg(feature = "embassy-boot")]
+pub mod embassy;
+
+#[cfg(test)]
+mod tests;
+
+pub use storage::{BootState, StorageError, UpdateStorage};
+
+use crate::safety::state::State;
+use vlca_image::crc::Crc32;
+use vlca_image::{ChipId, Header, CRC_FIELD, HEADER_LEN, HEADER_OFFSET, MIN_IMAGE_LEN};
+use vlca_protocol::update::{CLASSIC_BLOCK_LEN, FD_BLOCK_LEN, MAX_IMAGE_LEN, SIGNATURE_LEN};
+use vlca_protocol::{FaultCode, Message, UpdateCommand, UpdatePhase, UpdateStatus, PROTOCOL_HASH};
+
+/// Bytes the node buffers before it writes them: one STM32G4 flash page (2 KiB, RM0440
+/// section 3.3 "FLASH functional description", "Flash memory organization"; 2 KiB pages in
+/// single-bank mode on the G431 and in dual-bank mode on the G474). The update partition's
+/// erase size must divide it.
+pub const PAGE_LEN: usize = 2048;
+
+/// The buffer: a page, plus the tail of the block that completes it.
+const BUF_LEN: usize = PAGE_LEN + FD_BLOCK_LEN;
+
+/// A session with no update frame for this long is closed (`aborted`), so that a host that
+/// went away does not leave the node refusing `Enable` forever.
+pub const SESSION_TIMEOUT_US: u64 = 5_000_000;
+
+/// How long a trial boot must stay enabled without a fault to pass its self-check: the
+/// requirement's "no fault within the first seconds after enable".
+pub const TRIAL_ENABLED_US: u64 = 2_000_000;
+
+/// Where the header ends in the image.
+const HEADER_END: u32 = (HEADER_OFFSET + HEADER_LEN) as u32;
+
+/// The header's CRC field, which the image CRC reads as zero.
+const CRC_AT: u32 = (HEADER_OFFSET + CRC_FIELD) as u32;
+
+/// What a board gives the core so that it can take updates ([`crate::Node::set_update_config`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UpdateConfig {
+    /// The chip this board is: an image for another is refused.
+    pub chip: ChipId,
+    /// The owner's Ed25519 public key (`vlca image keygen`); only images it verifies are marked.
+    pub public_key: [u8; 32],
+    /// Size of the active partition, bytes: the largest image that can be swapped in.
+    pub max_image_len: u32,
+}
+
+/// The framing of a session's blocks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BlockKind {
+    /// `UpdateData`, 6 bytes a block.
+    Classic,
+    /// `UpdateDataFd`, 62 bytes a block.
+    Fd,
+}
+
+impl BlockKind {
+    /// Transfer bytes a block carries.
+    pub const fn bytes(self) -> u32 {
+        match self {
+            BlockKind::Classic => CLASSIC_BLOCK_LEN as u32,
+            BlockKind::Fd => FD_BLOCK_LEN as u32,
+        }
+    }
+}
+
+/// What the update logic reads of the node.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct NodeView {
+    /// The node's state.
+    pub state: State,
+    /// The latched fault.
+    pub fault: FaultCode,
+    /// Sensors plausible: a force sample has been seen and the bus voltage is within limits.
+    pub sensors_ok: bool,
+}
+
+/// One open session.
+#[derive(Clone, Debug)]
+struct Session {
+    image_len: u32,
+    /// Set by the first block.
+    kind: Option<BlockKind>,
+    next_index: u32,
+    signature: [u8; SIGNATURE_LEN],
+    /// Image bytes not yet written; `buf[0]` is image byte `buf_offset`.
+    buf: [u8; BUF_LEN],
+    buf_len: usize,
+    buf_offset: u32,
+    written: u32,
+    /// The header, once received and checked.
+    header: Option<Header>,
+    crc: Crc32,
+    /// The `next_index` a refusal was last sent for: one per value, not one per block.
+    nak_for: Option<u32>,
+    commit: bool,
+    last_frame_us: u64,
+}
+
+impl Session {
+    fn new(image_len: u32, now_us: u64) -> Self {
+        Self {
+            image_len,
+            kind: None,
+            next_index: 0,
+            signature: [0; SIGNATURE_LEN],
+            buf: [0; BUF_LEN],
+            buf_len: 0,
+            buf_offset: 0,
+            written: 0,
+            header: None,
+            crc: Crc32::new(),
+            nak_for: None,
+            commit: false,
+            last_frame_us: now_us,
+        }
+    }
+
+    fn total(&self) -> u32 {
+        SIGNATURE_LEN as u32 + self.image_len
+    }
+
+    fn block_len(&self) -> u32 {
+        self.kind.map_or(CLASSIC_BLOCK_LEN as u32, BlockKind::bytes)
+    }
+
+    fn received(&self) -> u32 {
+        self.next_index
+            .saturating_mul(self.block_len())
+            .min(self.total())
+    }
+
+    fn all_received(&self) -> bool {
+        self.received() >= self.total()
+    }
+
+    /// A page (or the last part of the image) waits for `update_service`.
+    fn flush_pending(&self) -> bool {
+        self.buf_len >= PAGE_LEN || (self.all_received() && self.buf_len > 0)
+    }
+
+    /// Blocks the host may send from `next_index` on: up to the one that completes the
+    /// buffered page, none while a page waits to be written.
+    fn window(&self) -> u32 {
+        if self.flush_pending() || self.commit {
+            return 0;
+        }
+        let b = self.block_len();
+        // Without a first block the kind is unknown: grant what the smaller block fills.
+        let boundary = (SIGNATURE_LEN as u32 + self.buf_offset + PAGE_LEN as u32).min(self.total());
+        let next = self.next_index.saturating_mul(b);
+        let blocks = boundary.saturating_sub(next).div_ceil(b);
+        let left = self.total().div_ceil(b).saturating_sub(self.next_index);
+        blocks.min(left).min(u32::from(u16::MAX))
+    }
+
+    /// Takes one accepted block's bytes.
+    fn take(&mut self, data: &[u8]) {
+        let start = self.next_index.saturating_mul(self.block_len());
+        for (t, &b) in (start..self.total()).zip(data.iter()) {
+            if let Some(s) = self.signature.get_mut(t as usize) {
+                *s = b;
+                continue;
+            }
+            let at = t - SIGNATURE_LEN as u32;
+            // The image CRC reads the header's CRC field as zero (vlca-image `image_crc`).
+            let crc_byte = if (CRC_AT..CRC_AT + 4).contains(&at) {
+                0
+            } else {
+                b
+            };
+            self.crc.update(&[crc_byte]);
+            if let Some(slot) = self.buf.get_mut(self.buf_len) {
+                *slot = b;
+                self.buf_len += 1;
+            }
+        }
+        self.next_index = self.next_index.saturating_add(1);
+        self.nak_for = None;
+    }
+
+    /// Checks the header once it is buffered.
+    fn check_header(&mut self, chip: ChipId) -> Result<(), UpdateStatus> {
+        if self.header.is_some() || self.buf_offset != 0 || (self.buf_len as u32) < HEADER_END {
+            return Ok(());
+        }
+        let bytes = self
+            .buf
+            .get(HEADER_OFFSET..HEADER_OFFSET + HEADER_LEN)
+            .ok_or(UpdateStatus::BadHeader)?;
+        let h = Header::parse(bytes).map_err(|_| UpdateStatus::BadHeader)?;
+        if h.chip != chip {
+            return Err(UpdateStatus::WrongChip);
+        }
+        if h.protocol_hash != u64::from(PROTOCOL_HASH) {
+            return Err(UpdateStatus::WrongProtocol);
+        }
+        if !h.is_sealed() || h.image_len != self.image_len {
+            return Err(UpdateStatus::BadHeader);
+        }
+        self.header = Some(h);
+        Ok(())
+    }
+}
+
+/// The trial boot's self-check.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Trial {
+    /// When the node entered `Enabled` (the present stretch).
+    enabled_since_us: Option<u64>,
+    /// The host asked to confirm and the check allowed it.
+    confirm: bool,
+    failed: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Boot {
+    /// Not asked yet (before the first `update_service`).
+    Unknown,
+    Confirmed,
+    Trial(Trial),
+}
+
+/// The node's update logic (see the module docs). It lives at the end of the [`crate::Node`].
+#[derive(Clone, Debug)]
+pub struct Updater {
+    config: Option<UpdateConfig>,
+    boot: Boot,
+    session: Option<Session>,
+    /// The verified image is marked: the next reset swaps it in.
+    marked: bool,
+    reset_wanted: bool,
+    /// Motion commands and enables refused during sessions.
+    refused: u32,
+}
+
+impl Default for Updater {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+fn ack(s: &Session, status: UpdateStatus) -> Message {
+    Message::UpdateAck {
+        next_seq: s.next_index as u16,
+        window: s.window() as u16,
+        status,
+    }
+}
+
+impl Updater {
+    /// No configuration: every begin is refused with `not_supported`.
+    pub const fn new() -> Self {
+        Self {
+            config: None,
+            boot: Boot::Unknown,
+            session: None,
+            marked: false,
+            reset_wanted: false,
+            refused: 0,
+        }
+    }
+
+    /// Sets what the board's update partition takes.
+    pub fn configure(&mut self, config: UpdateConfig) {
+        self.config = Some(config);
+    }
+
+    /// True while a session is open: `Enable` and motion commands are refused.
+    pub fn is_open(&self) -> bool {
+        self.session.is_some()
+    }
+
+    /// Motion commands and enables refused because a session was open.
+    pub fn refused(&self) -> u32 {
+        self.refused
+    }
+
+    /// Where the update logic stands.
+    pub fn phase(&self) -> UpdatePhase {
+        match (&self.session, self.boot) {
+            (Some(s), _) if s.commit => UpdatePhase::Committing,
+            (Some(_), _) => UpdatePhase::Receiving,
+            (None, _) if self.marked => UpdatePhase::Marked,
+            (None, Boot::Trial(_)) => UpdatePhase::Trial,
+            (None, _) => UpdatePhase::Idle,
+        }
+    }
+
+    /// The report of the present phase with `status`.
+    pub fn report(&self, status: UpdateStatus) -> Message {
+        let (next_seq, written) = self
+            .session
+            .as_ref()
+            .map_or((0, 0), |s| (s.next_index as u16, s.written));
+        Message::UpdateReport {
+            status,
+            phase: self.phase(),
+            next_seq,
+            written,
+        }
+    }
+
+    /// Counts a refused enable or motion command and answers an enable with `busy`.
+    pub fn refuse(&mut self) -> Message {
+        self.refused = self.refused.saturating_add(1);
+        self.report(UpdateStatus::Busy)
+    }
+
+    /// True once after a commit marked the swap or a trial boot failed: the board resets
+    /// (the bootloader then swaps or rolls back).
+    pub fn take_reset_request(&mut self) -> bool {
+        core::mem::take(&mut self.reset_wanted)
+    }
+
+    /// `UpdateBegin`: opens a session (restarting an open one) or refuses it.
+    pub fn begin(
+        &mut self,
+        now_us: u64,
+        view: &NodeView,
+        image_len: u32,
+        chip: u8,
+        protocol_hash: u32,
+    ) -> Message {
+        let refuse = |status| Message::UpdateAck {
+            next_seq: 0,
+            window: 0,
+            status,
+        };
+        let Some(cfg) = self.config else {
+            return refuse(UpdateStatus::NotSupported);
+        };
+        if self.marked {
+            return refuse(UpdateStatus::Busy);
+        }
+        if matches!(self.boot, Boot::Trial(_)) {
+            return refuse(UpdateStatus::TrialPending);
+        }
+        if !matches!(view.state, State::Disabled | State::Ready) {
+            return refuse(UpdateStatus::NotDisabled);
+        }
+        if u32::from(chip) != cfg.chip as u32 {
+            return refuse(UpdateStatus::WrongChip);
+        }
+        if protocol_hash != PROTOCOL_HASH {
+            return refuse(UpdateStatus::WrongProtocol);
+        }
+        if image_len > cfg.max_image_len || image_len > MAX_IMAGE_LEN {
+            return refuse(UpdateStatus::TooLarge);
+        }
+        if (image_len as usize) < MIN_IMAGE_LEN {
+            return refuse(UpdateStatus::BadHeader);
+        }
+        let s = Session::new(image_len, now_us);
+        let m = ack(&s, UpdateStatus::Ok);
+        self.session = Some(s);
+        m
+    }
+
+    /// A refusal for the session's present `next_index`, once per value.
+    fn nak(&mut self, status: UpdateStatus) -> Option<Message> {
+        let s = self.session.as_mut()?;
+        if s.nak_for == Some(s.next_index) {
+            return None;
+        }
+        s.nak_for = Some(s.next_index);
+        Some(ack(s, status))
+    }
+
+    /// Closes the session with `status` and answers with an acknowledgement that grants
+    /// nothing.
+    fn close(&mut self, status: UpdateStatus) -> Message {
+        let m = self.session.as_ref().map_or(
+            Message::UpdateAck {
+                next_seq: 0,
+                window: 0,
+                status,
+            },
+            |s| Message::UpdateAck {
+                next_seq: s.next_index as u16,
+                window: 0,
+                status,
+            },
+        );
+        self.session = None;
+        m
+    }
+
+    /// `UpdateData` / `UpdateDataFd`: takes the block if it is the next one inside the window.
+    /// Blocks without a session are ignored (a broadcast transfer reaches nodes that refused
+    /// its begin).
+    pub fn block(
+        &mut self,
+        now_us: u64,
+        kind: BlockKind,
+        seq: u16,
+        data: &[u8],
+    ) -> Option<Message> {
+        let chip = self.config?.chip;
+        let s = self.session.as_mut()?;
+        s.last_frame_us = now_us;
+        if *s.kind.get_or_insert(kind) != kind {
+            return self.nak(UpdateStatus::WrongBlockKind);
+        }
+        let window = s.window();
+        let ahead = seq.wrapping_sub(s.next_index as u16) as i16;
+        let status = if ahead < 0 {
+            UpdateStatus::StaleSequence
+        } else if ahead as u32 >= window {
+            // Also block `next_index` itself while a page waits (window 0).
+            UpdateStatus::WindowOverflow
+        } else if ahead > 0 {
+            UpdateStatus::SequenceGap
+        } else {
+            UpdateStatus::Ok
+        };
+        if status != UpdateStatus::Ok {
+            return self.nak(status);
+        }
+        let sig_done_before = s.received() >= SIGNATURE_LEN as u32;
+        s.take(data);
+        if !sig_done_before
+            && s.received() >= SIGNATURE_LEN as u32
+            && s.signature.iter().all(|&b| b == 0)
+        {
+            return Some(self.close(UpdateStatus::Unsigned));
+        }
+        if let Err(status) = s.check_header(chip) {
+            return Some(self.close(status));
+        }
+        None
+    }
+
+    /// `UpdateCommit`: checks the CRC and queues the signature check, or refuses.
+    pub fn commit(&mut self, now_us: u64, image_crc: u32) -> Option<Message> {
+        let Some(s) = self.session.as_mut() else {
+            return Some(self.report(UpdateStatus::NoSession));
+        };
+        s.last_frame_us = now_us;
+        if s.commit || s.flush_pending() {
+            return Some(self.report(UpdateStatus::Busy));
+        }
+        if !s.all_received() {
+            return Some(self.report(UpdateStatus::Incomplete));
+        }
+        let computed = s.crc.finish();
+        let ok = s
+            .header
+            .is_some_and(|h| h.crc32 == computed && h.crc32 == image_crc);
+        if !ok {
+            self.session = None;
+            return Some(self.report(UpdateStatus::CrcMismatch));
+        }
+        s.commit = true;
+        None
+    }
+
+    /// `UpdateControl`.
+    pub fn control(&mut self, view: &NodeView, cmd: UpdateCommand) -> Message {
+        match cmd {
+            UpdateCommand::Abort => {
+                if self.session.take().is_some() {
+                    self.report(UpdateStatus::Aborted)
+                } else {
+                    self.report(UpdateStatus::NoSession)
+                }
+            }
+            UpdateCommand::Report => self.report(UpdateStatus::Ok),
+            UpdateCommand::Confirm => match &mut self.boot {
+                Boot::Trial(t) if !t.failed && view.sensors_ok && view.fault == FaultCode::None => {
+                    t.confirm = true;
+                    self.report(UpdateStatus::Ok)
+                }
+                _ => self.report(UpdateStatus::NotConfirmable),
+            },
+        }
+    }
+
+    /// One bounded flash job, if one waits (a page write, the signature check and mark, the
+    /// trial boot's mark), and the session timeout and the trial's self-check.
+    pub fn service<S: UpdateStorage>(
+        &mut self,
+        now_us: u64,
+        view: &NodeView,
+        storage: &mut S,
+    ) -> Option<Message> {
+        if self.boot == Boot::Unknown {
+            self.boot = match storage.boot_state() {
+                Ok(BootState::Trial) => Boot::Trial(Trial {
+                    enabled_since_us: None,
+                    confirm: false,
+                    failed: false,
+                }),
+                Ok(BootState::Confirmed) => Boot::Confirmed,
+                // Asked again at the next call.
+                Err(_) => Boot::Unknown,
+            };
+        }
+        if let Boot::Trial(t) = &mut self.boot {
+            // No session can open during a trial: the self-check is the only job.
+            let outcome = self_check(t, now_us, view, storage, &mut self.reset_wanted);
+            return outcome.map(|(status, confirmed)| {
+                if confirmed {
+                    self.boot = Boot::Confirmed;
+                }
+                self.report(status)
+            });
+        }
+        let s = self.session.as_mut()?;
+        if s.flush_pending() {
+            return Some(self.flush(storage));
+        }
+        if s.commit {
+            let (key, sig, len) = (self.config?.public_key, s.signature, s.image_len);
+            let status = match storage.verify_and_mark(&key, &sig, len) {
+                Ok(()) => UpdateStatus::Ok,
+                Err(StorageError::BadSignature) => UpdateStatus::BadSignature,
+                Err(StorageError::BadState) => UpdateStatus::TrialPending,
+                Err(_) => UpdateStatus::FlashError,
+            };
+            self.session = None;
+            if status == UpdateStatus::Ok {
+                self.marked = true;
+                self.reset_wanted = true;
+            }
+            return Some(self.report(status));
+        }
+        if now_us.saturating_sub(s.last_frame_us) > SESSION_TIMEOUT_US {
+            self.session = None;
+            return Some(self.report(UpdateStatus::Aborted));
+        }
+        None
+    }
+
+    /// Writes the buffered page and grants the next window.
+    fn flush<S: UpdateStorage>(&mut self, storage: &mut S) -> Message {
+        let Some(s) = self.session.as_mut() else {
+            return self.report(UpdateStatus::NoSession);
+        };
+        let len = s.buf_len.min(PAGE_LEN);
+        // The last part of the image is padded to the double word with erased bytes; the
+        // signature and the CRC cover only `image_len` bytes.
+        let padded = len.next_multiple_of(8).min(BUF_LEN);
+        if let Some(pad) = s.buf.get_mut(len..padded) {
+            pad.fill(0xFF);
+        }
+        let result = match s.buf.get(..padded) {
+            Some(page) => storage.write_page(s.buf_offset, page),
+            None => Err(StorageError::Flash),
+        };
+        if result.is_err() {
+            return self.close(UpdateStatus::FlashError);
+        }
+        s.written = s.written.saturating_add(len as u32);
+        s.buf.copy_within(len..s.buf_len, 0);
+        s.buf_len -= len;
+        s.buf_offset = s.buf_offset.saturating_add(len as u32);
+        ack(s, UpdateStatus::Ok)
+    }
+}
+
+/// The trial boot's self-check: a fault fails it (and asks for the reset that rolls back);
+/// a confirm, or [`TRIAL_ENABLED_US`] enabled without a fault, passes it and marks the boot
+/// good. Returns the status to report and whether the boot is now confirmed.
+fn self_check<S: UpdateStorage>(
+    t: &mut Trial,
+    now_us: u64,
+    view: &NodeView,
+    storage: &mut S,
+    reset_wanted: &mut bool,
+) -> Option<(UpdateStatus, bool)> {
+    if t.failed {
+        return None;
+    }
+    // A watchdog stop (`Stopping`, then `Disabled`) is the host's silence, not the image's.
+    if view.state == State::Fault {
+        t.failed = true;
+        *reset_wanted = true;
+        return Some((UpdateStatus::SelfCheckFailed, false));
+    }
+    if view.state == State::Enabled {
+        let since = *t.enabled_since_us.get_or_insert(now_us);
+        if now_us.saturating_sub(since) >= TRIAL_ENABLED_US {
+            t.confirm = true;
+        }
+    } else {
+        t.enabled_since_us = None;
+    }
+    if !t.confirm {
+        return None;
+    }
+    match storage.mark_booted() {
+        Ok(()) => Some((UpdateStatus::Ok, true)),
+        Err(_) => {
+            t.confirm = false;
+            Some((UpdateStatus::FlashError, false))
+        }
+    }
+}
