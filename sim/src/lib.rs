@@ -12,6 +12,9 @@
 //!   re-exported from `vlca-leg`; [`LegSim`] integrates the model as the plant and runs the
 //!   controller's loop on the simulated bus.
 //! - [`bus`]: a CAN bus with arbitration, bit timing, load accounting and fault injection.
+//! - [`flash`]: an STM32G4 flash with page-erase and double-word program times that can lose
+//!   power at any write; [`update`]: firmware update in the loop (host session, embassy-boot's
+//!   bootloader over that flash, the node's update logic).
 //! - [`scheduler`]: calls each `vlca_firmware::Node` as its interrupts would; [`world`]: the one
 //!   generic simulation ([`WorldSim`]) over a world (plants, supply, leg, bus) and a control
 //!   core. High-level entry points: [`ActuatorSim`], [`MultiActuatorSim`] and [`LegSim`].
@@ -39,6 +42,7 @@ pub mod actuator_sim;
 pub mod bus;
 pub mod drivetrain;
 pub mod elastomer;
+pub mod flash;
 pub mod inverter;
 pub mod leg;
 pub mod leg_sim;
@@ -51,6 +55,7 @@ pub mod sensors;
 pub mod spread;
 pub mod testbed;
 pub mod thermal;
+pub mod update;
 pub mod world;
 
 pub use actuator::{ActuatorParams, ActuatorPlant, ActuatorState, Output};

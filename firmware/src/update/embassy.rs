@@ -109,3 +109,72 @@ where
         self.with(|u| u.mark_booted())
     }
 }
+
+/// The state partition as embassy-boot should see it: every erase that covers its first
+/// double word (embassy-boot's magic) zeroes that word first.
+///
+/// Why: embassy-boot 0.7 marks a change of state (`mark_booted`, `mark_updated`, the end of a
+/// rollback) by invalidating its swap progress, erasing the state partition, then writing the
+/// new magic. A power cut *during* that erase can leave the page half-erased: the old `Swap`
+/// magic still in place and some progress words erased again, so that the next
+/// `prepare_boot` resumes a swap that was finished and mixes the two images. The power-cut
+/// sweep of `vlca-sim` (`sim/tests/update.rs`) found this at the erase of `mark_booted`.
+/// Zeroing the magic first makes any torn erase read as `Boot`: the flash keeps the image it
+/// had (the new one after a swap, the old one after a rollback). The STM32G4 allows a double
+/// word of zeros over any content (RM0440, FLASH status register: PROGERR is not raised for a
+/// zero double word). This is not swap logic: the swap and its progress stay embassy-boot's.
+///
+/// Both sides must use it: the application's [`EmbassyBootStorage`] and the board's
+/// bootloader (`BootLoaderConfig { state: StateGuard::new(state), .. }`).
+#[derive(Clone, Debug)]
+pub struct StateGuard<F> {
+    inner: F,
+}
+
+impl<F> StateGuard<F> {
+    /// Guards the state partition `inner`.
+    pub const fn new(inner: F) -> Self {
+        Self { inner }
+    }
+}
+
+impl<F: embedded_storage::nor_flash::ErrorType> embedded_storage::nor_flash::ErrorType
+    for StateGuard<F>
+{
+    type Error = F::Error;
+}
+
+impl<F: embedded_storage::nor_flash::ReadNorFlash> embedded_storage::nor_flash::ReadNorFlash
+    for StateGuard<F>
+{
+    const READ_SIZE: usize = F::READ_SIZE;
+
+    fn read(&mut self, offset: u32, bytes: &mut [u8]) -> Result<(), Self::Error> {
+        self.inner.read(offset, bytes)
+    }
+
+    fn capacity(&self) -> usize {
+        self.inner.capacity()
+    }
+}
+
+impl<F: NorFlash> NorFlash for StateGuard<F> {
+    const WRITE_SIZE: usize = F::WRITE_SIZE;
+    const ERASE_SIZE: usize = F::ERASE_SIZE;
+
+    fn erase(&mut self, from: u32, to: u32) -> Result<(), Self::Error> {
+        if from == 0 && to > 0 {
+            // The magic is one write unit at offset 0; 32 bytes cover every write size
+            // embassy-boot supports.
+            let zeros = [0u8; 32];
+            if let Some(word) = zeros.get(..F::WRITE_SIZE) {
+                self.inner.write(0, word)?;
+            }
+        }
+        self.inner.erase(from, to)
+    }
+
+    fn write(&mut self, offset: u32, bytes: &[u8]) -> Result<(), Self::Error> {
+        self.inner.write(offset, bytes)
+    }
+}

@@ -65,6 +65,11 @@ pub const SESSION_TIMEOUT_US: u64 = 5_000_000;
 /// requirement's "no fault within the first seconds after enable".
 pub const TRIAL_ENABLED_US: u64 = 2_000_000;
 
+/// A refusal is repeated for the same expected block only after this long: longer than a
+/// window's blocks take to drain from a host's transmit queue (a few frames, under 1 ms at
+/// 1 Mbit/s), shorter than a host's resend timeout.
+pub const NAK_HOLDOFF_US: u64 = 20_000;
+
 /// Where the header ends in the image.
 const HEADER_END: u32 = (HEADER_OFFSET + HEADER_LEN) as u32;
 
@@ -128,8 +133,8 @@ struct Session {
     /// The header, once received and checked.
     header: Option<Header>,
     crc: Crc32,
-    /// The `next_index` a refusal was last sent for: one per value, not one per block.
-    nak_for: Option<u32>,
+    /// The `next_index` a refusal was last sent for, and when: one per value in a burst.
+    nak_for: Option<(u32, u64)>,
     commit: bool,
     last_frame_us: u64,
 }
@@ -157,8 +162,10 @@ impl Session {
         SIGNATURE_LEN as u32 + self.image_len
     }
 
+    /// Until the first block says which, the larger block: the window granted at the begin
+    /// then fits either kind (a classic session gets its full window with its first block).
     fn block_len(&self) -> u32 {
-        self.kind.map_or(CLASSIC_BLOCK_LEN as u32, BlockKind::bytes)
+        self.kind.map_or(FD_BLOCK_LEN as u32, BlockKind::bytes)
     }
 
     fn received(&self) -> u32 {
@@ -183,7 +190,6 @@ impl Session {
             return 0;
         }
         let b = self.block_len();
-        // Without a first block the kind is unknown: grant what the smaller block fills.
         let boundary = (SIGNATURE_LEN as u32 + self.buf_offset + PAGE_LEN as u32).min(self.total());
         let next = self.next_index.saturating_mul(b);
         let blocks = boundary.saturating_sub(next).div_ceil(b);
@@ -394,13 +400,17 @@ impl Updater {
         m
     }
 
-    /// A refusal for the session's present `next_index`, once per value.
-    fn nak(&mut self, status: UpdateStatus) -> Option<Message> {
+    /// A refusal for the session's present `next_index`, once per value within
+    /// [`NAK_HOLDOFF_US`]: the blocks in flight behind a lost one would each provoke the same
+    /// answer, but a refusal that was itself lost must be repeated.
+    fn nak(&mut self, now_us: u64, status: UpdateStatus) -> Option<Message> {
         let s = self.session.as_mut()?;
-        if s.nak_for == Some(s.next_index) {
-            return None;
+        if let Some((index, at)) = s.nak_for {
+            if index == s.next_index && now_us.saturating_sub(at) < NAK_HOLDOFF_US {
+                return None;
+            }
         }
-        s.nak_for = Some(s.next_index);
+        s.nak_for = Some((s.next_index, now_us));
         Some(ack(s, status))
     }
 
@@ -436,8 +446,9 @@ impl Updater {
         let chip = self.config?.chip;
         let s = self.session.as_mut()?;
         s.last_frame_us = now_us;
+        let first = s.kind.is_none();
         if *s.kind.get_or_insert(kind) != kind {
-            return self.nak(UpdateStatus::WrongBlockKind);
+            return self.nak(now_us, UpdateStatus::WrongBlockKind);
         }
         let window = s.window();
         let ahead = seq.wrapping_sub(s.next_index as u16) as i16;
@@ -451,8 +462,13 @@ impl Updater {
         } else {
             UpdateStatus::Ok
         };
+        if status == UpdateStatus::StaleSequence {
+            // A block resent after a lost acknowledgement: always answered, since the answer
+            // is what the host lost.
+            return Some(ack(s, status));
+        }
         if status != UpdateStatus::Ok {
-            return self.nak(status);
+            return self.nak(now_us, status);
         }
         let sig_done_before = s.received() >= SIGNATURE_LEN as u32;
         s.take(data);
@@ -465,7 +481,8 @@ impl Updater {
         if let Err(status) = s.check_header(chip) {
             return Some(self.close(status));
         }
-        None
+        // The begin's window was counted in the larger blocks: a smaller first block widens it.
+        (first && kind != BlockKind::Fd).then(|| ack(s, UpdateStatus::Ok))
     }
 
     /// `UpdateCommit`: checks the CRC and queues the signature check, or refuses.

@@ -131,12 +131,18 @@ fn transfer(u: &mut Updater, ram: &mut Ram, sig: &[u8; 64], img: &[u8]) -> Vec<M
         m => return vec![m],
     };
     let mut next = 0usize;
+    let mut end = window as usize;
     while next < blocks.len() {
-        for _ in 0..window {
+        while next < end {
             if let Some(m) = u.block(0, BlockKind::Classic, next as u16, &blocks[next]) {
                 out.push(m);
-                if status_of(&m) != UpdateStatus::Ok {
-                    return out;
+                match m {
+                    Message::UpdateAck {
+                        next_seq,
+                        window,
+                        status: UpdateStatus::Ok,
+                    } => end = next_seq as usize + window as usize,
+                    _ => return out,
                 }
             }
             next += 1;
@@ -145,6 +151,7 @@ fn transfer(u: &mut Updater, ram: &mut Ram, sig: &[u8; 64], img: &[u8]) -> Vec<M
             Some(m @ Message::UpdateAck { window: w, .. }) => {
                 out.push(m);
                 window = w;
+                end = next + window as usize;
             }
             other => panic!("expected an acknowledgement, got {other:?}"),
         }
@@ -157,8 +164,9 @@ fn a_whole_transfer_is_written_verified_and_marked() {
     let img = good_image(5000);
     let (mut u, mut ram) = (updater(), Ram::default());
     let acks = transfer(&mut u, &mut ram, &SIG, &img);
-    // One acknowledgement per written page: ceil(5000 / 2048) = 3.
-    assert_eq!(acks.len(), 3);
+    // The first block's (the full classic window), then one per written page:
+    // ceil(5000 / 2048) = 3.
+    assert_eq!(acks.len(), 4);
     assert!(acks.iter().all(|m| status_of(m) == UpdateStatus::Ok));
     assert_eq!(ram.pages_written, 3);
     assert_eq!(&ram.dfu[..img.len()], &img[..]);
@@ -275,8 +283,9 @@ fn unsigned_and_wrong_headers_are_refused_before_the_partition_is_touched() {
     for (sig, img, want) in cases {
         let (mut u, mut ram) = (updater(), Ram::default());
         let out = transfer(&mut u, &mut ram, &sig, &img);
-        assert_eq!(out.len(), 1, "{want:?}: {out:?}");
-        assert_eq!(status_of(&out[0]), want);
+        // At most the first block's acknowledgement, then the refusal.
+        assert!(out.len() <= 2, "{want:?}: {out:?}");
+        assert_eq!(status_of(out.last().unwrap()), want);
         assert_eq!(ram.pages_written, 0, "{want:?} wrote the partition");
         assert!(!u.is_open());
     }
@@ -331,16 +340,24 @@ fn commit_before_the_end_is_refused_and_keeps_the_session() {
 }
 
 #[test]
-fn stale_gap_overflow_and_block_kind_are_refused_once_per_expected_block() {
+fn stale_gap_overflow_and_block_kind_are_refused_with_their_status() {
     let mut u = updater();
     let window = match begin(&mut u, 4096) {
         Message::UpdateAck { window, .. } => window,
         m => panic!("{m:?}"),
     };
-    // (64 + 2048) / 6 = 352 blocks up to the first page boundary.
-    assert_eq!(window, 352);
+    // Counted in CAN FD blocks until the first block: (64 + 2048) / 62, rounded up.
+    assert_eq!(window, 35);
     let d = [0x5A; 6];
-    assert_eq!(u.block(0, BlockKind::Classic, 0, &d), None);
+    // The first classic block widens it to (64 + 2048) / 6 = 352 blocks from block 0.
+    assert_eq!(
+        u.block(0, BlockKind::Classic, 0, &d),
+        Some(Message::UpdateAck {
+            next_seq: 1,
+            window: 351,
+            status: UpdateStatus::Ok
+        })
+    );
     assert_eq!(u.block(0, BlockKind::Classic, 1, &d), None);
     let stale = u.block(0, BlockKind::Classic, 0, &d).unwrap();
     assert_eq!(status_of(&stale), UpdateStatus::StaleSequence);
@@ -352,8 +369,9 @@ fn stale_gap_overflow_and_block_kind_are_refused_once_per_expected_block() {
             ..
         }
     ));
-    // Once per expected block: the next refusals wait for progress.
-    assert_eq!(u.block(0, BlockKind::Classic, 0, &d), None);
+    // A stale block is answered every time (the host lost the answer); the other refusals
+    // once per expected block.
+    assert_eq!(u.block(0, BlockKind::Classic, 0, &d), Some(stale));
     assert_eq!(u.block(0, BlockKind::Classic, 2, &d), None);
     let gap = u.block(0, BlockKind::Classic, 5, &d).unwrap();
     assert_eq!(status_of(&gap), UpdateStatus::SequenceGap);
@@ -392,7 +410,8 @@ fn the_window_closes_while_a_page_waits_and_reopens_after_it_is_written() {
     for (i, c) in stream.chunks(6).take(352).enumerate() {
         let mut b = [0u8; 6];
         b[..c.len()].copy_from_slice(c);
-        assert_eq!(u.block(0, BlockKind::Classic, i as u16, &b), None);
+        let reply = u.block(0, BlockKind::Classic, i as u16, &b);
+        assert_eq!(reply.is_some(), i == 0, "block {i}: {reply:?}");
     }
     // Block 352 is beyond the granted window: the page waits for `service`.
     let m = u.block(0, BlockKind::Classic, 352, &[0; 6]).unwrap();
@@ -565,7 +584,7 @@ fn open_session(n: &mut Node) {
             out[..],
             [Message::UpdateAck {
                 status: UpdateStatus::Ok,
-                window: 352,
+                window: 35,
                 ..
             }]
         ),

@@ -1,0 +1,399 @@
+//! Firmware update over the bus, end to end on the simulated board: the real core's update
+//! logic over embassy-boot's updater and bootloader on a flash that can lose power at any
+//! write (docs/flashing.md, "Update over the bus").
+//!
+//! The power-cut sweeps cut at about 250 flash operations spread over the scenario by default
+//! (about a second); with `VLCA_SLOW=1`, which CI's `.ci/run` sets, or `VLCA_UPDATE_SWEEP=all`
+//! they cut at every single one (about 5700 each, some 15 s for both).
+
+use vlca_image::ChipId;
+use vlca_protocol::{Message, NodeId, UpdatePhase, UpdateStatus};
+use vlca_sim::bus::BusConfig;
+use vlca_sim::update::{
+    sealed_image, BootOutcome, HostPhase, HostUpdate, Layout, RunEnd, Signer, UpdateRig, RIG_NODE,
+};
+
+const CHIP: ChipId = ChipId::Stm32g431cb;
+const V1: [u8; 3] = [0, 1, 0];
+const V2: [u8; 3] = [0, 2, 0];
+/// 12 KiB images on the 16 KiB layout: the last active page stays unused, as in a real layout.
+const LEN: usize = 12 * 1024 + 100;
+
+fn node() -> NodeId {
+    NodeId::actuator(RIG_NODE).unwrap()
+}
+
+struct Setup {
+    rig: UpdateRig,
+    signer: Signer,
+    v1: Vec<u8>,
+    v2: Vec<u8>,
+}
+
+fn setup(seed: u64) -> Setup {
+    let signer = Signer::from_seed([42; 32]);
+    let v1 = sealed_image(LEN, CHIP, V1, 1);
+    let v2 = sealed_image(LEN, CHIP, V2, 2);
+    let rig = UpdateRig::new(Layout::SMALL, CHIP, signer.public_key(), &v1, seed);
+    Setup {
+        rig,
+        signer,
+        v1,
+        v2,
+    }
+}
+
+fn image(version: [u8; 3], trial: bool) -> BootOutcome {
+    BootOutcome::Image { version, trial }
+}
+
+fn confirmed(s: &Setup, app: &mut vlca_sim::update::App) {
+    let reports = s.rig.confirm(app, 5);
+    assert!(
+        reports.iter().any(|m| matches!(
+            m,
+            Message::UpdateReport {
+                status: UpdateStatus::Ok,
+                phase: UpdatePhase::Idle,
+                ..
+            }
+        )),
+        "{reports:?}"
+    );
+}
+
+#[test]
+fn an_update_over_the_bus_swaps_in_the_new_image_at_the_next_boot() {
+    for fd in [false, true] {
+        let s = setup(1);
+        assert_eq!(s.rig.boot(), image(V1, false));
+        let mut app = s.rig.app();
+        let sig = s.signer.sign(&s.v2);
+        let mut host = HostUpdate::new(node(), &s.v2, &sig, fd);
+        let (end, t) = s
+            .rig
+            .run_bus(&mut app, &mut host, BusConfig::default(), 20_000);
+        assert_eq!(end, RunEnd::Reset, "fd {fd}");
+        assert_eq!(host.phase(), HostPhase::Done);
+        assert_eq!(host.stats().naks, 0, "fd {fd}: {:?}", host.stats());
+        assert!(t.frames as u32 >= host.total_blocks());
+        // The old image still runs until the reset; the bootloader swaps.
+        assert_eq!(s.rig.partitions().active.contents()[..LEN], s.v1[..]);
+        assert_eq!(s.rig.boot(), image(V2, true));
+        assert_eq!(s.rig.partitions().active.contents()[..LEN], s.v2[..]);
+        let mut app = s.rig.app();
+        confirmed(&s, &mut app);
+        assert_eq!(s.rig.boot(), image(V2, false), "fd {fd}");
+    }
+}
+
+#[test]
+fn a_failing_self_check_rolls_back_at_the_next_reset() {
+    let s = setup(2);
+    s.rig.boot();
+    let mut app = s.rig.app();
+    let sig = s.signer.sign(&s.v2);
+    let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+    assert_eq!(
+        s.rig.run_direct(&mut app, Some(&mut host), 5_000),
+        RunEnd::Reset
+    );
+    assert_eq!(s.rig.boot(), image(V2, true));
+    // The new image faults during its trial (an over-current at its first steps).
+    let mut app = s.rig.app();
+    s.rig.run_direct(&mut app, None, 2);
+    app.node.report_fault(
+        vlca_firmware::Instant::from_micros(app.t_us),
+        vlca_protocol::FaultCode::OverCurrent,
+    );
+    assert_eq!(s.rig.run_direct(&mut app, None, 100), RunEnd::Reset);
+    assert_eq!(s.rig.boot(), image(V1, false));
+    assert_eq!(s.rig.partitions().active.contents()[..LEN], s.v1[..]);
+    // A trial that nobody confirms rolls back too.
+    let mut app = s.rig.app();
+    let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+    assert_eq!(
+        s.rig.run_direct(&mut app, Some(&mut host), 5_000),
+        RunEnd::Reset
+    );
+    assert_eq!(s.rig.boot(), image(V2, true));
+    let mut app = s.rig.app();
+    assert_eq!(s.rig.run_direct(&mut app, None, 50), RunEnd::TimedOut);
+    assert_eq!(s.rig.boot(), image(V1, false));
+}
+
+/// The update partition's bytes now.
+fn dfu(s: &Setup) -> Vec<u8> {
+    s.rig.partitions().dfu.contents()
+}
+
+#[test]
+fn a_wrong_key_chip_or_protocol_is_refused_and_the_old_image_stays() {
+    let s = setup(3);
+    s.rig.boot();
+    let other = Signer::from_seed([7; 32]);
+    let cases = [
+        (
+            "another key",
+            s.v2.clone(),
+            other.sign(&s.v2),
+            UpdateStatus::BadSignature,
+            true,
+        ),
+        (
+            "unsigned",
+            s.v2.clone(),
+            [0; 64],
+            UpdateStatus::Unsigned,
+            false,
+        ),
+        (
+            "another chip",
+            sealed_image(LEN, ChipId::Stm32g474re, V2, 2),
+            s.signer
+                .sign(&sealed_image(LEN, ChipId::Stm32g474re, V2, 2)),
+            UpdateStatus::WrongChip,
+            false,
+        ),
+    ];
+    for (what, img, sig, want, writes) in cases {
+        let before = dfu(&s);
+        let mut app = s.rig.app();
+        let mut host = HostUpdate::new(node(), &img, &sig, false);
+        let end = s.rig.run_direct(&mut app, Some(&mut host), 3_000);
+        assert_eq!(end, RunEnd::HostFinished, "{what}");
+        assert_eq!(host.phase(), HostPhase::Failed(want), "{what}");
+        // Refused before the partition is touched, except the signature, which can only be
+        // checked over the written image; nothing is marked either way.
+        assert_eq!(dfu(&s) == before, !writes, "{what}");
+        assert_eq!(s.rig.boot(), image(V1, false), "{what}");
+    }
+    // Another protocol hash: in the begin, refused at once.
+    let mut app = s.rig.app();
+    let f = vlca_protocol::encode(
+        node(),
+        &Message::UpdateBegin {
+            image_len: LEN as u32,
+            chip: CHIP as u8,
+            protocol_hash: vlca_protocol::PROTOCOL_HASH ^ 0x8000_0000,
+        },
+        false,
+    )
+    .unwrap();
+    app.node
+        .handle_frame(vlca_firmware::Instant::from_micros(1), &f);
+    let answer = app
+        .node
+        .poll_tx()
+        .map(|f| vlca_protocol::decode(&f).unwrap().1);
+    assert!(
+        matches!(
+            answer,
+            Some(Message::UpdateAck {
+                status: UpdateStatus::WrongProtocol,
+                ..
+            })
+        ),
+        "{answer:?}"
+    );
+}
+
+#[test]
+fn lost_and_corrupted_frames_are_retried_until_the_update_lands() {
+    let s = setup(4);
+    s.rig.boot();
+    let mut app = s.rig.app();
+    let sig = s.signer.sign(&s.v2);
+    let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+    host.max_restarts = 10;
+    let bus = BusConfig {
+        drop_prob: 0.01,
+        corrupt_prob: 0.01,
+        undetected_corrupt_prob: 0.0003,
+        seed: 9,
+        ..BusConfig::default()
+    };
+    let (end, _) = s.rig.run_bus(&mut app, &mut host, bus, 60_000);
+    assert_eq!(end, RunEnd::Reset, "{:?} {:?}", host.phase(), host.stats());
+    let st = host.stats();
+    // Lost blocks were refused as gaps and sent again, or resent after a silence; a block
+    // corrupted past the bus's CRC failed the image CRC at the commit, and the host began
+    // again.
+    assert!(st.naks + st.timeouts > 0, "{st:?}");
+    println!("{st:?}");
+    assert_eq!(s.rig.boot(), image(V2, true));
+}
+
+#[test]
+fn a_corrupted_image_is_never_marked() {
+    // Every block corrupted past the CRC: the node's CRC check refuses the commit, and the
+    // host gives up after its restarts; the old image stays.
+    let s = setup(5);
+    s.rig.boot();
+    let mut app = s.rig.app();
+    let sig = s.signer.sign(&s.v2);
+    let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+    host.max_restarts = 1;
+    let bus = BusConfig {
+        undetected_corrupt_prob: 0.05,
+        seed: 3,
+        ..BusConfig::default()
+    };
+    let (end, _) = s.rig.run_bus(&mut app, &mut host, bus, 30_000);
+    assert_ne!(end, RunEnd::Reset);
+    assert!(
+        matches!(host.phase(), HostPhase::Failed(_)),
+        "{:?}",
+        host.phase()
+    );
+    assert_eq!(s.rig.boot(), image(V1, false));
+}
+
+/// One scenario with the power cut at flash operation `cut` (or none): boot v1, update to v2,
+/// reset, boot (the swap), confirm, reset, boot. After a cut the board reboots (twice: the
+/// second boot also rolls back a trial nobody confirmed). Returns the operations the whole
+/// scenario took without a cut, and checks every boot's image.
+fn scenario(cut: Option<u64>, fd: bool) -> u64 {
+    let s = setup(cut.unwrap_or(0) ^ 0x55);
+    let sig = s.signer.sign(&s.v2);
+    s.rig.flash.borrow_mut().cut_at(cut);
+    let valid = |b: BootOutcome, when: &str| match b {
+        BootOutcome::Image { version, .. } if version == V1 || version == V2 => {
+            let active = s.rig.partitions().active.contents();
+            let want = if version == V1 { &s.v1 } else { &s.v2 };
+            assert_eq!(
+                &active[..LEN],
+                &want[..],
+                "cut {cut:?}, {when}: image bytes"
+            );
+        }
+        other => panic!("cut {cut:?}, {when}: {other:?}"),
+    };
+    let after_cut = || {
+        s.rig.flash.borrow_mut().power_on();
+        let first = s.rig.boot();
+        valid(first, "first boot after the cut");
+        let mut app = s.rig.app();
+        s.rig.run_direct(&mut app, None, 5);
+        valid(s.rig.boot(), "second boot after the cut");
+        s.rig.flash.borrow().ops()
+    };
+    let steps = || -> Option<()> {
+        if s.rig.boot() == BootOutcome::PowerLost {
+            return None;
+        }
+        let mut app = s.rig.app();
+        let mut host = HostUpdate::new(node(), &s.v2, &sig, fd);
+        if s.rig.run_direct(&mut app, Some(&mut host), 5_000) != RunEnd::Reset {
+            return None;
+        }
+        if s.rig.boot() != image(V2, true) {
+            return None;
+        }
+        let mut app = s.rig.app();
+        s.rig.confirm(&mut app, 5);
+        if !s.rig.flash.borrow().powered() {
+            return None;
+        }
+        assert_eq!(
+            s.rig.boot(),
+            image(V2, false),
+            "cut {cut:?}: the confirmed image"
+        );
+        Some(())
+    };
+    match steps() {
+        Some(()) => s.rig.flash.borrow().ops(),
+        None => {
+            assert!(cut.is_some(), "the scenario failed without a cut");
+            after_cut()
+        }
+    }
+}
+
+/// Every flash operation with `VLCA_SLOW=1` (CI) or `VLCA_UPDATE_SWEEP=all`, else about 250
+/// cut points spread over the whole scenario, plus its last operations (the confirm's).
+fn sweep(fd: bool) {
+    let total = scenario(None, fd);
+    let all = std::env::var("VLCA_UPDATE_SWEEP").is_ok_and(|v| v == "all")
+        || std::env::var("VLCA_SLOW").is_ok_and(|v| v == "1");
+    let step = if all { 1 } else { (total / 250).max(1) };
+    let mut points = 0;
+    for cut in (0..total).step_by(step as usize) {
+        scenario(Some(cut), fd);
+        points += 1;
+    }
+    for cut in total.saturating_sub(4)..total {
+        scenario(Some(cut), fd);
+    }
+    println!(
+        "{}: power cut at {points} of {total} flash operations (every {step}th): always the old \
+         or the new image",
+        if fd { "CAN FD" } else { "classic" }
+    );
+    assert!(points >= 250, "{points}");
+}
+
+#[test]
+fn a_power_cut_at_any_flash_operation_leaves_a_bootable_valid_image() {
+    sweep(false);
+}
+
+#[test]
+fn a_power_cut_at_any_flash_operation_of_a_can_fd_update_leaves_a_valid_image() {
+    sweep(true);
+}
+
+#[test]
+fn without_the_state_guard_a_torn_state_erase_mixes_the_images() {
+    // Why `StateGuard` is there: embassy-boot 0.7 alone, on the same scenario, bricks the
+    // node when the power fails during the state-page erase of `mark_booted` (the
+    // sweep found it). Find that erase: the first operation of the confirm.
+    let s = setup(0x55);
+    let sig = s.signer.sign(&s.v2);
+    let mut bare = s.rig;
+    bare.guard = false;
+    bare.boot();
+    let mut app = bare.app();
+    let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+    assert_eq!(
+        bare.run_direct(&mut app, Some(&mut host), 5_000),
+        RunEnd::Reset
+    );
+    assert_eq!(bare.boot(), image(V2, true));
+    // mark_booted: the progress-invalidation word, then the erase of the state page.
+    let erase = bare.flash.borrow().ops() + 1;
+    let after_torn_erase = |seed: u64, guard: bool, cut: u64| {
+        let s = setup(seed);
+        let mut rig = s.rig;
+        rig.guard = guard;
+        rig.boot();
+        let mut app = rig.app();
+        let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+        rig.run_direct(&mut app, Some(&mut host), 5_000);
+        rig.boot();
+        rig.flash.borrow_mut().cut_at(Some(cut));
+        let mut app = rig.app();
+        rig.confirm(&mut app, 5);
+        rig.flash.borrow_mut().power_on();
+        rig.boot()
+    };
+    let mut bricked = 0;
+    for seed in 0..32u64 {
+        if after_torn_erase(seed, false, erase) == BootOutcome::Invalid {
+            bricked += 1;
+        }
+        // With the guard, its zeroing of the magic comes first and the erase one later: a cut
+        // at either leaves a valid image.
+        for cut in [erase, erase + 1] {
+            let b = after_torn_erase(seed, true, cut);
+            assert!(
+                matches!(b, BootOutcome::Image { .. }),
+                "seed {seed}, cut {cut}: {b:?}"
+            );
+        }
+    }
+    // With the guard the same cut leaves a valid image (the sweep above covers it).
+    assert!(bricked > 0, "no torn erase bricked the bare bootloader");
+    println!("bare embassy-boot: {bricked} of 32 torn state erases bricked the node");
+}
