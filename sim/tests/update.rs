@@ -220,7 +220,7 @@ fn lost_and_corrupted_frames_are_retried_until_the_update_lands() {
     // corrupted past the bus's CRC failed the image CRC at the commit, and the host began
     // again.
     assert!(st.naks + st.timeouts > 0, "{st:?}");
-    println!("{st:?}");
+    println!("{st:?}; {} blocks in the transfer", host.total_blocks());
     assert_eq!(s.rig.boot(), image(V2, true));
 }
 
