@@ -35,7 +35,12 @@ fn main() {
 
     println!("Update over the bus: one node, STM32G431 layout (state 2 KiB, active 54 KiB, update 56 KiB),");
     println!("a {len}-byte image (the whole active partition), flash times from the STM32G431 data sheet");
-    println!("(page erase {:.2} ms, double word {:.2} us: one 2 KiB page {:.2} ms)", PAGE_ERASE_NS as f64 * 1e-6, WORD_PROGRAM_NS as f64 * 1e-3, page_ns as f64 * 1e-6);
+    println!(
+        "(page erase {:.2} ms, double word {:.2} us: one 2 KiB page {:.2} ms)",
+        PAGE_ERASE_NS as f64 * 1e-6,
+        WORD_PROGRAM_NS as f64 * 1e-3,
+        page_ns as f64 * 1e-6
+    );
     println!();
     println!("| bus | blocks | transfer (begin to reset) | of which flash stalls | bus busy | swap at the next boot | total | worst-case model |");
     println!("|---|---|---|---|---|---|---|---|");
@@ -44,13 +49,25 @@ fn main() {
         ("CAN FD 1/5 Mbit/s", true, FD_1M_5M),
     ] {
         let rig = UpdateRig::new(layout, ChipId::Stm32g431cb, signer.public_key(), &v1, 1);
-        assert_eq!(rig.boot(), BootOutcome::Image { version: [0, 1, 0], trial: false });
+        assert_eq!(
+            rig.boot(),
+            BootOutcome::Image {
+                version: [0, 1, 0],
+                trial: false
+            }
+        );
         let mut app = rig.app();
         let mut host = HostUpdate::new(node, &v2, &sig, fd);
         let (end, t) = rig.run_bus(&mut app, &mut host, BusConfig::default(), 60_000);
         assert_eq!((end, host.phase()), (RunEnd::Reset, HostPhase::Done));
         rig.flash.borrow_mut().take_busy_ns();
-        assert_eq!(rig.boot(), BootOutcome::Image { version: [0, 2, 0], trial: true });
+        assert_eq!(
+            rig.boot(),
+            BootOutcome::Image {
+                version: [0, 2, 0],
+                trial: true
+            }
+        );
         let swap_s = rig.flash.borrow_mut().take_busy_ns() as f64 * 1e-9;
         // The worst-case model: every block at its stuffed worst-case length, one acknowledgement
         // per page, each page written after its blocks (the node cannot receive while it is
