@@ -88,6 +88,49 @@ fn an_update_over_the_bus_swaps_in_the_new_image_at_the_next_boot() {
 }
 
 #[test]
+fn enables_and_motion_commands_during_an_update_are_refused_and_the_update_lands() {
+    let s = setup(6);
+    s.rig.boot();
+    let mut app = s.rig.app();
+    let sig = s.signer.sign(&s.v2);
+    let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+    // Half-way: a session is open.
+    assert_eq!(
+        s.rig.run_direct(&mut app, Some(&mut host), 3),
+        RunEnd::TimedOut
+    );
+    assert!(app.node.updating());
+    let before = app.node.status();
+    let now = vlca_firmware::Instant::from_micros(app.t_us);
+    for m in [
+        Message::Nmt(vlca_protocol::NmtCommand::Enable),
+        Message::ForceSetpoint {
+            force_n: 200.0,
+            ff_n: 0.0,
+        },
+        Message::CurrentSetpoint { i_q_a: 3.0 },
+    ] {
+        let f = vlca_protocol::encode(node(), &m, false).unwrap();
+        app.node.handle_frame(now, &f);
+    }
+    let group = Message::GroupSetpoint {
+        group: 0,
+        values: [100, 100, 100, 100],
+    };
+    let f = vlca_protocol::encode(NodeId::BROADCAST, &group, false).unwrap();
+    app.node.handle_frame(now, &f);
+    assert_eq!(app.node.status(), before);
+    assert_eq!(app.node.status().state, vlca_protocol::NodeState::Ready);
+    assert_eq!(app.node.update_refusals(), 3);
+    // The update goes on and lands.
+    assert_eq!(
+        s.rig.run_direct(&mut app, Some(&mut host), 5_000),
+        RunEnd::Reset
+    );
+    assert_eq!(s.rig.boot(), image(V2, true));
+}
+
+#[test]
 fn a_failing_self_check_rolls_back_at_the_next_reset() {
     let s = setup(2);
     s.rig.boot();

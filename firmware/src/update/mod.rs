@@ -572,12 +572,19 @@ impl Updater {
                 Err(StorageError::BadState) => UpdateStatus::TrialPending,
                 Err(_) => UpdateStatus::FlashError,
             };
+            let (next_seq, written) = (s.next_index as u16, s.written);
             self.session = None;
             if status == UpdateStatus::Ok {
                 self.marked = true;
                 self.reset_wanted = true;
             }
-            return Some(self.report(status));
+            // The closed session's counts, so that the host sees what was written.
+            return Some(Message::UpdateReport {
+                status,
+                phase: self.phase(),
+                next_seq,
+                written,
+            });
         }
         if now_us.saturating_sub(s.last_frame_us) > SESSION_TIMEOUT_US {
             self.session = None;

@@ -177,7 +177,16 @@ fn a_whole_transfer_is_written_verified_and_marked() {
     assert_eq!(u.commit(0, crc), None);
     assert_eq!(u.phase(), UpdatePhase::Committing);
     let r = u.service(0, &disabled(), &mut ram).unwrap();
-    assert_eq!(status_of(&r), UpdateStatus::Ok);
+    assert_eq!(
+        r,
+        Message::UpdateReport {
+            status: UpdateStatus::Ok,
+            phase: UpdatePhase::Marked,
+            // (64 + 5000) / 6 blocks, rounded up.
+            next_seq: 844,
+            written: 5000,
+        }
+    );
     assert!(ram.marked);
     assert_eq!(u.phase(), UpdatePhase::Marked);
     assert!(u.take_reset_request());
