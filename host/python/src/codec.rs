@@ -25,7 +25,7 @@ use vlca_protocol::schema::{
 use vlca_protocol::table::{FieldSink, FieldSource};
 use vlca_protocol::{
     CanFrame, ControlMode, FaultCode, ForceController, Message, NmtCommand, NodeState, ParamStatus,
-    TelemetrySnapshot,
+    TelemetrySnapshot, UpdateCommand, UpdatePhase, UpdateStatus,
 };
 
 /// The enumerations a field can hold; Python maps each to its `IntEnum` class of the same name.
@@ -45,11 +45,17 @@ pub enum EnumType {
     ParamStatus,
     /// The classic telemetry slot selector (`vlca_protocol::schema::TELEMETRY_SLOT_NAMES`).
     TelemetrySlot,
+    /// `vlca_protocol::UpdateStatus`.
+    UpdateStatus,
+    /// `vlca_protocol::UpdatePhase`.
+    UpdatePhase,
+    /// `vlca_protocol::UpdateCommand`.
+    UpdateCommand,
 }
 
 impl EnumType {
     /// Every enumeration.
-    pub const ALL: [EnumType; 7] = [
+    pub const ALL: [EnumType; 10] = [
         EnumType::FaultCode,
         EnumType::NodeState,
         EnumType::ControlMode,
@@ -57,6 +63,9 @@ impl EnumType {
         EnumType::NmtCommand,
         EnumType::ParamStatus,
         EnumType::TelemetrySlot,
+        EnumType::UpdateStatus,
+        EnumType::UpdatePhase,
+        EnumType::UpdateCommand,
     ];
 
     /// The Python class name.
@@ -69,6 +78,9 @@ impl EnumType {
             EnumType::NmtCommand => "NmtCommand",
             EnumType::ParamStatus => "ParamStatus",
             EnumType::TelemetrySlot => "TelemetrySlot",
+            EnumType::UpdateStatus => "UpdateStatus",
+            EnumType::UpdatePhase => "UpdatePhase",
+            EnumType::UpdateCommand => "UpdateCommand",
         }
     }
 
@@ -103,6 +115,18 @@ impl EnumType {
                 .iter()
                 .enumerate()
                 .map(|(i, n)| (*n, i as u8))
+                .collect(),
+            EnumType::UpdateStatus => UpdateStatus::ALL
+                .iter()
+                .map(|c| (c.name(), c.number()))
+                .collect(),
+            EnumType::UpdatePhase => UpdatePhase::ALL
+                .iter()
+                .map(|c| (c.name(), c.number()))
+                .collect(),
+            EnumType::UpdateCommand => UpdateCommand::ALL
+                .iter()
+                .map(|c| (c.name(), c.number()))
                 .collect(),
         }
     }

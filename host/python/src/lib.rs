@@ -161,7 +161,8 @@ fn param_table(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
 }
 
 /// `{EnumName: [(MEMBER_NAME, number), ...]}` for FaultCode, NodeState, ControlMode,
-/// ForceController, NmtCommand, ParamStatus and TelemetrySlot.
+/// ForceController, NmtCommand, ParamStatus, TelemetrySlot, UpdateStatus, UpdatePhase and
+/// UpdateCommand.
 #[pyfunction]
 fn enum_tables(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     tables::enums(py)

@@ -64,7 +64,8 @@ def test_stub_file_lists_the_generated_members() -> None:
     """The .pyi stub is written by hand; this keeps its enum members equal to the runtime ones."""
     stub = (Path(vlca.__file__).parent / "__init__.pyi").read_text()
     for name in ("FaultCode", "ParamId", "NodeState", "ControlMode", "ForceController",
-                 "NmtCommand", "ParamStatus", "TelemetrySlot"):
+                 "NmtCommand", "ParamStatus", "TelemetrySlot", "UpdateStatus", "UpdatePhase",
+                 "UpdateCommand"):
         body = re.search(rf"class {name}\(IntEnum\):\n((?:    .*\n|\n)+)", stub)
         assert body, f"{name} missing from __init__.pyi"
         members = re.findall(r"^    ([A-Z0-9_]+) = (\d+)", body.group(1), re.M)

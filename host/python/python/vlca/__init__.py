@@ -2,7 +2,8 @@
 
 - Enumerations built at import time from the Rust definitions, so names and numbers cannot
   drift: ``FaultCode``, ``ParamId``, ``NodeState``, ``ControlMode``, ``ForceController``,
-  ``NmtCommand``, ``ParamStatus``, ``TelemetrySlot``. ``MESSAGES`` and ``PARAMS`` describe the
+  ``NmtCommand``, ``ParamStatus``, ``TelemetrySlot``, ``UpdateStatus``, ``UpdatePhase``,
+  ``UpdateCommand``. ``MESSAGES`` and ``PARAMS`` describe the
   protocol schema and the parameters.
 - ``encode(kind, node, **fields) -> can.Message`` and ``decode(can.Message) -> vlca.Message``,
   done by ``vlca-protocol`` itself.
@@ -59,6 +60,9 @@ ForceController = ENUMS["ForceController"]
 NmtCommand = ENUMS["NmtCommand"]
 ParamStatus = ENUMS["ParamStatus"]
 TelemetrySlot = ENUMS["TelemetrySlot"]
+UpdateStatus = ENUMS["UpdateStatus"]
+UpdatePhase = ENUMS["UpdatePhase"]
+UpdateCommand = ENUMS["UpdateCommand"]
 
 #: The protocol schema, one dict per message kind (name, kind, id_base, len, fd_only,
 #: addressing, direction, doc, fields: [{name, start, bits, signed, scale, unit, kind, enum,
@@ -96,6 +100,9 @@ __all__: List[str] = [
     "SimError",
     "Simulator",
     "TelemetrySlot",
+    "UpdateCommand",
+    "UpdatePhase",
+    "UpdateStatus",
     "decode",
     "decode_frame",
     "encode",

@@ -188,3 +188,45 @@ class TelemetrySlot(IntEnum):
     HOUSING_TEMP = 8
     TIME_TO_DERATE = 9
     COMMAND_AGE = 10
+
+class UpdateStatus(IntEnum):
+    """Outcomes of firmware-update requests (vlca_protocol::UpdateStatus)."""
+
+    OK = 0
+    NOT_DISABLED = 1
+    NOT_SUPPORTED = 2
+    WRONG_CHIP = 3
+    WRONG_PROTOCOL = 4
+    TOO_LARGE = 5
+    UNSIGNED = 6
+    BAD_HEADER = 7
+    BAD_SIGNATURE = 8
+    CRC_MISMATCH = 9
+    STALE_SEQUENCE = 10
+    SEQUENCE_GAP = 11
+    WINDOW_OVERFLOW = 12
+    NO_SESSION = 13
+    INCOMPLETE = 14
+    FLASH_ERROR = 15
+    ABORTED = 16
+    WRONG_BLOCK_KIND = 17
+    SELF_CHECK_FAILED = 18
+    NOT_CONFIRMABLE = 19
+    TRIAL_PENDING = 20
+    BUSY = 21
+
+class UpdatePhase(IntEnum):
+    """Where a node's firmware update stands (vlca_protocol::UpdatePhase)."""
+
+    IDLE = 0
+    RECEIVING = 1
+    COMMITTING = 2
+    MARKED = 3
+    TRIAL = 4
+
+class UpdateCommand(IntEnum):
+    """UpdateControl commands (vlca_protocol::UpdateCommand)."""
+
+    ABORT = 1
+    REPORT = 2
+    CONFIRM = 3

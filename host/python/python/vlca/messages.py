@@ -25,6 +25,9 @@ def _build_enums() -> Dict[str, Type[enum.IntEnum]]:
         "NmtCommand": "Node-management commands (vlca_protocol::NmtCommand).",
         "ParamStatus": "Answers to parameter requests (vlca_protocol::ParamStatus).",
         "TelemetrySlot": "The slow field a classic Telemetry frame carries (its `slot`).",
+        "UpdateStatus": "Outcomes of firmware-update requests (vlca_protocol::UpdateStatus).",
+        "UpdatePhase": "Where a node's firmware update stands (vlca_protocol::UpdatePhase).",
+        "UpdateCommand": "UpdateControl commands (vlca_protocol::UpdateCommand).",
     }
     out: Dict[str, Type[enum.IntEnum]] = {}
     for name, members in _vlca.enum_tables().items():
