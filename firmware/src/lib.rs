@@ -12,8 +12,8 @@
 //! - [`safety`]: the CiA 402-style state machine, the command watchdog and the fault checks;
 //! - [`modes`]: joint position, motor position, joint impedance and the moment-arm map;
 //! - [`node`]: the [`Node`] that ties them to CAN frames; the driver seam is in [`io`];
-//! - [`update`]: firmware update over the bus (the session, its checks, the trial boot's
-//!   self-check) over a board's update partition.
+//! - `update` (feature `update`): firmware update over the bus (the session, its checks, the
+//!   trial boot's self-check) over a board's update partition.
 //!
 //! ```
 //! use vlca_firmware::{Config, CurrentSample, ForceSample, Instant, Node};
@@ -54,6 +54,7 @@ pub mod node;
 pub mod safety;
 pub mod sensing;
 pub mod thermal;
+#[cfg(feature = "update")]
 pub mod update;
 
 pub use config::Config;

@@ -94,7 +94,7 @@ fn main() {
     println!("Not included: the signature check's CPU time (SHA-512 over the image and one Ed25519 verification,");
     println!("not measured on the chip), the reset itself and the new image's start-up.");
     println!(
-        "RAM: the update logic adds {} bytes to the Node ({} bytes in all).",
+        "RAM (size_of on the host): the update logic adds {} bytes to the Node ({} bytes in all).",
         size_of::<Updater>(),
         size_of::<Node>()
     );

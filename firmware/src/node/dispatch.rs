@@ -22,6 +22,7 @@ impl Node {
         };
         let mine = node == self.node_id;
         match msg {
+            #[cfg(feature = "update")]
             Message::UpdateBegin { .. }
             | Message::UpdateData { .. }
             | Message::UpdateDataFd { .. }

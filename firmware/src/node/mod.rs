@@ -28,7 +28,8 @@
 //! - [`control`]: the protocol-free controller, which steps on those quantities and knows no
 //!   frames, and the current step;
 //! - [`publish`]: telemetry, heartbeats, faults and acknowledgements out, through [`tx`];
-//! - [`update`]: the update messages, handed to [`crate::update::Updater`], and its flash jobs.
+//! - `update` (feature `update`): the update messages, handed to `crate::update::Updater`,
+//!   and its flash jobs.
 //!
 //! Configuration apart from state (as in quartiq's idsp): what derives from the [`Config`]
 //! (gains, limits, filter coefficients, the observer's design) is rebuilt from it on every
@@ -42,6 +43,7 @@ pub mod params;
 pub mod publish;
 pub mod supervision;
 pub mod tx;
+#[cfg(feature = "update")]
 pub mod update;
 
 use crate::config::Config;
@@ -54,6 +56,7 @@ use crate::safety::watchdog::Watchdog;
 use crate::safety::ActiveShort;
 use crate::sensing::calibration::{CalibrationError, StiffnessCalibration, StiffnessFit};
 use crate::thermal::ThermalObserver;
+#[cfg(feature = "update")]
 use crate::update::Updater;
 use control::ControlConfig;
 use measure::Measurement;
@@ -326,7 +329,16 @@ pub struct Node {
     config: Config,
     node_id: NodeId,
     /// Firmware update over the bus (`crate::update`): last, away from the loops' fields.
+    #[cfg(feature = "update")]
     update: Updater,
+}
+
+#[cfg(not(feature = "update"))]
+impl Node {
+    /// Without the update logic no session is ever open.
+    pub(super) fn refused_by_update(&mut self, _enable: bool) -> bool {
+        false
+    }
 }
 
 impl Node {
@@ -376,6 +388,7 @@ impl Node {
                 current_limit_a: working.current.i_max_a,
                 ..NodeTelemetry::default()
             },
+            #[cfg(feature = "update")]
             update: Updater::new(),
         };
         if !valid {
