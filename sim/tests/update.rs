@@ -4,7 +4,7 @@
 //!
 //! The power-cut sweeps cut at about 250 flash operations spread over the scenario by default
 //! (about a second); with `VLCA_SLOW=1`, which CI's `.ci/run` sets, or `VLCA_UPDATE_SWEEP=all`
-//! they cut at every single one (about 5700 each, some 15 s for both).
+//! they cut at every single one (5692 each, about 7 s for both).
 
 use vlca_image::ChipId;
 use vlca_protocol::{Message, NodeId, UpdatePhase, UpdateStatus};
@@ -293,10 +293,13 @@ fn a_corrupted_image_is_never_marked() {
 }
 
 /// One scenario with the power cut at flash operation `cut` (or none): boot v1, update to v2,
-/// reset, boot (the swap), confirm, reset, boot. After a cut the board reboots (twice: the
-/// second boot also rolls back a trial nobody confirmed). Returns the operations the whole
-/// scenario took without a cut, and checks every boot's image.
-fn scenario(cut: Option<u64>, fd: bool) -> u64 {
+/// reset, boot (the swap), confirm, reset, boot. After a cut the board reboots, runs a few
+/// milliseconds unconfirmed, and reboots, three times (a trial nobody confirms rolls back);
+/// with `second`, the power fails again that many operations after it came back (inside the
+/// resumed swap or rollback, typically), and the board keeps rebooting. Every boot that
+/// completes must hold exactly v1 or exactly v2. Returns the operations the scenario took and
+/// whether the second cut happened (a recovery shorter than `second` never reaches it).
+fn scenario(cut: Option<u64>, second: Option<u64>, fd: bool) -> (u64, bool) {
     let s = setup(cut.unwrap_or(0) ^ 0x55);
     let sig = s.signer.sign(&s.v2);
     s.rig.flash.borrow_mut().cut_at(cut);
@@ -307,19 +310,35 @@ fn scenario(cut: Option<u64>, fd: bool) -> u64 {
             assert_eq!(
                 &active[..LEN],
                 &want[..],
-                "cut {cut:?}, {when}: image bytes"
+                "cut {cut:?} then {second:?}, {when}: image bytes"
             );
         }
-        other => panic!("cut {cut:?}, {when}: {other:?}"),
+        other => panic!("cut {cut:?} then {second:?}, {when}: {other:?}"),
     };
     let after_cut = || {
-        s.rig.flash.borrow_mut().power_on();
-        let first = s.rig.boot();
-        valid(first, "first boot after the cut");
-        let mut app = s.rig.app();
-        s.rig.run_direct(&mut app, None, 5);
-        valid(s.rig.boot(), "second boot after the cut");
-        s.rig.flash.borrow().ops()
+        let flash = &s.rig.flash;
+        flash.borrow_mut().power_on();
+        if let Some(off) = second {
+            let at = flash.borrow().ops() + off;
+            flash.borrow_mut().cut_at(Some(at));
+        }
+        let mut again = false;
+        for round in 0..3 {
+            match s.rig.boot() {
+                BootOutcome::PowerLost => {
+                    again = true;
+                    flash.borrow_mut().power_on();
+                    continue;
+                }
+                b => valid(b, &format!("boot {round} after the cut")),
+            }
+            let mut app = s.rig.app();
+            s.rig.run_direct(&mut app, None, 5);
+            again |= !flash.borrow().powered();
+            flash.borrow_mut().power_on();
+        }
+        valid(s.rig.boot(), "the last boot");
+        (flash.borrow().ops(), again)
     };
     let steps = || -> Option<()> {
         if s.rig.boot() == BootOutcome::PowerLost {
@@ -346,7 +365,7 @@ fn scenario(cut: Option<u64>, fd: bool) -> u64 {
         Some(())
     };
     match steps() {
-        Some(()) => s.rig.flash.borrow().ops(),
+        Some(()) => (s.rig.flash.borrow().ops(), false),
         None => {
             assert!(cut.is_some(), "the scenario failed without a cut");
             after_cut()
@@ -357,24 +376,31 @@ fn scenario(cut: Option<u64>, fd: bool) -> u64 {
 /// Every flash operation with `VLCA_SLOW=1` (CI) or `VLCA_UPDATE_SWEEP=all`, else about 250
 /// cut points spread over the whole scenario, plus its last operations (the confirm's).
 fn sweep(fd: bool) {
-    let total = scenario(None, fd);
+    let (total, _) = scenario(None, None, fd);
     let all = std::env::var("VLCA_UPDATE_SWEEP").is_ok_and(|v| v == "all")
         || std::env::var("VLCA_SLOW").is_ok_and(|v| v == "1");
     let step = if all { 1 } else { (total / 250).max(1) };
     let mut points = 0;
+    let mut doubles = 0;
     for cut in (0..total).step_by(step as usize) {
-        scenario(Some(cut), fd);
+        scenario(Some(cut), None, fd);
         points += 1;
+        // Every 4th point also loses the power a second time, somewhere in the recovery
+        // (a full swap takes about 4100 operations on this layout).
+        if points % 4 == 0 && scenario(Some(cut), Some(cut * 7919 % 4200), fd).1 {
+            doubles += 1;
+        }
     }
     for cut in total.saturating_sub(4)..total {
-        scenario(Some(cut), fd);
+        scenario(Some(cut), None, fd);
     }
     println!(
-        "{}: power cut at {points} of {total} flash operations (every {step}th): always the old \
-         or the new image",
+        "{}: power cut at {points} of {total} flash operations (every {step}th), {doubles} of \
+         them cut a second time during the recovery: always the old or the new image",
         if fd { "CAN FD" } else { "classic" }
     );
     assert!(points >= 250, "{points}");
+    assert!(doubles > 0, "no second cut reached a recovery");
 }
 
 #[test]
