@@ -28,7 +28,9 @@
 //! - [`measure`]: samples to physical quantities (force, positions, velocities);
 //! - [`control`]: the protocol-free controller, which steps on those quantities and knows no
 //!   frames, and the current step;
-//! - [`publish`]: telemetry, heartbeats, faults and acknowledgements out, through [`tx`].
+//! - [`publish`]: telemetry, heartbeats, faults and acknowledgements out, through [`tx`];
+//! - `update` (feature `update`): the update messages, handed to `crate::update::Updater`,
+//!   and its flash jobs.
 //!
 //! Configuration apart from state (as in quartiq's idsp): what derives from the [`Config`]
 //! (gains, limits, filter coefficients, the observer's design) is rebuilt from it on every
@@ -43,6 +45,8 @@ pub mod params;
 pub mod publish;
 pub mod supervision;
 pub mod tx;
+#[cfg(feature = "update")]
+pub mod update;
 
 use crate::commission::{CommissionResult, Commissioner};
 use crate::config::Config;
@@ -55,6 +59,8 @@ use crate::safety::watchdog::Watchdog;
 use crate::safety::ActiveShort;
 use crate::sensing::calibration::{CalibrationError, StiffnessCalibration, StiffnessFit};
 use crate::thermal::ThermalObserver;
+#[cfg(feature = "update")]
+use crate::update::Updater;
 use control::ControlConfig;
 use measure::Measurement;
 use supervision::Checks;
@@ -343,6 +349,17 @@ pub struct Node {
     /// The Hall sector of the last current step, and how many steps in a row were impossible.
     hall_sector: u8,
     hall_invalid: u32,
+    /// Firmware update over the bus (`crate::update`): last, away from the loops' fields.
+    #[cfg(feature = "update")]
+    update: Updater,
+}
+
+#[cfg(not(feature = "update"))]
+impl Node {
+    /// Without the update logic no session is ever open.
+    pub(super) fn refused_by_update(&mut self, _enable: bool) -> bool {
+        false
+    }
 }
 
 impl Node {
@@ -401,6 +418,8 @@ impl Node {
                 current_limit_a: working.current.i_max_a,
                 ..NodeTelemetry::default()
             },
+            #[cfg(feature = "update")]
+            update: Updater::new(),
         };
         n.update_hall_tracking();
         if !valid {

@@ -25,7 +25,7 @@ use vlca_protocol::schema::{
 use vlca_protocol::table::{FieldSink, FieldSource};
 use vlca_protocol::{
     CanFrame, CommissionStep, ControlMode, FaultCode, ForceController, Message, NmtCommand,
-    NodeState, ParamStatus, TelemetrySnapshot,
+    NodeState, ParamStatus, TelemetrySnapshot, UpdateCommand, UpdatePhase, UpdateStatus,
 };
 
 /// The enumerations a field can hold; Python maps each to its `IntEnum` class of the same name.
@@ -47,11 +47,17 @@ pub enum EnumType {
     TelemetrySlot,
     /// `vlca_protocol::CommissionStep`.
     CommissionStep,
+    /// `vlca_protocol::UpdateStatus`.
+    UpdateStatus,
+    /// `vlca_protocol::UpdatePhase`.
+    UpdatePhase,
+    /// `vlca_protocol::UpdateCommand`.
+    UpdateCommand,
 }
 
 impl EnumType {
     /// Every enumeration.
-    pub const ALL: [EnumType; 8] = [
+    pub const ALL: [EnumType; 11] = [
         EnumType::FaultCode,
         EnumType::NodeState,
         EnumType::ControlMode,
@@ -60,6 +66,9 @@ impl EnumType {
         EnumType::ParamStatus,
         EnumType::TelemetrySlot,
         EnumType::CommissionStep,
+        EnumType::UpdateStatus,
+        EnumType::UpdatePhase,
+        EnumType::UpdateCommand,
     ];
 
     /// The Python class name.
@@ -73,6 +82,9 @@ impl EnumType {
             EnumType::ParamStatus => "ParamStatus",
             EnumType::TelemetrySlot => "TelemetrySlot",
             EnumType::CommissionStep => "CommissionStep",
+            EnumType::UpdateStatus => "UpdateStatus",
+            EnumType::UpdatePhase => "UpdatePhase",
+            EnumType::UpdateCommand => "UpdateCommand",
         }
     }
 
@@ -111,6 +123,18 @@ impl EnumType {
                 .iter()
                 .enumerate()
                 .map(|(i, n)| (*n, i as u8))
+                .collect(),
+            EnumType::UpdateStatus => UpdateStatus::ALL
+                .iter()
+                .map(|c| (c.name(), c.number()))
+                .collect(),
+            EnumType::UpdatePhase => UpdatePhase::ALL
+                .iter()
+                .map(|c| (c.name(), c.number()))
+                .collect(),
+            EnumType::UpdateCommand => UpdateCommand::ALL
+                .iter()
+                .map(|c| (c.name(), c.number()))
                 .collect(),
         }
     }

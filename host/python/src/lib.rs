@@ -161,7 +161,8 @@ fn param_table(py: Python<'_>) -> PyResult<Bound<'_, PyList>> {
 }
 
 /// `{EnumName: [(MEMBER_NAME, number), ...]}` for FaultCode, NodeState, ControlMode,
-/// ForceController, NmtCommand, ParamStatus, TelemetrySlot and CommissionStep.
+/// ForceController, NmtCommand, ParamStatus, TelemetrySlot, CommissionStep, UpdateStatus,
+/// UpdatePhase and UpdateCommand.
 #[pyfunction]
 fn enum_tables(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     tables::enums(py)
