@@ -252,9 +252,7 @@ fn actuator_parts(cfg: &ActuatorSimConfig) -> Result<(ActuatorPlant, DcBus, Conf
         // The board's own firmware configuration, unless the caller gives one (parameters
         // saved after a commissioning, say).
         if cfg.firmware.is_none() {
-            fw.motor.commissioned = false;
-            fw.motor.encoder_incremental = true;
-            fw.motor.hall_sensors = cfg.sensors.hall.present;
+            fw = cfg.bring_up.shipped_firmware(fw, cfg.sensors.hall.present);
         }
     }
     Ok((plant, DcBus::new(cfg.power), fw))

@@ -65,6 +65,22 @@ impl BoardDraw {
 const POWER_CYCLE_STREAM: u64 = 0x5057_5243;
 
 impl BringUp {
+    /// The firmware configuration a board of this kind ships with: `fw` itself for a
+    /// commissioned board; for a raw one, no commissioning data, an incremental encoder, and
+    /// the Halls read when the motor has them.
+    pub fn shipped_firmware(
+        self,
+        mut fw: vlca_firmware::Config,
+        halls: bool,
+    ) -> vlca_firmware::Config {
+        if self == BringUp::Raw {
+            fw.motor.commissioned = false;
+            fw.motor.encoder_incremental = true;
+            fw.motor.hall_sensors = halls;
+        }
+        fw
+    }
+
     /// The draw of `seed` ([`BoardDraw::NOMINAL`] for a commissioned board).
     pub fn draw(self, seed: u64) -> BoardDraw {
         self.draw_cycle(seed, 0)

@@ -560,7 +560,10 @@ impl PySim {
             )));
         }
         let rates = rates_of(current_hz, force_hz)?;
-        let mut fw = firmware_config(node_id, rates);
+        let mut fw = bring_up.shipped_firmware(
+            firmware_config(node_id, rates),
+            vlca_sim::sensors::SensorParams::default().hall.present,
+        );
         fw.rates.telemetry_fd = telemetry_fd;
         let mut cfg = ActuatorSimConfig {
             output,

@@ -3,7 +3,7 @@
 - Enumerations built at import time from the Rust definitions, so names and numbers cannot
   drift: ``FaultCode``, ``ParamId``, ``NodeState``, ``ControlMode``, ``ForceController``,
   ``NmtCommand``, ``ParamStatus``, ``TelemetrySlot``, ``UpdateStatus``, ``UpdatePhase``,
-  ``UpdateCommand``. ``MESSAGES`` and ``PARAMS`` describe the
+  ``UpdateCommand``, ``CommissionStep``. ``MESSAGES`` and ``PARAMS`` describe the
   protocol schema and the parameters.
 - ``encode(kind, node, **fields) -> can.Message`` and ``decode(can.Message) -> vlca.Message``,
   done by ``vlca-protocol`` itself.
@@ -63,6 +63,7 @@ TelemetrySlot = ENUMS["TelemetrySlot"]
 UpdateStatus = ENUMS["UpdateStatus"]
 UpdatePhase = ENUMS["UpdatePhase"]
 UpdateCommand = ENUMS["UpdateCommand"]
+CommissionStep = ENUMS["CommissionStep"]
 
 #: The protocol schema, one dict per message kind (name, kind, id_base, len, fd_only,
 #: addressing, direction, doc, fields: [{name, start, bits, signed, scale, unit, kind, enum,
@@ -100,6 +101,7 @@ __all__: List[str] = [
     "SimError",
     "Simulator",
     "TelemetrySlot",
+    "CommissionStep",
     "UpdateCommand",
     "UpdatePhase",
     "UpdateStatus",

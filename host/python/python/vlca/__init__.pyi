@@ -57,6 +57,9 @@ def encode(kind: str, node: int = ..., is_fd: bool = ..., **fields: Any) -> can.
 def encode_frame(kind: str, node: int = ..., is_fd: bool = ..., **fields: Any) -> Tuple[int, bytes, bool]:
     """Like encode, returning (arbitration_id, data, is_fd)."""
 
+def plant_parameters() -> List[Dict[str, Any]]:
+    """The plant parameters a Monte Carlo run varies (path, unit, default, min, max, source, doc)."""
+
 def decode(msg: can.Message) -> Message:
     """Decode with vlca_protocol::decode; raises FrameError or DecodeError."""
 
@@ -94,6 +97,7 @@ class FaultCode(IntEnum):
     COMMISSION_ENCODER = 25
     COMMISSION_MOTION = 26
     COMMISSION_TIMEOUT = 27
+    HALL_INVALID = 28
 
 class ParamId(IntEnum):
     """Parameter ids (vlca_protocol::ParamId); details in vlca.PARAMS."""
@@ -140,6 +144,9 @@ class ParamId(IntEnum):
     COMMISSIONED = 40
     ENCODER_INCREMENTAL = 41
     COMMISSION_CURRENT_A = 42
+    HALL_SENSORS = 43
+    HALL_OFFSET_RAD = 44
+    HALL_REVERSED = 45
 
 class NodeState(IntEnum):
     """The node state machine (vlca_protocol::NodeState), CiA 402 style."""
