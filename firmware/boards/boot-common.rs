@@ -40,8 +40,16 @@ fn main() -> ! {
     bridge_low(bridge_pins!(p));
     let layout = Flash::new_blocking(p.FLASH).into_blocking_regions();
     let flash = Mutex::new(RefCell::new(layout.bank1_region));
-    let config = BootLoaderConfig::from_linkerfile_blocking(&flash, &flash, &flash);
-    let active_offset = config.active.offset();
+    let linked = BootLoaderConfig::from_linkerfile_blocking(&flash, &flash, &flash);
+    let active_offset = linked.active.offset();
+    // The state partition behind the guard the application writes it through: without it a
+    // power cut that tears the state page's erase can make the next boot redo a finished swap
+    // (found by the power-cut sweep of `vlca-sim`, `sim/tests/update.rs`).
+    let config = BootLoaderConfig {
+        active: linked.active,
+        dfu: linked.dfu,
+        state: vlca_firmware::update::embassy::StateGuard::new(linked.state),
+    };
     // A flash error here panics, and the panic handler resets: the swap resumes from its
     // progress words at the next boot, which is what makes a cut at any moment safe.
     let bl = BootLoader::prepare::<_, _, _, PAGE>(config);
