@@ -155,6 +155,7 @@ impl Node {
         let m = &self.config.motor;
         self.hall_tracking =
             m.hall_sensors && m.commissioned && m.encoder_incremental && !self.angle_known;
+        self.slow_current |= self.hall_tracking;
     }
 
     /// One current step of the Hall start: the first valid state sets the offset from its

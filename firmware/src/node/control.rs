@@ -163,12 +163,6 @@ impl Node {
             return PhaseDuties::ACTIVE_SHORT;
         }
         self.t.active_short = false;
-        if self.state == State::Commissioning {
-            return self.commission_current_step(now, sample, i);
-        }
-        if self.hall_tracking {
-            self.track_hall(now, sample.motor_counts, sample.hall);
-        }
         let active = self.state.bridge_active() || (self.state == State::Fault && self.damping);
         if self.state == State::Calibrating {
             match self.kept.foc.offsets.add(i) {
@@ -184,6 +178,12 @@ impl Node {
             }
         }
         if !active || !(sample.bus_v > 1.0) {
+            // Commissioning, and the Hall start of a node that is not switching: in the
+            // branch the normal step takes with the bridge off, so that it costs the
+            // switching step nothing.
+            if self.slow_current {
+                return self.current_step_slow(now, sample, i);
+            }
             self.kept.foc.reset();
             self.last_foc = FocOutput::default();
             self.t.bridge_enabled = false;
@@ -216,6 +216,11 @@ impl Node {
         self.i2_count = self.i2_count.saturating_add(1);
         self.last_foc = out;
         self.t.bridge_enabled = true;
+        // The Hall start goes on while the bridge switches: an enable on the sector's centre
+        // is refined at the first edge the motion crosses.
+        if self.hall_tracking {
+            self.track_hall(now, sample.motor_counts, sample.hall);
+        }
         let [a, b, c] = out.duties;
         PhaseDuties {
             a,
@@ -224,6 +229,30 @@ impl Node {
             enabled: true,
             active_short: false,
         }
+    }
+
+    /// The bridge-off branch of the current step with more to do: a commissioning run (which
+    /// drives the bridge itself), or the Hall start. Out of line.
+    #[inline(never)]
+    fn current_step_slow(
+        &mut self,
+        now: Instant,
+        sample: &CurrentSample,
+        i: [f32; 3],
+    ) -> PhaseDuties {
+        if self.state == State::Commissioning {
+            return self.commission_current_step(now, sample, i);
+        }
+        if self.hall_tracking {
+            self.track_hall(now, sample.motor_counts, sample.hall);
+        } else {
+            self.slow_current = false;
+        }
+        self.kept.foc.reset();
+        self.last_foc = FocOutput::default();
+        self.t.bridge_enabled = false;
+        self.t.regen_limited = false;
+        PhaseDuties::default()
     }
 
     /// The controller's step on this force period's measurements.

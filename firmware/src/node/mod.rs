@@ -296,9 +296,9 @@ pub struct Node {
     // The current loop's fields.
     state: State,
     damping: bool,
-    /// The Hall sensors still have to give this power cycle's rotor angle (see
-    /// [`commission`]): the current step follows them until the first edge.
-    hall_tracking: bool,
+    /// The current step has more to do than current control: a commissioning run, or the Hall
+    /// start. One flag, so that the normal step pays one test for both.
+    slow_current: bool,
     i_q_ref_a: f32,
     i2_sum: f32,
     i2_count: u32,
@@ -349,6 +349,9 @@ pub struct Node {
     /// The Hall sector of the last current step, and how many steps in a row were impossible.
     hall_sector: u8,
     hall_invalid: u32,
+    /// The Hall sensors still have to give this power cycle's rotor angle (see
+    /// [`commission`]): the current step follows them until the first edge.
+    hall_tracking: bool,
     /// Firmware update over the bus (`crate::update`): last, away from the loops' fields.
     #[cfg(feature = "update")]
     update: Updater,
@@ -413,6 +416,7 @@ impl Node {
             hall_sector: 0,
             hall_invalid: 0,
             hall_tracking: false,
+            slow_current: false,
             t: NodeTelemetry {
                 controller: working.force.controller,
                 current_limit_a: working.current.i_max_a,

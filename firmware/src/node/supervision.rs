@@ -128,6 +128,8 @@ impl Node {
             }
             self.state = next;
             self.t.state = next;
+            // The current step's slow path clears itself once it has nothing to do.
+            self.slow_current |= next == State::Commissioning;
             self.send_heartbeat(now);
         }
     }

@@ -31,10 +31,11 @@ pub enum State {
     Enabled,
     /// Bridge on, zero force with motor damping, then `Disabled`.
     Stopping,
+    /// Bridge on with commissioning's test currents; then `Ready`. Beside the other
+    /// bridge-on states, so that [`State::drives_bridge`] is one range test.
+    Commissioning,
     /// Latched fault; bridge off (after the damped stop for faults that allow it).
     Fault,
-    /// Bridge on with commissioning's test currents; then `Ready`.
-    Commissioning,
 }
 
 /// What can happen to the state machine.
