@@ -75,7 +75,7 @@ pub fn run(ctx: &Ctx, a: CalibrateArgs) -> Result<i32> {
     }
     if !ctx.json {
         eprintln!(
-            "warning: node {}'s motor will turn by up to two electrical turns each way; keep the \
+            "warning: node {}'s motor will turn 2.25 electrical turns forward and 1.25 back; keep the \
              output free and unloaded",
             a.node
         );
