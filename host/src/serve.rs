@@ -40,6 +40,16 @@ pub trait ServedSim: Send {
     fn node_ids(&self) -> Vec<u8>;
 }
 
+/// A simulator's answer to a sent frame: taken (true), refused by a full host queue (false, a
+/// sender that outran the bus), or an error.
+fn accepted(r: std::result::Result<(), SimError>) -> Result<bool> {
+    match r {
+        Ok(()) => Ok(true),
+        Err(SimError::Bus(BusError::QueueFull(_))) => Ok(false),
+        Err(e) => Err(HostError::Sim(e.to_string())),
+    }
+}
+
 impl ServedSim for ActuatorSim {
     fn time_s(&self) -> f64 {
         ActuatorSim::time_s(self)
@@ -48,11 +58,7 @@ impl ServedSim for ActuatorSim {
         ActuatorSim::step_until(self, t_s);
     }
     fn send(&mut self, frame: CanFrame) -> Result<bool> {
-        match ActuatorSim::send(self, frame) {
-            Ok(()) => Ok(true),
-            Err(SimError::Bus(BusError::QueueFull(_))) => Ok(false),
-            Err(e) => Err(HostError::Sim(e.to_string())),
-        }
+        accepted(ActuatorSim::send(self, frame))
     }
     fn recv(&mut self) -> Option<CanFrame> {
         ActuatorSim::recv(self)
@@ -76,11 +82,7 @@ impl ServedSim for LegSim {
         LegSim::step_until(self, t_s);
     }
     fn send(&mut self, frame: CanFrame) -> Result<bool> {
-        match LegSim::send(self, frame) {
-            Ok(()) => Ok(true),
-            Err(SimError::Bus(BusError::QueueFull(_))) => Ok(false),
-            Err(e) => Err(HostError::Sim(e.to_string())),
-        }
+        accepted(LegSim::send(self, frame))
     }
     fn recv(&mut self) -> Option<CanFrame> {
         LegSim::recv(self)
@@ -106,11 +108,7 @@ impl ServedSim for MultiActuatorSim {
         MultiActuatorSim::step_until(self, t_s);
     }
     fn send(&mut self, frame: CanFrame) -> Result<bool> {
-        match MultiActuatorSim::send(self, frame) {
-            Ok(()) => Ok(true),
-            Err(SimError::Bus(BusError::QueueFull(_))) => Ok(false),
-            Err(e) => Err(HostError::Sim(e.to_string())),
-        }
+        accepted(MultiActuatorSim::send(self, frame))
     }
     fn recv(&mut self) -> Option<CanFrame> {
         MultiActuatorSim::recv(self)
