@@ -17,8 +17,14 @@ export PATH="$VIRTUAL_ENV/bin:$PATH"
 stage "cargo fmt --check"
 cargo fmt --all -- --check
 
+# The host's optional live Foxglove view (feature `foxglove`, docs/host.md "Live in Foxglove") and
+# ROS 2 bridge (feature `zenoh`, docs/ros2.md) are on in every host build below: one feature set,
+# so their dependencies (and the proc macros whose features they widen) are built once, not once
+# per set. The workspace's clippy and tests cover the bridge's code and unit tests with it.
+host_features="--features vlca-host/foxglove,vlca-host/zenoh"
+
 stage "cargo clippy --all-targets -- -D warnings"
-cargo clippy --workspace --all-targets -- -D warnings
+cargo clippy --workspace --all-targets $host_features -- -D warnings
 
 stage "no_std crates build for thumbv7em-none-eabihf"
 for crate in vlca-protocol vlca-firmware; do
@@ -26,13 +32,14 @@ for crate in vlca-protocol vlca-firmware; do
 done
 
 stage "cargo test --workspace"
-cargo test --workspace
+cargo test --workspace $host_features
 
 stage "python package: pip install ./host/python, then pytest host/python/tests"
 # A normal PEP 517 build: pip fetches maturin from the package index into an isolated env.
 python -m pip install --quiet ./host/python
-# The tests that talk to `vlca sim` use this binary and must not skip here.
-cargo build -p vlca-host --bin vlca
+# The tests that talk to `vlca sim` use this binary and must not skip here; with the live view
+# (host/python/tests/test_foxglove.py) and the Zenoh bridge (test_ros2_bridge.py, docs/ros2.md).
+cargo build -p vlca-host --bin vlca $host_features
 VLCA_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/vlca" VLCA_REQUIRE_SIM=1 \
   python -m pytest host/python/tests -q
 
@@ -41,7 +48,13 @@ stage "boards: every image builds, is sealed and fits its chip; QEMU processor i
 # not fit (G431: 128 KiB flash, 32 KiB RAM). The PIL test boots the core in qemu-system-arm.
 cargo build -p vlca-image --target thumbv7em-none-eabihf --release
 cargo build -p vlca-link --target thumbv7em-none-eabihf --release
-firmware/boards/build-all.sh
+# The size table is deterministic (build-all.sh remaps the checkout's path out of the images), so
+# docs/performance.md must quote it exactly.
+sizes="${CARGO_TARGET_DIR:-$PWD/target}/build-all-sizes.md"
+firmware/boards/build-all.sh | tee "$sizes"
+# (The binary `cargo test --workspace` built: a `cargo run -p vlca-tests` would resolve another
+# feature set and rebuild its dependencies.)
+"${CARGO_TARGET_DIR:-$PWD/target}/debug/performance-report" --check --only sizes --sizes-from "$sizes"
 cargo test -p vlca-pil --test pil -- --ignored --nocapture
 
 stage "fuzz: every cargo-fuzz target (bounded, ${VLCA_FUZZ_SECONDS:-20} s each)"

@@ -7,6 +7,7 @@
 //!   H1 averaged), the exponential chirp, and the fits of the actuator's model (the physical
 //!   `N / (M s² + B s + k_r)` of `vlca sysid`, and the paper's second-order fit);
 //! - [`search`]: golden-section minimisation;
+//! - [`bench`]: the figures a bench hands to `performance-report`;
 //! - [`plot`] (feature `plot`): Bode plots as PNG.
 //!
 //! std and f64 (host side). Feature `serde` serializes the identification results.
@@ -26,6 +27,7 @@
 //! assert!(pts.iter().all(|p| (p.h - Complex::real(2.0)).norm() < 1e-9));
 //! ```
 
+pub mod bench;
 pub mod complex;
 pub mod ident;
 #[cfg(feature = "plot")]

@@ -65,6 +65,9 @@ fn steps(c: &mut Criterion) {
     });
     let (mut node, t0) = enabled_node();
     t = t0;
+    // The motor starts where the new node last saw it: left where the current-step bench took
+    // it, the first force step would see a jump of millions of counts (a motor-encoder fault).
+    k = 0;
     c.bench_function("force_step", |b| {
         b.iter(|| {
             t += 1000;

@@ -12,7 +12,7 @@
 # Target directories: ${BOARDS_TARGET_PREFIX}<crate> (default: each crate's own target/).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
-root="$(cd "$here/../.." && pwd)"
+root="$(cd "$here/../.." && pwd -P)"
 boards="${BOARDS:-qemu b-g431b-esc1 stm32g474}"
 
 chip_of() {
@@ -30,13 +30,21 @@ tool_target="${CARGO_TARGET_DIR:-$root/target}"
 (cd "$root" && cargo build -q -p vlca-pil --bin vlca-board-image)
 tool="$tool_target/debug/vlca-board-image"
 
+# The images carry source paths (panic locations); remapping the checkout and the cargo home
+# makes a size depend only on the sources, the lockfiles and the toolchain, so that
+# docs/performance.md can quote it exactly. `--config` appends to the boards' own rustflags; the
+# QEMU harness passes the same value (`vlca_pil::qemu::remap_config`), and so does the clippy run
+# below, so that no build invalidates another's fingerprints.
+cargo_home="${CARGO_HOME:-$HOME/.cargo}"
+remap=(--config "target.thumbv7em-none-eabihf.rustflags=[\"--remap-path-prefix=$root=.\", \"--remap-path-prefix=$cargo_home=/cargo\"]")
+
 rows=()
 for b in $boards; do
   chip="$(chip_of "$b")"
   target_dir="${BOARDS_TARGET_PREFIX:+${BOARDS_TARGET_PREFIX}$b}"
   target_dir="${target_dir:-$here/$b/target}"
   echo "==> building $b ($chip)" >&2
-  (cd "$here/$b" && env -u RUSTFLAGS CARGO_TARGET_DIR="$target_dir" cargo build --release -q)
+  (cd "$here/$b" && env -u RUSTFLAGS CARGO_TARGET_DIR="$target_dir" cargo build --release -q "${remap[@]}")
   elf="$target_dir/thumbv7em-none-eabihf/release/vlca-board-$b"
   sealed="$here/$b/vlca-board-$b.elf"
   "$tool" seal "$elf" --chip "$chip" -o "$sealed" >&2
@@ -46,7 +54,7 @@ for b in $boards; do
     boot_target="${BOARDS_TARGET_PREFIX:+${BOARDS_TARGET_PREFIX}$b-boot}"
     boot_target="${boot_target:-$here/$b-boot/target}"
     echo "==> building $b-boot ($chip bootloader)" >&2
-    (cd "$here/$b-boot" && env -u RUSTFLAGS CARGO_TARGET_DIR="$boot_target" cargo build --release -q)
+    (cd "$here/$b-boot" && env -u RUSTFLAGS CARGO_TARGET_DIR="$boot_target" cargo build --release -q "${remap[@]}")
     row="$("$tool" size "$boot_target/thumbv7em-none-eabihf/release/vlca-boot-$b" --chip "$chip" \
       --name "$b-boot" --bootloader)"
     rows+=("$row")
@@ -63,7 +71,7 @@ if [[ " $boards " == *" b-g431b-esc1 "* && "${BOARDS_LINT:-1}" == 1 ]]; then
   esc1_target="${esc1_target:-$here/b-g431b-esc1/target}"
   cp "$here/b-g431b-esc1/Cargo.lock" "$glue/Cargo.lock"
   trap 'rm -f "$glue/Cargo.lock"' EXIT
-  (cd "$glue" && env -u RUSTFLAGS CARGO_TARGET_DIR="$esc1_target" cargo clippy -q --release \
+  (cd "$glue" && env -u RUSTFLAGS CARGO_TARGET_DIR="$esc1_target" cargo clippy -q --release "${remap[@]}" \
     --target thumbv7em-none-eabihf --features embassy-stm32/stm32g431cb -- -D warnings)
   rm -f "$glue/Cargo.lock"
   trap - EXIT

@@ -128,6 +128,7 @@ fn detection(c: &Config, code: FaultCode) -> String {
             vlca_firmware::commission::hall::HALL_INVALID_PERSIST,
             vlca_firmware::commission::hall::HALL_TOLERANCE_DEG
         ),
+        FaultCode::ModeUnavailable => "a force, joint-position or joint-impedance setpoint, or an enable with one, while sensor_wiring is 1 (bench)".into(),
     }
 }
 
@@ -249,6 +250,15 @@ fn main() {
         ceiling.horizon_s() * 1e3,
         b.min_n,
         b.max_n
+    );
+    // The bench configuration reads no elastomer: the ceiling sees F = 0 and no rate.
+    let bench = ceiling.bounds(0.0, 0.0);
+    println!(
+        "force ceiling in the bench configuration (F = 0, no rate): {:.0} .. {:.0} N = {:.1} .. {:.1} A",
+        bench.min_n,
+        bench.max_n,
+        bench.min_n / c.force_per_amp(),
+        bench.max_n / c.force_per_amp()
     );
     println!(
         "PD_f derivative low-pass {} Hz, motor-velocity low-pass {} Hz (0 = unfiltered)",

@@ -358,6 +358,11 @@ pub struct Thermal {
     pub hard_limit_c: f32,
     /// Measured housing temperature that trips `HousingOverTemp`, °C.
     pub housing_limit_c: f32,
+    /// The motor has a stator thermistor wired to the board (`ForceSample::motor_ntc_c`): the
+    /// observer then corrects its winding estimate with it (`crate::thermal`). Set by the board
+    /// data (`vlca_board_config`), not a protocol parameter (the table has no free slot for it
+    /// without a protocol change); false by default.
+    pub motor_ntc_fitted: bool,
 }
 
 /// Safety limits and the watchdog.
@@ -387,6 +392,73 @@ pub struct Safety {
     pub bus_measurable_max_v: f32,
     /// Consecutive current-loop samples beyond a bus limit before it trips.
     pub bus_persist_samples: u32,
+}
+
+/// Which of the actuator's sensors are wired (the `sensor_wiring` parameter; docs/firmware.md
+/// "Bench configuration"). The motor's own sensors (phase currents, bus voltage, motor
+/// encoder, housing temperature, Halls if configured) are always wired.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SensorWiring {
+    /// The actuator: joint encoder, both deflection sensors and the load-cell input (whose
+    /// check `LoadCell::check_enabled` still decides).
+    #[default]
+    Full,
+    /// The bench configuration, a bare motor: no joint encoder, no elastomer deflection
+    /// sensors, no load cell. Their readings are ignored, their checks are off, and the modes
+    /// that need them (force with any controller, joint position, joint impedance) are
+    /// refused with `FaultCode::ModeUnavailable`.
+    MotorOnly,
+}
+
+impl SensorWiring {
+    /// The `sensor_wiring` parameter's value.
+    pub const fn number(self) -> u8 {
+        match self {
+            SensorWiring::Full => 0,
+            SensorWiring::MotorOnly => 1,
+        }
+    }
+
+    /// From the parameter's value; `None` for a number that names no wiring.
+    pub const fn from_number(n: u32) -> Option<Self> {
+        match n {
+            0 => Some(SensorWiring::Full),
+            1 => Some(SensorWiring::MotorOnly),
+            _ => None,
+        }
+    }
+
+    /// The bench configuration: not every sensor is wired (what the heartbeat's flag says).
+    pub const fn bench(self) -> bool {
+        !matches!(self, SensorWiring::Full)
+    }
+
+    /// The joint encoder is wired.
+    pub const fn joint_encoder(self) -> bool {
+        matches!(self, SensorWiring::Full)
+    }
+
+    /// Both elastomer deflection sensors are wired.
+    pub const fn deflection(self) -> bool {
+        matches!(self, SensorWiring::Full)
+    }
+
+    /// The load-cell input is wired.
+    pub const fn load_cell(self) -> bool {
+        matches!(self, SensorWiring::Full)
+    }
+
+    /// Whether a control mode can run with these sensors: the force-based modes need the
+    /// deflection sensors, the joint modes the joint encoder (joint impedance both).
+    pub const fn supports(self, mode: vlca_protocol::ControlMode) -> bool {
+        use vlca_protocol::ControlMode as M;
+        match mode {
+            M::Idle | M::Current | M::MotorPosition => true,
+            M::Force => self.deflection(),
+            M::JointPosition => self.joint_encoder(),
+            M::JointImpedance => self.joint_encoder() && self.deflection(),
+        }
+    }
 }
 
 /// Node configuration.
@@ -422,6 +494,14 @@ pub struct Config {
     pub thermal: Thermal,
     /// Safety limits.
     pub safety: Safety,
+    /// Which sensors are wired (the `sensor_wiring` parameter).
+    pub wiring: SensorWiring,
+    /// This node drives a joint of the leg: its image or board data says so
+    /// (`vlca_board_config::BoardConfig::leg_joint`, the simulator's `leg_firmware_config`).
+    /// The leg's control needs the joint encoder, the elastomer and the moment arm, so a leg
+    /// joint refuses the bench wiring ([`ConfigError::BenchOnLeg`]). Not a protocol parameter,
+    /// so no write can clear it.
+    pub leg_joint: bool,
 }
 
 impl Default for Config {
@@ -540,6 +620,7 @@ impl Default for Config {
                 soft_limit_c: 140.0,
                 hard_limit_c: 150.0,
                 housing_limit_c: 100.0,
+                motor_ntc_fitted: false,
             },
             safety: Safety {
                 watchdog_timeout_ms: 50,
@@ -550,6 +631,8 @@ impl Default for Config {
                 bus_measurable_max_v: 100.0,
                 bus_persist_samples: 10,
             },
+            wiring: SensorWiring::Full,
+            leg_joint: false,
         }
     }
 }
@@ -593,6 +676,8 @@ pub enum ConfigError {
     /// Watchdog, damping time or bus limits bad (under-voltage < braking threshold <
     /// over-voltage ≤ measurable).
     Safety,
+    /// The bench wiring ([`SensorWiring::MotorOnly`]) on a node that drives a leg joint.
+    BenchOnLeg,
 }
 
 impl core::fmt::Display for ConfigError {
@@ -617,6 +702,7 @@ impl core::fmt::Display for ConfigError {
             ConfigError::MotorPosition => "motor-position gain out of range",
             ConfigError::Thermal => "thermal parameter out of range",
             ConfigError::Safety => "safety limit out of range",
+            ConfigError::BenchOnLeg => "a leg joint cannot run the bench configuration",
         };
         f.write_str(s)
     }
@@ -862,6 +948,7 @@ impl Config {
                 && (1..=1000).contains(&s.bus_persist_samples),
             E::Safety,
         )?;
+        check(!(self.leg_joint && self.wiring.bench()), E::BenchOnLeg)?;
         Ok(())
     }
 
@@ -919,7 +1006,7 @@ mod tests {
     #[test]
     fn each_bad_value_gives_its_error() {
         type Case = (fn(&mut Config), ConfigError);
-        let cases: [Case; 19] = [
+        let cases: [Case; 20] = [
             (|c| c.node_id = 0, ConfigError::NodeId),
             (
                 |c| c.rates.current_loop_hz = 50_000,
@@ -963,6 +1050,13 @@ mod tests {
             (|c| c.safety.bus_brake_v = 58.0, ConfigError::Safety),
             (|c| c.safety.bus_brake_v = 20.0, ConfigError::Safety),
             (|c| c.safety.bus_brake_v = f32::NAN, ConfigError::Safety),
+            (
+                |c| {
+                    c.leg_joint = true;
+                    c.wiring = SensorWiring::MotorOnly;
+                },
+                ConfigError::BenchOnLeg,
+            ),
         ];
         for (mutate, want) in cases {
             let mut c = Config::default();

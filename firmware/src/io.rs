@@ -88,6 +88,10 @@ pub struct ForceSample {
     pub load_cell_n: f32,
     /// Measured housing (or coolant) temperature, °C.
     pub housing_temp_c: f32,
+    /// Motor (stator end-winding) thermistor temperature, °C: read only when
+    /// `Config::thermal.motor_ntc_fitted` says the board has one (NaN from a board without;
+    /// docs/firmware.md, "Thermal").
+    pub motor_ntc_c: f32,
     /// DC bus voltage, V.
     pub bus_v: f32,
 }

@@ -62,6 +62,8 @@ fn jitter(bus_name: &str) {
         "command period jitter at 1 kHz (5000 cycles): p50 {:.1} us, p99 {:.1} us, max {:.1} us",
         st.jitter_p50_us, st.jitter_p99_us, st.jitter_max_us
     );
+    vlca_analysis::bench::report("jitter_p50_us", st.jitter_p50_us);
+    vlca_analysis::bench::report("jitter_p99_us", st.jitter_p99_us);
 }
 
 fn round_trip(bus_name: &str) {
@@ -120,6 +122,9 @@ fn round_trip(bus_name: &str) {
     let _ = child.wait();
     let p50 = quantile(&mut rtt, 0.5);
     let p99 = quantile(&mut rtt, 0.99);
+    vlca_analysis::bench::report("rtt_p50_us", p50);
+    vlca_analysis::bench::report("rtt_p99_us", p99);
+    vlca_analysis::bench::report("rtt_lost", f64::from(lost));
     println!(
         "command->telemetry round trip over iceoryx2, other process (5000): p50 {p50:.1} us, p99 {p99:.1} us (goal p99 <= 100 us){}",
         if lost > 0 { format!(", {lost} lost") } else { String::new() }
@@ -158,6 +163,7 @@ fn frames_per_second(bus_name: &str) {
     let mut b = IceoryxBus::open(bus_name).expect("bus b");
     let ice = throughput(&mut a, &mut b, 100_000);
     println!("iceoryx2 transport: {ice:.0} frames/s (send + receive, one thread)");
+    vlca_analysis::bench::report("iceoryx2_frames_per_s", ice);
     #[cfg(feature = "python")]
     {
         use vlca_host::transport::python_can::PythonCanBus;
@@ -168,6 +174,7 @@ fn frames_per_second(bus_name: &str) {
         ) {
             (Ok(mut pa), Ok(mut pb)) => {
                 let py = throughput(&mut pa, &mut pb, 20_000);
+                vlca_analysis::bench::report("python_can_frames_per_s", py);
                 println!(
                     "python-can transport (virtual interface): {py:.0} frames/s = {:.4} of iceoryx2 ({:.0}x slower)",
                     py / ice,

@@ -323,6 +323,18 @@ fn main() {
     let base_l = p(&one[0].latency_us, 0.99);
     let rj = worst(|r| &r.jitter_us) / base_j;
     let rl = worst(|r| &r.latency_us) / base_l;
+    vlca_analysis::bench::report("a_jitter_p50_us", p(&one[0].jitter_us, 0.5));
+    vlca_analysis::bench::report("a_jitter_p99_us", base_j);
+    vlca_analysis::bench::report("a_latency_p50_us", p(&one[0].latency_us, 0.5));
+    vlca_analysis::bench::report("a_latency_p99_us", base_l);
+    vlca_analysis::bench::report("b_jitter_p99_worst_us", worst(|r| &r.jitter_us));
+    vlca_analysis::bench::report("b_latency_p99_worst_us", worst(|r| &r.latency_us));
+    vlca_analysis::bench::report("b_skew_p99_us", p(&skew, 0.99));
+    vlca_analysis::bench::report("ratio_jitter_p99", rj);
+    vlca_analysis::bench::report("ratio_latency_p99", rl);
+    let answers: usize = one.iter().chain(three.iter()).map(|r| r.replies).sum();
+    vlca_analysis::bench::report("answers", answers as f64);
+    vlca_analysis::bench::report("answers_expected", (4 * CYCLES * NODES as usize) as f64);
     println!(
         "ratio of B's worst bus to A, p99: jitter {rj:.2}, command->telemetry {rl:.2} (goal <= 2: {})",
         if rj <= 2.0 && rl <= 2.0 { "met" } else { "not met" }

@@ -1,7 +1,7 @@
 //! Talking to nodes through a [`Transport`]: send messages, wait for answers, and assemble
 //! telemetry snapshots from classic telemetry frames.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
 
 use vlca_protocol::{
@@ -123,6 +123,9 @@ pub struct TelemetryBook {
     pub frames: BTreeMap<u8, u64>,
     /// Heartbeat instance nonces per node id.
     pub instances: BTreeMap<u8, Instances>,
+    /// Node ids whose last heartbeat carried the bench flag (the node runs the bench
+    /// configuration: only the motor's sensors wired, docs/firmware.md "Bench configuration").
+    pub bench: BTreeSet<u8>,
     epoch: Option<Instant>,
 }
 
@@ -157,9 +160,17 @@ impl TelemetryBook {
                 known.set(Known::ALL.0);
             }
             Message::Heartbeat {
-                status, instance, ..
+                status,
+                bench,
+                instance,
+                ..
             } => {
                 snap.status = status;
+                if bench {
+                    self.bench.insert(node.raw());
+                } else {
+                    self.bench.remove(&node.raw());
+                }
                 known.set(Known::slot(0));
                 self.instances
                     .entry(node.raw())
@@ -343,6 +354,9 @@ pub struct ScanEntry {
     pub instances: Vec<u16>,
     /// True when two nonces were seen within [`DUPLICATE_WINDOW`]: two nodes share this id.
     pub duplicate_id: bool,
+    /// The node's last heartbeat in the window carried the bench flag (only its motor's
+    /// sensors wired).
+    pub bench: bool,
 }
 
 /// Asks every node id 1..=15 for its version and collects the answers for `window`.
@@ -378,6 +392,7 @@ pub fn scan(bus: &mut dyn Transport, window: Duration) -> Result<Vec<ScanEntry>>
                     hash_matches: protocol_hash == vlca_protocol::PROTOCOL_HASH,
                     instances: Vec::new(),
                     duplicate_id: false,
+                    bench: false,
                 },
             );
         }
@@ -388,6 +403,7 @@ pub fn scan(bus: &mut dyn Transport, window: Duration) -> Result<Vec<ScanEntry>>
             e.instances.sort_unstable();
             e.duplicate_id = i.duplicate.is_some();
         }
+        e.bench = book.bench.contains(n);
     }
     Ok(found.into_values().collect())
 }
@@ -528,6 +544,7 @@ mod tests {
             node_id(node).unwrap(),
             &Message::Heartbeat {
                 status: NodeStatus::default(),
+                bench: false,
                 uptime_ms: 42,
                 instance,
             },
@@ -636,5 +653,42 @@ mod tests {
         assert_eq!(found[1].node, 2);
         assert!(!found[1].duplicate_id);
         assert_eq!(found[1].instances, vec![0x0042]);
+        assert!(!found[0].bench && !found[1].bench);
+    }
+
+    #[test]
+    fn scan_and_the_book_show_a_bench_node() {
+        let bench_heartbeat = |n: u8, bench: bool| {
+            encode(
+                node_id(n).unwrap(),
+                &Message::Heartbeat {
+                    status: NodeStatus::default(),
+                    bench,
+                    uptime_ms: 42,
+                    instance: 0x0007,
+                },
+                false,
+            )
+            .unwrap()
+        };
+        let reply = encode(
+            node_id(3).unwrap(),
+            &Message::VersionReply {
+                firmware: FwVersion::default(),
+                protocol_hash: vlca_protocol::PROTOCOL_HASH,
+            },
+            false,
+        )
+        .unwrap();
+        let frames = [reply, bench_heartbeat(3, true)];
+        let mut bus = Scripted(frames.into_iter().collect());
+        let found = scan(&mut bus, Duration::from_millis(30)).unwrap();
+        assert!(found[0].bench, "{:?}", found[0]);
+        // The book follows the last heartbeat: a node written back to full wiring is not.
+        let mut b = TelemetryBook::default();
+        b.update_at(&bench_heartbeat(3, true), 0);
+        assert!(b.bench.contains(&3));
+        b.update_at(&bench_heartbeat(3, false), 100 * MS);
+        assert!(!b.bench.contains(&3));
     }
 }

@@ -21,7 +21,7 @@ use vlca_image::elf::ElfError;
 use vlca_image::{ChipId, Header, ImageError};
 
 /// Arguments of `vlca flash`.
-#[derive(Clone, Debug, Default, PartialEq, Eq, clap::Args)]
+#[derive(Clone, Debug, Default, PartialEq, clap::Args)]
 pub struct FlashArgs {
     /// The firmware ELF (for example the output of `cargo build --release` in a board crate).
     pub elf: PathBuf,
@@ -37,6 +37,34 @@ pub struct FlashArgs {
     /// Check the image and print the probe-rs commands without running them.
     #[arg(long)]
     pub dry_run: bool,
+    /// Update over the bus (`--bus`) instead of the probe: this node id, or `all` for every
+    /// node that answers a scan. Needs `--sig` and `--key`.
+    #[arg(long, value_name = "N|all", help_heading = "Update over the bus")]
+    pub node: Option<String>,
+    /// The image's signature file (`vlca image sign`).
+    #[arg(long, value_name = "SIGFILE", help_heading = "Update over the bus")]
+    pub sig: Option<PathBuf>,
+    /// The public key the signature must verify with (`update-key.pub`), checked before
+    /// anything is sent.
+    #[arg(long, value_name = "PUBKEY", help_heading = "Update over the bus")]
+    pub key: Option<PathBuf>,
+    /// Send the image in CAN FD blocks (62 bytes a frame instead of 6).
+    #[arg(long, help_heading = "Update over the bus")]
+    pub fd: bool,
+    /// Confirm the new image after the reboot (`UpdateControl confirm`); without it the trial
+    /// image confirms itself after 2 s enabled without a fault, or rolls back at the next reset.
+    #[arg(long, help_heading = "Update over the bus")]
+    pub confirm: bool,
+    /// Update the nodes one after another instead of sharing broadcast blocks.
+    #[arg(long, help_heading = "Update over the bus")]
+    pub sequential: bool,
+    /// Frames per second the host sends at most.
+    #[arg(long, default_value_t = 4000.0, help_heading = "Update over the bus")]
+    pub rate: f64,
+    /// Skip the host's signature check (the nodes still check): to test that a node refuses
+    /// a bad signature.
+    #[arg(long, help_heading = "Update over the bus")]
+    pub no_verify: bool,
 }
 
 /// Why `vlca flash` refused or failed.

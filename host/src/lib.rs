@@ -8,17 +8,25 @@
 //! - [`record`]: MCAP recording with one JSON-Schema channel per message type, and reading.
 //! - [`multibus`]: one I/O thread per bus and one paced cycle across the buses of a map.
 //! - [`robot`]: the bus map (`--bus NAME=SPEC`, `BUS/NODE`) and the robot file naming joints.
+//! - `bridge` (feature `zenoh`): the nodes in ROS 2 through Zenoh, in rmw_zenoh's wire format.
 //! - [`error`]: [`error::HostError`] and the exit codes of `vlca`.
 #![deny(unsafe_code)]
 
+// `vlca bridge zenoh` (docs/ros2.md): feature `zenoh`.
+#[cfg(feature = "zenoh")]
+pub mod bridge;
 pub mod client;
 pub mod error;
 pub mod flash;
+// The live Foxglove view (`--foxglove ADDR`): feature `foxglove`.
+#[cfg(feature = "foxglove")]
+pub mod foxglove;
 pub mod image_sign;
 pub mod multibus;
 pub mod record;
 pub mod robot;
 pub mod transport;
+pub mod update;
 
 pub use error::{HostError, Result};
 pub mod plot;

@@ -52,6 +52,7 @@ pub struct ThreadedBus {
     stop: Arc<AtomicBool>,
     lost: Arc<AtomicU64>,
     fd: bool,
+    fd_setpoints: bool,
     desc: String,
     last_rx: Option<Instant>,
     sends: Option<Arc<Mutex<Vec<Instant>>>>,
@@ -75,7 +76,7 @@ impl ThreadedBus {
         let stop = Arc::new(AtomicBool::new(false));
         let lost = Arc::new(AtomicU64::new(0));
         let sends = log.then(|| Arc::new(Mutex::new(Vec::with_capacity(1 << 16))));
-        let (fd, desc) = (bus.supports_fd(), bus.describe());
+        let (fd, fd_setpoints, desc) = (bus.supports_fd(), bus.fd_setpoints(), bus.describe());
         let thread = {
             let (stop, lost, sends) = (stop.clone(), lost.clone(), sends.clone());
             std::thread::Builder::new()
@@ -93,6 +94,7 @@ impl ThreadedBus {
             stop,
             lost,
             fd,
+            fd_setpoints,
             desc,
             last_rx: None,
             sends,
@@ -219,6 +221,10 @@ impl Transport for ThreadedBus {
 
     fn supports_fd(&self) -> bool {
         self.fd
+    }
+
+    fn fd_setpoints(&self) -> bool {
+        self.fd_setpoints
     }
 
     fn lost_frames(&self) -> u64 {

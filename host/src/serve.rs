@@ -74,6 +74,34 @@ impl ServedSim for ActuatorSim {
     }
 }
 
+impl ServedSim for vlca_sim::update::UpdatableActuators {
+    fn time_s(&self) -> f64 {
+        vlca_sim::WorldSim::time_s(self)
+    }
+    fn step_until(&mut self, t_s: f64) {
+        vlca_sim::WorldSim::step_until(self, t_s);
+    }
+    fn send(&mut self, frame: CanFrame) -> Result<bool> {
+        accepted(vlca_sim::WorldSim::send(self, frame))
+    }
+    fn recv(&mut self) -> Option<CanFrame> {
+        vlca_sim::WorldSim::recv(self)
+    }
+    fn host_pending(&self) -> usize {
+        vlca_sim::WorldSim::host_pending(self)
+    }
+    fn winding_temps_c(&self) -> Vec<f64> {
+        (0..self.len())
+            .filter_map(|i| self.state(i).map(|s| s.winding_c))
+            .collect()
+    }
+    fn node_ids(&self) -> Vec<u8> {
+        (0..self.len())
+            .filter_map(|i| self.core(i).map(|n| n.node().config().node_id))
+            .collect()
+    }
+}
+
 impl ServedSim for LegSim {
     fn time_s(&self) -> f64 {
         LegSim::time_s(self)
@@ -174,6 +202,22 @@ pub struct SimSetup {
     /// two with one physics seed still show up as two (the seed decides the physics, not the
     /// identity).
     pub instance_seed: Option<u64>,
+    /// Boards that take firmware updates over the bus, trusting this Ed25519 public key
+    /// ([`updatable_factory`]); actuators only.
+    pub update_key: Option<[u8; 32]>,
+}
+
+/// What an updatable served board carries: the small flash layout (16 KiB active), an
+/// STM32G431, and a sealed 4 KiB image of version 1.0.0 (docs/flashing.md, "Update over the
+/// bus").
+pub fn updatable_factory(public_key: [u8; 32]) -> vlca_sim::update::FactoryImage {
+    vlca_sim::update::FactoryImage {
+        layout: vlca_sim::update::Layout::SMALL,
+        chip: vlca_image::ChipId::Stm32g431cb,
+        public_key,
+        image_len: 4096,
+        version: [1, 0, 0],
+    }
 }
 
 /// Parses a material name: `paper` (the identified linear model) or a
@@ -202,58 +246,59 @@ pub fn build(setup: &SimSetup) -> Result<Box<dyn ServedSim>> {
         Some(m) => ElastomerChoice::Installed(m),
     };
     let sim_err = |e: vlca_sim::SimError| HostError::Sim(e.to_string());
+    // What every served actuator shares; each kind below sets its node id or bring-up.
+    let actuator = ActuatorSimConfig {
+        cooling,
+        material,
+        seed: setup.seed,
+        instance_seed: setup.instance_seed,
+        spread: if setup.ideal {
+            Spread::IDEAL
+        } else {
+            Spread::TYPICAL
+        },
+        ..ActuatorSimConfig::default()
+    };
+    if let Some(key) = setup.update_key {
+        let node_ids = match setup.kind {
+            SimKind::Actuator { node_id } => vec![node_id],
+            SimKind::Actuators { ref node_ids } => node_ids.clone(),
+            _ => {
+                return Err(HostError::Input(
+                    "--update-key serves updatable actuators (--model actuator or --nodes N)"
+                        .into(),
+                ))
+            }
+        };
+        return Ok(Box::new(
+            vlca_sim::update::updatable_actuators(actuator, &node_ids, updatable_factory(key))
+                .map_err(sim_err)?,
+        ));
+    }
     Ok(match setup.kind {
         SimKind::Actuator { node_id } => Box::new(
             ActuatorSim::new(ActuatorSimConfig {
                 node_id,
-                cooling,
-                material,
-                seed: setup.seed,
-                instance_seed: setup.instance_seed,
-                spread: if setup.ideal {
-                    Spread::IDEAL
-                } else {
-                    Spread::TYPICAL
-                },
-                ..ActuatorSimConfig::default()
+                ..actuator
             })
             .map_err(sim_err)?,
         ),
         SimKind::Bringup { node_id } => Box::new(
             ActuatorSim::new(ActuatorSimConfig {
                 node_id,
-                cooling,
-                material,
-                seed: setup.seed,
-                instance_seed: setup.instance_seed,
                 bring_up: vlca_sim::BringUp::Raw,
                 output: vlca_sim::Output::FreeMass {
                     mass_kg: 5.0,
                     damping_ns_per_m: 200.0,
                     arm_m: 0.0458,
                 },
-                ..ActuatorSimConfig::default()
+                ..actuator
             })
             .map_err(sim_err)?,
         ),
-        SimKind::Actuators { ref node_ids } => Box::new(
-            MultiActuatorSim::new(
-                ActuatorSimConfig {
-                    cooling,
-                    material,
-                    seed: setup.seed,
-                    instance_seed: setup.instance_seed,
-                    spread: if setup.ideal {
-                        Spread::IDEAL
-                    } else {
-                        Spread::TYPICAL
-                    },
-                    ..ActuatorSimConfig::default()
-                },
-                node_ids,
-            )
-            .map_err(sim_err)?,
-        ),
+        SimKind::Actuators { ref node_ids } => {
+            Box::new(MultiActuatorSim::new(actuator, node_ids).map_err(sim_err)?)
+        }
         SimKind::Leg { payload_kg } => Box::new(
             LegSim::new(LegSimConfig {
                 payload_kg,
@@ -655,6 +700,7 @@ mod tests {
             seed: 1,
             ideal: true,
             instance_seed: None,
+            update_key: None,
         })
         .unwrap();
         let clock = Arc::new(AtomicU64::new(0));

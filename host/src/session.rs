@@ -6,7 +6,9 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use vlca_protocol::{decode, encode, CanFrame, FaultCode, Message, NmtCommand, NodeId, NodeState};
+use vlca_protocol::{
+    decode, e2e, encode, CanFrame, FaultCode, Message, MessageKind, NmtCommand, NodeId, NodeState,
+};
 
 use crate::client::TelemetryBook;
 use crate::error::{HostError, Result};
@@ -102,6 +104,13 @@ pub struct Session {
     /// Commands (setpoints, enables) to each node from another host on the bus: a transport
     /// never returns our own frames, so every one of these came from someone else.
     pub foreign_commands: BTreeMap<u8, ForeignCommands>,
+    /// Send setpoints in their CAN FD forms, with a sequence counter (docs/protocol.md,
+    /// "End-to-end protection"): set when the bus runs CAN FD
+    /// ([`crate::transport::Transport::fd_setpoints`]).
+    pub fd_setpoints: bool,
+    /// The next sequence counter of each CAN FD setpoint kind, per node (per group for group
+    /// setpoints): +1 per frame sent, wrapping.
+    pub fd_counters: BTreeMap<(MessageKind, u8), u8>,
 }
 
 /// Commands another host sent to one node.
@@ -137,7 +146,7 @@ impl Default for Liveness {
 /// The setpoint and enable messages a second commanding host would send.
 fn is_command(msg: &Message) -> bool {
     matches!(
-        msg,
+        e2e::classic_form(msg),
         Message::CurrentSetpoint { .. }
             | Message::ForceSetpoint { .. }
             | Message::JointPositionSetpoint { .. }
@@ -151,7 +160,6 @@ impl Session {
     /// A session on `bus`, recording to `recorder` if given.
     pub fn new(bus: Box<dyn Transport>, recorder: Option<Recorder>) -> Self {
         Self {
-            bus,
             recorder,
             book: TelemetryBook::default(),
             faults: Vec::new(),
@@ -160,6 +168,9 @@ impl Session {
             duplicate_ids: BTreeSet::new(),
             last_seen: BTreeMap::new(),
             foreign_commands: BTreeMap::new(),
+            fd_setpoints: bus.fd_setpoints(),
+            fd_counters: BTreeMap::new(),
+            bus,
         }
     }
 
@@ -173,11 +184,31 @@ impl Session {
         Ok(())
     }
 
-    /// Encodes (classic framing) and sends a message.
+    /// Encodes and sends a message: a setpoint on a CAN FD bus in its FD form with the next
+    /// counter of its node (or group) and kind ([`Session::fd_setpoints`]), everything else
+    /// in classic framing.
     pub fn send(&mut self, node: NodeId, msg: &Message) -> Result<()> {
-        let frame = encode(node, msg, false)
-            .map_err(|e| HostError::Protocol(format!("cannot encode {}: {e}", msg.name())))?;
+        let fd = self.fd_setpoints.then(|| self.fd_form(node, msg)).flatten();
+        let frame = match &fd {
+            Some(m) => encode(node, m, true),
+            None => encode(node, msg, false),
+        }
+        .map_err(|e| HostError::Protocol(format!("cannot encode {}: {e}", msg.name())))?;
         self.send_frame(&frame)
+    }
+
+    /// The CAN FD form of a setpoint with the next counter of its kind to `node` (or to its
+    /// group), advancing that counter; `None` for every other message.
+    fn fd_form(&mut self, node: NodeId, msg: &Message) -> Option<Message> {
+        let to = match msg {
+            Message::GroupSetpoint { group, .. } => *group,
+            _ => node.raw(),
+        };
+        let probe = e2e::fd_form(msg, 0)?;
+        let next = self.fd_counters.entry((probe.kind(), to)).or_insert(0);
+        let counter = *next;
+        *next = next.wrapping_add(1);
+        e2e::fd_form(msg, counter)
     }
 
     /// Sends a node-management command to each node.
@@ -516,6 +547,98 @@ impl Session {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::transport::TransportError;
+    use std::sync::{Arc, Mutex};
+
+    /// An FD-capable transport that keeps what is sent; `fd_bus`: whether the bus runs FD.
+    struct Sink {
+        sent: Arc<Mutex<Vec<CanFrame>>>,
+        fd_bus: bool,
+    }
+
+    impl Transport for Sink {
+        fn send(&mut self, f: &CanFrame) -> std::result::Result<(), TransportError> {
+            self.sent.lock().unwrap().push(*f);
+            Ok(())
+        }
+        fn try_recv(&mut self) -> std::result::Result<Option<CanFrame>, TransportError> {
+            Ok(None)
+        }
+        fn supports_fd(&self) -> bool {
+            true
+        }
+        fn fd_setpoints(&self) -> bool {
+            self.fd_bus
+        }
+        fn describe(&self) -> String {
+            "sink".into()
+        }
+    }
+
+    fn sent_by(fd_bus: bool, msgs: &[(u8, Message)]) -> Vec<(CanFrame, Message)> {
+        let sent = Arc::new(Mutex::new(Vec::new()));
+        let bus = Sink {
+            sent: sent.clone(),
+            fd_bus,
+        };
+        let mut s = Session::new(Box::new(bus), None);
+        for (n, m) in msgs {
+            s.send(NodeId::new(*n).unwrap(), m).unwrap();
+        }
+        let v = sent.lock().unwrap().clone();
+        v.into_iter().map(|f| (f, decode(&f).unwrap().1)).collect()
+    }
+
+    #[test]
+    fn setpoints_go_in_their_fd_forms_only_on_an_fd_bus_with_a_counter_per_node_and_kind() {
+        let force = Message::ForceSetpoint {
+            force_n: 10.0,
+            ff_n: 0.0,
+        };
+        let current = Message::CurrentSetpoint { i_q_a: 1.0 };
+        let group = Message::GroupSetpoint {
+            group: 2,
+            values: [1, 2, 3, 4],
+        };
+        let enable = Message::Nmt(NmtCommand::Enable);
+        let msgs = [
+            (1, force),
+            (1, force),
+            (2, force),
+            (1, current),
+            (1, enable),
+            (1, force),
+            (0, group),
+            (0, group),
+        ];
+        // An FD-capable adapter on a classic bus: everything classic, as before.
+        for (f, m) in sent_by(false, &msgs) {
+            assert!(!f.is_fd(), "{m:?}");
+            assert_eq!(e2e::counter_slot(&m), None);
+        }
+        let fd = sent_by(true, &msgs);
+        let counters: Vec<Option<u8>> = fd
+            .iter()
+            .map(|(_, m)| e2e::counter_slot(m).map(|c| c.1))
+            .collect();
+        assert_eq!(
+            counters,
+            vec![
+                Some(0),
+                Some(1),
+                Some(0),
+                Some(0),
+                None,
+                Some(2),
+                Some(0),
+                Some(1)
+            ]
+        );
+        for ((f, m), (_, orig)) in fd.iter().zip(&msgs) {
+            assert_eq!(f.is_fd(), e2e::counter_slot(m).is_some());
+            assert_eq!(e2e::classic_form(m), *orig);
+        }
+    }
 
     #[test]
     fn every_stamp_is_on_one_clock_in_unix_time() {

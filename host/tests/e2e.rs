@@ -11,7 +11,7 @@ use vlca_host::record::OnCorrupt;
 
 mod common;
 
-use common::{prefix, realtime, vlca, Killed, VLCA};
+use common::{elf_with, prefix, realtime, vlca, Killed, VLCA};
 
 fn tmpdir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("vlca-e2e-{tag}-{}", std::process::id()));
@@ -169,9 +169,10 @@ fn sim_stream_and_record_in_three_processes() {
 
     let info = vlca_host::record::inspect(&file, OnCorrupt::Refuse).unwrap();
     assert_eq!(info.damage, None, "a clean stop leaves a clean file");
+    // The virtual bus runs CAN FD: the setpoints went in their FD form, with a counter.
     let setpoints = info
         .topics
-        .get("/vlca/node1/ForceSetpoint")
+        .get("/vlca/node1/ForceSetpointFd")
         .copied()
         .unwrap_or(0);
     assert_eq!(
@@ -675,26 +676,6 @@ fn a_device_is_not_read_as_a_file() {
             "{args:?}: {out:?}"
         );
     }
-}
-
-/// A minimal ELF32 with one loadable segment at `origin` holding `image`.
-fn elf_with(origin: u32, image: &[u8]) -> Vec<u8> {
-    let mut e = vec![0u8; 0x100];
-    e[..4].copy_from_slice(b"\x7fELF");
-    e[4] = 1;
-    e[5] = 1;
-    e[28..32].copy_from_slice(&52u32.to_le_bytes());
-    e[42..44].copy_from_slice(&32u16.to_le_bytes());
-    e[44..46].copy_from_slice(&1u16.to_le_bytes());
-    let ph = 52;
-    e[ph..ph + 4].copy_from_slice(&1u32.to_le_bytes());
-    e[ph + 4..ph + 8].copy_from_slice(&0x100u32.to_le_bytes());
-    e[ph + 8..ph + 12].copy_from_slice(&origin.to_le_bytes());
-    e[ph + 12..ph + 16].copy_from_slice(&origin.to_le_bytes());
-    e[ph + 16..ph + 20].copy_from_slice(&(image.len() as u32).to_le_bytes());
-    e[ph + 20..ph + 24].copy_from_slice(&(image.len() as u32).to_le_bytes());
-    e.extend_from_slice(image);
-    e
 }
 
 /// `vlca flash --dry-run --seal` writes nothing (a symlink where the sealed copy would go keeps

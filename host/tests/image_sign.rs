@@ -2,6 +2,9 @@
 //! checked by embassy-boot's own verification (`FirmwareUpdater::verify_and_mark_updated`),
 //! so the tool and the bootloader agree on what is signed.
 
+mod common;
+
+use common::elf_with;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -31,26 +34,6 @@ fn dir(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-/// A one-segment ELF at `origin`.
-fn elf_with(origin: u32, data: &[u8]) -> Vec<u8> {
-    let mut e = vec![0u8; 0x100];
-    e[..4].copy_from_slice(b"\x7fELF");
-    e[4] = 1; // 32 bit
-    e[5] = 1; // little endian
-    e[28..32].copy_from_slice(&52u32.to_le_bytes()); // phoff
-    e[42..44].copy_from_slice(&32u16.to_le_bytes()); // phentsize
-    e[44..46].copy_from_slice(&1u16.to_le_bytes()); // phnum
-    let offset = e.len() as u32;
-    e[52..56].copy_from_slice(&1u32.to_le_bytes()); // PT_LOAD
-    e[56..60].copy_from_slice(&offset.to_le_bytes());
-    e[60..64].copy_from_slice(&origin.to_le_bytes());
-    e[64..68].copy_from_slice(&origin.to_le_bytes());
-    e[68..72].copy_from_slice(&(data.len() as u32).to_le_bytes());
-    e[72..76].copy_from_slice(&(data.len() as u32).to_le_bytes());
-    e.extend_from_slice(data);
-    e
 }
 
 /// A sealed G474 image ELF, linked for the ACTIVE partition.

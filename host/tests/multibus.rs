@@ -185,7 +185,7 @@ fn stream_on_three_buses_drives_a_node_on_each_and_each_follows() {
         let sp = info
             .topics
             .keys()
-            .filter(|t| t.starts_with(&format!("/vlca/{bus}/")) && t.ends_with("/ForceSetpoint"))
+            .filter(|t| t.starts_with(&format!("/vlca/{bus}/")) && t.ends_with("/ForceSetpointFd"))
             .count();
         assert_eq!(sp, 1, "one driven node on {bus}: {:?}", info.topics.keys());
     }
@@ -296,13 +296,14 @@ fn record_on_two_buses_names_them_in_the_topics() {
         "{t:?}"
     );
     assert!(!t.contains_key("/vlca/right/node2/Telemetry"), "{t:?}");
-    // The setpoints went to the right bus only, one per cycle.
+    // The setpoints went to the right bus only, one per cycle (in their CAN FD form: the
+    // virtual buses run FD).
     assert_eq!(
-        t.get("/vlca/right/node1/ForceSetpoint").copied(),
+        t.get("/vlca/right/node1/ForceSetpointFd").copied(),
         Some(1000),
         "{t:?}"
     );
-    assert!(!t.contains_key("/vlca/left/node1/ForceSetpoint"), "{t:?}");
+    assert!(!t.contains_key("/vlca/left/node1/ForceSetpointFd"), "{t:?}");
     let peak = peak_force(&file, "/vlca/right/node1/TelemetrySnapshot");
     assert!(peak > 120.0, "right_hip did not follow: {peak} N");
     let left = peak_force(&file, "/vlca/left/node1/TelemetrySnapshot");

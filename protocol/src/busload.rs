@@ -172,6 +172,7 @@ pub fn cycle_load(
         n1,
         &Message::Heartbeat {
             status: NodeStatus::default(),
+            bench: false,
             uptime_ms: 0,
             instance: 0,
         },

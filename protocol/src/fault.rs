@@ -71,11 +71,15 @@ pub enum FaultCode {
     /// The Hall sensors read an impossible state (all high or all low), or do not show the
     /// six states of the 120° pattern over a turn (a stuck or miswired sensor).
     HallInvalid = 28,
+    /// The setpoint's mode needs a sensor that the node's configuration declares unwired (a
+    /// force, joint-position or joint-impedance setpoint in the bench configuration): the
+    /// setpoint, or the enable with it, is refused (docs/firmware.md "Bench configuration").
+    ModeUnavailable = 29,
 }
 
 impl FaultCode {
     /// Every code, in numeric order.
-    pub const ALL: [FaultCode; 29] = [
+    pub const ALL: [FaultCode; 30] = [
         FaultCode::None,
         FaultCode::OverCurrent,
         FaultCode::BusOverVoltage,
@@ -105,7 +109,12 @@ impl FaultCode {
         FaultCode::CommissionMotion,
         FaultCode::CommissionTimeout,
         FaultCode::HallInvalid,
+        FaultCode::ModeUnavailable,
     ];
+
+    /// Largest code the heartbeat's 7-bit fault field carries: its eighth bit is the bench
+    /// flag, so codes must stay at or below this (checked at compile time below).
+    pub const HEARTBEAT_MAX: u8 = 127;
 
     /// The stable wire number.
     pub const fn code(self) -> u8 {
@@ -149,9 +158,13 @@ impl FaultCode {
             FaultCode::CommissionMotion => "commission_motion",
             FaultCode::CommissionTimeout => "commission_timeout",
             FaultCode::HallInvalid => "hall_invalid",
+            FaultCode::ModeUnavailable => "mode_unavailable",
         }
     }
 }
+
+// The heartbeat's fault field is 7 bits wide (its top bit is the bench flag).
+const _: () = assert!(FaultCode::ALL.len() <= FaultCode::HEARTBEAT_MAX as usize + 1);
 
 impl core::fmt::Display for FaultCode {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {

@@ -15,6 +15,8 @@
 //!   [`PROTOCOL_HASH`]).
 //! - [`update`]: the firmware-update messages' enumerations ([`UpdateStatus`] and others)
 //!   and the transfer's constants.
+//! - [`e2e`]: the sequence counter of the setpoints' CAN FD forms (the receiver's verdict,
+//!   the conversion between classic and FD forms).
 //! - [`busload`]: worst-case frame lengths with bit stuffing, classic and CAN FD.
 //! - [`fnv`]: the FNV-1a hash behind [`PROTOCOL_HASH`] (and the firmware's instance nonce).
 //!
@@ -34,6 +36,7 @@
 extern crate std;
 
 pub mod busload;
+pub mod e2e;
 pub mod fault;
 pub mod fnv;
 pub mod frame;
@@ -46,6 +49,8 @@ pub mod schema;
 pub mod table;
 pub mod types;
 pub mod update;
+#[cfg(feature = "std")]
+pub mod update_host;
 mod version;
 
 pub use fault::FaultCode;

@@ -333,7 +333,11 @@ pub fn encode(node: NodeId, msg: &Message, fd: bool) -> Result<CanFrame, EncodeE
     let low = match def.addressing {
         Addressing::Broadcast if node.is_broadcast() => 0,
         Addressing::Group if node.is_broadcast() => match msg {
-            Message::GroupSetpoint { group, .. } if *group <= NodeId::MAX => *group,
+            Message::GroupSetpoint { group, .. } | Message::GroupSetpointFd { group, .. }
+                if *group <= NodeId::MAX =>
+            {
+                *group
+            }
             _ => return Err(EncodeError::BadAddress),
         },
         Addressing::NodeOrAll => node.raw(),

@@ -174,6 +174,10 @@ params! {
     HallOffsetRad = 44, "hall_offset_rad", "rad", -7.0, 7.0, false, false, Never, "Hall pattern angle";
     /// The Hall pattern runs against the field (1); written by commissioning.
     HallReversed = 45, "hall_reversed", "", 0.0, 1.0, true, false, Never, "Hall pattern reversed";
+    /// Which sensors are wired: 0 all (the actuator), 1 the motor's only (the bench
+    /// configuration: no joint encoder, deflection sensors or load cell; their checks and the
+    /// modes that need them are off). A leg-joint node refuses 1 with `NotSupported`.
+    SensorWiring = 46, "sensor_wiring", "", 0.0, 1.0, true, false, Never, "0 all sensors, 1 motor only (bench)";
 }
 
 /// The key `ParamSave` must carry (the bytes "SAVE"); any other key is answered `Locked`.

@@ -189,6 +189,19 @@ impl Field {
         }
     }
 
+    /// The 8-bit sequence counter of a setpoint's CAN FD form at bit `start` (a multiple of
+    /// 8): +1 per frame of its kind to its node or group, wrapping (docs/protocol.md,
+    /// "End-to-end protection"; the node's verdict is [`crate::e2e::check_counter`]).
+    pub const fn counter(start: u16) -> Self {
+        Self::integer(
+            "e2e_counter",
+            start,
+            8,
+            false,
+            "sequence counter, +1 per frame (wraps)",
+        )
+    }
+
     /// A raw f32 field (32 bits).
     pub const fn float32(
         name: &'static str,
@@ -593,7 +606,7 @@ mod tests {
         // Changing the wire definition must change this number: update it deliberately, and the
         // firmware, host and image-header owners learn of it from the failing test.
         assert_eq!(PROTOCOL_HASH, compute_hash());
-        assert_eq!(PROTOCOL_HASH, 0x0927_f793);
+        assert_eq!(PROTOCOL_HASH, 0x11d0_1bd8);
         let f = fields::FORCE_SP;
         let h = hash_field(FNV_OFFSET, &f);
         let variants = [

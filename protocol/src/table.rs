@@ -701,6 +701,260 @@ messages! {
         ],
     }
 
+    /// [`Message::GroupSetpoint`] with a sequence counter and an end-to-end check (CAN FD
+    /// only): the classic payload, then the counter, then CRC-8/AUTOSAR of the id and every
+    /// byte before it (docs/protocol.md, "End-to-end protection").
+    GroupSetpointFd {
+        /// Group number 0..=15 (the low 4 id bits).
+        group: u8,
+        /// Slot values, counts.
+        values: [i16; 4],
+        /// Sequence counter, one per group and kind, +1 per frame (wraps).
+        counter: u8,
+    } = 0x0A {
+        len: 12, fd_only, Group, HostToNode,
+        doc: "GroupSetpoint with a sequence counter and an end-to-end check",
+        fields: [
+            GROUP_SLOT0, GROUP_SLOT1, GROUP_SLOT2, GROUP_SLOT3,
+            /// Group setpoint (FD): sequence counter.
+            GROUPFD_COUNTER = Field::counter(64),
+            /// Group setpoint (FD): end-to-end check.
+            GROUPFD_E2E = Field::crc8("e2e_crc", 88, "CRC-8/AUTOSAR of the id and bytes 0..10"),
+        ],
+        write(w) Message::GroupSetpointFd { values: [a, b, c, d], counter, .. } => {
+            w.int(&GROUP_SLOT0, i64::from(*a))?;
+            w.int(&GROUP_SLOT1, i64::from(*b))?;
+            w.int(&GROUP_SLOT2, i64::from(*c))?;
+            w.int(&GROUP_SLOT3, i64::from(*d))?;
+            w.int(&GROUPFD_COUNTER, i64::from(*counter))?;
+        },
+        read(r, low) Message::GroupSetpointFd {
+            group: low,
+            values: [
+                r.int(&GROUP_SLOT0)? as i16,
+                r.int(&GROUP_SLOT1)? as i16,
+                r.int(&GROUP_SLOT2)? as i16,
+                r.int(&GROUP_SLOT3)? as i16,
+            ],
+            counter: r.int(&GROUPFD_COUNTER)? as u8,
+        },
+        golden: [
+            "GroupSetpointFd g0 [400, -400, empty, 0], counter 7", node 0, fd_only, 0x0a0,
+            "90 01 70 fe 00 80 00 00 07 00 00 10" => Message::GroupSetpointFd {
+                group: 0,
+                values: [400, -400, crate::scale::GROUP_SLOT_EMPTY, 0],
+                counter: 7,
+            };
+        ],
+    }
+
+    /// [`Message::CurrentSetpoint`] with a sequence counter (CAN FD only).
+    CurrentSetpointFd {
+        /// q-axis current, A.
+        i_q_a: f32,
+        /// Sequence counter, one per node and kind, +1 per frame (wraps).
+        counter: u8,
+    } = 0x0B {
+        len: 4, fd_only, Node, HostToNode,
+        doc: "CurrentSetpoint with a sequence counter and an end-to-end check",
+        fields: [
+            CUR_I_Q,
+            /// Current setpoint (FD): sequence counter.
+            CURFD_COUNTER = Field::counter(16),
+            /// Current setpoint (FD): end-to-end check.
+            CURFD_E2E = Field::crc8("e2e_crc", 24, "CRC-8/AUTOSAR of the id and bytes 0..2"),
+        ],
+        write(w) Message::CurrentSetpointFd { i_q_a, counter } => {
+            w.phys(&CUR_I_Q, *i_q_a)?;
+            w.int(&CURFD_COUNTER, i64::from(*counter))?;
+        },
+        read(r, low) Message::CurrentSetpointFd {
+            i_q_a: r.phys(&CUR_I_Q)?,
+            counter: r.int(&CURFD_COUNTER)? as u8,
+        },
+        golden: [
+            "CurrentSetpointFd 2.5 A, counter 1", node 2, fd_only, 0x0b2, "e2 04 01 63"
+                => Message::CurrentSetpointFd { i_q_a: 2.5, counter: 1 };
+        ],
+    }
+
+    /// [`Message::ForceSetpoint`] with a sequence counter (CAN FD only).
+    ForceSetpointFd {
+        /// Elastomer force setpoint, N.
+        force_n: f32,
+        /// Feed-forward force, N.
+        ff_n: f32,
+        /// Sequence counter, one per node and kind, +1 per frame (wraps).
+        counter: u8,
+    } = 0x0C {
+        len: 6, fd_only, Node, HostToNode,
+        doc: "ForceSetpoint with a sequence counter and an end-to-end check",
+        fields: [
+            FORCE_SP, FORCE_FF,
+            /// Force setpoint (FD): sequence counter.
+            FORCEFD_COUNTER = Field::counter(32),
+            /// Force setpoint (FD): end-to-end check.
+            FORCEFD_E2E = Field::crc8("e2e_crc", 40, "CRC-8/AUTOSAR of the id and bytes 0..4"),
+        ],
+        write(w) Message::ForceSetpointFd { force_n, ff_n, counter } => {
+            w.phys(&FORCE_SP, *force_n)?;
+            w.phys(&FORCE_FF, *ff_n)?;
+            w.int(&FORCEFD_COUNTER, i64::from(*counter))?;
+        },
+        read(r, low) Message::ForceSetpointFd {
+            force_n: r.phys(&FORCE_SP)?,
+            ff_n: r.phys(&FORCE_FF)?,
+            counter: r.int(&FORCEFD_COUNTER)? as u8,
+        },
+        golden: [
+            "ForceSetpointFd 120 N, ff 5 N, counter 255", node 2, fd_only, 0x0c2,
+            "e0 01 14 00 ff 0b" => Message::ForceSetpointFd { force_n: 120.0, ff_n: 5.0, counter: 255 };
+        ],
+    }
+
+    /// [`Message::JointPositionSetpoint`] with a sequence counter (CAN FD only).
+    JointPositionSetpointFd {
+        /// Joint position, rad.
+        pos_rad: f32,
+        /// Joint velocity, rad/s.
+        vel_rad_s: f32,
+        /// Feed-forward joint torque, N·m.
+        ff_torque_nm: f32,
+        /// Sequence counter, one per node and kind, +1 per frame (wraps).
+        counter: u8,
+    } = 0x0D {
+        len: 8, fd_only, Node, HostToNode,
+        doc: "JointPositionSetpoint with a sequence counter and an end-to-end check",
+        fields: [
+            JPOS_POS, JPOS_VEL, JPOS_FF,
+            /// Joint-position setpoint (FD): sequence counter.
+            JPOSFD_COUNTER = Field::counter(48),
+            /// Joint-position setpoint (FD): end-to-end check.
+            JPOSFD_E2E = Field::crc8("e2e_crc", 56, "CRC-8/AUTOSAR of the id and bytes 0..6"),
+        ],
+        write(w) Message::JointPositionSetpointFd { pos_rad, vel_rad_s, ff_torque_nm, counter } => {
+            w.phys(&JPOS_POS, *pos_rad)?;
+            w.phys(&JPOS_VEL, *vel_rad_s)?;
+            w.phys(&JPOS_FF, *ff_torque_nm)?;
+            w.int(&JPOSFD_COUNTER, i64::from(*counter))?;
+        },
+        read(r, low) Message::JointPositionSetpointFd {
+            pos_rad: r.phys(&JPOS_POS)?,
+            vel_rad_s: r.phys(&JPOS_VEL)?,
+            ff_torque_nm: r.phys(&JPOS_FF)?,
+            counter: r.int(&JPOSFD_COUNTER)? as u8,
+        },
+        golden: [
+            "JointPositionSetpointFd 0.5 rad, -1 rad/s, 10 N.m, counter 0", node 1, fd_only,
+            0x0d1, "88 13 18 fc e8 03 00 25" => Message::JointPositionSetpointFd {
+                pos_rad: 0.5,
+                vel_rad_s: -1.0,
+                ff_torque_nm: 10.0,
+                counter: 0,
+            };
+        ],
+    }
+
+    /// [`Message::MotorPositionSetpoint`] with a sequence counter and the end-to-end check its
+    /// classic form has no room for (CAN FD only).
+    MotorPositionSetpointFd {
+        /// Motor position, rad.
+        pos_rad: f32,
+        /// Motor velocity, rad/s.
+        vel_rad_s: f32,
+        /// Feed-forward q current, A.
+        current_ff_a: f32,
+        /// Sequence counter, one per node and kind, +1 per frame (wraps).
+        counter: u8,
+    } = 0x0E {
+        len: 12, fd_only, Node, HostToNode,
+        doc: "MotorPositionSetpoint with a sequence counter and an end-to-end check",
+        fields: [
+            MPOS_POS, MPOS_VEL, MPOS_FF,
+            /// Motor-position setpoint (FD): sequence counter.
+            MPOSFD_COUNTER = Field::counter(64),
+            /// Motor-position setpoint (FD): end-to-end check.
+            MPOSFD_E2E = Field::crc8("e2e_crc", 88, "CRC-8/AUTOSAR of the id and bytes 0..10"),
+        ],
+        write(w) Message::MotorPositionSetpointFd { pos_rad, vel_rad_s, current_ff_a, counter } => {
+            w.phys(&MPOS_POS, *pos_rad)?;
+            w.phys(&MPOS_VEL, *vel_rad_s)?;
+            w.phys(&MPOS_FF, *current_ff_a)?;
+            w.int(&MPOSFD_COUNTER, i64::from(*counter))?;
+        },
+        read(r, low) Message::MotorPositionSetpointFd {
+            pos_rad: r.phys(&MPOS_POS)?,
+            vel_rad_s: r.phys(&MPOS_VEL)?,
+            current_ff_a: r.phys(&MPOS_FF)?,
+            counter: r.int(&MPOSFD_COUNTER)? as u8,
+        },
+        golden: [
+            "MotorPositionSetpointFd 100 rad, 50 rad/s, 3 A, counter 42", node 1, fd_only, 0x0e1,
+            "40 42 0f 00 e8 03 dc 05 2a 00 00 9d" => Message::MotorPositionSetpointFd {
+                pos_rad: 100.0,
+                vel_rad_s: 50.0,
+                current_ff_a: 3.0,
+                counter: 42,
+            };
+        ],
+    }
+
+    /// [`Message::JointImpedanceSetpoint`] with a sequence counter and the end-to-end check its
+    /// classic form has no room for (CAN FD only).
+    JointImpedanceSetpointFd {
+        /// Joint stiffness, N·m/rad.
+        stiffness_nm_per_rad: f32,
+        /// Joint damping, N·m·s/rad.
+        damping_nms_per_rad: f32,
+        /// Joint position setpoint, rad.
+        setpoint_rad: f32,
+        /// Feed-forward joint torque, N·m.
+        ff_torque_nm: f32,
+        /// Sequence counter, one per node and kind, +1 per frame (wraps).
+        counter: u8,
+    } = 0x0F {
+        len: 12, fd_only, Node, HostToNode,
+        doc: "JointImpedanceSetpoint with a sequence counter and an end-to-end check",
+        fields: [
+            IMP_K, IMP_B, IMP_POS, IMP_FF,
+            /// Joint-impedance setpoint (FD): sequence counter.
+            IMPFD_COUNTER = Field::counter(64),
+            /// Joint-impedance setpoint (FD): end-to-end check.
+            IMPFD_E2E = Field::crc8("e2e_crc", 88, "CRC-8/AUTOSAR of the id and bytes 0..10"),
+        ],
+        write(w) Message::JointImpedanceSetpointFd {
+            stiffness_nm_per_rad,
+            damping_nms_per_rad,
+            setpoint_rad,
+            ff_torque_nm,
+            counter,
+        } => {
+            w.phys(&IMP_K, *stiffness_nm_per_rad)?;
+            w.phys(&IMP_B, *damping_nms_per_rad)?;
+            w.phys(&IMP_POS, *setpoint_rad)?;
+            w.phys(&IMP_FF, *ff_torque_nm)?;
+            w.int(&IMPFD_COUNTER, i64::from(*counter))?;
+        },
+        read(r, low) Message::JointImpedanceSetpointFd {
+            stiffness_nm_per_rad: r.phys(&IMP_K)?,
+            damping_nms_per_rad: r.phys(&IMP_B)?,
+            setpoint_rad: r.phys(&IMP_POS)?,
+            ff_torque_nm: r.phys(&IMP_FF)?,
+            counter: r.int(&IMPFD_COUNTER)? as u8,
+        },
+        golden: [
+            "JointImpedanceSetpointFd 200 N.m/rad, 2.5 N.m.s/rad, -0.25 rad, 1.5 N.m, counter 3",
+            node 2, fd_only, 0x0f2, "d0 07 fa 00 3c f6 96 00 03 00 00 d9"
+                => Message::JointImpedanceSetpointFd {
+                stiffness_nm_per_rad: 200.0,
+                damping_nms_per_rad: 2.5,
+                setpoint_rad: -0.25,
+                ff_torque_nm: 1.5,
+                counter: 3,
+            };
+        ],
+    }
+
     /// Progress and outcome of a commissioning run (`NmtCommand::Commission`).
     CommissionStatus {
         /// The step running, or how the run ended.
@@ -1108,10 +1362,14 @@ messages! {
         ],
     }
 
-    /// Periodic heartbeat: state, fault, uptime, instance nonce.
+    /// Periodic heartbeat: state, fault, bench flag, uptime, instance nonce.
     Heartbeat {
         /// State, mode, controller and fault.
         status: NodeStatus,
+        /// The node runs the bench configuration (only the motor's sensors wired; the
+        /// force, joint-position and joint-impedance modes are refused): the top bit of the
+        /// fault byte, free because fault codes stay below 128.
+        bench: bool,
         /// Uptime, ms (wraps after 49.7 days).
         uptime_ms: u32,
         /// Per-node instance nonce (a hash of the MCU unique id, 0 = unset): two nodes
@@ -1120,7 +1378,7 @@ messages! {
         instance: u16,
     } = 0x30 {
         len: 8, classic, Node, NodeToHost,
-        doc: "periodic (ParamId::HeartbeatRateHz): state, fault, uptime, instance nonce",
+        doc: "periodic (ParamId::HeartbeatRateHz): state, fault, bench flag, uptime, instance nonce",
         fields: [
             /// Heartbeat: node state.
             HB_STATE = state_at(0),
@@ -1128,8 +1386,13 @@ messages! {
             HB_MODE = mode_at(3),
             /// Heartbeat: force controller.
             HB_CONTROLLER = controller_at(6),
-            /// Heartbeat: latched fault.
-            HB_FAULT = fault_at(8),
+            /// Heartbeat: latched fault, 7 bits (fault codes stay below 128,
+            /// `FaultCode::HEARTBEAT_MAX`).
+            HB_FAULT = Field::enumerated("fault", 8, 7, &FAULT_NAMES, "latched fault code"),
+            /// Heartbeat: the bench configuration (1 = only the motor's sensors wired).
+            HB_BENCH = Field::integer(
+                "bench", 15, 1, false, "1 = bench configuration (motor sensors only)",
+            ),
             /// Heartbeat uptime.
             HB_UPTIME = Field::integer("uptime_ms", 16, 32, false, "uptime, ms (wraps)"),
             /// Heartbeat instance nonce: tells two nodes with the same id apart even when every
@@ -1138,13 +1401,15 @@ messages! {
                 "instance", 48, 16, false, "instance nonce (hash of the MCU unique id, 0 = unset)",
             ),
         ],
-        write(w) Message::Heartbeat { status, uptime_ms, instance } => {
+        write(w) Message::Heartbeat { status, bench, uptime_ms, instance } => {
             write_status(w, [&HB_STATE, &HB_MODE, &HB_CONTROLLER, &HB_FAULT], status)?;
+            w.int(&HB_BENCH, i64::from(*bench))?;
             w.int(&HB_UPTIME, i64::from(*uptime_ms))?;
             w.int(&HB_INSTANCE, i64::from(*instance))?;
         },
         read(r, low) Message::Heartbeat {
             status: read_status(r, [&HB_STATE, &HB_MODE, &HB_CONTROLLER, &HB_FAULT])?,
+            bench: r.int(&HB_BENCH)? != 0,
             uptime_ms: r.int(&HB_UPTIME)? as u32,
             instance: r.int(&HB_INSTANCE)? as u16,
         },
@@ -1152,6 +1417,19 @@ messages! {
             "Heartbeat enabled/force/pd_m_dob, 1000 ms, instance 0xbeef", node 1, classic, 0x301,
             "d2 00 e8 03 00 00 ef be" => Message::Heartbeat {
                 status: STATUS,
+                bench: false,
+                uptime_ms: 1000,
+                instance: 0xbeef,
+            };
+            "Heartbeat bench, ready/current, 1000 ms, instance 0xbeef", node 1, classic, 0x301,
+            "49 80 e8 03 00 00 ef be" => Message::Heartbeat {
+                status: NodeStatus {
+                    state: NodeState::Ready,
+                    mode: ControlMode::Current,
+                    controller: ForceController::PdM,
+                    fault: FaultCode::None,
+                },
+                bench: true,
                 uptime_ms: 1000,
                 instance: 0xbeef,
             };
@@ -1215,37 +1493,61 @@ messages! {
     }
 
     /// Bus error counters since reset, sent after the [`Message::VersionReply`] that answers a
-    /// [`Message::VersionQuery`], so the host can see a node that is losing frames.
+    /// [`Message::VersionQuery`], so the host can see a node that is losing frames. Each
+    /// counter saturates at its field's largest value.
     BusStats {
-        /// Frames the node's decoder refused (saturating).
+        /// Frames the node refused: by its decoder (including the end-to-end check), or as a
+        /// repeated or stale sequence counter (saturating, 24 bits on the wire).
         rx_errors: u32,
-        /// Messages lost to a full transmit queue or refused by the encoder (saturating).
+        /// Messages lost to a full transmit queue or refused by the encoder (saturating, 24 bits
+        /// on the wire).
         tx_dropped: u32,
+        /// Setpoint frames missing between two accepted ones, from their sequence counters'
+        /// jumps (saturating, 16 bits on the wire).
+        setpoints_lost: u32,
     } = 0x33 {
         len: 8, classic, Node, NodeToHost,
         doc: "bus error counters since reset, sent after VersionReply",
         fields: [
-            /// Frames the node's decoder refused.
+            /// Frames the node refused.
             STATS_RX_ERRORS = Field::integer(
-                "rx_errors", 0, 32, false, "frames the decoder refused (saturating)",
+                "rx_errors", 0, 24, false,
+                "frames refused by the decoder or the sequence check (saturating)",
             ),
             /// Messages the node could not send.
             STATS_TX_DROPPED = Field::integer(
-                "tx_dropped", 32, 32, false,
+                "tx_dropped", 24, 24, false,
                 "messages lost to a full transmit queue or refused by the encoder (saturating)",
             ),
+            /// Setpoint frames the sequence counters show missing.
+            STATS_SETPOINTS_LOST = Field::integer(
+                "setpoints_lost", 48, 16, false,
+                "setpoint frames missing by their sequence counters (saturating)",
+            ),
         ],
-        write(w) Message::BusStats { rx_errors, tx_dropped } => {
-            w.int(&STATS_RX_ERRORS, i64::from(*rx_errors))?;
-            w.int(&STATS_TX_DROPPED, i64::from(*tx_dropped))?;
+        write(w) Message::BusStats { rx_errors, tx_dropped, setpoints_lost } => {
+            w.int(&STATS_RX_ERRORS, i64::from((*rx_errors).min(0xFF_FFFF)))?;
+            w.int(&STATS_TX_DROPPED, i64::from((*tx_dropped).min(0xFF_FFFF)))?;
+            w.int(&STATS_SETPOINTS_LOST, i64::from((*setpoints_lost).min(0xFFFF)))?;
         },
         read(r, low) Message::BusStats {
             rx_errors: r.int(&STATS_RX_ERRORS)? as u32,
             tx_dropped: r.int(&STATS_TX_DROPPED)? as u32,
+            setpoints_lost: r.int(&STATS_SETPOINTS_LOST)? as u32,
         },
         golden: [
-            "BusStats 3 rx errors, 70000 tx dropped", node 1, classic, 0x331,
-            "03 00 00 00 70 11 01 00" => Message::BusStats { rx_errors: 3, tx_dropped: 70_000 };
+            "BusStats 3 rx errors, 70000 tx dropped, 5 setpoints lost", node 1, classic, 0x331,
+            "03 00 00 70 11 01 05 00" => Message::BusStats {
+                rx_errors: 3,
+                tx_dropped: 70_000,
+                setpoints_lost: 5,
+            };
+            "BusStats saturated", node 1, classic, 0x331, "ff ff ff ff ff ff ff ff"
+                => Message::BusStats {
+                    rx_errors: 0xFF_FFFF,
+                    tx_dropped: 0xFF_FFFF,
+                    setpoints_lost: 0xFFFF,
+                };
         ],
     }
 

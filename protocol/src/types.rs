@@ -225,8 +225,11 @@ wire_enum! {
         UnknownId = 5 => "unknown_id",
         /// Writing to persistent storage failed.
         StorageFailed = 6 => "storage_failed",
+        /// The value is in range but this node's role refuses it: the bench configuration
+        /// (`ParamId::SensorWiring` = 1) on a node that drives a leg joint.
+        NotSupported = 7 => "not_supported",
     }
-    names: 7
+    names: 8
 }
 
 impl ControlMode {
@@ -330,6 +333,6 @@ mod tests {
         assert_eq!(ForceController::from_name("pd-m"), None);
         assert_eq!(NmtCommand::from_u8(0), None);
         assert_eq!(NmtCommand::NAMES[0], "");
-        assert_eq!(ParamStatus::from_u8(7), None);
+        assert_eq!(ParamStatus::from_u8(8), None);
     }
 }

@@ -3,6 +3,7 @@
 //! never panics).
 
 use proptest::prelude::*;
+use vlca_protocol::e2e::{classic_form, counter_slot, fd_form};
 use vlca_protocol::frame::FD_LENGTHS;
 use vlca_protocol::schema::{fields as f, Field, MessageKind, MESSAGES};
 use vlca_protocol::{
@@ -13,7 +14,8 @@ use vlca_protocol::{
 
 /// The physical (scaled) values a message carries, with their fields.
 fn physical(msg: &Message) -> Vec<(&'static Field, f32)> {
-    match *msg {
+    // A CAN FD setpoint form carries its classic form's fields at the same bits.
+    match classic_form(msg) {
         Message::CurrentSetpoint { i_q_a } => vec![(&f::CUR_I_Q, i_q_a)],
         Message::ForceSetpoint { force_n, ff_n } => {
             vec![(&f::FORCE_SP, force_n), (&f::FORCE_FF, ff_n)]
@@ -87,6 +89,10 @@ fn physical(msg: &Message) -> Vec<(&'static Field, f32)> {
 
 /// Replaces every physical value by 0 so that the remaining (exact) fields compare with `==`.
 fn without_physical(msg: &Message) -> Message {
+    if let Some((_, counter)) = counter_slot(msg) {
+        let classic = without_physical(&classic_form(msg));
+        return fd_form(&classic, counter).unwrap_or(classic);
+    }
     let mut m = *msg;
     match &mut m {
         Message::CurrentSetpoint { i_q_a } => *i_q_a = 0.0,
@@ -292,6 +298,7 @@ fn every_message() -> Vec<(NodeId, Message, bool)> {
             n15,
             Message::Heartbeat {
                 status: status(),
+                bench: true,
                 uptime_ms: 7,
                 instance: 0xffff,
             },
@@ -500,13 +507,14 @@ fn arb_message() -> impl Strategy<Value = Message> {
             -1.0e9f32..1.0e9
         )
             .prop_map(|(id, status, value)| Message::ParamAck { id, status, value }),
-        (arb_status(), any::<u32>(), any::<u16>()).prop_map(|(status, uptime_ms, instance)| {
-            Message::Heartbeat {
+        (arb_status(), any::<bool>(), any::<u32>(), any::<u16>()).prop_map(
+            |(status, bench, uptime_ms, instance)| Message::Heartbeat {
                 status,
+                bench,
                 uptime_ms,
                 instance,
             }
-        }),
+        ),
         (any::<[u8; 3]>(), any::<u32>()).prop_map(|(v, protocol_hash)| Message::VersionReply {
             firmware: FwVersion {
                 major: v[0],
@@ -655,6 +663,78 @@ fn the_end_to_end_check_refuses_every_single_bit_error_of_a_setpoint() {
             // The same payload under another node's id: the id is covered too.
             let other = CanFrame::from_parts(frame.id().raw() ^ 0x1, &data, fd).unwrap();
             assert_eq!(decode(&other), Err(DecodeError::Checksum));
+        }
+    }
+}
+
+#[test]
+fn the_end_to_end_check_refuses_every_single_bit_error_of_an_fd_setpoint() {
+    // The CAN FD forms (docs/protocol.md, "End-to-end protection"): a flip of any bit of the
+    // payload, the counter, the reserved bytes or the check itself is refused, so neither a
+    // wrong value nor a wrong counter (a repetition passed off as new) is taken.
+    let node = NodeId::actuator(2).unwrap();
+    let classic = [
+        Message::GroupSetpoint {
+            group: 5,
+            values: [1200, -3, i16::MIN, 77],
+        },
+        Message::CurrentSetpoint { i_q_a: -7.25 },
+        Message::ForceSetpoint {
+            force_n: 1234.5,
+            ff_n: -20.0,
+        },
+        Message::JointPositionSetpoint {
+            pos_rad: 0.3,
+            vel_rad_s: -2.0,
+            ff_torque_nm: 12.0,
+        },
+        Message::MotorPositionSetpoint {
+            pos_rad: -123.4,
+            vel_rad_s: 55.0,
+            current_ff_a: 2.5,
+        },
+        Message::JointImpedanceSetpoint {
+            stiffness_nm_per_rad: 250.0,
+            damping_nms_per_rad: 4.5,
+            setpoint_rad: -0.4,
+            ff_torque_nm: 3.0,
+        },
+    ];
+    for c in classic {
+        for counter in [0u8, 1, 128, 255] {
+            let msg = fd_form(&c, counter).unwrap();
+            let to = match msg {
+                Message::GroupSetpointFd { .. } => NodeId::BROADCAST,
+                _ => node,
+            };
+            assert_eq!(
+                encode(to, &msg, false),
+                Err(vlca_protocol::EncodeError::NeedsFd)
+            );
+            let frame = encode(to, &msg, true).unwrap();
+            let (n, m) = decode(&frame).unwrap();
+            assert_eq!(counter_slot(&m).map(|s| s.1), Some(counter));
+            assert_eq!((n, encode(n, &m, true).unwrap()), (to, frame));
+            let data = frame.data().to_vec();
+            for byte in 0..data.len() {
+                for bit in 0..8 {
+                    let mut d = data.clone();
+                    d[byte] ^= 1 << bit;
+                    let bad = CanFrame::from_parts(frame.id().raw(), &d, true).unwrap();
+                    assert!(
+                        decode(&bad).is_err(),
+                        "{msg:?}: flip of byte {byte} bit {bit} decoded"
+                    );
+                }
+            }
+            // The same payload under another node's (or group's) id: the id is covered too.
+            let other = CanFrame::from_parts(frame.id().raw() ^ 0x1, &data, true).unwrap();
+            assert_eq!(decode(&other), Err(DecodeError::Checksum));
+            // And the FD form never passes as classic framing.
+            let classic_framed = CanFrame::from_parts(frame.id().raw(), &data, false);
+            if let Ok(f) = classic_framed {
+                assert_eq!(decode(&f), Err(DecodeError::WrongLength));
+            }
         }
     }
 }

@@ -263,6 +263,10 @@ fn main() {
         "plain RK4, same linear plant:       {} x wall, {} x CPU",
         r.wall, r.cpu
     );
+    for (name, r) in [("actuator", &a), ("leg", &l), ("rk4", &r)] {
+        vlca_analysis::bench::report(&format!("{name}_cpu"), r.cpu.median);
+        vlca_analysis::bench::report(&format!("{name}_wall"), r.wall.median);
+    }
     println!(
         "ratio actuator / RK4 baseline (CPU medians): {:8.4}",
         a.cpu.median / r.cpu.median

@@ -19,7 +19,7 @@ use vlca_protocol::NodeId;
 use vlca_sim::bus::BusConfig;
 use vlca_sim::flash::{PAGE_BYTES, PAGE_ERASE_NS, WORD_BYTES, WORD_PROGRAM_NS};
 use vlca_sim::update::{
-    sealed_image, BootOutcome, HostPhase, HostUpdate, Layout, RunEnd, Signer, UpdateRig, RIG_NODE,
+    host_update, sealed_image, BootOutcome, HostPhase, Layout, RunEnd, Signer, UpdateRig, RIG_NODE,
 };
 
 fn main() {
@@ -57,7 +57,7 @@ fn main() {
             }
         );
         let mut app = rig.app();
-        let mut host = HostUpdate::new(node, &v2, &sig, fd);
+        let mut host = host_update(node, &v2, &sig, fd).unwrap();
         let (end, t) = rig.run_bus(&mut app, &mut host, BusConfig::default(), 60_000);
         assert_eq!((end, host.phase()), (RunEnd::Reset, HostPhase::Done));
         rig.flash.borrow_mut().take_busy_ns();

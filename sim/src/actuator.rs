@@ -111,6 +111,10 @@ pub struct ActuatorState {
     pub deflection_m: f64,
     /// Elastomer force on the output, N.
     pub elastomer_force_n: f64,
+    /// The part of [`Self::elastomer_force_n`] that the elastomer's rate-independent hysteresis
+    /// (its slip elements, docs/sim.md "Elastomer") holds, N: it depends on the deflection's
+    /// history, so no static model of the firmware's can know it (0 without slip elements).
+    pub elastomer_slip_force_n: f64,
     /// Load-cell force, N: the force through the output (= the elastomer force), or the
     /// hammer's contact force while a [`Hammer`] is set (the load cell sits at the screw end).
     pub load_cell_n: f64,
@@ -259,9 +263,12 @@ impl ActuatorPlant {
 
     /// Places the motor so that the elastomer deflection is `x_r` with the output where it is
     /// (initial conditions, e.g. a preloaded leg at rest).
+    /// The elastomer's slip elements come to rest there (a preload held long enough leaves no
+    /// hysteresis memory).
     pub fn set_deflection(&mut self, x_r_m: f64) {
         self.theta_m = (self.x_o + x_r_m) * self.n_m;
         self.refresh_angle();
+        self.elastomer.settle_at(x_r_m);
     }
 
     fn refresh_angle(&mut self) {
@@ -270,9 +277,14 @@ impl ActuatorPlant {
 
     /// Replaces the elastomer's parameters mid-run, keeping its relaxation and set states
     /// (fault injection: a failing elastomer whose stiffness drops).
+    /// Slip elements added where there were none start at rest at the present deflection.
     pub fn set_elastomer_params(&mut self, params: ElastomerParams) {
+        let had_slip = !self.params.elastomer.slip.is_none();
         self.elastomer.set_params(params);
         self.params.elastomer = params;
+        if !had_slip {
+            self.elastomer.settle_at(self.theta_m / self.n_m - self.x_o);
+        }
     }
 
     /// Elastomer force on the output from the last step, N.
@@ -422,6 +434,7 @@ impl ActuatorPlant {
             load_cell_n: self.load_cell_n(),
             housing_c: self.thermal.state.housing_c,
             electrical_rad: self.theta_e(),
+            stator_ntc_c: self.thermal.state.stator_ntc_c,
         }
     }
 
@@ -445,6 +458,9 @@ impl ActuatorPlant {
             motor_torque_nm: self.motor.torque_nm(),
             deflection_m: self.theta_m / self.n_m - self.x_o,
             elastomer_force_n: self.f_k,
+            elastomer_slip_force_n: self
+                .elastomer
+                .slip_force_n(self.theta_m / self.n_m - self.x_o),
             load_cell_n: self.load_cell_n(),
             ground_force_n: self.f_k,
             output_pos_m: self.x_o,

@@ -148,6 +148,14 @@ impl ActuatorSimConfig {
         }
     }
 
+    /// The plant's elastomer: the material's parameters with the stiffness the spread draws
+    /// from this actuator's seed and, in a world with hysteresis, the material's slip elements
+    /// ([`Spread::elastomer`]).
+    pub fn drawn_elastomer(&self) -> ElastomerParams {
+        self.spread
+            .elastomer(self.board_seed(), self.material.params())
+    }
+
     fn board_seed(&self) -> u64 {
         self.seed ^ (u64::from(self.node_id) << 32)
     }
@@ -222,7 +230,7 @@ fn actuator_parts(cfg: &ActuatorSimConfig) -> Result<(ActuatorPlant, DcBus, Conf
         }
         _ => {}
     }
-    let e = cfg.material.params();
+    let e = cfg.drawn_elastomer();
     if !(e.k0_n_per_m > 0.0 && e.k0_n_per_m.is_finite() && e.damping_ns_per_m >= 0.0) {
         return Err(SimError::InvalidConfig(
             "elastomer stiffness/damping".into(),
@@ -246,6 +254,10 @@ fn actuator_parts(cfg: &ActuatorSimConfig) -> Result<(ActuatorPlant, DcBus, Conf
     let mut fw = cfg
         .firmware
         .unwrap_or_else(|| firmware_config(cfg.node_id, cfg.rates));
+    if cfg.firmware.is_none() {
+        // The board data says whether the motor's thermistor is wired.
+        fw.thermal.motor_ntc_fitted = cfg.sensors.motor_ntc.is_some();
+    }
     let mut plant = ActuatorPlant::new(params, cfg.cooling);
     if cfg.bring_up == BringUp::Raw {
         plant.set_electrical_phase(cfg.board().electrical_phase_rad);
@@ -400,6 +412,25 @@ impl MultiActuatorSim {
     /// One actuator per entry of `node_ids` (ids may repeat, to test a misconfigured bus), all
     /// built from `cfg` (its `node_id` and `firmware` are replaced per actuator).
     pub fn new(cfg: ActuatorSimConfig, node_ids: &[u8]) -> Result<Self, SimError> {
+        let instance_seed = cfg.instance_seed.unwrap_or(cfg.seed);
+        Self::with_cores(cfg, node_ids, |fw, endpoint| {
+            // One board per endpoint: its own instance nonce (no frame was sent yet).
+            let mut node = Node::new(fw);
+            node.set_instance_id(crate::scheduler::sim_instance_id(instance_seed, endpoint));
+            Ok(node)
+        })
+    }
+}
+
+impl<C: ControlCore> WorldSim<ActuatorBank, C> {
+    /// N actuators as [`MultiActuatorSim::new`] builds them, each with the core that
+    /// `core(firmware configuration, bus endpoint)` makes (an updatable board's, say:
+    /// [`crate::update::UpdatableNode`]).
+    pub fn with_cores(
+        cfg: ActuatorSimConfig,
+        node_ids: &[u8],
+        mut core: impl FnMut(Config, usize) -> Result<C, SimError>,
+    ) -> Result<Self, SimError> {
         if node_ids.is_empty() || node_ids.len() > 15 {
             return Err(SimError::InvalidConfig(format!(
                 "{} actuators: 1..=15 fit on one bus",
@@ -419,13 +450,9 @@ impl MultiActuatorSim {
             let (plant, supply, fw) = actuator_parts(&one)?;
             plants.push(plant);
             power.push(supply);
-            // One board per endpoint: its own instance nonce (no frame was sent yet).
-            let mut slot = NodeSlot::new(fw, one.sensors, one.seed, 1);
+            // The sensors' noise seeded as for endpoint 1 (what the runs so far drew).
+            let mut slot = NodeSlot::with_core(core(fw, k + 1)?, one.sensors, one.seed, 1);
             slot.endpoint = k + 1;
-            slot.node.set_instance_id(crate::scheduler::sim_instance_id(
-                cfg.instance_seed.unwrap_or(cfg.seed),
-                k + 1,
-            ));
             nodes.push(slot);
         }
         Self::from_parts(
@@ -435,6 +462,21 @@ impl MultiActuatorSim {
             HostPort::without_tap(),
             cfg.rates,
         )
+    }
+
+    /// The control core of actuator `i`.
+    pub fn core(&self, i: usize) -> Option<&C> {
+        self.nodes.get(i).map(|s| &s.node)
+    }
+
+    /// The control core of actuator `i`, mutable (a reset of an updatable board).
+    pub fn core_mut(&mut self, i: usize) -> Option<&mut C> {
+        self.nodes.get_mut(i).map(|s| &mut s.node)
+    }
+
+    /// The current simulated time as the firmware's clock.
+    pub fn now(&self) -> vlca_firmware::Instant {
+        self.clock.now()
     }
 
     /// Number of actuators.
@@ -451,7 +493,9 @@ impl MultiActuatorSim {
     pub fn state(&self, i: usize) -> Option<ActuatorState> {
         self.world.plants.get(i).map(ActuatorPlant::state)
     }
+}
 
+impl MultiActuatorSim {
     /// Node `i`.
     pub fn node(&self, i: usize) -> Option<&Node> {
         self.nodes.get(i).map(|s| &s.node)

@@ -12,10 +12,21 @@
 //!
 //! The instantaneous stiffness is `k_0 = k_∞ + Σ k_i` (the table's stiffness); under a held
 //! step the force relaxes by `Σ k_i (1 - e^{-t/τ_i}) / k_0`, which is solved to give the table's
-//! creep after 300 s. The hysteresis loop comes from `b` and the Prony branches (viscoelastic
-//! hysteresis); rate-independent friction hysteresis is left out. Every state update is an
-//! exact exponential, so the model is stable at any time step (the material testbed runs its
-//! long holds at 1 s steps).
+//! creep after 300 s. `b` and the Prony branches give viscoelastic hysteresis, whose loop
+//! shrinks as the rate falls. Every state update is an exact exponential, so the model is stable
+//! at any time step (the material testbed runs its long holds at 1 s steps).
+//!
+//! Rate-independent hysteresis ([`SlipElements`]): four Maxwell-slip (Iwan) elements in
+//! parallel, each a spring `k_j` in series with a Coulomb slider that slips at `k_j δ_j`:
+//!
+//! ```text
+//! F += Σ_j k_j w_j,   w_j ← clamp(w_j + Δx_e, -δ_j, δ_j)        (a stop operator per element)
+//! ```
+//!
+//! The update is exact for a deflection that moves monotonically over a step (a clamp, no
+//! integration), so it is stable at any step and its loop is the same at 0.01 Hz as at 1 Hz.
+//! The elements are off in every constructor; a world adds them ([`crate::spread::Spread`]) from
+//! the material's [`ElastomerParams::hysteresis_fraction`].
 
 /// Prony relaxation times, s: one per decade around the 300 s creep test (chosen; the paper
 /// gives only the 300 s value). The shortest (2 s) keeps the dynamic stiffness within 0.1 % of
@@ -34,6 +45,20 @@ pub const SAMPLE_SPAN_M: f64 = 0.5e-3;
 /// `x_ref` of an installed actuator elastomer, m: the deflection of PU 90A at about 5500 N
 /// (1 mm at k_r = 5.5e6 N/m, `docs/paper.md` §1).
 pub const INSTALLED_SPAN_M: f64 = 1.0e-3;
+
+/// Half-width of the rate-independent hysteresis loop of an installed rubber at full slip, as a
+/// fraction of the force at [`INSTALLED_SPAN_M`] (`k_0 · 1 mm`): 1 % (chosen; 55 N for PU 90A).
+/// The paper shows hysteresis in its force-displacement figure but prints no width
+/// (`docs/paper.md` §6); its linearity R² bounds it: a loop of half-width `h` about a line over
+/// a span force `F` alone gives `1 - R² = 12 h²/F²` for a line fitted through both branches, so
+/// PU 90A's 0.992 allows at most `h/F = √(0.008/12) = 2.6 %`. 1 % uses 15 % of that budget
+/// (`1 - R² = 0.0012`) and leaves the rest to the strain stiffening β the model fits.
+pub const HYSTERESIS_FRACTION: f64 = 0.01;
+/// Slip deflections of the four slip elements as fractions of the span (chosen: 0.1 to 0.4, so
+/// the loop opens gradually, Masing-like, and is fully open for peak-to-peak motions of 0.8 of
+/// the span; with equal element stiffnesses they add `4 %` of `k_0` at small amplitude, the
+/// amplitude-dependent stiffness of filled rubbers).
+pub const SLIP_DEFLECTION_FRACTIONS: [f64; 4] = [0.1, 0.2, 0.3, 0.4];
 
 /// Damping of the installed elastomer, N·s/m: the paper's `b_r` = 2.0e4 N·s/m plus the part of
 /// its motor-side `b_m` N_m² (2.0e-4 N·m·s, `docs/paper.md` §1) that the simulator's loss split
@@ -321,6 +346,99 @@ pub struct ElastomerParams {
     pub set_fraction: f64,
     /// Compression-set time constant, s.
     pub set_tau_s: f64,
+    /// The material's rate-independent hysteresis: loop half-width at full slip as a fraction of
+    /// `k_0` times [`INSTALLED_SPAN_M`] ([`HYSTERESIS_FRACTION`] for the rubbers, 0 for steel and
+    /// for custom links). A property the world reads when it adds [`Self::slip`]; the model
+    /// itself runs only `slip`.
+    pub hysteresis_fraction: f64,
+    /// The Maxwell-slip elements the model runs ([`SlipElements::NONE`] in every constructor,
+    /// so an element built directly is the viscoelastic model alone).
+    pub slip: SlipElements,
+}
+
+/// Rate-independent (friction) hysteresis: Maxwell-slip elements in parallel with the
+/// viscoelastic model (module docs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlipElements {
+    /// Each element's spring stiffness k_j, N/m (0 = absent).
+    pub stiffness_n_per_m: [f64; 4],
+    /// Each element's slip deflection δ_j, m (its slider slips at `k_j δ_j`).
+    pub slip_m: [f64; 4],
+}
+
+impl SlipElements {
+    /// No friction hysteresis.
+    pub const NONE: Self = Self {
+        stiffness_n_per_m: [0.0; 4],
+        slip_m: [0.0; 4],
+    };
+
+    /// Elements whose loop half-width at full slip is `fraction · k0 · span_m`, with the slip
+    /// deflections [`SLIP_DEFLECTION_FRACTIONS`] of `span_m` and equal stiffnesses. A negative,
+    /// zero or non-finite input gives [`Self::NONE`].
+    pub fn with_half_width(fraction: f64, k0_n_per_m: f64, span_m: f64) -> Self {
+        let h = fraction * k0_n_per_m * span_m;
+        if !(h > 0.0 && h.is_finite()) {
+            return Self::NONE;
+        }
+        let sum: f64 = SLIP_DEFLECTION_FRACTIONS.iter().sum();
+        let k = h / (sum * span_m);
+        Self {
+            stiffness_n_per_m: [k; 4],
+            slip_m: SLIP_DEFLECTION_FRACTIONS.map(|c| c * span_m),
+        }
+    }
+
+    /// Whether no element is present.
+    pub fn is_none(&self) -> bool {
+        self.stiffness_n_per_m.iter().all(|k| *k == 0.0)
+    }
+
+    /// Loop half-width at full slip, N (`Σ k_j δ_j`): the largest force the elements can hold
+    /// at any deflection, so the bound of the error of a force computed from deflection alone.
+    pub fn half_width_n(&self) -> f64 {
+        self.stiffness_n_per_m
+            .iter()
+            .zip(self.slip_m)
+            .map(|(k, d)| k * d)
+            .sum()
+    }
+
+    /// Stiffness the elements add before any slips, N/m (`Σ k_j`).
+    pub fn stiffness_sum_n_per_m(&self) -> f64 {
+        self.stiffness_n_per_m.iter().sum()
+    }
+
+    /// Width of the loop (unloading minus loading force) at the centre of a symmetric cycle of
+    /// peak-to-peak deflection `p2p_m`, N (Masing: an element of amplitude `A > δ` contributes
+    /// `2 k min(A - δ, δ)`).
+    pub fn loop_width_n(&self, p2p_m: f64) -> f64 {
+        let a = 0.5 * p2p_m.abs();
+        self.stiffness_n_per_m
+            .iter()
+            .zip(self.slip_m)
+            .map(|(k, d)| 2.0 * k * (a - d).min(d).max(0.0))
+            .sum()
+    }
+
+    /// Energy the elements dissipate per cycle of peak-to-peak deflection `p2p_m`, J (Masing:
+    /// `4 k δ (A - δ)` per slipping element).
+    pub fn loop_energy_j(&self, p2p_m: f64) -> f64 {
+        let a = 0.5 * p2p_m.abs();
+        self.stiffness_n_per_m
+            .iter()
+            .zip(self.slip_m)
+            .map(|(k, d)| 4.0 * k * d * (a - d).max(0.0))
+            .sum()
+    }
+
+    /// The same elements `factor` times stiffer (slip deflections kept, slip forces scaled).
+    pub fn scaled(&self, factor: f64) -> Self {
+        Self {
+            stiffness_n_per_m: self.stiffness_n_per_m.map(|k| k * factor),
+            slip_m: self.slip_m,
+        }
+    }
 }
 
 impl ElastomerParams {
@@ -334,14 +452,21 @@ impl ElastomerParams {
             prony: [(0.0, 1.0); 3],
             set_fraction: 0.0,
             set_tau_s: SET_TAU_S,
+            hysteresis_fraction: 0.0,
+            slip: SlipElements::NONE,
         }
     }
 
     /// The paper's identified actuator elastomer, linear: PU 90A installed and preloaded,
     /// k_r = 5.5e6 N/m (`docs/paper.md` §1), with the damping of the simulator's loss split,
     /// [`ACTUATOR_DAMPING_NS_PER_M`].
+    /// Its material, polyurethane 90A, has the rubbers' [`HYSTERESIS_FRACTION`], which a world
+    /// with hysteresis adds (the model as built runs without it).
     pub fn paper_linear() -> Self {
-        Self::linear(5.5e6, ACTUATOR_DAMPING_NS_PER_M)
+        Self {
+            hysteresis_fraction: HYSTERESIS_FRACTION,
+            ..Self::linear(5.5e6, ACTUATOR_DAMPING_NS_PER_M)
+        }
     }
 
     /// The full model of a material sample as tested in the paper's testbed (46 mm × 27 mm):
@@ -350,6 +475,7 @@ impl ElastomerParams {
     pub fn sample(material: Material) -> Self {
         let d = material.data();
         Self::from_table(
+            material,
             d.stiffness_n_per_m,
             d.damping_ns_per_m,
             d.linearity_r2,
@@ -370,6 +496,7 @@ impl ElastomerParams {
         let k_ratio = 5.5e6 / pu.stiffness_n_per_m;
         let b_ratio = ACTUATOR_DAMPING_NS_PER_M / pu.damping_ns_per_m;
         Self::from_table(
+            material,
             d.stiffness_n_per_m * k_ratio,
             d.damping_ns_per_m * b_ratio,
             d.linearity_r2,
@@ -379,7 +506,15 @@ impl ElastomerParams {
         )
     }
 
-    fn from_table(k0: f64, b: f64, r2: f64, creep_pct: f64, set_pct: f64, span: f64) -> Self {
+    fn from_table(
+        material: Material,
+        k0: f64,
+        b: f64,
+        r2: f64,
+        creep_pct: f64,
+        set_pct: f64,
+        span: f64,
+    ) -> Self {
         let relaxed_at_300: f64 = PRONY_WEIGHTS
             .iter()
             .zip(PRONY_TAU_S.iter())
@@ -398,6 +533,11 @@ impl ElastomerParams {
             prony,
             set_fraction: set_pct / 100.0,
             set_tau_s: SET_TAU_S,
+            hysteresis_fraction: match material {
+                Material::SpringSteel => 0.0,
+                _ => HYSTERESIS_FRACTION,
+            },
+            slip: SlipElements::NONE,
         }
     }
 
@@ -417,6 +557,12 @@ pub struct Elastomer {
     cached_dt: f64,
     decay: [f64; 3],
     set_decay: f64,
+    /// Slip elements' spring elongations w_j, m.
+    w: [f64; 4],
+    /// `x - s` at the last committed step (the stop operators' input), m.
+    xe_last: f64,
+    /// Whether any slip element is present (skips their arithmetic otherwise).
+    slip_on: bool,
 }
 
 impl Elastomer {
@@ -429,7 +575,42 @@ impl Elastomer {
             cached_dt: f64::NAN,
             decay: [0.0; 3],
             set_decay: 0.0,
+            w: [0.0; 4],
+            xe_last: 0.0,
+            slip_on: !params.slip.is_none(),
         }
+    }
+
+    /// The slip elements' elongations after the deflection moves to `x_m` from the last
+    /// committed step (the stop operator, exact for a monotone move).
+    #[inline]
+    fn slip_trial(&self, x_m: f64) -> [f64; 4] {
+        let s = &self.params.slip;
+        let dx = (x_m - self.set_m) - self.xe_last;
+        let mut w = self.w;
+        for (w, d) in w.iter_mut().zip(s.slip_m) {
+            // min/max rather than clamp: a negative or NaN δ from a caller must not panic.
+            let d = d.abs();
+            *w = (*w + dx).min(d).max(-d);
+        }
+        w
+    }
+
+    /// Force the slip elements hold at deflection `x_m`, N (0 without elements).
+    pub fn slip_force_n(&self, x_m: f64) -> f64 {
+        if !self.slip_on {
+            return 0.0;
+        }
+        let w = self.slip_trial(x_m);
+        let k = &self.params.slip.stiffness_n_per_m;
+        k[0] * w[0] + k[1] * w[1] + k[2] * w[2] + k[3] * w[3]
+    }
+
+    /// Puts the slip elements at rest at deflection `x_m` (no force held), as after a long rest
+    /// there: a plant placed at a preload starts with no hysteresis memory.
+    pub fn settle_at(&mut self, x_m: f64) {
+        self.w = [0.0; 4];
+        self.xe_last = x_m - self.set_m;
     }
 
     fn strain(&self, x_m: f64) -> f64 {
@@ -447,6 +628,9 @@ impl Elastomer {
         for (i, (k, _)) in p.prony.iter().enumerate() {
             f -= k * self.z[i];
         }
+        if self.slip_on {
+            f += self.slip_force_n(x_m);
+        }
         f
     }
 
@@ -458,6 +642,10 @@ impl Elastomer {
                 self.decay[i] = (-dt_s / tau).exp();
             }
             self.set_decay = (-dt_s / self.params.set_tau_s).exp();
+        }
+        if self.slip_on {
+            self.w = self.slip_trial(x_m);
+            self.xe_last = x_m - self.set_m;
         }
         let g = self.strain(x_m);
         for i in 0..3 {
@@ -473,6 +661,7 @@ impl Elastomer {
     pub fn set_params(&mut self, params: ElastomerParams) {
         self.params = params;
         self.cached_dt = f64::NAN;
+        self.slip_on = !params.slip.is_none();
     }
 
     /// Permanent compression set, m.
@@ -485,7 +674,10 @@ impl Elastomer {
         let p = &self.params;
         let xe = x_m - self.set_m;
         let u2 = (xe / p.x_ref_m).powi(2);
-        0.5 * p.k0_n_per_m * xe * xe * (1.0 + 0.5 * p.beta * u2)
+        let slip: f64 = (0..4)
+            .map(|j| 0.5 * p.slip.stiffness_n_per_m[j] * self.w[j] * self.w[j])
+            .sum();
+        0.5 * p.k0_n_per_m * xe * xe * (1.0 + 0.5 * p.beta * u2) + slip
     }
 }
 

@@ -27,8 +27,6 @@
 use embedded_storage::nor_flash::{
     ErrorType, NorFlash, NorFlashError, NorFlashErrorKind, ReadNorFlash,
 };
-use std::cell::RefCell;
-use std::rc::Rc;
 
 /// Page (erase) size, bytes.
 pub const PAGE_BYTES: usize = 2048;
@@ -276,20 +274,45 @@ impl NorFlash for SimFlash {
     }
 }
 
+/// A [`SimFlash`] shared by its partitions, the bootloader and the application: behind a mutex
+/// so that a served simulation can run on its own thread.
+#[derive(Clone, Debug)]
+pub struct SharedFlash(std::sync::Arc<std::sync::Mutex<SimFlash>>);
+
+impl SharedFlash {
+    /// Shares `flash`.
+    pub fn new(flash: SimFlash) -> Self {
+        Self(std::sync::Arc::new(std::sync::Mutex::new(flash)))
+    }
+
+    /// The flash, to read (a poisoned lock still gives it: the flash has no invariant a panic
+    /// elsewhere could break).
+    pub fn borrow(&self) -> std::sync::MutexGuard<'_, SimFlash> {
+        self.0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// The flash, to change (power cuts, busy time).
+    pub fn borrow_mut(&self) -> std::sync::MutexGuard<'_, SimFlash> {
+        self.borrow()
+    }
+}
+
 /// A window `offset .. offset + size` of a shared [`SimFlash`], itself a `NorFlash`.
 #[derive(Clone, Debug)]
 pub struct SimPartition {
-    flash: Rc<RefCell<SimFlash>>,
+    flash: SharedFlash,
     offset: u32,
     size: u32,
 }
 
 impl SimPartition {
     /// The window; `offset` and `size` are whole pages.
-    pub fn new(flash: &Rc<RefCell<SimFlash>>, offset: u32, size: u32) -> Self {
+    pub fn new(flash: &SharedFlash, offset: u32, size: u32) -> Self {
         assert!(offset as usize % PAGE_BYTES == 0 && size as usize % PAGE_BYTES == 0);
         Self {
-            flash: Rc::clone(flash),
+            flash: flash.clone(),
             offset,
             size,
         }
@@ -403,7 +426,7 @@ mod tests {
 
     #[test]
     fn a_partition_stays_inside_its_window() {
-        let flash = Rc::new(RefCell::new(SimFlash::new(4, 1)));
+        let flash = SharedFlash::new(SimFlash::new(4, 1));
         let mut p = SimPartition::new(&flash, 2048, 4096);
         p.write(0, &[5; 8]).unwrap();
         assert_eq!(&flash.borrow().bytes()[2048..2056], &[5; 8]);

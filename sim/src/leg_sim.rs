@@ -135,9 +135,11 @@ impl Default for LegSimConfig {
 }
 
 /// A node's firmware configuration for a leg joint: [`firmware_config`] with the joint range
-/// and the moment-arm table sampled from the linkage.
+/// and the moment-arm table sampled from the linkage, marked as a leg joint (`leg_joint`: the
+/// node refuses the bench configuration, whose missing sensors the leg's control needs).
 pub fn leg_firmware_config(node_id: u8, rates: Rates, link: &Linkage, range: (f64, f64)) -> Config {
     let mut c = firmware_config(node_id, rates);
+    c.leg_joint = true;
     let (lo, hi) = range;
     let step = (hi - lo) / (MOMENT_ARM_POINTS as f64 - 1.0);
     let mut arm = [0.0f32; MOMENT_ARM_POINTS];
@@ -261,10 +263,15 @@ impl LegSim {
             cfg.spread
                 .apply(cfg.seed ^ (u64::from(id) << 32), cfg.thermal, cfg.sensors)
         });
+        let elastomers = [ANKLE_NODE_ID, KNEE_NODE_ID].map(|id| {
+            cfg.spread
+                .elastomer(cfg.seed ^ (u64::from(id) << 32), params.elastomer)
+        });
         let mut plants = [0, 1].map(|i| {
             ActuatorPlant::new(
                 ActuatorParams {
                     thermal: drawn[i].0,
+                    elastomer: elastomers[i],
                     ..params
                 },
                 cfg.cooling,
@@ -282,7 +289,7 @@ impl LegSim {
         let g = model.gravity(q);
         for i in 0..2 {
             let f = g[i] / links[i].moment_arm_m(q[i]);
-            plants[i].set_deflection(f / params.elastomer.k0_n_per_m);
+            plants[i].set_deflection(f / elastomers[i].k0_n_per_m);
         }
         let fw = cfg.firmware.unwrap_or_else(|| {
             [

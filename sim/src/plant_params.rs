@@ -8,9 +8,10 @@
 //! The sources are those of `docs/sim.md` (its parameter tables) and `docs/paper.md`. The range
 //! is what a setter accepts: a guard against unit slips (N/mm for N/m), not a tolerance.
 //!
-//! The values are the nominal plant. The seeded spread of `docs/sim.md` ("Spread", the thermal
-//! network and the current sense) is drawn around them when the simulation is built, unless
-//! the configuration's spread is [`crate::spread::Spread::IDEAL`].
+//! The values are the nominal plant. The seeded spread of `docs/sim.md` ("Spread": the thermal
+//! network, the current sense, the elastomer's stiffness and the deflection sensors'
+//! calibration) is drawn around them when the simulation is built, unless the configuration's
+//! spread is [`crate::spread::Spread::IDEAL`]; its half-widths are rows too (`spread.*`).
 //!
 //! ```
 //! use vlca_sim::plant_params::{set_param, get_param, PLANT_PARAMS};
@@ -30,6 +31,7 @@ use crate::leg_sim::LegSimConfig;
 use crate::motor::MotorParams;
 use crate::scheduler::SimError;
 use crate::sensors::SensorParams;
+use crate::spread::Spread;
 use crate::thermal::ThermalParams;
 
 /// The parts of a configuration the table reaches; both simulations' configurations have them
@@ -49,6 +51,8 @@ pub trait PlantConfig {
     fn bus_mut(&mut self) -> &mut BusConfig;
     /// The DC supply.
     fn power_mut(&mut self) -> &mut BusParams;
+    /// The seeded spread's half-widths.
+    fn spread_mut(&mut self) -> &mut Spread;
 }
 
 macro_rules! plant_config {
@@ -74,6 +78,9 @@ macro_rules! plant_config {
             }
             fn power_mut(&mut self) -> &mut BusParams {
                 &mut self.power
+            }
+            fn spread_mut(&mut self) -> &mut Spread {
+                &mut self.spread
             }
         }
     };
@@ -186,6 +193,51 @@ pub static PLANT_PARAMS: &[PlantParam] = &[
         source: "docs/paper.md §1 (b_r) plus the loss split's share of b_m N_m² (docs/sim.md, Drivetrain, Loss split)",
         doc: "elastomer damping",
         place: |c, v| elastomer(c, v, |p| &mut p.damping_ns_per_m),
+    },
+    PlantParam {
+        path: "elastomer.hysteresis_fraction",
+        unit: "1",
+        min: 0.0,
+        max: 0.1,
+        source: "chosen: 1 % of k_0 · 1 mm for the rubbers, below the 2.6 % the table's R² allows (docs/sim.md, Elastomers; docs/paper.md §6)",
+        doc: "rate-independent hysteresis: loop half-width at full slip over the force at the 1 mm span",
+        place: |c, v| elastomer(c, v, |p| &mut p.hysteresis_fraction),
+    },
+    PlantParam {
+        path: "spread.hysteresis",
+        unit: "1",
+        min: 0.0,
+        max: 10.0,
+        source: "1 in the default world, 0 in the ideal one (docs/sim.md, Spread)",
+        doc: "scale of the material's rate-independent hysteresis in this world",
+        place: |c, v| rw(&mut c.spread_mut().hysteresis, v),
+    },
+    PlantParam {
+        path: "spread.elastomer_stiffness",
+        unit: "1",
+        min: 0.0,
+        max: 0.5,
+        source: "chosen: ±3 % (docs/sim.md, Spread)",
+        doc: "half-width of the elastomer's true stiffness against the firmware's nominal k_r",
+        place: |c, v| rw(&mut c.spread_mut().elastomer_stiffness, v),
+    },
+    PlantParam {
+        path: "spread.deflection_gain",
+        unit: "1",
+        min: 0.0,
+        max: 0.5,
+        source: "chosen: ±1 % (docs/sim.md, Spread)",
+        doc: "half-width of the deflection sensors' scale error",
+        place: |c, v| rw(&mut c.spread_mut().deflection_gain, v),
+    },
+    PlantParam {
+        path: "spread.deflection_offset_m",
+        unit: "m",
+        min: 0.0,
+        max: 1.0e-3,
+        source: "chosen: ±3 µm (docs/sim.md, Spread)",
+        doc: "half-width of the absolute deflection sensor's zero offset",
+        place: |c, v| rw(&mut c.spread_mut().deflection_offset_m, v),
     },
     PlantParam {
         path: "drivetrain.b_m_nms",

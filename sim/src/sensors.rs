@@ -12,6 +12,7 @@
 //! | joint absolute | 16384 counts/rev | 0.3 count | 1 tick |
 //! | load cell | 0.1 N | 2 N | 2 ticks, after a first-order 500 Hz low-pass |
 //! | housing temperature | 0.0625 °C | 0.1 °C | 20 ticks |
+//! | motor thermistor (`motor_ntc`, off by default) | 0.0625 °C | 0.2 °C | 20 ticks |
 //!
 //! The noise figures are chosen (typical of the parts' data sheets, not stated by the paper).
 //! A tick is one current-loop period.
@@ -76,6 +77,9 @@ pub struct SensorParams {
     pub deflection_abs_saturation: i32,
     /// Quadrature deflection sensor resolution, m per count.
     pub deflection_quad_m_per_count: f64,
+    /// Scale of both deflection sensors: they read `gain` times the true deflection (1 = exact;
+    /// the spread's draw, `crate::spread`, against the firmware's nominal m per count).
+    pub deflection_gain: f64,
     /// Joint encoder counts per revolution (16384).
     pub joint_counts_per_rev: u32,
     /// Joint encoder noise/latency, counts.
@@ -89,8 +93,18 @@ pub struct SensorParams {
     pub load_cell_bandwidth_hz: f64,
     /// Housing temperature, °C.
     pub housing_temp: Channel,
+    /// The motor's stator thermistor, °C (`thermal::ThermalState::stator_ntc_c` through this
+    /// channel); `None`, the default, for a motor without one: the sample then carries NaN and
+    /// no noise is drawn, so every existing run keeps its noise streams.
+    pub motor_ntc: Option<Channel>,
     /// Motor Hall sensors.
     pub hall: HallParams,
+    /// A bare motor on the bench (docs/firmware.md "Bench configuration"): the joint encoder,
+    /// the deflection sensors and the load cell are not connected. The joint encoder reads 0,
+    /// the absolute deflection input floats to its saturation code (outside the firmware's
+    /// ±2000-count range), the quadrature counter stands still and the load cell reads 0.
+    /// False by default: every sensor wired.
+    pub unwired_bench: bool,
 }
 
 impl Default for SensorParams {
@@ -106,17 +120,33 @@ impl Default for SensorParams {
             deflection_abs: Channel::new(0.3e-6, 1.0e-6, 1),
             deflection_abs_saturation: 2047,
             deflection_quad_m_per_count: 0.1e-6,
+            deflection_gain: 1.0,
             joint_counts_per_rev: 16_384,
             joint: Channel::new(0.3, 1.0, 1),
             load_cell: Channel::new(2.0, 0.1, 2),
             load_cell_bandwidth_hz: 500.0,
             housing_temp: Channel::new(0.1, 0.0625, 20),
+            motor_ntc: None,
             hall: HallParams::default(),
+            unwired_bench: false,
         }
     }
 }
 
+/// A stator thermistor's channel (chosen: 0.2 °C noise, twice the housing sensor's, for a
+/// thermistor on a longer cable through the motor's connector; the housing sensor's 0.0625 °C
+/// resolution and 20-tick latency).
+pub const STATOR_NTC_CHANNEL: Channel = Channel::new(0.2, 0.0625, 20);
+
 impl SensorParams {
+    /// These sensors with the motor's stator thermistor fitted ([`STATOR_NTC_CHANNEL`]).
+    pub fn with_motor_ntc(self) -> Self {
+        Self {
+            motor_ntc: Some(STATOR_NTC_CHANNEL),
+            ..self
+        }
+    }
+
     /// Noise-free sensors with the same resolutions, no latency and no load-cell dynamics
     /// (analytic tests).
     pub fn noiseless() -> Self {
@@ -129,6 +159,10 @@ impl SensorParams {
             &mut p.load_cell,
             &mut p.housing_temp,
         ] {
+            c.noise_std = 0.0;
+            c.latency_ticks = 0;
+        }
+        if let Some(c) = p.motor_ntc.as_mut() {
             c.noise_std = 0.0;
             c.latency_ticks = 0;
         }
@@ -157,6 +191,8 @@ pub struct Snapshot {
     pub housing_c: f64,
     /// Electrical angle of the rotor's magnets, rad (what the Hall sensors see).
     pub electrical_rad: f64,
+    /// The stator thermistor's temperature, °C.
+    pub stator_ntc_c: f64,
 }
 
 /// The motor's Hall sensors: three switches 120 electrical degrees apart, each high over half
@@ -388,7 +424,11 @@ impl Sensors {
         self.last_rev = Some(rev);
 
         let s_d = self.delayed(p.deflection_abs.latency_ticks);
-        let abs_m = channel(&mut self.rng, &p.deflection_abs, s_d.deflection_m);
+        let abs_m = channel(
+            &mut self.rng,
+            &p.deflection_abs,
+            p.deflection_gain * s_d.deflection_m,
+        );
         let lsb = p.deflection_abs.lsb.max(1e-12);
         let sat = p.deflection_abs_saturation;
         let abs_counts = round_i64(abs_m / lsb).clamp(-i64::from(sat), i64::from(sat)) as i32
@@ -396,8 +436,9 @@ impl Sensors {
 
         let now = self.delayed(0);
         let origin = self.quad_origin_m.unwrap_or(0.0);
-        let quad_counts =
-            floor_i64((now.deflection_m - origin) / p.deflection_quad_m_per_count) as i32;
+        let quad_counts = floor_i64(
+            p.deflection_gain * (now.deflection_m - origin) / p.deflection_quad_m_per_count,
+        ) as i32;
 
         let s_j = self.delayed(p.joint.latency_ticks);
         let jcpr = f64::from(p.joint_counts_per_rev);
@@ -411,7 +452,7 @@ impl Sensors {
         let s_l = self.delayed(p.load_cell.latency_ticks);
         let s_t = self.delayed(p.housing_temp.latency_ticks);
         let s_v = self.delayed(p.bus_voltage.latency_ticks);
-        ForceSample {
+        let mut sample = ForceSample {
             motor_counts,
             motor_index,
             deflection_abs_counts: abs_counts,
@@ -424,7 +465,21 @@ impl Sensors {
             ) as f32,
             housing_temp_c: channel(&mut self.rng, &p.housing_temp, s_t.housing_c) as f32,
             bus_v: channel(&mut self.rng, &p.bus_voltage, s_v.bus_v) as f32,
+            motor_ntc_c: f32::NAN,
+        };
+        // Last, so that the draws above are those of a motor without a thermistor.
+        if let Some(c) = p.motor_ntc {
+            let s_n = self.delayed(c.latency_ticks);
+            sample.motor_ntc_c = channel(&mut self.rng, &c, s_n.stator_ntc_c) as f32;
         }
+        if p.unwired_bench {
+            // After the draws above, so that the noise streams stay those of a wired suite.
+            sample.joint_abs_counts = 0;
+            sample.deflection_abs_counts = sat;
+            sample.deflection_quad_counts = 0;
+            sample.load_cell_n = 0.0;
+        }
+        sample
     }
 }
 

@@ -109,7 +109,16 @@ pub struct ThermalState {
     pub housing_c: f64,
     /// Coolant, °C.
     pub coolant_c: f64,
+    /// The stator thermistor's own temperature, °C: a first-order lag on the winding with
+    /// [`STATOR_NTC_TIME_CONSTANT_S`] (what `SensorParams::motor_ntc` reads; it feeds nothing
+    /// back into the network).
+    pub stator_ntc_c: f64,
 }
+
+/// Time constant of the stator thermistor against the winding, s: the firmware's nominal
+/// `STATOR_NTC_TIME_CONSTANT_S` (chosen, 2 s), the one definition the observer uses too.
+pub const STATOR_NTC_TIME_CONSTANT_S: f64 =
+    vlca_firmware::thermal::nominal::STATOR_NTC_TIME_CONSTANT_S as f64;
 
 /// The thermal network.
 #[derive(Clone, Copy, Debug)]
@@ -135,6 +144,7 @@ impl Thermal {
                 winding_c: t,
                 housing_c: t,
                 coolant_c: cooling.coolant_fixed_c.unwrap_or(t),
+                stator_ntc_c: t,
             },
             peak_winding_c: t,
         }
@@ -159,6 +169,9 @@ impl Thermal {
             Some(t) => t,
             None => s.coolant_c + dt_s * (q_hc - q_ca) / p.c_c_j_per_k,
         };
+        // Exact for the lag, so that any step is stable.
+        let k = 1.0 - (-dt_s / STATOR_NTC_TIME_CONSTANT_S).exp();
+        self.state.stator_ntc_c += k * (s.winding_c - s.stator_ntc_c);
         self.peak_winding_c = self.peak_winding_c.max(self.state.winding_c);
     }
 }

@@ -7,27 +7,22 @@
 //! - [`sealed_image`], [`Signer`]: test images with a vlca header, signed with Ed25519 over
 //!   their SHA-512 (what embassy-boot's `verify_and_mark_updated` checks);
 //! - [`HostUpdate`]: the host side of a session (begin, windows of blocks, go-back on a
-//!   refusal, a resend on a silence, commit);
+//!   refusal, a resend on a silence, commit), `vlca_protocol::update_host`'s, which
+//!   `vlca flash --bus` drives too;
 //! - [`UpdateRig`]: boots the flash and runs an application node against a host, over a direct
 //!   link (fast, for the power-cut sweep) or over a [`CanBus`] (timed, for the figures).
 
 use crate::bus::{BusConfig, CanBus};
-use crate::flash::{SimFlash, SimFlashError, SimPartition, PAGE_BYTES};
+use crate::flash::{SharedFlash, SimFlash, SimFlashError, SimPartition, PAGE_BYTES};
 use ed25519_dalek::{Signer as _, SigningKey};
 use embassy_boot::{AlignedBuffer, BootLoader, BootLoaderConfig, State};
 use embedded_storage::nor_flash::{ErrorType, NorFlash, ReadNorFlash};
 use sha2::{Digest, Sha512};
-use std::cell::RefCell;
-use std::rc::Rc;
 use vlca_firmware::update::embassy::{EmbassyBootStorage, StateGuard};
 use vlca_firmware::update::UpdateConfig;
-use vlca_firmware::{Config, CurrentSample, ForceSample, Instant, Node};
+use vlca_firmware::{Config, CurrentSample, ForceSample, Instant, Node, PhaseDuties};
 use vlca_image::{ChipId, Header, HEADER_LEN, HEADER_OFFSET};
-use vlca_protocol::update::{CLASSIC_BLOCK_LEN, FD_BLOCK_LEN};
-use vlca_protocol::{
-    decode, encode, CanFrame, Message, NodeId, UpdateCommand, UpdatePhase, UpdateStatus,
-    PROTOCOL_HASH,
-};
+use vlca_protocol::{decode, encode, CanFrame, Message, NodeId, UpdateCommand, PROTOCOL_HASH};
 
 /// The partitions, in pages, in flash order: state, active, update.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -68,7 +63,7 @@ impl Layout {
     }
 
     /// The three partitions of `flash`.
-    pub fn partitions(&self, flash: &Rc<RefCell<SimFlash>>) -> Partitions {
+    pub fn partitions(&self, flash: &SharedFlash) -> Partitions {
         let p = PAGE_BYTES as u32;
         Partitions {
             state: SimPartition::new(flash, 0, self.state_pages * p),
@@ -198,283 +193,25 @@ impl Signer {
     }
 }
 
-/// After a rewind, refusals of later blocks are the blocks that were in flight: ignored for
-/// this long (a node's 1 ms frame handling plus a short transmit queue).
-const REWIND_HOLDOFF_US: u64 = 3_000;
+pub use vlca_protocol::update_host::{HostPhase, HostStats, HostUpdate};
 
-/// Where the host's session stands.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum HostPhase {
-    /// Waiting for the begin's acknowledgement.
-    Begin,
-    /// Sending blocks.
-    Streaming,
-    /// Commit sent, waiting for the report.
-    Committing,
-    /// The node verified and marked the image.
-    Done,
-    /// The node refused, with this status.
-    Failed(UpdateStatus),
-}
-
-/// Counters of a host session.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct HostStats {
-    /// Frames the host sent (begin, blocks, commit, requests).
-    pub frames_sent: u64,
-    /// Blocks sent, resends included.
-    pub blocks_sent: u64,
-    /// Refusals (stale, gap, overflow) received.
-    pub naks: u64,
-    /// Resends after a silence.
-    pub timeouts: u64,
-    /// Sessions restarted after a CRC mismatch or an abort.
-    pub restarts: u64,
-}
-
-/// The host side of one node's update (what `vlca flash --bus` does per node).
-#[derive(Clone, Debug)]
-pub struct HostUpdate {
+/// A host session for the sealed `image` (its header gives the chip and the CRC-32), signed with
+/// `signature`, to `node`, in CAN FD blocks if `fd`; `None` for an image without a vlca header.
+pub fn host_update(
     node: NodeId,
+    image: &[u8],
+    signature: &[u8; 64],
     fd: bool,
-    image_len: u32,
-    chip: u8,
-    image_crc: u32,
-    stream: Vec<u8>,
-    block: usize,
-    total_blocks: u32,
-    /// Next block to send.
-    next: u32,
-    /// The node's next expected block.
-    acked: u32,
-    /// Blocks may be sent up to this one (exclusive).
-    window_end: u32,
-    phase: HostPhase,
-    /// A frame to send before any block (begin, commit, a request).
-    control: Option<Message>,
-    last_rx_us: u64,
-    /// The last rewind (time, block), to ignore the refusals of the blocks that were in flight.
-    rewound_at_us: u64,
-    rewound_to: u32,
-    /// Silence after which the host resends, µs: longer than the node's longest flash job.
-    pub timeout_us: u64,
-    /// Restarts allowed after a CRC mismatch or an abort.
-    pub max_restarts: u64,
-    stats: HostStats,
-}
-
-impl HostUpdate {
-    /// A session sending `image` signed with `signature` to `node`, in CAN FD blocks if `fd`.
-    pub fn new(node: NodeId, image: &[u8], signature: &[u8; 64], fd: bool) -> Self {
-        let header = vlca_image::header_of(image).expect("a sealed vlca image");
-        let block = if fd { FD_BLOCK_LEN } else { CLASSIC_BLOCK_LEN };
-        let stream: Vec<u8> = signature.iter().chain(image.iter()).copied().collect();
-        let total_blocks = stream.len().div_ceil(block) as u32;
-        let mut h = Self {
-            node,
-            fd,
-            image_len: image.len() as u32,
-            chip: header.chip as u8,
-            image_crc: header.crc32,
-            stream,
-            block,
-            total_blocks,
-            next: 0,
-            acked: 0,
-            window_end: 0,
-            phase: HostPhase::Begin,
-            control: None,
-            last_rx_us: 0,
-            rewound_at_us: 0,
-            rewound_to: 0,
-            timeout_us: 100_000,
-            max_restarts: 3,
-            stats: HostStats::default(),
-        };
-        h.restart(0);
-        h.stats.restarts = 0;
-        h
-    }
-
-    fn restart(&mut self, now_us: u64) {
-        self.next = 0;
-        self.acked = 0;
-        self.window_end = 0;
-        self.phase = HostPhase::Begin;
-        self.control = Some(Message::UpdateBegin {
-            image_len: self.image_len,
-            chip: self.chip,
-            protocol_hash: PROTOCOL_HASH,
-        });
-        self.last_rx_us = now_us;
-        self.stats.restarts += 1;
-    }
-
-    /// Where the session stands.
-    pub fn phase(&self) -> HostPhase {
-        self.phase
-    }
-
-    /// Counters.
-    pub fn stats(&self) -> HostStats {
-        self.stats
-    }
-
-    /// Blocks in the transfer.
-    pub fn total_blocks(&self) -> u32 {
-        self.total_blocks
-    }
-
-    /// True once the node marked the image or refused it.
-    pub fn finished(&self) -> bool {
-        matches!(self.phase, HostPhase::Done | HostPhase::Failed(_))
-    }
-
-    fn frame(&self, m: &Message) -> CanFrame {
-        let fd = self.fd && matches!(m, Message::UpdateDataFd { .. });
-        encode(self.node, m, fd).expect("update messages encode")
-    }
-
-    /// The next frame the host may send now, if any.
-    pub fn poll(&mut self, now_us: u64) -> Option<CanFrame> {
-        if self.finished() {
-            return None;
-        }
-        if let Some(m) = self.control.take() {
-            self.stats.frames_sent += 1;
-            return Some(self.frame(&m));
-        }
-        let silent = now_us.saturating_sub(self.last_rx_us) > self.timeout_us;
-        match self.phase {
-            HostPhase::Streaming if self.next < self.window_end => {
-                let m = self.block_msg(self.next);
-                self.next += 1;
-                self.stats.frames_sent += 1;
-                self.stats.blocks_sent += 1;
-                Some(self.frame(&m))
-            }
-            _ if silent => {
-                // A lost acknowledgement or a lost last block: resend what provokes an answer.
-                self.stats.timeouts += 1;
-                self.last_rx_us = now_us;
-                let m = match self.phase {
-                    HostPhase::Begin => Message::UpdateBegin {
-                        image_len: self.image_len,
-                        chip: self.chip,
-                        protocol_hash: PROTOCOL_HASH,
-                    },
-                    HostPhase::Committing => Message::UpdateCommit {
-                        image_crc: self.image_crc,
-                    },
-                    _ => self.block_msg(self.window_end.saturating_sub(1)),
-                };
-                self.stats.frames_sent += 1;
-                Some(self.frame(&m))
-            }
-            _ => None,
-        }
-    }
-
-    fn block_msg(&self, index: u32) -> Message {
-        let at = index as usize * self.block;
-        let chunk = self
-            .stream
-            .get(at..(at + self.block).min(self.stream.len()));
-        let chunk = chunk.unwrap_or(&[]);
-        let seq = index as u16;
-        if self.fd {
-            let mut data = [0u8; FD_BLOCK_LEN];
-            data[..chunk.len()].copy_from_slice(chunk);
-            Message::UpdateDataFd { seq, data }
-        } else {
-            let mut data = [0u8; CLASSIC_BLOCK_LEN];
-            data[..chunk.len()].copy_from_slice(chunk);
-            Message::UpdateData { seq, data }
-        }
-    }
-
-    fn full_index(&self, seq: u16) -> u32 {
-        let d = seq.wrapping_sub(self.acked as u16) as i16;
-        (i64::from(self.acked) + i64::from(d)).clamp(0, i64::from(self.total_blocks)) as u32
-    }
-
-    /// A frame from the bus (the node's answers; anything else is ignored).
-    pub fn on_frame(&mut self, now_us: u64, frame: &CanFrame) {
-        let Ok((from, msg)) = decode(frame) else {
-            return;
-        };
-        if from != self.node || self.finished() {
-            return;
-        }
-        match msg {
-            Message::UpdateAck {
-                next_seq,
-                window,
-                status,
-            } => {
-                self.last_rx_us = now_us;
-                let idx = self.full_index(next_seq);
-                match status {
-                    UpdateStatus::Ok
-                    | UpdateStatus::StaleSequence
-                    | UpdateStatus::SequenceGap
-                    | UpdateStatus::WindowOverflow => {
-                        if status != UpdateStatus::Ok {
-                            self.stats.naks += 1;
-                        }
-                        if self.phase == HostPhase::Begin {
-                            self.phase = HostPhase::Streaming;
-                        }
-                        let recent_rewind =
-                            now_us.saturating_sub(self.rewound_at_us) < REWIND_HOLDOFF_US;
-                        match status {
-                            // A lost block: go back to it, unless this answers blocks that
-                            // were in flight before the last rewind.
-                            UpdateStatus::SequenceGap | UpdateStatus::WindowOverflow
-                                if !(recent_rewind && idx >= self.rewound_to) =>
-                            {
-                                self.next = idx;
-                                self.rewound_to = idx;
-                                self.rewound_at_us = now_us;
-                            }
-                            // Otherwise never back: blocks after `idx` may be in flight.
-                            _ => self.next = self.next.max(idx),
-                        }
-                        self.acked = self.acked.max(idx);
-                        self.window_end = idx + u32::from(window);
-                        if status == UpdateStatus::Ok && idx >= self.total_blocks && window == 0 {
-                            self.phase = HostPhase::Committing;
-                            self.control = Some(Message::UpdateCommit {
-                                image_crc: self.image_crc,
-                            });
-                        }
-                    }
-                    UpdateStatus::FlashError if self.stats.restarts < self.max_restarts => {
-                        self.restart(now_us)
-                    }
-                    other => self.phase = HostPhase::Failed(other),
-                }
-            }
-            Message::UpdateReport { status, phase, .. } => {
-                self.last_rx_us = now_us;
-                match (self.phase, status) {
-                    (HostPhase::Committing, UpdateStatus::Ok) if phase == UpdatePhase::Marked => {
-                        self.phase = HostPhase::Done
-                    }
-                    // Still writing: the commit is resent after the timeout.
-                    (HostPhase::Committing, UpdateStatus::Busy) => {}
-                    (_, UpdateStatus::CrcMismatch | UpdateStatus::Aborted)
-                        if self.stats.restarts < self.max_restarts =>
-                    {
-                        self.restart(now_us)
-                    }
-                    (HostPhase::Committing, s) => self.phase = HostPhase::Failed(s),
-                    _ => {}
-                }
-            }
-            _ => {}
-        }
-    }
+) -> Option<HostUpdate> {
+    let header = vlca_image::header_of(image).ok()?;
+    Some(HostUpdate::new(
+        node,
+        image,
+        header.chip as u8,
+        header.crc32,
+        signature,
+        fd,
+    ))
 }
 
 /// How a boot went.
@@ -522,7 +259,7 @@ pub struct RunTiming {
 /// A simulated board's flash with the update layout, and the node that runs on it.
 pub struct UpdateRig {
     /// The flash (shared with the partitions).
-    pub flash: Rc<RefCell<SimFlash>>,
+    pub flash: SharedFlash,
     /// The partitions.
     pub layout: Layout,
     /// The board's chip.
@@ -549,7 +286,7 @@ pub const RIG_NODE: u8 = 1;
 impl App {
     /// One millisecond: 20 current steps, a force step, the frames out, and the update
     /// service; the flash's busy time stalls the whole node (the clock jumps by it).
-    fn tick_ms(&mut self, flash: &Rc<RefCell<SimFlash>>, out: &mut Vec<CanFrame>) -> u64 {
+    fn tick_ms(&mut self, flash: &SharedFlash, out: &mut Vec<CanFrame>) -> u64 {
         let current = CurrentSample {
             bus_v: 48.0,
             ..CurrentSample::default()
@@ -590,7 +327,7 @@ impl UpdateRig {
         let mut flash = SimFlash::new(layout.pages() as usize, seed);
         flash.load(layout.state_pages as usize * PAGE_BYTES, image);
         Self {
-            flash: Rc::new(RefCell::new(flash)),
+            flash: SharedFlash::new(flash),
             layout,
             chip,
             public_key,
@@ -635,11 +372,17 @@ impl UpdateRig {
     /// The application after a boot: a fresh node (RAM is lost at a reset) configured for
     /// updates.
     pub fn app(&self) -> App {
-        let p = self.partitions();
-        let mut node = Node::new(Config {
+        self.app_with(Config {
             node_id: RIG_NODE,
             ..Config::default()
-        });
+        })
+    }
+
+    /// The application after a boot with the node configuration `config` (a served
+    /// actuator's).
+    pub fn app_with(&self, config: Config) -> App {
+        let p = self.partitions();
+        let mut node = Node::new(config);
         node.set_update_config(UpdateConfig {
             chip: self.chip,
             public_key: self.public_key,
@@ -798,4 +541,281 @@ impl UpdateRig {
         }
         seen
     }
+}
+
+/// Frames a stalled node keeps for after the stall. The board's FDCAN FIFO holds 3 of the
+/// kinds its filters pass; this one keeps more and filters nothing, which only matters for a
+/// host that sends while every window is closed (none of the update hosts does).
+const STALL_RX_DEPTH: usize = 16;
+
+/// A served actuator's control core with a simulated flash (docs/flashing.md, "Update over
+/// the bus"): the real [`Node`] with its update logic over embassy-boot on a [`SimFlash`] of
+/// [`Layout`], behind the [`ControlCore`](crate::ControlCore) calls the scheduler makes.
+///
+/// - Each force step runs [`Node::update_service`]; a flash job stalls the whole node for the
+///   flash's time, as on the single-bank STM32G431: no current or force step, the frames it
+///   sent wait, received frames queue up.
+/// - When the node asks for a reset (a marked update, a failed trial), the board "reboots":
+///   embassy-boot's `prepare_boot` ([`UpdateRig::boot`]), whose swap stalls the node too, and
+///   a fresh node (RAM lost) on the booted image. A trial nobody confirmed rolls back at the
+///   reset after ([`Self::reset`]).
+/// - The node answers `VersionQuery` with the booted image's header version: the simulated
+///   image is data with a header, the code that runs is this build's, so the header stands in
+///   for what a board's image would report as its own version.
+pub struct UpdatableNode {
+    rig: UpdateRig,
+    app: App,
+    config: Config,
+    version: [u8; 3],
+    instance_seed: u64,
+    endpoint: usize,
+    boots: u32,
+    bricked: bool,
+    stalled_until_us: u64,
+    held_tx: Vec<CanFrame>,
+    held_rx: std::collections::VecDeque<CanFrame>,
+    /// Frames dropped while the node was stalled (its receive queue full).
+    pub rx_dropped: u64,
+}
+
+impl UpdatableNode {
+    /// A board with `rig`'s flash (its active partition holding a sealed image) that boots it
+    /// with the node configuration `config`, taking heartbeat nonces from `instance_seed` and
+    /// `endpoint` (one per boot). A flash whose image does not boot gives a bricked board,
+    /// silent on the bus.
+    pub fn new(rig: UpdateRig, config: Config, instance_seed: u64, endpoint: usize) -> Self {
+        let app = rig.app_with(config);
+        let mut n = Self {
+            rig,
+            app,
+            config,
+            version: [0; 3],
+            instance_seed,
+            endpoint,
+            boots: 0,
+            bricked: false,
+            stalled_until_us: 0,
+            held_tx: Vec::new(),
+            held_rx: std::collections::VecDeque::new(),
+            rx_dropped: 0,
+        };
+        n.reset(Instant::from_micros(0));
+        n
+    }
+
+    /// The running node.
+    pub fn node(&self) -> &Node {
+        &self.app.node
+    }
+
+    /// The booted image's version (its header's).
+    pub fn version(&self) -> [u8; 3] {
+        self.version
+    }
+
+    /// Boots since the board was built (the first included).
+    pub fn boots(&self) -> u32 {
+        self.boots
+    }
+
+    /// True when the last boot found no valid image: the board stays off the bus.
+    pub fn bricked(&self) -> bool {
+        self.bricked
+    }
+
+    /// The board's flash.
+    pub fn rig(&self) -> &UpdateRig {
+        &self.rig
+    }
+
+    /// A reset at `now` (a power cycle or the node's own request): the bootloader's
+    /// `prepare_boot` (a pending swap, or the rollback of an unconfirmed trial), then a fresh
+    /// node on the booted image. The bootloader's flash time stalls the node.
+    pub fn reset(&mut self, now: Instant) {
+        self.boots += 1;
+        self.held_tx.clear();
+        self.held_rx.clear();
+        let outcome = self.rig.boot();
+        let busy_us = self.rig.flash.borrow_mut().take_busy_ns() / 1000;
+        self.stalled_until_us = now.micros + busy_us;
+        match outcome {
+            BootOutcome::Image { version, .. } => {
+                self.version = version;
+                self.bricked = false;
+                let mut app = self.rig.app_with(self.config);
+                let k = self.endpoint + 16 * self.boots as usize;
+                app.node
+                    .set_instance_id(crate::scheduler::sim_instance_id(self.instance_seed, k));
+                self.app = app;
+            }
+            BootOutcome::PowerLost | BootOutcome::Invalid => self.bricked = true,
+        }
+    }
+
+    fn stalled(&self, now: Instant) -> bool {
+        self.bricked || now.micros < self.stalled_until_us
+    }
+
+    /// The node's frames, the version reply carrying the image's version.
+    fn drain(&mut self, tx: &mut Vec<CanFrame>) {
+        for _ in 0..crate::scheduler::MAX_TX_BURST {
+            let Some(f) = self.app.node.poll_tx() else {
+                break;
+            };
+            let f = match decode(&f) {
+                Ok((from, Message::VersionReply { protocol_hash, .. })) => encode(
+                    from,
+                    &Message::VersionReply {
+                        firmware: vlca_protocol::FwVersion {
+                            major: self.version[0],
+                            minor: self.version[1],
+                            patch: self.version[2],
+                        },
+                        protocol_hash,
+                    },
+                    false,
+                )
+                .unwrap_or(f),
+                _ => f,
+            };
+            tx.push(f);
+        }
+    }
+}
+
+impl crate::ControlCore for UpdatableNode {
+    type Error = core::convert::Infallible;
+
+    fn current(
+        &mut self,
+        now: Instant,
+        sample: &CurrentSample,
+        tx: &mut Vec<CanFrame>,
+    ) -> Result<PhaseDuties, Self::Error> {
+        if self.stalled(now) {
+            return Ok(PhaseDuties::default());
+        }
+        let d = self.app.node.current_step(now, sample);
+        self.drain(tx);
+        Ok(d)
+    }
+
+    fn force(
+        &mut self,
+        now: Instant,
+        sample: &ForceSample,
+        tx: &mut Vec<CanFrame>,
+    ) -> Result<(), Self::Error> {
+        if self.stalled(now) {
+            return Ok(());
+        }
+        // The stall is over: what the node sent before it goes out, what came in is handled.
+        tx.append(&mut self.held_tx);
+        while let Some(f) = self.held_rx.pop_front() {
+            self.app.node.handle_frame(now, &f);
+        }
+        self.app.node.force_step(now, sample);
+        self.app.node.update_service(now, &mut self.app.storage);
+        let busy_us = self.rig.flash.borrow_mut().take_busy_ns() / 1000;
+        if busy_us > 0 {
+            let mut held = std::mem::take(&mut self.held_tx);
+            self.drain(&mut held);
+            self.held_tx = held;
+            self.stalled_until_us = now.micros + busy_us;
+        } else {
+            self.drain(tx);
+        }
+        if self.app.node.take_reset_request() {
+            // The board drains its queue (the report) and resets.
+            tx.append(&mut self.held_tx);
+            self.drain(tx);
+            self.reset(Instant::from_micros(now.micros.max(self.stalled_until_us)));
+        }
+        Ok(())
+    }
+
+    fn frame(
+        &mut self,
+        now: Instant,
+        frame: &CanFrame,
+        tx: &mut Vec<CanFrame>,
+    ) -> Result<(), Self::Error> {
+        if self.bricked {
+            return Ok(());
+        }
+        if self.stalled(now) {
+            if self.held_rx.len() < STALL_RX_DEPTH {
+                self.held_rx.push_back(*frame);
+            } else {
+                self.rx_dropped += 1;
+            }
+            return Ok(());
+        }
+        self.app.node.handle_frame(now, frame);
+        self.drain(tx);
+        Ok(())
+    }
+
+    fn driver_fault(
+        &mut self,
+        now: Instant,
+        code: vlca_protocol::FaultCode,
+        tx: &mut Vec<CanFrame>,
+    ) -> Result<(), Self::Error> {
+        if self.stalled(now) {
+            return Ok(());
+        }
+        self.app.node.report_fault(now, code);
+        self.drain(tx);
+        Ok(())
+    }
+}
+
+/// N actuators on one bus whose boards take updates ([`UpdatableNode`]), what
+/// `vlca sim --update-key` serves.
+pub type UpdatableActuators = crate::WorldSim<crate::ActuatorBank, UpdatableNode>;
+
+/// What an updatable board carries at the factory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FactoryImage {
+    /// The flash layout.
+    pub layout: Layout,
+    /// The board's chip (images for another are refused).
+    pub chip: ChipId,
+    /// The public key the board trusts.
+    pub public_key: [u8; 32],
+    /// Length of the sealed image in the active partition, bytes.
+    pub image_len: usize,
+    /// Its version.
+    pub version: [u8; 3],
+}
+
+/// `node_ids.len()` actuators built from `cfg` (as [`crate::MultiActuatorSim::new`]), each
+/// board with its own flash holding `factory`'s sealed image.
+pub fn updatable_actuators(
+    cfg: crate::ActuatorSimConfig,
+    node_ids: &[u8],
+    factory: FactoryImage,
+) -> Result<UpdatableActuators, crate::SimError> {
+    let active = factory.layout.active_bytes() as usize;
+    if !(HEADER_OFFSET + HEADER_LEN < factory.image_len && factory.image_len <= active) {
+        return Err(crate::SimError::InvalidConfig(format!(
+            "factory image of {} bytes: must hold its header and fit the {active}-byte active \
+             partition",
+            factory.image_len
+        )));
+    }
+    let seed = cfg.seed;
+    let instance_seed = cfg.instance_seed.unwrap_or(cfg.seed);
+    crate::WorldSim::with_cores(cfg, node_ids, |fw, endpoint| {
+        let image = sealed_image(factory.image_len, factory.chip, factory.version, seed);
+        let rig = UpdateRig::new(
+            factory.layout,
+            factory.chip,
+            factory.public_key,
+            &image,
+            seed.wrapping_add(endpoint as u64),
+        );
+        Ok(UpdatableNode::new(rig, fw, instance_seed, endpoint))
+    })
 }

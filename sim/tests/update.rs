@@ -10,7 +10,7 @@ use vlca_image::ChipId;
 use vlca_protocol::{Message, NodeId, UpdatePhase, UpdateStatus};
 use vlca_sim::bus::BusConfig;
 use vlca_sim::update::{
-    sealed_image, BootOutcome, HostPhase, HostUpdate, Layout, RunEnd, Signer, UpdateRig, RIG_NODE,
+    host_update, sealed_image, BootOutcome, HostPhase, Layout, RunEnd, Signer, UpdateRig, RIG_NODE,
 };
 
 const CHIP: ChipId = ChipId::Stm32g431cb;
@@ -69,7 +69,7 @@ fn an_update_over_the_bus_swaps_in_the_new_image_at_the_next_boot() {
         assert_eq!(s.rig.boot(), image(V1, false));
         let mut app = s.rig.app();
         let sig = s.signer.sign(&s.v2);
-        let mut host = HostUpdate::new(node(), &s.v2, &sig, fd);
+        let mut host = host_update(node(), &s.v2, &sig, fd).unwrap();
         let (end, t) = s
             .rig
             .run_bus(&mut app, &mut host, BusConfig::default(), 20_000);
@@ -93,7 +93,7 @@ fn enables_and_motion_commands_during_an_update_are_refused_and_the_update_lands
     s.rig.boot();
     let mut app = s.rig.app();
     let sig = s.signer.sign(&s.v2);
-    let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+    let mut host = host_update(node(), &s.v2, &sig, false).unwrap();
     // Half-way: a session is open.
     assert_eq!(
         s.rig.run_direct(&mut app, Some(&mut host), 3),
@@ -136,7 +136,7 @@ fn a_failing_self_check_rolls_back_at_the_next_reset() {
     s.rig.boot();
     let mut app = s.rig.app();
     let sig = s.signer.sign(&s.v2);
-    let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+    let mut host = host_update(node(), &s.v2, &sig, false).unwrap();
     assert_eq!(
         s.rig.run_direct(&mut app, Some(&mut host), 5_000),
         RunEnd::Reset
@@ -154,7 +154,7 @@ fn a_failing_self_check_rolls_back_at_the_next_reset() {
     assert_eq!(s.rig.partitions().active.contents()[..LEN], s.v1[..]);
     // A trial that nobody confirms rolls back too.
     let mut app = s.rig.app();
-    let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+    let mut host = host_update(node(), &s.v2, &sig, false).unwrap();
     assert_eq!(
         s.rig.run_direct(&mut app, Some(&mut host), 5_000),
         RunEnd::Reset
@@ -202,7 +202,7 @@ fn a_wrong_key_chip_or_protocol_is_refused_and_the_old_image_stays() {
     for (what, img, sig, want, writes) in cases {
         let before = dfu(&s);
         let mut app = s.rig.app();
-        let mut host = HostUpdate::new(node(), &img, &sig, false);
+        let mut host = host_update(node(), &img, &sig, false).unwrap();
         let end = s.rig.run_direct(&mut app, Some(&mut host), 3_000);
         assert_eq!(end, RunEnd::HostFinished, "{what}");
         assert_eq!(host.phase(), HostPhase::Failed(want), "{what}");
@@ -247,7 +247,7 @@ fn lost_and_corrupted_frames_are_retried_until_the_update_lands() {
     s.rig.boot();
     let mut app = s.rig.app();
     let sig = s.signer.sign(&s.v2);
-    let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+    let mut host = host_update(node(), &s.v2, &sig, false).unwrap();
     host.max_restarts = 10;
     let bus = BusConfig {
         drop_prob: 0.01,
@@ -275,7 +275,7 @@ fn a_corrupted_image_is_never_marked() {
     s.rig.boot();
     let mut app = s.rig.app();
     let sig = s.signer.sign(&s.v2);
-    let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+    let mut host = host_update(node(), &s.v2, &sig, false).unwrap();
     host.max_restarts = 1;
     let bus = BusConfig {
         undetected_corrupt_prob: 0.05,
@@ -345,7 +345,7 @@ fn scenario(cut: Option<u64>, second: Option<u64>, fd: bool) -> (u64, bool) {
             return None;
         }
         let mut app = s.rig.app();
-        let mut host = HostUpdate::new(node(), &s.v2, &sig, fd);
+        let mut host = host_update(node(), &s.v2, &sig, fd).unwrap();
         if s.rig.run_direct(&mut app, Some(&mut host), 5_000) != RunEnd::Reset {
             return None;
         }
@@ -424,7 +424,7 @@ fn without_the_state_guard_a_torn_state_erase_mixes_the_images() {
     bare.guard = false;
     bare.boot();
     let mut app = bare.app();
-    let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+    let mut host = host_update(node(), &s.v2, &sig, false).unwrap();
     assert_eq!(
         bare.run_direct(&mut app, Some(&mut host), 5_000),
         RunEnd::Reset
@@ -438,7 +438,7 @@ fn without_the_state_guard_a_torn_state_erase_mixes_the_images() {
         rig.guard = guard;
         rig.boot();
         let mut app = rig.app();
-        let mut host = HostUpdate::new(node(), &s.v2, &sig, false);
+        let mut host = host_update(node(), &s.v2, &sig, false).unwrap();
         rig.run_direct(&mut app, Some(&mut host), 5_000);
         rig.boot();
         rig.flash.borrow_mut().cut_at(Some(cut));
@@ -465,4 +465,78 @@ fn without_the_state_guard_a_torn_state_erase_mixes_the_images() {
     // With the guard the same cut leaves a valid image (the sweep above covers it).
     assert!(bricked > 0, "no torn erase bricked the bare bootloader");
     println!("bare embassy-boot: {bricked} of 32 torn state erases bricked the node");
+}
+
+/// Runs `host` against the served boards of `sim` (paced as a host would: a few frames per
+/// millisecond) until it finishes or `max_s` pass.
+fn serve_update(
+    sim: &mut vlca_sim::update::UpdatableActuators,
+    host: &mut vlca_sim::update::HostUpdate,
+    max_s: f64,
+) {
+    let t0 = sim.time_s();
+    while !host.finished() && sim.time_s() - t0 < max_s {
+        let now_us = (sim.time_s() * 1e6) as u64;
+        for _ in 0..4 {
+            match host.poll(now_us) {
+                Some(f) => sim.send(f).unwrap(),
+                None => break,
+            }
+        }
+        sim.step_until(sim.time_s() + 1e-3);
+        let now_us = (sim.time_s() * 1e6) as u64;
+        while let Some(f) = sim.recv() {
+            host.on_frame(now_us, &f);
+        }
+    }
+}
+
+fn version_reply(sim: &mut vlca_sim::update::UpdatableActuators, id: u8) -> Option<[u8; 3]> {
+    let to = NodeId::actuator(id).unwrap();
+    let q = vlca_protocol::encode(to, &Message::VersionQuery, false).unwrap();
+    while sim.recv().is_some() {}
+    sim.send(q).unwrap();
+    sim.step_until(sim.time_s() + 5e-3);
+    std::iter::from_fn(|| sim.recv())
+        .filter_map(|f| vlca_protocol::decode(&f).ok())
+        .find_map(|(from, m)| match m {
+            Message::VersionReply { firmware, .. } if from == to => {
+                Some([firmware.major, firmware.minor, firmware.patch])
+            }
+            _ => None,
+        })
+}
+
+#[test]
+fn a_served_board_reboots_into_the_update_and_an_unconfirmed_trial_rolls_back() {
+    use vlca_sim::update::{updatable_actuators, FactoryImage};
+    let signer = Signer::from_seed([42; 32]);
+    let factory = FactoryImage {
+        layout: Layout::SMALL,
+        chip: CHIP,
+        public_key: signer.public_key(),
+        image_len: 4096,
+        version: V1,
+    };
+    let mut sim =
+        updatable_actuators(vlca_sim::ActuatorSimConfig::default(), &[1, 2], factory).unwrap();
+    sim.step_until(0.05);
+    assert_eq!(version_reply(&mut sim, 1), Some(V1));
+    let v2 = sealed_image(6000, CHIP, V2, 9);
+    let mut host = host_update(node(), &v2, &signer.sign(&v2), false).unwrap();
+    serve_update(&mut sim, &mut host, 5.0);
+    assert_eq!(host.phase(), HostPhase::Done, "{:?}", host.stats());
+    // The node asked for the reset with its report; the swap stalls it for a while.
+    sim.step_until(sim.time_s() + 2.0);
+    let b = sim.core(0).unwrap();
+    assert_eq!((b.version(), b.boots()), (V2, 2));
+    assert_eq!(sim.core(1).unwrap().version(), V1, "node 2 was not updated");
+    assert_eq!(version_reply(&mut sim, 1), Some(V2));
+    assert_eq!(version_reply(&mut sim, 2), Some(V1));
+    // Nobody confirmed the trial: the next reset rolls it back.
+    let now = sim.now();
+    sim.core_mut(0).unwrap().reset(now);
+    sim.step_until(sim.time_s() + 2.0);
+    assert_eq!(sim.core(0).unwrap().version(), V1);
+    assert_eq!(version_reply(&mut sim, 1), Some(V1));
 }

@@ -11,7 +11,8 @@
 //!   response and the second-order fit, Bode plots (from `vlca-analysis`, shared with the host);
 //! - [`experiments`]: one module per experiment, each returning a [`report::ExperimentResult`];
 //! - [`rig`]: one simulated actuator driven through protocol frames;
-//! - [`report`]: the paper-vs-ours table and its staleness check.
+//! - [`report`]: the paper-vs-ours table and its staleness check;
+//! - [`perf`]: the generator's side of `docs/performance.md` (`--bin performance-report`).
 //!
 //! ```
 //! use vlca_tests::complex::{Complex, ComplexExt};
@@ -25,6 +26,7 @@ pub use vlca_analysis::{complex, ident, plot};
 pub mod experiments;
 pub mod freq;
 pub mod paper_model;
+pub mod perf;
 pub mod reliability;
 pub mod report;
 pub mod rig;

@@ -146,6 +146,7 @@ fn op() -> impl Strategy<Value = Op> {
                 joint_abs_counts: j,
                 load_cell_n: l,
                 housing_temp_c: t,
+                motor_ntc_c: f32::NAN,
                 bus_v: v,
             })),
         1 => (0u16..3000).prop_map(Op::GapMs),

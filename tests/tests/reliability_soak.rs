@@ -2,8 +2,9 @@
 //! motion under the host OSC, centred at the simulator's `UP_DOWN_CENTER_M`, both firmware nodes in
 //! the loop, telemetry recorded to MCAP. It must finish with no fault, a bounded winding
 //! temperature (below the 155 °C ceiling at every step, and no higher in the last window than in
-//! the rest of the run) and no drift of the force offset (the node's elastomer force minus the true
-//! one, mean of the first and last 10 s windows, within 2 N).
+//! the rest of the run) and no drift of the force estimate (the node's elastomer force against the
+//! true one, compared at equal operating point between the first and last 10 s windows, within
+//! 2 N: [`OperatingPointFit`]).
 //!
 //! Known limit (docs/reliability.md, docs/validation.md experiment 11): at 2 Hz with 10 kg the
 //! joints are asked for more than their continuous force, so the firmware derates both and the
@@ -37,6 +38,45 @@ struct Window {
 impl Window {
     fn mean(&self) -> [f64; 2] {
         [self.sum[0] / self.n.max(1.0), self.sum[1] / self.n.max(1.0)]
+    }
+}
+
+/// The force offset at one operating point, separated from what the plant's own imperfections
+/// explain: `e = F_node − (F_true − F_slip)`, the offset without the elastomer's hysteresis
+/// force (history-dependent, which no static model of the firmware's can know), fitted in the
+/// first window as `e ≈ a + b (F_true − F_slip)` (the calibration's zero and scale errors, which
+/// are static: the seed's deflection-sensor zero and scale and the elastomer's stiffness,
+/// docs/sim.md "Spread"). A drift of the firmware's estimate over the run is what is left in
+/// the last window: the mean of `e − a − b F`. Without the drift the raw offset moves with the
+/// operating point as the derating shifts the force range, while the estimate is unchanged.
+#[derive(Default, Clone)]
+struct OperatingPointFit {
+    /// (F, e) samples of the first window.
+    first: Vec<(f64, f64)>,
+    /// Sum of the residual `e − a − b F` over the last window, and its count.
+    last_sum: f64,
+    last_n: f64,
+    /// `(a, b)` once the first window is over.
+    fit: Option<(f64, f64)>,
+}
+
+impl OperatingPointFit {
+    fn fit_first(&mut self) {
+        let n = self.first.len() as f64;
+        let (sf, se) = self
+            .first
+            .iter()
+            .fold((0.0, 0.0), |(a, b), (f, e)| (a + f, b + e));
+        let (mf, me) = (sf / n.max(1.0), se / n.max(1.0));
+        let (sff, sfe) = self.first.iter().fold((0.0, 0.0), |(a, b), (f, e)| {
+            (a + (f - mf) * (f - mf), b + (f - mf) * (e - me))
+        });
+        let b = if sff > 0.0 { sfe / sff } else { 0.0 };
+        self.fit = Some((me - b * mf, b));
+    }
+
+    fn residual_drift(&self) -> f64 {
+        self.last_sum / self.last_n.max(1.0)
     }
 }
 
@@ -141,6 +181,8 @@ fn soak_leg_2hz_10kg() {
 
     let window_s = 10.0f64.min(duration_s / 3.0);
     let (mut first, mut last) = (Window::default(), Window::default());
+    let mut op = [OperatingPointFit::default(), OperatingPointFit::default()];
+    let mut slip_max = [0.0f64; 2];
     let mut faults: Vec<String> = Vec::new();
     let mut peak = [f64::NEG_INFINITY; 2];
     let mut peak_last = [f64::NEG_INFINITY; 2];
@@ -167,10 +209,25 @@ fn soak_leg_2hz_10kg() {
         }
         let mut off = [0.0; 2];
         let mut wind = [0.0; 2];
+        let since = t - t0;
         for i in 0..2 {
             let a = sim.actuator(i).expect("actuator");
             let n = sim.node(i).expect("node").telemetry();
             off[i] = f64::from(n.force_n) - a.elastomer_force_n;
+            let f_static = a.elastomer_force_n - a.elastomer_slip_force_n;
+            let e = f64::from(n.force_n) - f_static;
+            slip_max[i] = slip_max[i].max(a.elastomer_slip_force_n.abs());
+            if since <= window_s {
+                op[i].first.push((f_static, e));
+            } else if since > duration_s - window_s {
+                if op[i].fit.is_none() {
+                    op[i].fit_first();
+                }
+                if let Some((fa, fb)) = op[i].fit {
+                    op[i].last_sum += e - fa - fb * f_static;
+                    op[i].last_n += 1.0;
+                }
+            }
             wind[i] = a.winding_c;
             peak[i] = peak[i].max(a.peak_winding_c);
             lowest_limit[i] = lowest_limit[i].min(n.current_limit_a);
@@ -183,7 +240,6 @@ fn soak_leg_2hz_10kg() {
                 faults.push(format!("t {t:.3} s node {i} latched {:?}", n.fault));
             }
         }
-        let since = t - t0;
         for (w, inside) in [
             (&mut first, since <= window_s),
             (&mut last, since > duration_s - window_s),
@@ -220,14 +276,20 @@ fn soak_leg_2hz_10kg() {
     rec.w.finish().expect("MCAP finish");
     let (a, b) = (first.mean(), last.mean());
     let drift = [b[0] - a[0], b[1] - a[1]];
+    let fits = [op[0].fit.unwrap_or_default(), op[1].fit.unwrap_or_default()];
+    let estimate_drift = [op[0].residual_drift(), op[1].residual_drift()];
     let hip_rms_cm = (hip_err2 / hip_n.max(1.0)).sqrt() * 100.0;
     println!(
         "soak {duration_s} s: faults {faults:?}; peak winding {:.1} / {:.1} C (soft limit {} / {} C); \
          last window {:.1} / {:.1} C; lowest current limit {:.1} / {:.1} A; \
-         force offset first {:.2} / {:.2} N, last {:.2} / {:.2} N, drift {:.2} / {:.2} N; hip RMS error {hip_rms_cm:.2} cm; \
-         {messages} MCAP messages in {}",
+         force offset first {:.2} / {:.2} N, last {:.2} / {:.2} N, change {:.2} / {:.2} N; \
+         largest hysteresis force {:.1} / {:.1} N; first window's calibration fit: zero {:.2} / {:.2} N, \
+         scale {:.5} / {:.5}; drift of the estimate at equal operating point {:.2} / {:.2} N; \
+         hip RMS error {hip_rms_cm:.2} cm; {messages} MCAP messages in {}",
         peak[0], peak[1], soft_c[0], soft_c[1], peak_last[0], peak_last[1],
         lowest_limit[0], lowest_limit[1], a[0], a[1], b[0], b[1], drift[0], drift[1],
+        slip_max[0], slip_max[1], fits[0].0, fits[1].0, fits[0].1, fits[1].1,
+        estimate_drift[0], estimate_drift[1],
         path.display()
     );
     assert!(faults.is_empty(), "faults during the soak: {faults:?}");
@@ -244,9 +306,15 @@ fn soak_leg_2hz_10kg() {
             peak_before[i]
         );
         assert!(
-            drift[i].abs() < 2.0,
-            "actuator {i}: force offset drifted {:.2} N",
+            estimate_drift[i].abs() < 2.0,
+            "actuator {i}: the force estimate drifted {:.2} N at equal operating point \
+             (raw offset change {:.2} N)",
+            estimate_drift[i],
             drift[i]
+        );
+        assert!(
+            op[i].last_n > 0.0,
+            "actuator {i}: no sample in the last window"
         );
     }
     assert!(messages > 0, "nothing recorded");

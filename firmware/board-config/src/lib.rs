@@ -3,7 +3,9 @@
 //! The hardware configuration of each vlca STM32G4 board as pure data: dead time and the
 //! switching figures it must cover, the current-sense front end (op-amp mode and gain, shunt,
 //! settling), the bus divider and the voltage limits, the clock source and the CAN bit timing,
-//! the ADC sample time of every analog input, and the role of every pin.
+//! the ADC sample time and conversion (injected or regular) of every analog input, the hardware
+//! over-current cut (comparators and DAC threshold), and the role of every pin, checked against
+//! the chip's pin functions.
 //!
 //! It sits between the board crates and the control core: `vlca-board-stm32g4` (the glue)
 //! programs the chip from a [`BoardConfig`] and copies its limits into the core's `Config`, and
@@ -297,7 +299,35 @@ pub enum AnalogRole {
     BoardTemperature,
     /// The absolute elastomer deflection sensor.
     Deflection,
+    /// The motor's stator thermistor ([`BoardConfig::motor_ntc`]; the core's
+    /// `ForceSample::motor_ntc_c`).
+    MotorTemperature,
 }
+
+/// How an analog input is converted on its ADC.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Conversion {
+    /// In the injected sequence TIM1's TRGO2 starts at the top of the count, inside the
+    /// low-side window: the phase currents, and nothing else, so that the sequence (and the
+    /// current-loop interrupt at its end) finishes within a microsecond of the trigger.
+    Injected,
+    /// A regular conversion the current-loop interrupt starts by software after the injected
+    /// sequence and reads at its next run, one input at a time in [`SLOW_ROUND`]'s order, with
+    /// the long sample time a divider or a thermistor network needs.
+    Regular,
+}
+
+/// The order in which the current-loop interrupt converts the slow inputs on ADC1, one per
+/// interrupt: the bus voltage every second period (at most 100 µs old at 20 kHz, since the
+/// core's over-voltage trip and braking read it in every current step), the board's NTC and the
+/// absolute elastomer sensor every fourth (once or more per force period).
+pub const SLOW_ROUND: [AnalogRole; 4] = [
+    AnalogRole::BusVoltage,
+    AnalogRole::BoardTemperature,
+    AnalogRole::BusVoltage,
+    AnalogRole::Deflection,
+];
 
 /// One ADC input.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -311,6 +341,8 @@ pub struct AnalogInput {
     pub source_ohm: f32,
     /// Programmed sample time.
     pub sample: SampleTime,
+    /// Injected (with the trigger) or regular (started by software).
+    pub conversion: Conversion,
 }
 
 /// How the op-amp's gain network is connected (RM0440 OPAMPx_CSR.PGA_GAIN).
@@ -364,6 +396,120 @@ impl CurrentSense {
     pub fn a_per_v(&self) -> f32 {
         1.0 / (self.shunt_ohm * self.overall_gain_v_per_v)
     }
+}
+
+/// The STM32G4 part a board carries: it decides which pins have which analog functions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Chip {
+    /// STM32G431CB (48 pins, the B-G431B-ESC1).
+    Stm32g431cb,
+    /// STM32G474RE (64 pins, the NUCLEO-G474RE).
+    Stm32g474re,
+}
+
+/// The op-amp pins both parts share: OPAMP1..3's VINP0 and VINM0, indexed by op-amp (phase
+/// U, V, W use OPAMP1, 2, 3). From the chips' pin data in `stm32-metapac` 21 (ST's own pin
+/// database, which embassy generates its pin traits from): OPAMP1 VINP0 PA1 / VINM0 PA3, OPAMP2
+/// PA7 / PA5, OPAMP3 PB0 / PB2, the same on the STM32G431CB and the STM32G474RE.
+pub const OPAMP_VINP0_VINM0: [(Pin, Pin); 3] = [
+    (Pin::new('A', 1), Pin::new('A', 3)),
+    (Pin::new('A', 7), Pin::new('A', 5)),
+    (Pin::new('B', 0), Pin::new('B', 2)),
+];
+
+impl Chip {
+    /// The ADC1 channel on `pin`, if it has one (single-ended inputs INx; the slow inputs are
+    /// converted on ADC1). From the same pin data as [`OPAMP_VINP0_VINM0`]: PA0 IN1, PA1 IN2,
+    /// PA3 IN4, PB0 IN15, PB11 IN14, PB12 IN11, PB14 IN5 on both parts, PC0 IN6 on the G474
+    /// only (the G431CB has no PC0). Pins without an ADC1 input are `None`.
+    pub fn adc1_channel(self, pin: Pin) -> Option<u8> {
+        let both: [(Pin, u8); 7] = [
+            (Pin::new('A', 0), 1),
+            (Pin::new('A', 1), 2),
+            (Pin::new('A', 3), 4),
+            (Pin::new('B', 0), 15),
+            (Pin::new('B', 11), 14),
+            (Pin::new('B', 12), 11),
+            (Pin::new('B', 14), 5),
+        ];
+        if let Some(&(_, ch)) = both.iter().find(|(p, _)| *p == pin) {
+            return Some(ch);
+        }
+        match self {
+            Chip::Stm32g474re if pin == Pin::new('C', 0) => Some(6),
+            _ => None,
+        }
+    }
+
+    /// The ADC (1 or 2) and channel that convert `pin` directly, ADC1 first: ADC1's inputs of
+    /// [`Chip::adc1_channel`], and the ADC2-only inputs among the op-amp pins, PA7 IN4, PA5 IN13
+    /// and PB2 IN12 (the same pin data). The boot reads each phase's op-amp input on it.
+    pub fn adc12_channel(self, pin: Pin) -> Option<(u8, u8)> {
+        if let Some(ch) = self.adc1_channel(pin) {
+            return Some((1, ch));
+        }
+        match (pin.port, pin.number) {
+            ('A', 7) => Some((2, 4)),
+            ('A', 5) => Some((2, 13)),
+            ('B', 2) => Some((2, 12)),
+            _ => None,
+        }
+    }
+
+    /// The pin on comparator `comp`'s non-inverting input INP0 (COMP1 PA1, COMP2 PA7, COMP3 PA0,
+    /// COMP4 PB0 on both parts; the pin data of [`OPAMP_VINP0_VINM0`]). Each of the three is
+    /// also an op-amp's VINP0, so the comparator watches the shunt signal the op-amp amplifies.
+    /// COMP5..7 (G474 only) are not used.
+    pub fn comp_inp0(self, comp: u8) -> Option<Pin> {
+        match comp {
+            1 => Some(Pin::new('A', 1)),
+            2 => Some(Pin::new('A', 7)),
+            3 => Some(Pin::new('A', 0)),
+            4 => Some(Pin::new('B', 0)),
+            _ => None,
+        }
+    }
+}
+
+/// The DAC3 channel behind comparator `comp`'s inverting input when COMPx_CSR.INMSEL selects
+/// "DACA" (0b100): COMP1 and COMP3 DAC3_CH1, COMP2 and COMP4 DAC3_CH2 (RM0440 §24.3.2, table of
+/// the inverting inputs, as recalled: unconfirmed here; stm32-metapac names the value only
+/// "DACA"). DAC3 is internal-only (no pin), so driving it touches no board net. A wrong channel
+/// leaves the comparator against an unprogrammed DAC at 0 V: its output is high at zero current,
+/// the read-back reports it and the break keeps the bridge off (the safe side).
+pub const fn comp_dac3_channel(comp: u8) -> Option<u8> {
+    match comp {
+        1 | 3 => Some(1),
+        2 | 4 => Some(2),
+        _ => None,
+    }
+}
+
+/// The hardware over-current cut: one comparator per phase on its op-amp's non-inverting input
+/// (the shunt signal before the PGA), against a DAC3 threshold, into TIM1's break input
+/// (TIMx_AF1.BKCMPxE), so that a current above [`OverCurrentCut::limit_a`] clears MOE within
+/// the comparator's delay instead of waiting for the next current sample.
+///
+/// It watches the direction a shoot-through or a short drives through a low-side shunt: from
+/// the phase down through the low-side switch into ground, which the board's convention counts
+/// as a negative phase current and which raises the op-amp's input. The other direction in
+/// one phase is seen in the others: the three currents sum to zero, so a phase carrying `+I`
+/// leaves at least `I / 2` flowing down another (the cut is then at twice the limit).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct OverCurrentCut {
+    /// Current at which the bridge opens, A (magnitude, into the low-side switch).
+    pub limit_a: f32,
+    /// Comparator (COMP1..4) of phases U, V, W, each on its INP0 pin.
+    pub comparators: [u8; 3],
+    /// Comparator hysteresis, mV: 0, 10, ..., 70 (COMPx_CSR.HYST).
+    pub hysteresis_mv: u8,
+    /// Comparator input offset plus DAC error taken for the threshold's spread, V (the STM32G4
+    /// datasheet's figures as recalled, unconfirmed here; the checklist measures the trip).
+    pub threshold_error_v: f32,
+    /// The power stage's current rating the limit must stay below, A.
+    pub stage_rating_a: f32,
 }
 
 /// The switching figures the dead time must cover, from the MOSFET's and gate driver's data.
@@ -562,6 +708,8 @@ pub const BUS_TRIP_HEADROOM: f32 = 0.95;
 pub struct BoardConfig {
     /// Board name, as the boot log prints it.
     pub name: &'static str,
+    /// The STM32G4 part (its pin functions).
+    pub chip: Chip,
     /// System clock.
     pub clock: Clock,
     /// CAN.
@@ -576,10 +724,22 @@ pub struct BoardConfig {
     pub bus: BusSense,
     /// Every analog input, with its source impedance and sample time.
     pub analog: [AnalogInput; 6],
+    /// The motor's stator-thermistor input, if the board has one (a regular conversion on
+    /// ADC1, checked like the other slow inputs). `None` on the ESC1, whose connectors carry no
+    /// motor thermistor. The glue does not convert it yet (it is outside [`SLOW_ROUND`]), so
+    /// [`BoardConfig::core_config`] leaves `thermal.motor_ntc_fitted` false until it does.
+    pub motor_ntc: Option<AnalogInput>,
+    /// The hardware over-current cut (comparators and DAC3 into TIM1's break).
+    pub over_current: OverCurrentCut,
     /// Motor quadrature encoder A, B (TIM4 CH1, CH2).
     pub motor_encoder: [Pin; 2],
-    /// Motor encoder index (not captured yet; reserved so no other role takes it).
+    /// Motor encoder index, captured on TIM4 CH3 (rising edge) and reported to the core as
+    /// `ForceSample::motor_index`.
     pub motor_index: Option<Pin>,
+    /// Motor Hall sensors A, B, C, read as inputs in every current step into
+    /// `CurrentSample::hall` (bit 0 = A), if fitted; [`BoardConfig::core_config`] sets the
+    /// core's `motor.hall_sensors` from it.
+    pub motor_hall: Option<[Pin; 3]>,
     /// Elastomer quadrature sensor A, B (TIM2 CH1, CH2).
     pub deflection_encoder: [Pin; 2],
     /// Status LED.
@@ -587,6 +747,11 @@ pub struct BoardConfig {
     /// Independent-watchdog timeout, µs: a current loop that stops (a stalled ADC trigger, a
     /// hung interrupt) resets the chip, and the reset opens the bridge.
     pub iwdg_timeout_us: u32,
+    /// The image drives a joint of the leg (its joint encoder, elastomer and moment arm are
+    /// the leg's control inputs): the core refuses the bench configuration
+    /// (`vlca_firmware::Config::leg_joint`). False on both boards here, which run a single
+    /// actuator or a bare motor on the bench (docs/flashing.md "Bring-up checklist").
+    pub leg_joint: bool,
 }
 
 /// Why a [`BoardConfig`] is refused.
@@ -649,6 +814,29 @@ pub enum ConfigError {
     CurrentZero,
     /// A pin has two roles.
     PinReused(Pin),
+    /// A phase's VINP or VINM0 pin is not its op-amp's (phase index 0..=2).
+    OpAmpPin(u8),
+    /// An analog input's pin has no ADC1 channel on the board's chip.
+    AdcChannel(AnalogRole),
+    /// A phase current is not injected, or a slow input is (it would lengthen the injected
+    /// sequence and delay the current-loop interrupt), or a slow input of [`SLOW_ROUND`] is
+    /// missing.
+    Conversion(AnalogRole),
+    /// A regular conversion does not end within half a PWM period, so it could still run when
+    /// the next injected trigger comes.
+    RegularTooLong(AnalogRole),
+    /// A phase's comparator does not watch that phase's op-amp input, has no DAC3 channel, or
+    /// two phases share one, or no ADC can read that input for the boot check (phase index
+    /// 0..=2).
+    ComparatorPin(u8),
+    /// The over-current cut's threshold is not between the software trip and the stage's
+    /// rating, or its DAC code is outside the DAC's range.
+    OverCurrentCut {
+        /// Lowest current the spread of the threshold may cut at, A.
+        low_a: f32,
+        /// Highest, A.
+        high_a: f32,
+    },
     /// The watchdog timeout is not between 2 and 100 current-loop periods.
     Watchdog,
 }
@@ -705,6 +893,23 @@ impl fmt::Display for ConfigError {
             ConfigError::Pga => f.write_str("op-amp mode or gain does not match the front end"),
             ConfigError::CurrentZero => f.write_str("zero-current level or tolerance out of range"),
             ConfigError::PinReused(p) => write!(f, "pin {p} has two roles"),
+            ConfigError::OpAmpPin(i) => write!(f, "phase {i}'s pins are not its op-amp's"),
+            ConfigError::AdcChannel(role) => {
+                write!(f, "the pin of {role:?} has no ADC1 channel on this chip")
+            }
+            ConfigError::Conversion(role) => {
+                write!(f, "{role:?} is converted in the wrong sequence, or missing")
+            }
+            ConfigError::RegularTooLong(role) => {
+                write!(f, "the regular conversion of {role:?} is longer than half a period")
+            }
+            ConfigError::ComparatorPin(i) => {
+                write!(f, "phase {i}'s comparator does not watch its op-amp input")
+            }
+            ConfigError::OverCurrentCut { low_a, high_a } => write!(
+                f,
+                "over-current cut spans {low_a}..{high_a} A, outside the software trip and the stage rating"
+            ),
             ConfigError::Watchdog => f.write_str("watchdog timeout outside 2..=100 loop periods"),
         }
     }
@@ -722,9 +927,12 @@ impl BoardConfig {
     /// - The current loop runs at the board's PWM rate (one loop per PWM period).
     /// - The load-cell cross-check is off: the actuator's own board has no load cell (the force
     ///   sample reports 0 N; the check belongs to test stands that wire one).
+    /// - A leg-joint image ([`BoardConfig::leg_joint`]) marks the core's configuration, which
+    ///   then refuses the bench wiring at boot and as a parameter write.
     pub fn core_config(&self) -> vlca_firmware::Config {
         let mut config = vlca_firmware::Config::default();
         config.load_cell.check_enabled = false;
+        config.leg_joint = self.leg_joint;
         config.safety.bus_over_v = self.bus.over_v;
         config.safety.bus_under_v = self.bus.under_v;
         config.safety.bus_brake_v = self.bus.brake_v;
@@ -738,6 +946,7 @@ impl BoardConfig {
         // restore the first three.
         config.motor.commissioned = false;
         config.motor.encoder_incremental = true;
+        config.motor.hall_sensors = self.motor_hall.is_some();
         config
     }
 
@@ -751,6 +960,8 @@ impl BoardConfig {
         self.check_analog()?;
         self.check_current()?;
         self.check_pins()?;
+        self.check_chip_pins()?;
+        self.check_over_current()?;
         let period_us = 1e6 / self.bridge.pwm_hz as f32;
         let wd = self.iwdg_timeout_us as f32;
         if !(wd >= 2.0 * period_us && wd <= 100.0 * period_us) {
@@ -903,12 +1114,67 @@ impl BoardConfig {
     }
 
     fn check_analog(&self) -> Result<(), ConfigError> {
-        for a in &self.analog {
+        for a in self.analog.iter().chain(self.motor_ntc.iter()) {
             if self.adc.max_source_ohm(a.sample) < a.source_ohm {
                 return Err(ConfigError::SampleTime(a.role));
             }
+            let current = matches!(
+                a.role,
+                AnalogRole::CurrentU | AnalogRole::CurrentV | AnalogRole::CurrentW
+            );
+            let wanted = if current {
+                Conversion::Injected
+            } else {
+                Conversion::Regular
+            };
+            if a.conversion != wanted {
+                return Err(ConfigError::Conversion(a.role));
+            }
+            if !current && self.regular_conversion_s(a.role) > 0.5 * self.bridge.period_s() {
+                return Err(ConfigError::RegularTooLong(a.role));
+            }
+        }
+        for role in SLOW_ROUND {
+            if !self.analog.iter().any(|a| a.role == role) {
+                return Err(ConfigError::Conversion(role));
+            }
         }
         Ok(())
+    }
+
+    /// One regular conversion of `role`, sampling plus conversion, s (0 for a role the data
+    /// does not have).
+    pub fn regular_conversion_s(&self, role: AnalogRole) -> f32 {
+        self.analog
+            .iter()
+            .chain(self.motor_ntc.iter())
+            .find(|a| a.role == role)
+            .map_or(0.0, |a| {
+                (a.sample.cycles() + self.adc.conversion_cycles) / self.adc.clock_hz()
+            })
+    }
+
+    /// From the trigger to the end of the longer injected sequence, s: when the current-loop
+    /// interrupt (ADC2's end of sequence, the longer of the two) can start. Each injected input
+    /// of an ADC is sampled and converted in turn; ADC1 has I_U, ADC2 I_V and I_W.
+    pub fn injected_sequence_s(&self) -> f32 {
+        let adc1 = [AnalogRole::CurrentU];
+        let adc2 = [AnalogRole::CurrentV, AnalogRole::CurrentW];
+        let of = |roles: &[AnalogRole]| -> f32 {
+            let cycles: f32 = self
+                .analog
+                .iter()
+                .filter(|a| a.conversion == Conversion::Injected && roles.contains(&a.role))
+                .map(|a| a.sample.cycles() + self.adc.conversion_cycles)
+                .sum();
+            cycles / self.adc.clock_hz()
+        };
+        let (a, b) = (of(&adc1), of(&adc2));
+        if a > b {
+            a
+        } else {
+            b
+        }
     }
 
     fn check_current(&self) -> Result<(), ConfigError> {
@@ -932,8 +1198,118 @@ impl BoardConfig {
         }
     }
 
+    /// The op-amp input's rise per ampere flowing down a low-side shunt, V/A: the shunt times
+    /// the network's gain to VINP, which is the overall gain over the PGA's non-inverting gain
+    /// (biased PGA: `V_out = G V_INP − (G − 1) V_INM0`, so `dV_out / dV_INP = G`). Positive for
+    /// the inverting front ends of both boards (negative overall gain).
+    pub fn vinp_v_per_a(&self) -> f32 {
+        let c = &self.current;
+        -c.shunt_ohm * c.overall_gain_v_per_v / c.pga_gain as f32
+    }
+
+    /// The comparators' threshold, V: the op-amp input's zero-current level plus the rise at
+    /// [`OverCurrentCut::limit_a`]. The zero-current level is taken as the output's,
+    /// `CurrentSense::nominal_zero_v`: the board's bias networks are assumed to hold VINP and
+    /// VINM0 at one level, so that the biased PGA's output sits at it (unconfirmed here; the
+    /// bring-up checklist measures VINP with a meter before the cut is trusted).
+    pub fn over_current_threshold_v(&self) -> f32 {
+        self.current.nominal_zero_v + self.over_current.limit_a * self.vinp_v_per_a()
+    }
+
+    /// DAC3's 12-bit right-aligned code for the threshold (DAC_DHR12Rx; full scale VREF+,
+    /// rounded to the nearest code). 0 for a threshold below the range, which
+    /// [`BoardConfig::validate`] refuses.
+    pub fn over_current_dac_code(&self) -> u16 {
+        let code = self.over_current_threshold_v() / self.adc.vref_v * 4095.0 + 0.5;
+        if (0.0..=65535.0).contains(&code) {
+            code as u16
+        } else {
+            0
+        }
+    }
+
+    /// The largest distance of an op-amp input's zero-current level from the level the
+    /// threshold assumes (`nominal_zero_v`), V: the output's tolerance seen at VINP,
+    /// `zero_tolerance_v / pga_gain` (12.5 mV on both boards). The boot measures each input with
+    /// the bridge off and keeps the bridge off beyond it ([`BoardConfig::vinp_zeros_ok`]).
+    pub fn vinp_zero_tolerance_v(&self) -> f32 {
+        self.current.zero_tolerance_v / self.current.pga_gain as f32
+    }
+
+    /// Whether the op-amp inputs' measured zero-current levels, V (phases U, V, W), hold the
+    /// threshold's assumption within [`BoardConfig::vinp_zero_tolerance_v`]. NaN fails.
+    pub fn vinp_zeros_ok(&self, zeros_v: [f32; 3]) -> bool {
+        let tol = self.vinp_zero_tolerance_v();
+        zeros_v
+            .iter()
+            .all(|z| (z - self.current.nominal_zero_v).abs() <= tol)
+    }
+
+    /// The currents the cut may open at once every error is counted, A: the limit ± the zero
+    /// level's tolerance at VINP ([`BoardConfig::vinp_zero_tolerance_v`], checked at boot) plus
+    /// the comparator's and DAC's error, over [`BoardConfig::vinp_v_per_a`].
+    pub fn over_current_span_a(&self) -> (f32, f32) {
+        let oc = &self.over_current;
+        let err_v = self.vinp_zero_tolerance_v() + oc.threshold_error_v;
+        let err_a = err_v / self.vinp_v_per_a();
+        (oc.limit_a - err_a, oc.limit_a + err_a)
+    }
+
+    fn check_over_current(&self) -> Result<(), ConfigError> {
+        let oc = &self.over_current;
+        for (i, (&comp, phase)) in oc.comparators.iter().zip(&self.current.phases).enumerate() {
+            let shared = oc.comparators.iter().filter(|&&c| c == comp).count() > 1;
+            if shared
+                || self.chip.comp_inp0(comp) != Some(phase.vinp)
+                || comp_dac3_channel(comp).is_none()
+                || self.chip.adc12_channel(phase.vinp).is_none()
+            {
+                return Err(ConfigError::ComparatorPin(i as u8));
+            }
+        }
+        let (low_a, high_a) = self.over_current_span_a();
+        let code = self.over_current_dac_code();
+        let core_trip_a = self.core_config().current.i_trip_a;
+        let ok = self.vinp_v_per_a() > 0.0
+            && oc.hysteresis_mv % 10 == 0
+            && oc.hysteresis_mv <= 70
+            && oc.threshold_error_v >= 0.0
+            && low_a > core_trip_a
+            && high_a < oc.stage_rating_a
+            && (1..4095).contains(&code);
+        if ok {
+            Ok(())
+        } else {
+            Err(ConfigError::OverCurrentCut { low_a, high_a })
+        }
+    }
+
+    /// Pins against the chip's functions: each phase's VINP and VINM0 are its op-amp's, and
+    /// every analog input with a pin has an ADC1 channel there.
+    fn check_chip_pins(&self) -> Result<(), ConfigError> {
+        for (i, (phase, &(vinp, vinm0))) in self
+            .current
+            .phases
+            .iter()
+            .zip(&OPAMP_VINP0_VINM0)
+            .enumerate()
+        {
+            if phase.vinp != vinp || phase.vinm0 != vinm0 {
+                return Err(ConfigError::OpAmpPin(i as u8));
+            }
+        }
+        for a in self.analog.iter().chain(self.motor_ntc.iter()) {
+            if let Some(pin) = a.pin {
+                if self.chip.adc1_channel(pin).is_none() {
+                    return Err(ConfigError::AdcChannel(a.role));
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Every pin with a role, in one list (unused slots `None`).
-    pub fn pins(&self) -> [Option<Pin>; 26] {
+    pub fn pins(&self) -> [Option<Pin>; 30] {
         let c = &self.current.phases;
         let a = |i: usize| self.analog.get(i).and_then(|x| x.pin);
         [
@@ -952,6 +1328,7 @@ impl BoardConfig {
             a(3),
             a(4),
             a(5),
+            self.motor_ntc.and_then(|x| x.pin),
             Some(self.can.rx),
             Some(self.can.tx),
             self.can.termination,
@@ -959,6 +1336,9 @@ impl BoardConfig {
             Some(self.motor_encoder[0]),
             Some(self.motor_encoder[1]),
             self.motor_index,
+            self.motor_hall.map(|h| h[0]),
+            self.motor_hall.map(|h| h[1]),
+            self.motor_hall.map(|h| h[2]),
             Some(self.deflection_encoder[0]),
             Some(self.deflection_encoder[1]),
             Some(self.led),
@@ -1054,6 +1434,7 @@ impl BoardConfig {
     /// the internal op-amps, an 8 MHz crystal, a CAN transceiver with switchable termination.
     pub const B_G431B_ESC1: BoardConfig = BoardConfig {
         name: "B-G431B-ESC1",
+        chip: Chip::Stm32g431cb,
         // The kit's 8 MHz crystal (X2, UM2516; NuttX's port clocks from it too): 8 / 2 × 85 =
         // 340 MHz VCO, R / 2 = 170 MHz SYSCLK, Q / 2 = 170 MHz FDCAN kernel clock. ±50 ppm is a
         // typical crystal's total tolerance (the part's own figure is unconfirmed here).
@@ -1071,7 +1452,8 @@ impl BoardConfig {
             // CAN_TERM on PC14, high switches the on-board 120 Ω in (the NuttX port drives it).
             termination: Some(Pin::new('C', 14)),
             terminate: false,
-            // UM2516's transceiver standby pin is unconfirmed here: left undriven.
+            // UM2516's transceiver standby pin is unconfirmed here (the NuttX port drives only
+            // CAN_TERM): left undriven, which `run` changes to driven low once a pin is named.
             transceiver_shutdown: None,
         },
         bridge: Bridge {
@@ -1145,18 +1527,29 @@ impl BoardConfig {
             under_v: 10.0,
         },
         analog: ESC1_ANALOG,
+        // The ESC1 has no motor-thermistor input (UM2516: its connectors carry the phases, the
+        // encoder/Hall inputs, the potentiometer, CAN and power; its NTC is the PCB's).
+        motor_ntc: None,
+        over_current: ESC1_OVER_CURRENT,
+        // J8 (UM2516): A, B and Z of the encoder, which are also the connector's Hall
+        // inputs H1..H3 (the NuttX port reads its Halls on PB6, PB7, PB8). With the encoder fitted the Halls have no pins left (`motor_hall`
+        // on PB6..PB8 is refused as a second role); a Hall motor on this board needs the
+        // encoder elsewhere, and the core needs the encoder for the angle.
         motor_encoder: [Pin::new('B', 6), Pin::new('B', 7)],
         motor_index: Some(Pin::new('B', 8)),
+        motor_hall: None,
         deflection_encoder: [Pin::new('A', 15), Pin::new('B', 3)],
         led: Pin::new('C', 6),
         // 1 ms = 20 current-loop periods.
         iwdg_timeout_us: 1_000,
+        leg_joint: false,
     };
 
     /// The generic STM32G474RE board (a NUCLEO-G474RE and a power stage that copies the ESC1's
     /// front end and divider).
     pub const STM32G474: BoardConfig = BoardConfig {
         name: "STM32G474",
+        chip: Chip::Stm32g474re,
         // The Nucleo's 24 MHz HSE crystal (as recalled from its user manual, UM2505;
         // unconfirmed here: check X3 before the first power-up): 24 / 6 × 85 = 340 MHz VCO.
         // A missing crystal stops the boot in the clock setup, before any output is driven.
@@ -1186,15 +1579,40 @@ impl BoardConfig {
         // (and this check will say so).
         bus: Self::B_G431B_ESC1.bus,
         analog: G474_ANALOG,
+        motor_ntc: Some(G474_MOTOR_NTC),
+        // The ESC1's front end, so the same comparators and threshold.
+        over_current: ESC1_OVER_CURRENT,
         motor_encoder: [Pin::new('B', 6), Pin::new('B', 7)],
         motor_index: Some(Pin::new('B', 8)),
+        motor_hall: None,
         deflection_encoder: [Pin::new('A', 15), Pin::new('B', 3)],
         // Not the Nucleo's LD2 on PA5: PA5 is OPAMP2_VINM0, which the biased PGA needs for
         // phase V (remove the Nucleo's LD2 link, UM2505). An LED on PC6, as on the ESC1.
         led: Pin::new('C', 6),
         iwdg_timeout_us: 1_000,
+        leg_joint: false,
     };
 }
+
+/// The ESC1's over-current cut. 55 A: the threshold's spread (the zero tolerance 0.2 V / 16 =
+/// 12.5 mV at VINP plus 5 mV of comparator and DAC error, over 1.71 mV/A) is ±10.2 A, so the cut
+/// lies in 44.8..65.2 A, above the core's 40 A software trip (`CurrentLoop::i_trip_a`, which it
+/// must not pre-empt) and below the stage's rating. The rating taken is the STL180N6F7's
+/// continuous drain current, 120 A at 25 °C case (its datasheet as recalled, unconfirmed here);
+/// the cut guards against the fast faults (shoot-through, a shorted phase) that rise past it in
+/// microseconds, not the thermal limit, which the core's current limit and derating keep. The
+/// board's own output rating is 40 A peak (the NuttX port's board parameters): the cut lies
+/// above it, because with a spread of ±10.2 A no threshold fits between the 40 A software trip
+/// and 40 A; a current between the two is the software trip's, one period (50 µs) later.
+/// COMP1, COMP2, COMP4 sit on PA1, PA7, PB0, the op-amps' VINP0 pins. 10 mV hysteresis
+/// (5.8 A) keeps a threshold crossing from chattering; the break latches anyway (AOE = 0).
+const ESC1_OVER_CURRENT: OverCurrentCut = OverCurrentCut {
+    limit_a: 55.0,
+    comparators: [1, 2, 4],
+    hysteresis_mv: 10,
+    threshold_error_v: 0.005,
+    stage_rating_a: 120.0,
+};
 
 /// The ESC1's analog inputs. The currents come from the op-amps' internal outputs (low
 /// impedance, taken as 100 Ω, unconfirmed). The three slow inputs see the board's dividers:
@@ -1206,36 +1624,42 @@ const ESC1_ANALOG: [AnalogInput; 6] = [
         pin: None,
         source_ohm: 100.0,
         sample: SampleTime::Cycles6_5,
+        conversion: Conversion::Injected,
     },
     AnalogInput {
         role: AnalogRole::CurrentV,
         pin: None,
         source_ohm: 100.0,
         sample: SampleTime::Cycles6_5,
+        conversion: Conversion::Injected,
     },
     AnalogInput {
         role: AnalogRole::CurrentW,
         pin: None,
         source_ohm: 100.0,
         sample: SampleTime::Cycles6_5,
+        conversion: Conversion::Injected,
     },
     AnalogInput {
         role: AnalogRole::BusVoltage,
         pin: Some(Pin::new('A', 0)),
         source_ohm: 16_300.0,
         sample: SampleTime::Cycles92_5,
+        conversion: Conversion::Regular,
     },
     AnalogInput {
         role: AnalogRole::BoardTemperature,
         pin: Some(Pin::new('B', 14)),
         source_ohm: 16_300.0,
         sample: SampleTime::Cycles92_5,
+        conversion: Conversion::Regular,
     },
     AnalogInput {
         role: AnalogRole::Deflection,
         pin: Some(Pin::new('B', 12)),
         source_ohm: 16_300.0,
         sample: SampleTime::Cycles92_5,
+        conversion: Conversion::Regular,
     },
 ];
 
@@ -1250,9 +1674,21 @@ const G474_ANALOG: [AnalogInput; 6] = [
         pin: Some(Pin::new('C', 0)),
         source_ohm: 16_300.0,
         sample: SampleTime::Cycles92_5,
+        conversion: Conversion::Regular,
     },
     ESC1_ANALOG[5],
 ];
+
+/// The G474 board's motor-thermistor input: PB11, ADC1 IN14 (free on this board: the chip
+/// table's pin data), behind the same kind of divider as the board's NTC, so the same source
+/// impedance (taken, unconfirmed) and the same 92.5-cycle sample time.
+const G474_MOTOR_NTC: AnalogInput = AnalogInput {
+    role: AnalogRole::MotorTemperature,
+    pin: Some(Pin::new('B', 11)),
+    source_ohm: 16_300.0,
+    sample: SampleTime::Cycles92_5,
+    conversion: Conversion::Regular,
+};
 
 /// Every board the repository builds an image for.
 pub const BOARDS: [&BoardConfig; 2] = [&BoardConfig::B_G431B_ESC1, &BoardConfig::STM32G474];

@@ -297,6 +297,89 @@ fn slow_inputs_are_sampled_long_enough() {
     // At 42.5 MHz and 5 pF, 92.5 cycles charge up to about 44 kΩ.
     let r = ESC1.adc.max_source_ohm(SampleTime::Cycles92_5);
     assert!((40_000.0..50_000.0).contains(&r), "{r}");
+    // The slow inputs are regular conversions, each done well inside one period (2.5 µs of
+    // 50 µs), so the one started after an interrupt is ready at the next.
+    for board in BOARDS {
+        for a in &board.analog {
+            let current = matches!(
+                a.role,
+                AnalogRole::CurrentU | AnalogRole::CurrentV | AnalogRole::CurrentW
+            );
+            assert_eq!(
+                a.conversion == Conversion::Injected,
+                current,
+                "{} {:?}",
+                board.name,
+                a.role
+            );
+            if !current {
+                let t = board.regular_conversion_s(a.role);
+                assert!(t < 0.1 * board.bridge.period_s(), "{} {t}", board.name);
+            }
+        }
+    }
+    assert!((ESC1.regular_conversion_s(AnalogRole::BusVoltage) - 2.47e-6).abs() < 0.01e-6);
+}
+
+#[test]
+fn the_injected_sequence_holds_only_the_currents_and_ends_within_a_microsecond() {
+    for board in BOARDS {
+        // ADC2: (6.5 + 12.5) × 2 cycles at 42.5 MHz = 0.89 µs; before, ADC1's sequence with
+        // the three slow inputs after I_U ended 7.9 µs after the trigger.
+        let t = board.injected_sequence_s();
+        assert!((t - 0.894e-6).abs() < 0.01e-6, "{} {t}", board.name);
+        // And its samples lie inside the low-side window at the largest sampled duty.
+        assert!(t < board.bridge.low_side_half_window_s(), "{}", board.name);
+    }
+    // The bus divider back in the injected sequence: refused.
+    let mut b = ESC1;
+    b.analog[3].conversion = Conversion::Injected;
+    assert_eq!(
+        b.validate(),
+        Err(ConfigError::Conversion(AnalogRole::BusVoltage))
+    );
+    // A phase current as a regular conversion: refused.
+    let mut b = ESC1;
+    b.analog[1].conversion = Conversion::Regular;
+    assert_eq!(
+        b.validate(),
+        Err(ConfigError::Conversion(AnalogRole::CurrentV))
+    );
+    // 640.5 cycles (15 µs + conversion) would still fit half a period at 20 kHz; at 60 kHz it
+    // does not.
+    let mut b = ESC1;
+    b.analog[4].sample = SampleTime::Cycles640_5;
+    assert_eq!(b.validate(), Ok(()));
+    b.bridge.pwm_hz = 60_000;
+    b.bridge.modulation_limit = 0.5;
+    b.iwdg_timeout_us = 200;
+    assert_eq!(
+        b.validate(),
+        Err(ConfigError::RegularTooLong(AnalogRole::BoardTemperature))
+    );
+}
+
+#[test]
+fn the_slow_round_refreshes_the_bus_every_second_period() {
+    // Every slow input has its place; the bus comes every second slot, so its reading is at
+    // most two periods old.
+    for role in [
+        AnalogRole::BusVoltage,
+        AnalogRole::BoardTemperature,
+        AnalogRole::Deflection,
+    ] {
+        assert!(SLOW_ROUND.contains(&role), "{role:?}");
+    }
+    for (i, role) in SLOW_ROUND.iter().enumerate() {
+        assert_eq!(*role == AnalogRole::BusVoltage, i % 2 == 0, "{i}");
+    }
+    // A board without a deflection input cannot run the round.
+    let mut b = ESC1;
+    b.analog[5].role = AnalogRole::BoardTemperature;
+    assert_eq!(
+        b.validate(),
+        Err(ConfigError::Conversion(AnalogRole::Deflection))
+    );
 }
 
 #[test]
@@ -508,4 +591,269 @@ fn the_unsettled_phase_is_rebuilt_from_the_other_two() {
     );
     // All below the limit: untouched.
     assert_eq!(reconstruct_unsettled(i, [0.9, 0.5, 0.1], 0.928), i);
+}
+
+#[test]
+fn no_board_here_is_a_leg_joint_so_both_run_the_bench_configuration() {
+    use vlca_firmware::config::{ConfigError, SensorWiring};
+    for board in BOARDS {
+        let mut c = board.core_config();
+        assert!(!c.leg_joint, "{}", board.name);
+        c.wiring = SensorWiring::MotorOnly;
+        assert_eq!(c.validate(), Ok(()), "{}", board.name);
+        // A leg-joint image marks the core's configuration, which then refuses the bench.
+        let mut leg = *board;
+        leg.leg_joint = true;
+        let mut c = leg.core_config();
+        assert!(c.leg_joint);
+        c.wiring = SensorWiring::MotorOnly;
+        assert_eq!(c.validate(), Err(ConfigError::BenchOnLeg), "{}", board.name);
+    }
+}
+
+#[test]
+fn the_over_current_cut_lies_between_the_software_trip_and_the_stage_rating() {
+    for board in BOARDS {
+        let (low, high) = board.over_current_span_a();
+        let trip = board.core_config().current.i_trip_a;
+        assert!(low > trip, "{} {low} <= {trip}", board.name);
+        assert!(
+            high < board.over_current.stage_rating_a,
+            "{} {high}",
+            board.name
+        );
+    }
+    // 0.003 Ω × 9.14 / 16 = 1.714 mV/A at VINP; the spread (12.5 + 5) mV is ±10.2 A.
+    assert!((ESC1.vinp_v_per_a() - 1.714e-3).abs() < 1e-6);
+    let (low, high) = ESC1.over_current_span_a();
+    assert!(
+        (low - 44.79).abs() < 0.05 && (high - 65.21).abs() < 0.05,
+        "{low} {high}"
+    );
+    // A limit whose spread reaches the software trip pre-empts it: refused.
+    let mut b = ESC1;
+    b.over_current.limit_a = 48.0;
+    assert!(matches!(
+        b.validate(),
+        Err(ConfigError::OverCurrentCut { .. })
+    ));
+    // One above the stage's rating protects nothing: refused.
+    b.over_current.limit_a = 115.0;
+    assert!(matches!(
+        b.validate(),
+        Err(ConfigError::OverCurrentCut { .. })
+    ));
+    // A front end whose gain makes the input fall for a current into the low side (the
+    // comparator would watch the wrong direction): refused.
+    let mut b = ESC1;
+    b.current.overall_gain_v_per_v = 9.14;
+    assert!(matches!(
+        b.validate(),
+        Err(ConfigError::OverCurrentCut { .. })
+    ));
+}
+
+#[test]
+fn the_over_current_dac_code_is_in_range_and_follows_the_front_end() {
+    // 1.65 V + 55 A × 1.7138 mV/A = 1.7443 V; × 4095 / 3.3 V = 2164.46 -> 2164.
+    let v = ESC1.over_current_threshold_v();
+    assert!((v - 1.7443).abs() < 1e-3, "{v}");
+    assert_eq!(ESC1.over_current_dac_code(), 2164);
+    for board in BOARDS {
+        let code = board.over_current_dac_code();
+        assert!((1..4095).contains(&code), "{} {code}", board.name);
+        // Above the zero-current level by the limit's rise, in codes.
+        let zero = board.current.nominal_zero_v / board.adc.vref_v * 4095.0;
+        assert!(f32::from(code) > zero + 50.0, "{} {code}", board.name);
+    }
+    // A shunt 33 times larger puts the threshold above VREF+: no code, refused.
+    let mut b = ESC1;
+    b.current.shunt_ohm = 0.1;
+    b.over_current.stage_rating_a = 1_000.0;
+    assert!(b.over_current_threshold_v() > b.adc.vref_v);
+    assert!(matches!(
+        b.validate(),
+        Err(ConfigError::OverCurrentCut { .. })
+    ));
+}
+
+#[test]
+fn each_comparator_watches_its_phases_op_amp_input() {
+    for board in BOARDS {
+        for (comp, phase) in board
+            .over_current
+            .comparators
+            .iter()
+            .zip(&board.current.phases)
+        {
+            assert_eq!(
+                board.chip.comp_inp0(*comp),
+                Some(phase.vinp),
+                "{}",
+                board.name
+            );
+            assert!(comp_dac3_channel(*comp).is_some());
+        }
+    }
+    // COMP3 sits on PA0 (the bus divider), not on phase W's PB0.
+    let mut b = ESC1;
+    b.over_current.comparators = [1, 2, 3];
+    assert_eq!(b.validate(), Err(ConfigError::ComparatorPin(2)));
+    // U and V swapped.
+    let mut b = ESC1;
+    b.over_current.comparators = [2, 1, 4];
+    assert_eq!(b.validate(), Err(ConfigError::ComparatorPin(0)));
+    // One comparator for two phases.
+    let mut b = ESC1;
+    b.over_current.comparators = [1, 1, 4];
+    assert_eq!(b.validate(), Err(ConfigError::ComparatorPin(0)));
+}
+
+#[test]
+fn each_phases_amplifier_pins_belong_to_its_op_amp() {
+    for board in BOARDS {
+        for (phase, (vinp, vinm0)) in board.current.phases.iter().zip(OPAMP_VINP0_VINM0) {
+            assert_eq!((phase.vinp, phase.vinm0), (vinp, vinm0), "{}", board.name);
+        }
+    }
+    // Phase V's shunt on OPAMP3's input: refused, although every pin has one role.
+    let mut b = ESC1;
+    b.current.phases.swap(1, 2);
+    assert_eq!(b.validate(), Err(ConfigError::OpAmpPin(1)));
+    // Bias on VINM1 (PB10) instead of VINM0 for phase W.
+    let mut b = ESC1;
+    b.current.phases[2].vinm0 = Pin::new('B', 10);
+    assert_eq!(b.validate(), Err(ConfigError::OpAmpPin(2)));
+}
+
+#[test]
+fn each_analog_input_has_an_adc1_channel_on_its_pin() {
+    for board in BOARDS {
+        for a in &board.analog {
+            if let Some(pin) = a.pin {
+                assert!(
+                    board.chip.adc1_channel(pin).is_some(),
+                    "{} {:?}",
+                    board.name,
+                    a.role
+                );
+            }
+        }
+    }
+    assert_eq!(Chip::Stm32g431cb.adc1_channel(Pin::new('B', 14)), Some(5));
+    assert_eq!(Chip::Stm32g474re.adc1_channel(Pin::new('C', 0)), Some(6));
+    // The G474 board's temperature pin PC0 does not exist on the G431CB.
+    let mut b = ESC1;
+    b.analog[4].pin = Some(Pin::new('C', 0));
+    assert_eq!(
+        b.validate(),
+        Err(ConfigError::AdcChannel(AnalogRole::BoardTemperature))
+    );
+    // PB6 (encoder A) has no ADC input at all.
+    let mut b = BoardConfig::STM32G474;
+    b.analog[3].pin = Some(Pin::new('B', 6));
+    b.motor_encoder[0] = Pin::new('C', 7);
+    assert_eq!(
+        b.validate(),
+        Err(ConfigError::AdcChannel(AnalogRole::BusVoltage))
+    );
+}
+
+#[test]
+fn the_g474_has_a_motor_thermistor_input_and_the_esc1_none() {
+    let g = BoardConfig::STM32G474;
+    let ntc = g.motor_ntc.expect("the G474 board carries one");
+    assert_eq!(ntc.role, AnalogRole::MotorTemperature);
+    assert_eq!(ntc.pin, Some(Pin::new('B', 11)));
+    assert_eq!(g.chip.adc1_channel(Pin::new('B', 11)), Some(14));
+    assert!(g.pins().contains(&Some(Pin::new('B', 11))));
+    assert_eq!(ESC1.motor_ntc, None);
+    // Checked like the other slow inputs: a pin without ADC1, a pin with a role, a short
+    // sample time are refused.
+    let mut b = g;
+    b.motor_ntc = Some(AnalogInput {
+        pin: Some(Pin::new('B', 6)),
+        ..ntc
+    });
+    b.motor_encoder[0] = Pin::new('C', 7);
+    assert_eq!(
+        b.validate(),
+        Err(ConfigError::AdcChannel(AnalogRole::MotorTemperature))
+    );
+    let mut b = g;
+    b.motor_ntc = Some(AnalogInput {
+        pin: Some(Pin::new('C', 0)),
+        ..ntc
+    });
+    assert_eq!(b.validate(), Err(ConfigError::PinReused(Pin::new('C', 0))));
+    let mut b = g;
+    b.motor_ntc = Some(AnalogInput {
+        sample: SampleTime::Cycles6_5,
+        ..ntc
+    });
+    assert_eq!(
+        b.validate(),
+        Err(ConfigError::SampleTime(AnalogRole::MotorTemperature))
+    );
+    // Not converted yet by the glue: the core is told there is none.
+    assert!(!g.core_config().thermal.motor_ntc_fitted);
+}
+
+#[test]
+fn hall_and_index_pins_have_one_role_each() {
+    // J8's pins carry the encoder and its index: Halls on the same pins are a second role.
+    let mut b = ESC1;
+    b.motor_hall = Some([Pin::new('B', 6), Pin::new('B', 7), Pin::new('B', 8)]);
+    assert_eq!(b.validate(), Err(ConfigError::PinReused(Pin::new('B', 6))));
+    // The index on the LED's pin.
+    let mut b = ESC1;
+    b.motor_index = Some(Pin::new('C', 6));
+    assert_eq!(b.validate(), Err(ConfigError::PinReused(Pin::new('C', 6))));
+    // Halls on three free pins pass, and the core is told to read them.
+    let mut b = BoardConfig::STM32G474;
+    b.motor_hall = Some([Pin::new('C', 10), Pin::new('C', 11), Pin::new('C', 12)]);
+    assert_eq!(b.validate(), Ok(()));
+    assert!(b.core_config().motor.hall_sensors);
+    for board in BOARDS {
+        assert_eq!(
+            board.core_config().motor.hall_sensors,
+            board.motor_hall.is_some(),
+            "{}",
+            board.name
+        );
+    }
+}
+
+#[test]
+fn the_boot_check_of_the_op_amp_inputs_enforces_the_thresholds_assumption() {
+    // 0.2 V / 16 = 12.5 mV, the figure the cut's spread counts.
+    assert!((ESC1.vinp_zero_tolerance_v() - 0.0125).abs() < 1e-6);
+    assert!(ESC1.vinp_zeros_ok([1.65, 1.66, 1.64]));
+    // One input 20 mV off (an 11.7 A shift of that phase's cut): refused at boot.
+    assert!(!ESC1.vinp_zeros_ok([1.65, 1.67, 1.65]));
+    assert!(!ESC1.vinp_zeros_ok([1.65, f32::NAN, 1.65]));
+    // Every phase's input can be read: PA1 and PB0 on ADC1, PA7 on ADC2.
+    for board in BOARDS {
+        for phase in &board.current.phases {
+            assert!(
+                board.chip.adc12_channel(phase.vinp).is_some(),
+                "{} {}",
+                board.name,
+                phase.vinp
+            );
+        }
+    }
+    assert_eq!(
+        Chip::Stm32g431cb.adc12_channel(Pin::new('A', 1)),
+        Some((1, 2))
+    );
+    assert_eq!(
+        Chip::Stm32g431cb.adc12_channel(Pin::new('B', 0)),
+        Some((1, 15))
+    );
+    assert_eq!(
+        Chip::Stm32g431cb.adc12_channel(Pin::new('A', 7)),
+        Some((2, 4))
+    );
+    assert_eq!(Chip::Stm32g431cb.adc12_channel(Pin::new('B', 6)), None);
 }

@@ -232,6 +232,7 @@ fn message(kind: u8, v: &[u8]) -> Message {
                 controller: ForceController::PdMDob,
                 fault: FaultCode::None,
             },
+            bench: b(3) & 1 != 0,
             uptime_ms: w32,
             instance: u16::from_le_bytes([b(1), b(2)]),
         },
@@ -307,6 +308,7 @@ fuzz_target!(|input: &[u8]| {
                     load_cell_n: f32_from(v.get(8..).unwrap_or(&[]), 0.25),
                     housing_temp_c: 25.0 + f32::from(g(10) as i8) * 0.5,
                     bus_v: 48.0 + f32::from(g(11) as i8) * 0.1,
+                    motor_ntc_c: f32::NAN,
                 };
                 r.force(&s);
                 r.after(false);

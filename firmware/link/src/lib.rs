@@ -398,6 +398,9 @@ pub fn decode_host(s: &[u8]) -> Result<HostLine, WireError> {
                     load_cell_n: f(24)?,
                     housing_temp_c: f(28)?,
                     bus_v: f(32)?,
+                    // The link's force line has no thermistor field (its boards have none, their
+                    // Config says not fitted): the default, so that a line round-trips.
+                    motor_ntc_c: 0.0,
                 },
             ))
         }
@@ -537,6 +540,7 @@ mod tests {
                     load_cell_n: 860.5,
                     housing_temp_c: 25.0,
                     bus_v: 47.9,
+                    motor_ntc_c: 0.0,
                 },
             ),
             HostLine::Bench { kind: 1, n: 800 },

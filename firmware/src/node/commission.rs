@@ -42,9 +42,12 @@ impl Node {
     }
 
     /// The enable's gate: a node without commissioning data, or an incremental encoder whose
-    /// angle this power cycle has not found, refuses with the fault that says which.
+    /// angle this power cycle has not found, or a setpoint whose mode the wired sensors cannot
+    /// run, refuses with the fault that says which.
     pub(super) fn enable_refusal(&self) -> Option<FaultCode> {
-        if !self.config.motor.commissioned {
+        if !self.config.wiring.supports(super::mode_of(&self.setpoint)) {
+            Some(FaultCode::ModeUnavailable)
+        } else if !self.config.motor.commissioned {
             Some(FaultCode::NotCommissioned)
         } else if !self.rotor_angle_known() {
             Some(FaultCode::RotorAngleUnknown)
@@ -136,7 +139,12 @@ impl Node {
             }
             return;
         }
-        if !(self.t.force_n.abs() <= self.config.commissioning.force_limit_n) {
+        // The force stop reads the elastomer: on the bench (no deflection sensors, so the force
+        // stays 0) it is off, and a rotor that cannot follow the field is still caught by the
+        // offset step's spread (`CommissionMotion`).
+        if self.config.wiring.deflection()
+            && !(self.t.force_n.abs() <= self.config.commissioning.force_limit_n)
+        {
             self.fail_commissioning(now, FaultCode::CommissionMotion);
             return;
         }

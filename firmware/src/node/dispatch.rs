@@ -5,6 +5,8 @@
 use super::{mode_of, Node, FIRMWARE_VERSION};
 use crate::io::Instant;
 use crate::modes::Setpoint;
+use crate::safety::state::State;
+use vlca_protocol::e2e::{check_counter, classic_form, counter_slot, CounterCheck};
 use vlca_protocol::{
     decode, group_slot_to_si, CanFrame, FaultCode, Message, ParamId, ParamStatus,
     PARAM_ACK_SAVE_ID, PARAM_SAVE_KEY, PROTOCOL_HASH,
@@ -21,6 +23,18 @@ impl Node {
             }
         };
         let mine = node == self.node_id;
+        // A CAN FD setpoint for us is judged by its sequence counter, then followed as its
+        // classic form.
+        let msg = match counter_slot(&msg) {
+            Some((slot, counter)) if mine || self.my_group(&msg) => {
+                if !self.counter_accepted(slot, counter) {
+                    return;
+                }
+                classic_form(&msg)
+            }
+            Some(_) => return,
+            None => msg,
+        };
         match msg {
             #[cfg(feature = "update")]
             Message::UpdateBegin { .. }
@@ -123,10 +137,12 @@ impl Node {
                 );
                 let tx_dropped = self.tx.dropped().saturating_add(self.encode_failures);
                 let rx_errors = self.t.rx_errors;
+                let setpoints_lost = self.t.setpoints_lost;
                 self.send(
                     &Message::BusStats {
                         rx_errors,
                         tx_dropped,
+                        setpoints_lost,
                     },
                     false,
                 );
@@ -146,6 +162,44 @@ impl Node {
             }
             _ => {}
         }
+    }
+
+    /// Whether `msg` is a group setpoint for a slot of ours.
+    fn my_group(&self, msg: &Message) -> bool {
+        match msg {
+            Message::GroupSetpointFd { group, .. } => {
+                self.config.group_slot >= 0 && *group == self.config.group_id
+            }
+            _ => false,
+        }
+    }
+
+    /// The sequence check of a CAN FD setpoint (docs/protocol.md, "End-to-end protection"):
+    /// while enabled, a repeated or stale counter is refused (and so does not feed the
+    /// watchdog) and a jump is counted; outside the enabled state every counter is taken and
+    /// none remembered, so that the first frame after an enable starts the sequence.
+    fn counter_accepted(&mut self, slot: usize, counter: u8) -> bool {
+        if self.state != State::Enabled {
+            return true;
+        }
+        let Some(last) = self.e2e_counters.get_mut(slot) else {
+            return false;
+        };
+        let verdict = check_counter(*last, counter);
+        match verdict {
+            CounterCheck::First | CounterCheck::Next => {}
+            CounterCheck::Lost(n) => {
+                self.t.setpoints_lost = self.t.setpoints_lost.saturating_add(u32::from(n));
+            }
+            CounterCheck::Repeated | CounterCheck::Stale => {
+                self.t.setpoints_refused = self.t.setpoints_refused.saturating_add(1);
+                self.t.rx_errors = self.t.rx_errors.saturating_add(1);
+            }
+        }
+        if verdict.accepted() {
+            *last = Some(counter);
+        }
+        verdict.accepted()
     }
 
     pub(super) fn group_setpoint(&mut self, now: Instant, group: u8, values: [i16; 4]) {

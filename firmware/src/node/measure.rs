@@ -62,11 +62,22 @@ impl Node {
             .step(dc as f32 * rad_per_count * rate);
         self.t.motor_vel_rad_s = w;
         self.t.motor_pos_rad = s.motor_counts as f32 * rad_per_count;
-        let q = s.joint_abs_counts as f32 * (fastmath::TAU / c.joint.encoder_counts_per_rev as f32);
+        let wiring = c.wiring;
+        // An unwired joint encoder reads whatever its input floats to: the bench
+        // configuration takes the joint at rest at 0 instead.
+        let q = if wiring.joint_encoder() {
+            s.joint_abs_counts as f32 * (fastmath::TAU / c.joint.encoder_counts_per_rev as f32)
+        } else {
+            0.0
+        };
         self.t.joint_pos_rad = q;
         self.t.joint_vel_rad_s = self.measure.joint_vel.step(q);
         self.t.moment_arm_m = self.derived.control.modes.moment_arm().arm_m(q);
-        self.t.load_cell_n = fastmath::finite_or(s.load_cell_n, 0.0);
+        self.t.load_cell_n = if wiring.load_cell() {
+            fastmath::finite_or(s.load_cell_n, 0.0)
+        } else {
+            0.0
+        };
         self.t.housing_temp_c = fastmath::finite_or(s.housing_temp_c, self.t.housing_temp_c);
         self.t.bus_v = fastmath::finite_or(s.bus_v, 0.0);
         self.t.i_q_a = self.last_foc.i_q_a;
@@ -76,16 +87,20 @@ impl Node {
             Some(t) => now.micros.saturating_sub(t) as f32 * 1.0e-6,
             None => f32::INFINITY,
         };
-        match self
-            .measure
-            .sensor
-            .step(s.deflection_abs_counts, s.deflection_quad_counts)
-        {
-            Ok(r) => {
-                self.t.force_n = r.force_n;
-                self.t.deflection_m = r.deflection_m;
+        // Unwired deflection inputs float: not read at all, so neither their range nor their
+        // agreement is checked, and the force and deflection stay 0.
+        if wiring.deflection() {
+            match self
+                .measure
+                .sensor
+                .step(s.deflection_abs_counts, s.deflection_quad_counts)
+            {
+                Ok(r) => {
+                    self.t.force_n = r.force_n;
+                    self.t.deflection_m = r.deflection_m;
+                }
+                Err(code) => self.raise_fault(now, code, s.deflection_abs_counts as u16),
             }
-            Err(code) => self.raise_fault(now, code, s.deflection_abs_counts as u16),
         }
         // The joint's screw displacement this period, the motor's less the elastomer's
         // compression (the kinematics the encoder check uses: ω_m = N_m (r q̇ + ẋ_r)), over the
@@ -99,7 +114,10 @@ impl Node {
         };
         self.measure.last_deflection_m = Some(self.t.deflection_m);
         let arm = self.t.moment_arm_m;
-        let qd = if arm.abs() >= MIN_FUSION_ARM_M {
+        // Without a joint encoder there is no joint: the motor's motion is not the joint's.
+        let qd = if !wiring.joint_encoder() {
+            0.0
+        } else if arm.abs() >= MIN_FUSION_ARM_M {
             (dc as f32 * rad_per_count / self.config.drivetrain.reduction_rad_per_m - dx_r) * rate
                 / arm
         } else {

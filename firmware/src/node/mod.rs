@@ -65,6 +65,7 @@ use control::ControlConfig;
 use measure::Measurement;
 use supervision::Checks;
 use tx::TxQueue;
+use vlca_protocol::e2e::COUNTER_SLOTS;
 use vlca_protocol::{
     CanFrame, ControlMode, FaultCode, ForceController, FwVersion, NodeId, NodeState, ParamId,
     ParamStatus,
@@ -156,8 +157,14 @@ pub struct NodeTelemetry {
     pub command_age_s: f32,
     /// Telemetry frames sent (wraps).
     pub sequence: u16,
-    /// Frames refused by the decoder.
+    /// Frames refused: by the decoder (including the end-to-end check), or by the sequence
+    /// check of a CAN FD setpoint (a repeated or stale counter).
     pub rx_errors: u32,
+    /// CAN FD setpoints refused for their counter (repeated or behind the last accepted one);
+    /// also counted in [`Self::rx_errors`].
+    pub setpoints_refused: u32,
+    /// CAN FD setpoint frames missing between accepted ones, by their counters' jumps.
+    pub setpoints_lost: u32,
     /// Messages lost to a full transmit queue or refused by the encoder.
     pub tx_dropped: u32,
     /// Uptime, µs.
@@ -197,6 +204,8 @@ impl Default for NodeTelemetry {
             command_age_s: f32::INFINITY,
             sequence: 0,
             rx_errors: 0,
+            setpoints_refused: 0,
+            setpoints_lost: 0,
             tx_dropped: 0,
             uptime_us: 0,
         }
@@ -318,6 +327,9 @@ pub struct Node {
     watchdog: Watchdog,
     setpoint: Setpoint,
     last_command_us: Option<u64>,
+    /// The counter of the last accepted CAN FD setpoint of each kind
+    /// ([`vlca_protocol::e2e::counter_slot`]) in this enabled period; `None`: none yet.
+    e2e_counters: [Option<u8>; COUNTER_SLOTS],
     /// The measurement chain: rebuilt by a change that is refused while enabled, and by a clear.
     measure: Measurement,
     telemetry_tick: u32,
@@ -388,6 +400,7 @@ impl Node {
             watchdog: Watchdog::new(working.safety.watchdog_timeout_ms),
             setpoint: Setpoint::Idle,
             last_command_us: None,
+            e2e_counters: [None; COUNTER_SLOTS],
             i_q_ref_a: 0.0,
             current_limit_a: working.current.i_max_a,
             last_foc: FocOutput::default(),
@@ -464,6 +477,11 @@ impl Node {
     /// The latched fault (`None` when healthy).
     pub fn fault(&self) -> FaultCode {
         self.fault
+    }
+
+    /// What the thermal observer does with the motor thermistor (docs/firmware.md, "Thermal").
+    pub fn motor_ntc_status(&self) -> crate::thermal::NtcStatus {
+        self.kept.thermal.ntc_status()
     }
 
     /// The read-only telemetry snapshot (every field of the wire telemetry and more).

@@ -10,7 +10,7 @@
 
 use super::measure::Measurement;
 use super::{Derived, Node};
-use crate::config::{Config, ConfigError};
+use crate::config::{Config, ConfigError, SensorWiring};
 use crate::fastmath;
 use crate::safety::state::State;
 use vlca_protocol::{ParamId, ParamStatus};
@@ -65,6 +65,7 @@ pub fn read(c: &Config, id: ParamId, offsets_a: [f32; 3]) -> f32 {
         P::HallSensors => flag(c.motor.hall_sensors),
         P::HallOffsetRad => c.motor.hall_offset_rad,
         P::HallReversed => flag(c.motor.hall_reversed),
+        P::SensorWiring => c.wiring.number() as f32,
     }
 }
 
@@ -128,6 +129,11 @@ pub fn write(c: &mut Config, id: ParamId, v: f32) -> bool {
         P::HallSensors => c.motor.hall_sensors = as_u32 != 0,
         P::HallOffsetRad => c.motor.hall_offset_rad = v,
         P::HallReversed => c.motor.hall_reversed = as_u32 != 0,
+        P::SensorWiring => match SensorWiring::from_number(as_u32) {
+            Some(w) => c.wiring = w,
+            // The protocol's range (0..=1) admits only numbers that name a wiring.
+            None => return false,
+        },
         P::CurrentOffsetA | P::CurrentOffsetB | P::Commissioned => return false,
     }
     true
@@ -167,8 +173,12 @@ impl Node {
         if !write(&mut c, id, value) {
             return ParamStatus::ReadOnly;
         }
-        if c.validate().is_err() {
-            return ParamStatus::OutOfRange;
+        match c.validate() {
+            Ok(()) => {}
+            // The value is in range; the node's role refuses it (docs/firmware.md "Bench
+            // configuration").
+            Err(ConfigError::BenchOnLeg) => return ParamStatus::NotSupported,
+            Err(_) => return ParamStatus::OutOfRange,
         }
         self.apply_config(c, enabled);
         ParamStatus::Accepted

@@ -92,6 +92,7 @@ impl Node {
         self.next_heartbeat_us = now.micros + 1_000_000 / hz;
         let msg = Message::Heartbeat {
             status: self.status(),
+            bench: self.config.wiring.bench(),
             uptime_ms: (now.micros / 1000) as u32,
             instance: self.instance,
         };

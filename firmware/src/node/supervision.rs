@@ -47,6 +47,16 @@ impl Node {
         }
         let old_mode = mode_of(&self.setpoint);
         let new_mode = mode_of(&sp);
+        // A mode whose sensors are not wired (the bench configuration) is refused whatever the
+        // state: the fault says why, and a later enable cannot start it.
+        if !self.config.wiring.supports(new_mode) {
+            self.raise_fault(
+                now,
+                FaultCode::ModeUnavailable,
+                u16::from(new_mode.number()),
+            );
+            return;
+        }
         if old_mode != new_mode {
             // Bumpless entry into a force-based mode.
             self.kept
@@ -119,7 +129,10 @@ impl Node {
         if next != self.state {
             if next == State::Enabled {
                 // A new enable forgets the reason of a past watchdog stop and starts the force
-                // controller afresh (no stale integrator or disturbance estimate).
+                // controller afresh (no stale integrator or disturbance estimate), and the
+                // setpoints' sequences start afresh: the first frame of each kind is taken
+                // with any counter (docs/protocol.md, "End-to-end protection").
+                self.e2e_counters = [None; vlca_protocol::e2e::COUNTER_SLOTS];
                 self.fault = FaultCode::None;
                 self.t.fault = FaultCode::None;
                 self.kept
@@ -188,7 +201,9 @@ impl Node {
         }
         let q = self.t.joint_pos_rad;
         let j = &self.config.joint;
-        if q < j.min_rad - j.range_margin_rad || q > j.max_rad + j.range_margin_rad {
+        if self.config.wiring.joint_encoder()
+            && (q < j.min_rad - j.range_margin_rad || q > j.max_rad + j.range_margin_rad)
+        {
             self.raise_fault(now, FaultCode::JointEncoderRange, s.joint_abs_counts as u16);
         }
         // Motor encoder against the kinematics: ω_m = N_m (r(q) q̇ + ẋ_r).
@@ -226,7 +241,11 @@ impl Node {
             };
             self.i2_sum = 0.0;
             self.i2_count = 0;
-            if self.kept.thermal.step(i2, self.t.housing_temp_c) {
+            if self
+                .kept
+                .thermal
+                .step_with_ntc(i2, self.t.housing_temp_c, s.motor_ntc_c)
+            {
                 self.raise_fault(now, FaultCode::WindingOverTemp, 0);
             }
             let e = *self.kept.thermal.estimate();

@@ -19,10 +19,13 @@ fn me() -> NodeId {
 
 fn host_frame(msg: &Message) -> CanFrame {
     let node = match msg {
-        Message::EmergencyStop | Message::GroupSetpoint { .. } => NodeId::BROADCAST,
+        Message::EmergencyStop
+        | Message::GroupSetpoint { .. }
+        | Message::GroupSetpointFd { .. } => NodeId::BROADCAST,
         _ => me(),
     };
-    encode(node, msg, false).unwrap()
+    // The CAN FD setpoint forms go in FD frames, everything else classic.
+    encode(node, msg, msg.kind().def().fd_only).unwrap()
 }
 
 fn good_force() -> ForceSample {
@@ -397,6 +400,7 @@ fn every_fault_is_detected_reported_and_clearable() {
                 me(),
                 &Message::Heartbeat {
                     status: NodeStatus::default(),
+                    bench: false,
                     uptime_ms: 123_456,
                     instance: 0,
                 },
@@ -894,6 +898,154 @@ fn group_setpoints_replace_the_primary_field() {
     assert!(matches!(r.node.setpoint, Setpoint::Force { force_n, .. } if force_n == 300.0));
 }
 
+fn current_fd(i_q_a: f32, counter: u8) -> Message {
+    Message::CurrentSetpointFd { i_q_a, counter }
+}
+
+/// The node's current setpoint in wire counts (2 mA), which compare exactly.
+fn i_q_setpoint(r: &Rig) -> Option<i32> {
+    match r.node.setpoint {
+        Setpoint::Current { i_q_a } => Some(counts(i_q_a)),
+        _ => None,
+    }
+}
+
+fn counts(i_q_a: f32) -> i32 {
+    (i_q_a / 0.002).round() as i32
+}
+
+#[test]
+fn a_repeated_fd_setpoint_is_refused_and_does_not_feed_the_watchdog() {
+    let mut c = Config::default();
+    c.safety.watchdog_timeout_ms = 20;
+    let mut r = Rig::enabled(c);
+    for k in 0..10u8 {
+        r.stream_ms(1, &current_fd(1.0, k));
+    }
+    assert_eq!(r.node.state(), State::Enabled);
+    assert_eq!(r.node.telemetry().setpoints_refused, 0);
+    let t_last = r.t_us;
+    // A stuck host (or a looping gateway) repeats the last frame, once with another value
+    // under the same counter: neither is followed, and the watchdog runs out on time.
+    r.send(&current_fd(5.0, 9));
+    assert_eq!(i_q_setpoint(&r), Some(counts(1.0)));
+    let mut expired_at = None;
+    for _ in 0..40 {
+        r.stream_ms(1, &current_fd(1.0, 9));
+        if r.node.state() == State::Stopping && expired_at.is_none() {
+            expired_at = Some(r.t_us - t_last);
+        }
+    }
+    let dt = expired_at.expect("the watchdog never expired on repeated frames");
+    assert!((20_000..=22_000).contains(&dt), "expired after {dt} us");
+    assert_eq!(r.faults(), std::vec![FaultCode::CommandTimeout]);
+    assert_eq!(r.node.telemetry().fault, FaultCode::CommandTimeout);
+    let t = r.node.telemetry();
+    assert!(t.setpoints_refused >= 20, "{}", t.setpoints_refused);
+    assert_eq!(t.rx_errors, t.setpoints_refused);
+}
+
+#[test]
+fn a_skipped_fd_counter_is_accepted_and_counted_and_a_stale_one_refused() {
+    let mut r = Rig::enabled(Config::default());
+    for k in 0..3u8 {
+        r.stream_ms(1, &current_fd(1.0, k));
+    }
+    // Counters 3, 4 and 5 lost on the bus.
+    r.send(&current_fd(2.0, 6));
+    assert_eq!(i_q_setpoint(&r), Some(counts(2.0)));
+    assert_eq!(r.node.telemetry().setpoints_lost, 3);
+    // A late frame (counter 4, behind 6) is refused.
+    r.send(&current_fd(3.0, 4));
+    assert_eq!(i_q_setpoint(&r), Some(counts(2.0)));
+    assert_eq!(r.node.telemetry().setpoints_refused, 1);
+    // The wrap is a plain step: 6 .. 255, 0, 1 all accepted.
+    for k in 7..=257u32 {
+        r.send(&current_fd(k as f32 * 0.01, k as u8));
+        assert_eq!(
+            i_q_setpoint(&r),
+            Some(counts(k as f32 * 0.01)),
+            "counter {k}"
+        );
+    }
+    let t = r.node.telemetry();
+    assert_eq!((t.setpoints_lost, t.setpoints_refused), (3, 1));
+    // Each kind has its own sequence: a force setpoint with counter 1 is its kind's first.
+    r.send(&Message::ForceSetpointFd {
+        force_n: 50.0,
+        ff_n: 0.0,
+        counter: 1,
+    });
+    assert!(matches!(r.node.setpoint, Setpoint::Force { force_n, .. } if force_n == 50.0));
+    // The bus statistics carry both counters.
+    r.out.clear();
+    r.send(&Message::VersionQuery);
+    assert!(r.out.iter().any(|m| matches!(
+        m,
+        Message::BusStats {
+            rx_errors: 1,
+            setpoints_lost: 3,
+            ..
+        }
+    )));
+}
+
+#[test]
+fn the_first_fd_setpoint_after_an_enable_takes_any_counter() {
+    let mut r = Rig::enabled(Config::default());
+    for k in 100..110u8 {
+        r.stream_ms(1, &current_fd(1.0, k));
+    }
+    r.send(&Message::Nmt(NmtCommand::Disable));
+    r.ms(210);
+    assert_eq!(r.node.state(), State::Ready);
+    // Not enabled: taken whatever the counter (a new host session starts from 0).
+    r.send(&current_fd(0.5, 0));
+    assert_eq!(i_q_setpoint(&r), Some(counts(0.5)));
+    r.send(&Message::Nmt(NmtCommand::Enable));
+    r.ms(4);
+    // Counter 50 is behind 109, but the first frame after the enable takes any counter ...
+    r.send(&current_fd(1.5, 50));
+    assert_eq!(r.node.state(), State::Enabled);
+    assert_eq!(i_q_setpoint(&r), Some(counts(1.5)));
+    // ... and starts the sequence: 50 again is a repetition, 51 the next.
+    r.send(&current_fd(2.5, 50));
+    assert_eq!(i_q_setpoint(&r), Some(counts(1.5)));
+    r.send(&current_fd(2.5, 51));
+    assert_eq!(i_q_setpoint(&r), Some(counts(2.5)));
+    let t = r.node.telemetry();
+    assert_eq!((t.setpoints_lost, t.setpoints_refused), (0, 1));
+}
+
+#[test]
+fn group_fd_setpoints_are_judged_for_our_group_only() {
+    let c = Config {
+        group_id: 2,
+        group_slot: 1,
+        ..Config::default()
+    };
+    let mut r = Rig::enabled(c);
+    r.send(&Message::ForceSetpointFd {
+        force_n: 100.0,
+        ff_n: 5.0,
+        counter: 0,
+    });
+    let group = |g: u8, v: i16, counter: u8| Message::GroupSetpointFd {
+        group: g,
+        values: [0, v, 0, 0],
+        counter,
+    };
+    r.send(&group(2, 1200, 7));
+    assert!(matches!(r.node.setpoint, Setpoint::Force { force_n, .. } if force_n == 300.0));
+    // Another group's frames neither move us nor touch our sequence.
+    r.send(&group(3, 4000, 8));
+    r.send(&group(2, 1600, 7));
+    assert!(matches!(r.node.setpoint, Setpoint::Force { force_n, .. } if force_n == 300.0));
+    r.send(&group(2, 1600, 8));
+    assert!(matches!(r.node.setpoint, Setpoint::Force { force_n, .. } if force_n == 400.0));
+    assert_eq!(r.node.telemetry().setpoints_refused, 1);
+}
+
 /// A fixed-output actuator: dq motor (R, L, ψ), reflected mass M, damping B, elastomer k_r
 /// (`docs/paper.md` §1), integrated at 20 kHz, sensors quantised like the real ones.
 struct Plant {
@@ -1082,7 +1234,7 @@ proptest! {
                     }
                 }
                 Action::Force(m, abs, q, j, l, temp, v) => {
-                    node.force_step(now, &ForceSample { motor_counts: m, motor_index: false, deflection_abs_counts: abs, deflection_quad_counts: q, joint_abs_counts: j, load_cell_n: l, housing_temp_c: temp, bus_v: v });
+                    node.force_step(now, &ForceSample { motor_counts: m, motor_index: false, deflection_abs_counts: abs, deflection_quad_counts: q, joint_abs_counts: j, load_cell_n: l, housing_temp_c: temp, bus_v: v, motor_ntc_c: f32::NAN });
                 }
                 Action::Frame(id, data, len) => {
                     if let Ok(f) = CanFrame::from_parts(id, data.get(..len as usize).unwrap_or(&[]), false) {
@@ -1543,4 +1695,300 @@ fn hall_start_gives_a_coarse_angle_then_an_impossible_state_faults() {
     r.ms(2);
     assert_eq!(r.faults(), [FaultCode::HallInvalid]);
     assert!(!r.node.rotor_angle_known());
+}
+
+// The bench configuration (docs/firmware.md "Bench configuration"): a bare motor, with the
+// joint encoder, the deflection sensors and the load cell unwired.
+
+fn bench_config() -> Config {
+    Config {
+        wiring: crate::config::SensorWiring::MotorOnly,
+        ..Config::default()
+    }
+}
+
+/// What an unwired actuator's inputs read on a bench: the joint encoder 0, the absolute
+/// deflection input floating beyond its ±2000-count range, the quadrature counter jumping, and
+/// a load-cell input that drifts to 1500 N.
+fn float_unwired_inputs(r: &mut Rig, k: i32) {
+    r.force.joint_abs_counts = 0;
+    r.force.deflection_abs_counts = if k % 2 == 0 { 4095 } else { -3100 };
+    r.force.deflection_quad_counts = k.wrapping_mul(7919);
+    r.force.load_cell_n = 1500.0;
+}
+
+/// Enables `c` in current mode at 2 A and spins the motor at 130 counts per ms
+/// (130 · 2π/2048 · 1000 = 398.8 rad/s) for 300 ms with the inputs above.
+fn spin_bench(c: Config) -> (Rig, f32) {
+    let mut r = Rig::enabled(c);
+    let mut fastest = 0.0f32;
+    for k in 0..300 {
+        float_unwired_inputs(&mut r, k);
+        r.send(&Message::CurrentSetpoint { i_q_a: 2.0 });
+        spin_ms(&mut r, 130);
+        fastest = fastest.max(r.node.telemetry().motor_vel_rad_s);
+        if r.node.state() != State::Enabled {
+            break;
+        }
+    }
+    (r, fastest)
+}
+
+#[test]
+fn a_bench_node_spins_its_motor_above_300_rad_s_with_its_unwired_inputs_and_no_fault() {
+    let (r, fastest) = spin_bench(bench_config());
+    assert!(fastest > 300.0, "{fastest} rad/s");
+    assert_eq!(r.node.state(), State::Enabled, "{:?}", r.faults());
+    assert!(r.faults().is_empty(), "{:?}", r.faults());
+    assert!(r.last_duties.enabled, "the bridge drives the motor");
+    let t = r.node.telemetry();
+    assert_eq!(t.i_q_ref_a, 2.0, "current mode follows its setpoint");
+    // The unwired inputs are not measurements: no force, deflection, joint angle or load.
+    assert_eq!(
+        (t.force_n, t.deflection_m, t.joint_pos_rad, t.load_cell_n),
+        (0.0, 0.0, 0.0, 0.0)
+    );
+    assert_eq!((t.joint_vel_rad_s, t.joint_vel_fused_rad_s), (0.0, 0.0));
+    // The same inputs on a fully wired actuator are faults: the floating deflection input
+    // at once, and the spinning motor against a still joint once that check is alone.
+    let (full, _) = spin_bench(Config::default());
+    assert_eq!(
+        full.faults().first(),
+        Some(&FaultCode::DeflectionSensorRange)
+    );
+    let mut c = Config::default();
+    c.elastomer.abs_range_counts = i32::MAX;
+    c.elastomer.disagree_m = 1.0;
+    c.load_cell.check_enabled = false;
+    let (full, _) = spin_bench(c);
+    assert_eq!(full.faults().first(), Some(&FaultCode::MotorEncoderLost));
+    // The overspeed check still runs on the bench: 520 counts per ms = 1595 rad/s > 1587.
+    let mut r = Rig::enabled(bench_config());
+    for _ in 0..3 {
+        r.send(&Message::CurrentSetpoint { i_q_a: 0.0 });
+        spin_ms(&mut r, 520);
+    }
+    assert_eq!(r.faults().first(), Some(&FaultCode::MotorEncoderLost));
+}
+
+fn fault_frames(r: &Rig) -> Vec<(FaultCode, u16)> {
+    r.out
+        .iter()
+        .filter_map(|m| match m {
+            Message::Fault { code, detail, .. } => Some((*code, *detail)),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_bench_node_refuses_the_force_and_joint_modes_with_mode_unavailable() {
+    let refused = [
+        (
+            Message::ForceSetpoint {
+                force_n: 100.0,
+                ff_n: 0.0,
+            },
+            ControlMode::Force,
+        ),
+        (
+            Message::JointPositionSetpoint {
+                pos_rad: 0.1,
+                vel_rad_s: 0.0,
+                ff_torque_nm: 0.0,
+            },
+            ControlMode::JointPosition,
+        ),
+        (
+            Message::JointImpedanceSetpoint {
+                stiffness_nm_per_rad: 100.0,
+                damping_nms_per_rad: 1.0,
+                setpoint_rad: 0.1,
+                ff_torque_nm: 0.0,
+            },
+            ControlMode::JointImpedance,
+        ),
+    ];
+    for (sp, mode) in &refused {
+        // Selected before an enable: refused at once, and the enable after it with it.
+        let mut r = Rig::new(bench_config());
+        r.ms(2);
+        r.send(sp);
+        r.send(&Message::Nmt(NmtCommand::Enable));
+        r.ms(10);
+        assert_eq!(r.node.state(), State::Fault, "{mode:?}");
+        assert_eq!(
+            fault_frames(&r),
+            [(FaultCode::ModeUnavailable, u16::from(mode.number()))],
+            "{mode:?}: one fault frame naming the mode"
+        );
+        assert_eq!(r.node.status().mode, ControlMode::Idle, "not selected");
+        assert!(!r.last_duties.enabled);
+        r.send(&Message::Nmt(NmtCommand::ClearFaults));
+        r.ms(2);
+        assert_eq!(r.node.state(), State::Ready, "{mode:?}: clearable");
+    }
+    // A force setpoint accepted on a full actuator, then the bench wiring written with the
+    // bridge off: the enable itself is refused, before any offset calibration.
+    let mut r = Rig::new(Config::default());
+    r.ms(2);
+    r.send(&refused[0].0);
+    assert_eq!(r.node.status().mode, ControlMode::Force);
+    assert_eq!(
+        r.node.write_param(ParamId::SensorWiring, 1.0),
+        ParamStatus::Accepted
+    );
+    r.send(&Message::Nmt(NmtCommand::Enable));
+    assert_eq!(r.node.state(), State::Fault);
+    assert_eq!(r.faults(), [FaultCode::ModeUnavailable]);
+    // Enabled and spinning in current mode: a force setpoint is refused with the damped stop
+    // (current control and the motor encoder are sound), then the bridge opens.
+    let mut r = Rig::enabled(bench_config());
+    for _ in 0..10 {
+        r.send(&Message::CurrentSetpoint { i_q_a: 1.0 });
+        spin_ms(&mut r, 65);
+    }
+    r.send(&refused[0].0);
+    assert_eq!(r.faults(), [FaultCode::ModeUnavailable]);
+    spin_ms(&mut r, 65);
+    assert!(r.last_duties.enabled, "damping");
+    assert!(
+        r.node.telemetry().i_q_ref_a < 0.0,
+        "it opposes the rotation"
+    );
+    r.ms(250);
+    assert!(!r.last_duties.enabled, "then off");
+    // Current and motor-position modes run.
+    let mut r = Rig::enabled(bench_config());
+    r.stream_ms(
+        50,
+        &Message::MotorPositionSetpoint {
+            pos_rad: 1.0,
+            vel_rad_s: 0.0,
+            current_ff_a: 0.0,
+        },
+    );
+    assert_eq!(r.node.state(), State::Enabled);
+    assert_eq!(r.node.status().mode, ControlMode::MotorPosition);
+    assert!(
+        r.node.telemetry().i_q_ref_a > 0.0,
+        "it drives towards 1 rad"
+    );
+    assert!(r.faults().is_empty());
+}
+
+fn last_bench_flag(r: &Rig) -> Option<bool> {
+    r.out.iter().rev().find_map(|m| match m {
+        Message::Heartbeat { bench, .. } => Some(*bench),
+        _ => None,
+    })
+}
+
+#[test]
+fn the_heartbeat_carries_the_bench_flag() {
+    let mut r = Rig::new(bench_config());
+    r.ms(2);
+    assert_eq!(last_bench_flag(&r), Some(true));
+    assert_eq!(r.node.read_param(ParamId::SensorWiring), 1.0);
+    let mut r = Rig::new(Config::default());
+    r.ms(2);
+    assert_eq!(last_bench_flag(&r), Some(false));
+    // Written over the bus with the bridge off: the next heartbeat says so; refused while
+    // enabled, like every structural parameter.
+    r.send(&Message::ParamWrite {
+        id: ParamId::SensorWiring.number(),
+        value: 1.0,
+    });
+    assert_eq!(
+        r.acks(),
+        [(ParamId::SensorWiring.number(), ParamStatus::Accepted, 1.0)]
+    );
+    r.ms(120);
+    assert_eq!(last_bench_flag(&r), Some(true));
+    let mut r = Rig::enabled(Config::default());
+    assert_eq!(
+        r.node.write_param(ParamId::SensorWiring, 1.0),
+        ParamStatus::NotWhileEnabled
+    );
+}
+
+#[test]
+fn a_leg_joint_refuses_the_bench_parameter_and_boots_a_bench_config_into_fault() {
+    let leg = Config {
+        leg_joint: true,
+        ..Config::default()
+    };
+    let mut r = Rig::new(leg);
+    r.ms(2);
+    r.send(&Message::ParamWrite {
+        id: ParamId::SensorWiring.number(),
+        value: 1.0,
+    });
+    assert_eq!(
+        r.acks(),
+        [(
+            ParamId::SensorWiring.number(),
+            ParamStatus::NotSupported,
+            1.0
+        )]
+    );
+    assert_eq!(r.node.read_param(ParamId::SensorWiring), 0.0, "unchanged");
+    r.ms(120);
+    assert_eq!(last_bench_flag(&r), Some(false));
+    // The whole configuration, restored at boot or set by the board, is refused too.
+    let bench_leg = Config {
+        wiring: crate::config::SensorWiring::MotorOnly,
+        ..leg
+    };
+    assert_eq!(
+        r.node.set_config(bench_leg),
+        Err(crate::config::ConfigError::BenchOnLeg)
+    );
+    let mut r = Rig::new(bench_leg);
+    r.ms(2);
+    assert_eq!(r.node.state(), State::Fault);
+    assert_eq!(r.node.fault(), FaultCode::ConfigInvalid);
+    assert_eq!(last_bench_flag(&r), Some(false), "it runs the defaults");
+}
+
+#[test]
+fn bench_commissioning_ignores_a_floating_deflection_input() {
+    // The force stop of a_loaded_output_stops_commissioning_at_the_force_limit reads the
+    // elastomer; with no deflection sensors wired it must not act on what the inputs float to.
+    let mut r = Rig::new(bench_config());
+    r.ms(2);
+    r.send(&Message::Nmt(NmtCommand::Commission));
+    r.ms(10);
+    r.force.deflection_abs_counts = 73;
+    r.force.deflection_quad_counts = 730;
+    r.ms(50);
+    assert!(r.faults().is_empty(), "{:?}", r.faults());
+    assert_eq!(r.node.state(), State::Commissioning);
+}
+
+#[test]
+fn the_force_samples_thermistor_reaches_the_observer() {
+    use crate::thermal::NtcStatus;
+    let mut c = Config::default();
+    c.thermal.motor_ntc_fitted = true;
+    // A reading 30 K above the housing, held: the winding estimate follows it up.
+    let mut r = Rig::new(c);
+    r.force.motor_ntc_c = 55.0;
+    r.ms(20);
+    let start = r.node.telemetry().winding_temp_c;
+    r.ms(3000);
+    assert_eq!(r.node.motor_ntc_status(), NtcStatus::InUse);
+    let w = r.node.telemetry().winding_temp_c;
+    assert!(w > start + 5.0, "{start} -> {w}");
+    // A wire break: the thermistor is dropped, no fault is raised.
+    r.force.motor_ntc_c = f32::NAN;
+    r.ms(20);
+    assert_eq!(r.node.motor_ntc_status(), NtcStatus::Failed);
+    assert_eq!(r.node.fault(), FaultCode::None);
+    // Not fitted: the same reading is ignored.
+    let mut r = Rig::new(Config::default());
+    r.force.motor_ntc_c = 55.0;
+    r.ms(3000);
+    assert_eq!(r.node.motor_ntc_status(), NtcStatus::NotFitted);
+    assert!((r.node.telemetry().winding_temp_c - 25.0).abs() < 0.5);
 }

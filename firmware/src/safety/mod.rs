@@ -57,7 +57,9 @@ pub const fn reaction(code: FaultCode) -> FaultReaction {
         | FaultCode::HousingOverTemp
         | FaultCode::EmergencyStop
         | FaultCode::DuplicateNodeId
-        | FaultCode::BusOff => FaultReaction::DampThenOff,
+        | FaultCode::BusOff
+        // A refused mode leaves current control and the motor encoder sound.
+        | FaultCode::ModeUnavailable => FaultReaction::DampThenOff,
     }
 }
 

@@ -51,7 +51,8 @@ impl LoadCellCheck {
     pub fn new(c: &crate::config::Config) -> Self {
         let l = &c.load_cell;
         Self {
-            enabled: l.check_enabled,
+            // Not on the bench: an unwired load-cell input is not a measurement.
+            enabled: l.check_enabled && c.wiring.load_cell(),
             tol_n: l.tolerance_n,
             frac: l.tolerance_fraction,
             p: Persistence::new(l.persist_ms * c.rates.force_loop_hz / 1000),
@@ -81,11 +82,18 @@ pub struct MotorEncoderCheck {
 }
 
 impl MotorEncoderCheck {
-    /// From the configuration at the force-loop rate.
+    /// From the configuration at the force-loop rate. The kinematic comparison needs the
+    /// joint encoder and the deflection sensors: on the bench (either unwired) only the
+    /// overspeed check runs.
     pub fn new(c: &crate::config::Config) -> Self {
+        let w = c.wiring;
         Self {
             max_speed: c.motor.max_speed_rad_s,
-            tol: c.joint.encoder_consistency_rad_s,
+            tol: if w.joint_encoder() && w.deflection() {
+                c.joint.encoder_consistency_rad_s
+            } else {
+                0.0
+            },
             p: Persistence::new(c.joint.encoder_consistency_ms * c.rates.force_loop_hz / 1000),
         }
     }

@@ -15,6 +15,17 @@
 //! the soft limit to 0 at the hard limit, where `WindingOverTemp` trips; and, on the measured
 //! housing, linearly from `i_max` at [`HOUSING_DERATE_BAND_K`] below the housing limit to 0 at
 //! it, where `HousingOverTemp` trips. The lower of the two holds.
+//!
+//! **Motor thermistor** (`Config::thermal.motor_ntc_fitted`). When the motor has a stator
+//! thermistor, a third node models it, a first-order lag on the winding,
+//! `dT_s/dt = (T_w − T_s)/τ_s` with τ_s = [`nominal::STATOR_NTC_TIME_CONSTANT_S`], and the
+//! innovation `e = T_ntc − T_s` corrects all three nodes (Luenberger): `T_w += dt L_w e`,
+//! `T_h += dt L_h e`, `T_s += dt L_s e` ([`NTC_GAIN_WINDING_PER_S`] and the others). The
+//! innovation is bounded to ±[`NTC_INNOVATION_MAX_K`]. A reading outside
+//! [`NTC_RANGE_C`], non-finite, or moving more than [`NTC_MAX_STEP_K`] in one observer step is
+//! implausible: the observer drops the thermistor for good (until the next power-up) and runs
+//! on the model alone, as a board without one does ([`NtcStatus::Failed`]); no fault is raised,
+//! because the model is the protection every board without a thermistor already relies on.
 
 pub mod nominal;
 
@@ -27,6 +38,42 @@ pub mod nominal;
 /// current falls, does not carry the housing past its trip (`docs/reliability.md`, row 9 and
 /// the soak).
 pub const HOUSING_DERATE_BAND_K: f32 = 15.0;
+
+/// Correction gain of the winding node, 1/s (chosen 0.3/s ≈ 1.2/τ_w with τ_w = C_w R_wh =
+/// 3.96 s). With the housing held, the winding–sensor error obeys
+/// `s² + (1/τ_w + 1/τ_s + L_s) s + (1/τ_s + L_s)/τ_w + L_w/τ_s = 0`; with τ_s = 2 s and
+/// [`NTC_GAIN_SENSOR_PER_S`] its roots are a near-critically damped pair (ζ ≈ 1) at about
+/// 0.63/s: a steady offset goes in a few seconds, and the 0.2 K reading noise moves the estimate
+/// by hundredths of a kelvin.
+pub const NTC_GAIN_WINDING_PER_S: f32 = 0.3;
+/// Correction gain of the housing node, 1/s (chosen 0.05/s = 0.5/(C_h R_hb), the housing's
+/// 10 s to the measured boundary: it removes the slow part of the error, the coolant node the
+/// observer lacks, without fighting the boundary measurement).
+pub const NTC_GAIN_HOUSING_PER_S: f32 = 0.05;
+/// Correction gain of the sensor node, 1/s (chosen 0.5/s = 1/τ_s: the sensor's own bandwidth,
+/// so that an error of the sensor node alone decays twice as fast as the lag would).
+pub const NTC_GAIN_SENSOR_PER_S: f32 = 0.5;
+/// Bound of the innovation, K: a plausible but wrong reading moves the winding estimate by at
+/// most `dt L_w` × this per step (0.06 K at 10 ms).
+pub const NTC_INNOVATION_MAX_K: f32 = 20.0;
+/// Plausible thermistor readings, °C (chosen: below −40 °C or above 200 °C is an open or a
+/// shorted divider, not a motor: the winding's insulation class ends at 155 °C).
+pub const NTC_RANGE_C: (f32, f32) = (-40.0, 200.0);
+/// Largest plausible change of the reading between two observer steps, K (chosen: 5 K in
+/// 10 ms is 500 K/s; the thermistor lags the winding by τ_s = 2 s, so even a 150 K difference
+/// moves it at 75 K/s, and the 0.2 K noise is far below; a wire break or a spike is not).
+pub const NTC_MAX_STEP_K: f32 = 5.0;
+
+/// What the observer does with the motor thermistor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NtcStatus {
+    /// The configuration says there is none: the model alone.
+    NotFitted,
+    /// Fitted and plausible: it corrects the estimate.
+    InUse,
+    /// Fitted, but a reading was implausible: the model alone until the next power-up.
+    Failed,
+}
 
 use crate::config::Config;
 use crate::fastmath;
@@ -69,6 +116,12 @@ pub struct ThermalObserver {
     i_max: f32,
     primed: bool,
     est: ThermalEstimate,
+    /// Sensor node (the thermistor's lag), °C.
+    sensor_c: f32,
+    inv_tau_s: f32,
+    ntc: NtcStatus,
+    /// Last accepted reading, °C (NaN before the first).
+    last_ntc_c: f32,
 }
 
 impl ThermalObserver {
@@ -100,6 +153,14 @@ impl ThermalObserver {
                 time_to_derate_s: f32::INFINITY,
                 ..ThermalEstimate::default()
             },
+            sensor_c: 0.0,
+            inv_tau_s: 1.0 / nominal::STATOR_NTC_TIME_CONSTANT_S,
+            ntc: if t.motor_ntc_fitted {
+                NtcStatus::InUse
+            } else {
+                NtcStatus::NotFitted
+            },
+            last_ntc_c: f32::NAN,
         }
     }
 
@@ -107,12 +168,19 @@ impl ThermalObserver {
     /// estimate is state and stays (the winding does not cool down because a parameter
     /// changed), with the current limit re-evaluated at the present winding temperature.
     pub fn configure(&mut self, c: &Config) {
+        let failed = self.ntc == NtcStatus::Failed;
         *self = Self {
             primed: self.primed,
             est: self.est,
             boundary_c: self.boundary_c,
+            sensor_c: self.sensor_c,
+            last_ntc_c: self.last_ntc_c,
             ..Self::new(c)
         };
+        // A parameter write does not mend a wire.
+        if failed && self.ntc == NtcStatus::InUse {
+            self.ntc = NtcStatus::Failed;
+        }
         self.est.current_limit_a = self.limit();
     }
 
@@ -134,6 +202,7 @@ impl ThermalObserver {
             if w.is_finite() && h.is_finite() {
                 self.est.winding_c = w;
                 self.est.housing_c = h;
+                self.sensor_c = w;
                 self.est.current_limit_a = self.limit();
                 self.primed = true;
             }
@@ -144,6 +213,16 @@ impl ThermalObserver {
     pub fn temperatures(&self) -> Option<(f32, f32)> {
         self.primed
             .then_some((self.est.winding_c, self.est.housing_c))
+    }
+
+    /// What the observer does with the motor thermistor.
+    pub fn ntc_status(&self) -> NtcStatus {
+        self.ntc
+    }
+
+    /// The sensor node's temperature, °C: what the model expects the thermistor to read.
+    pub fn sensor_c(&self) -> f32 {
+        self.sensor_c
     }
 
     /// The observer runs once every this many force steps.
@@ -167,23 +246,43 @@ impl ThermalObserver {
     }
 
     /// One step with the mean `i_d² + i_q²` over the step (A²) and the measured boundary
-    /// temperature. Returns true when the hard limit is reached.
+    /// temperature, without a thermistor reading. Returns true when the hard limit is reached.
     pub fn step(&mut self, i_sq_a2: f32, boundary_c: f32) -> bool {
+        self.step_with_ntc(i_sq_a2, boundary_c, f32::NAN)
+    }
+
+    /// [`Self::step`] with the motor thermistor's reading, °C; the reading is ignored unless
+    /// the configuration says a thermistor is fitted and it has stayed plausible.
+    pub fn step_with_ntc(&mut self, i_sq_a2: f32, boundary_c: f32, ntc_c: f32) -> bool {
         let i2 = fastmath::finite_or(i_sq_a2, 0.0).max(0.0);
         let tb = fastmath::finite_or(boundary_c, self.est.housing_c);
         self.boundary_c = tb;
         if !self.primed {
             self.est.winding_c = tb;
             self.est.housing_c = tb;
+            self.sensor_c = tb;
             self.primed = true;
         }
+        let innovation = self.innovation(ntc_c);
         let tw = self.est.winding_c;
         let th = self.est.housing_c;
+        let ts = self.sensor_c;
         let p = 1.5 * self.phase_resistance_ohm(tw).max(0.0) * i2;
         let q_wh = (tw - th) * self.inv_rwh;
         let q_hb = (th - tb) * self.inv_rhb;
-        self.est.winding_c = fastmath::clamp_sym(tw + self.dt * self.inv_cw * (p - q_wh), 1.0e4);
-        self.est.housing_c = fastmath::clamp_sym(th + self.dt * self.inv_ch * (q_wh - q_hb), 1.0e4);
+        let dt = self.dt;
+        self.est.winding_c = fastmath::clamp_sym(
+            tw + dt * (self.inv_cw * (p - q_wh) + NTC_GAIN_WINDING_PER_S * innovation),
+            1.0e4,
+        );
+        self.est.housing_c = fastmath::clamp_sym(
+            th + dt * (self.inv_ch * (q_wh - q_hb) + NTC_GAIN_HOUSING_PER_S * innovation),
+            1.0e4,
+        );
+        self.sensor_c = fastmath::clamp_sym(
+            ts + dt * ((tw - ts) * self.inv_tau_s + NTC_GAIN_SENSOR_PER_S * innovation),
+            1.0e4,
+        );
         self.est.loss_w = p;
         self.est.current_limit_a = self.limit();
         // Derating on the housing is derating now, whatever the winding's time to its limit.
@@ -193,6 +292,23 @@ impl ThermalObserver {
             self.time_to_derate(i2)
         };
         self.est.winding_c >= self.hard
+    }
+
+    /// The bounded innovation of a reading against the sensor node, K (0 when the thermistor
+    /// is not fitted or not plausible); an implausible reading drops the thermistor.
+    fn innovation(&mut self, ntc_c: f32) -> f32 {
+        if self.ntc != NtcStatus::InUse {
+            return 0.0;
+        }
+        let in_range = ntc_c >= NTC_RANGE_C.0 && ntc_c <= NTC_RANGE_C.1; // false for NaN
+        let steady =
+            !self.last_ntc_c.is_finite() || (ntc_c - self.last_ntc_c).abs() <= NTC_MAX_STEP_K;
+        if !(in_range && steady) {
+            self.ntc = NtcStatus::Failed;
+            return 0.0;
+        }
+        self.last_ntc_c = ntc_c;
+        (ntc_c - self.sensor_c).clamp(-NTC_INNOVATION_MAX_K, NTC_INNOVATION_MAX_K)
     }
 
     /// Current limit at winding temperature `t_c`.
@@ -357,5 +473,87 @@ mod tests {
         assert_eq!(o.estimate().current_limit_a, 0.0);
         // The winding is cold: the housing alone set these limits.
         assert!(o.limit_at(o.estimate().winding_c) > 0.5 * i_max);
+    }
+
+    fn fitted() -> Config {
+        let mut c = cfg();
+        c.thermal.motor_ntc_fitted = true;
+        c
+    }
+
+    #[test]
+    fn the_thermistor_pulls_a_wrong_winding_estimate_at_the_gains_rate() {
+        // The model believes 80 °C everywhere (a wrong history), the boundary agrees, no
+        // current: the model alone stays at 80 °C; the thermistor reads 65 °C.
+        let (t0, wrong, meas) = (80.0_f32, 80.0_f32, 65.0_f32);
+        let run = |c: &Config, n: usize| {
+            let mut o = ThermalObserver::new(c);
+            o.restore(Some((wrong, t0)));
+            let mut w = [0.0_f32; 2];
+            for k in 0..n {
+                o.step_with_ntc(0.0, t0, meas);
+                if k == 0 {
+                    w[0] = o.estimate().winding_c;
+                }
+            }
+            w[1] = o.estimate().winding_c;
+            (o, w)
+        };
+        let (o, [first, _]) = run(&fitted(), 1);
+        // First step: the model terms are zero, so the move is dt L_w e exactly.
+        let want = wrong + o.dt_s() * NTC_GAIN_WINDING_PER_S * (meas - wrong);
+        assert!((first - want).abs() < 1e-4, "{first} vs {want}");
+        // The boundary (80 °C) and the thermistor (65 °C) disagree: the estimate settles where
+        // the gains weigh them, from the three nodes' steady state:
+        // s = (w + a y)/(1 + a), a = τ_s L_s; w − h = τ_w L_w e; h − b = R_hb (τ_w L_w/R_wh
+        // + C_h L_h) e; so w = (b + g y)/(1 + g), g = (τ_w L_w + R_hb (τ_w L_w/R_wh + C_h L_h))/(1 + a).
+        let t = &fitted().thermal;
+        let tau_w = t.winding_capacity_j_per_k * t.winding_housing_k_per_w;
+        let a = nominal::STATOR_NTC_TIME_CONSTANT_S * NTC_GAIN_SENSOR_PER_S;
+        let tl = tau_w * NTC_GAIN_WINDING_PER_S;
+        let g = (tl
+            + t.housing_boundary_k_per_w
+                * (tl / t.winding_housing_k_per_w
+                    + t.housing_capacity_j_per_k * NTC_GAIN_HOUSING_PER_S))
+            / (1.0 + a);
+        let settled = (t0 + g * meas) / (1.0 + g);
+        let (o, [_, after]) = run(&fitted(), (5.0 / o.dt_s()) as usize);
+        assert_eq!(o.ntc_status(), NtcStatus::InUse);
+        // About 0.63/s: within 1.5 K of it after 5 s, at it after 60 s.
+        assert!((after - settled).abs() < 1.5, "{after} vs {settled}");
+        let (o, [_, end]) = run(&fitted(), (60.0 / o.dt_s()) as usize);
+        assert!((end - settled).abs() < 0.05, "{end} vs {settled}");
+        // Not fitted: the reading is ignored and the estimate stays.
+        let (o, [_, alone]) = run(&cfg(), (60.0 / o.dt_s()) as usize);
+        assert_eq!(o.ntc_status(), NtcStatus::NotFitted);
+        assert!((alone - wrong).abs() < 1e-3, "{alone}");
+    }
+
+    #[test]
+    fn an_implausible_thermistor_is_dropped_for_the_model() {
+        for bad in [f32::NAN, -55.0, 230.0] {
+            let mut o = ThermalObserver::new(&fitted());
+            o.step_with_ntc(0.0, 25.0, 25.0);
+            o.step_with_ntc(0.0, 25.0, bad);
+            assert_eq!(o.ntc_status(), NtcStatus::Failed, "{bad}");
+        }
+        // A step faster than the sensor can move (a wire break to a plausible value).
+        let mut o = ThermalObserver::new(&fitted());
+        o.step_with_ntc(0.0, 25.0, 25.0);
+        o.step_with_ntc(0.0, 25.0, 25.0 + 0.5 * NTC_MAX_STEP_K);
+        assert_eq!(o.ntc_status(), NtcStatus::InUse);
+        o.step_with_ntc(0.0, 25.0, 27.5 + 1.5 * NTC_MAX_STEP_K);
+        assert_eq!(o.ntc_status(), NtcStatus::Failed);
+        // From then on the model alone: a cold reading no longer pulls the estimate, and a
+        // reconfiguration does not bring the thermistor back.
+        let mut m = ThermalObserver::new(&cfg());
+        m.restore(o.temperatures());
+        for _ in 0..1000 {
+            o.step_with_ntc(100.0, 25.0, 25.0);
+            m.step(100.0, 25.0);
+        }
+        assert_eq!(o.estimate().winding_c, m.estimate().winding_c);
+        o.configure(&fitted());
+        assert_eq!(o.ntc_status(), NtcStatus::Failed);
     }
 }

@@ -33,6 +33,10 @@ pub const C_W_J_PER_K: f32 = WINDING_TIME_CONSTANT_S / R_WH_K_PER_W;
 pub const R_HA_K_PER_W: f32 = 12.0;
 /// Housing heat capacity, J/K (`MOTOR_TIME_CONSTANT_S / R_HA_K_PER_W` = 103 J/K).
 pub const C_H_J_PER_K: f32 = MOTOR_TIME_CONSTANT_S / R_HA_K_PER_W;
+/// Time constant of the stator thermistor against the winding, s (chosen: a bead thermistor
+/// potted into the end winding follows the copper within a few seconds; the simulator's reading
+/// and the observer's sensor node both use it, docs/sim.md "Thermal network").
+pub const STATOR_NTC_TIME_CONSTANT_S: f32 = 2.0;
 
 #[cfg(test)]
 mod tests {

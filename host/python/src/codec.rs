@@ -13,7 +13,7 @@
 //!
 //! Nested structures come out flat (`NodeStatus` becomes `state`, `mode`, `controller`,
 //! `fault`; the classic telemetry slot becomes `slot` plus the one slow field it carries), and
-//! `GroupSetpoint` also carries `group`, the low id bits.
+//! `GroupSetpoint` and `GroupSetpointFd` also carry `group`, the low id bits.
 
 use std::collections::HashMap;
 
@@ -274,10 +274,11 @@ impl FieldSink for Collect {
 
 /// Flattens a message into `(field name, value)` pairs with the schema's signal names.
 ///
-/// `GroupSetpoint` also carries `group` (the low id bits, not a payload field).
+/// `GroupSetpoint` and `GroupSetpointFd` also carry `group` (the low id bits, not a payload
+/// field).
 pub fn message_to_fields(msg: &Message) -> Vec<(&'static str, Value)> {
     let mut c = Collect(Vec::new());
-    if let Message::GroupSetpoint { group, .. } = msg {
+    if let Message::GroupSetpoint { group, .. } | Message::GroupSetpointFd { group, .. } = msg {
         c.0.push((GROUP, Value::Int(i64::from(*group))));
     }
     match msg.write(&mut c) {
@@ -554,6 +555,7 @@ mod tests {
             },
             Message::Heartbeat {
                 status,
+                bench: true,
                 uptime_ms: 99,
                 instance: 0xbeef,
             },

@@ -30,7 +30,7 @@ def sample_fields(kind: str, slot: int = 0) -> dict:
         else:
             # 37 counts, negative where the field is signed.
             out[f["name"]] = (-37 if f["signed"] else 37) * f["scale"]
-    if kind == "GroupSetpoint":
+    if kind in ("GroupSetpoint", "GroupSetpointFd"):
         out["group"] = 5
     return out
 
@@ -87,13 +87,23 @@ def test_heartbeat_carries_the_instance_nonce() -> None:
     """The golden heartbeat of docs/protocol.md: the 16-bit instance nonce in bytes 6..8, which
     tells two nodes with the same id apart."""
     m = vlca.encode("Heartbeat", node=1, state="enabled", mode="force", controller="pd_m_dob",
-                    fault="none", uptime_ms=1000, instance=0xBEEF)
+                    fault="none", bench=0, uptime_ms=1000, instance=0xBEEF)
     assert (m.arbitration_id, bytes(m.data)) == (0x301, bytes.fromhex("d200e8030000efbe"))
     d = vlca.decode(m)
     assert d.fields["instance"] == 0xBEEF and d.fields["uptime_ms"] == 1000
+    assert d.fields["bench"] == 0
     with pytest.raises(vlca.EncodeError):
         vlca.encode("Heartbeat", node=1, state="enabled", mode="force", controller="pd_m_dob",
-                    fault="none", uptime_ms=1000, instance=0x10000)
+                    fault="none", bench=0, uptime_ms=1000, instance=0x10000)
+
+
+def test_heartbeat_carries_the_bench_flag() -> None:
+    """The bench configuration's golden heartbeat of docs/protocol.md: the top bit of the fault
+    byte."""
+    m = vlca.encode("Heartbeat", node=1, state="ready", mode="current", controller="pd_m",
+                    fault="none", bench=1, uptime_ms=1000, instance=0xBEEF)
+    assert (m.arbitration_id, bytes(m.data)) == (0x301, bytes.fromhex("4980e8030000efbe"))
+    assert vlca.decode(m).fields["bench"] == 1
 
 
 @pytest.mark.parametrize("kind", sorted(vlca.MESSAGES))

@@ -79,6 +79,7 @@ pub fn run(ctx: &Ctx, a: DemoArgs) -> Result<i32> {
         ideal: false,
         // A private bus: nothing else answers there.
         instance_seed: None,
+        update_key: None,
     };
     let mut sim = serve::build(&setup)?;
     let sim_bus = IceoryxBus::open_serving(&bus_name)?;

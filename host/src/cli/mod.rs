@@ -1,9 +1,13 @@
 //! Command-line definitions and dispatch.
 
 pub mod args;
+#[cfg(feature = "zenoh")]
+mod bridge;
 #[cfg(feature = "sim")]
 mod calibrate;
 mod demo;
+mod flash_bus;
+mod foxglove;
 mod image;
 mod monitor;
 mod nmt;
@@ -101,11 +105,17 @@ enum Command {
     Sysid(sysid::SysidArgs),
     /// Plot time series from an MCAP recording to PNG.
     Plot(plot::PlotArgs),
-    /// Check a firmware image's header and flash it with probe-rs.
+    /// Check a firmware image's header and flash it with probe-rs, or update nodes over the
+    /// bus (`--node N|all --sig SIGFILE --key PUBKEY`).
     Flash(vlca_host::flash::FlashArgs),
     /// Update keys and image signatures: keygen, sign, verify.
     #[command(subcommand)]
     Image(image::ImageCommand),
+    /// Bridges to other middleware: `zenoh`, the nodes in ROS 2 through rmw_zenoh
+    /// (docs/ros2.md).
+    #[cfg(feature = "zenoh")]
+    #[command(subcommand)]
+    Bridge(bridge::BridgeCommand),
 }
 
 /// After a first stop signal, how long further signals are absorbed while the safe stop runs.
@@ -207,10 +217,15 @@ pub fn run(cli: Cli) -> Result<i32> {
         Command::Plot(a) => plot::run(&ctx, a),
         Command::Flash(a) => flash(&ctx, a),
         Command::Image(c) => image::run(&ctx, c),
+        #[cfg(feature = "zenoh")]
+        Command::Bridge(c) => bridge::run(&ctx, c),
     }
 }
 
 fn flash(ctx: &Ctx, a: vlca_host::flash::FlashArgs) -> Result<i32> {
+    if a.node.is_some() {
+        return flash_bus::run(ctx, &a);
+    }
     let r = vlca_host::flash::run(&a)?;
     if ctx.json {
         print_json(&serde_json::json!({

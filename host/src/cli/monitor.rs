@@ -37,6 +37,8 @@ pub struct MonitorArgs {
     /// protocol messages.
     #[arg(long, value_delimiter = ',', value_parser = message_names())]
     pub only: Vec<String>,
+    #[command(flatten)]
+    pub live: super::foxglove::LiveArgs,
 }
 
 /// Frames that no protocol message decodes, for `--only`.
@@ -62,11 +64,14 @@ struct Watched {
     book: TelemetryBook,
 }
 
-/// The next frame of any bus, with the bus's index and when it arrived; waits up to 50 ms. One
+/// The next frame of any bus, with the bus's index and when it arrived; waits up to `wait`. One
 /// bus is waited on directly; several each have their own I/O thread and are polled in turn.
-fn next_frame(w: &mut [Watched]) -> Result<Option<(usize, Instant, CanFrame)>, HostError> {
+fn next_frame(
+    w: &mut [Watched],
+    wait: Duration,
+) -> Result<Option<(usize, Instant, CanFrame)>, HostError> {
     if let [one] = w {
-        let f = one.bus.recv_timeout(Duration::from_millis(50))?;
+        let f = one.bus.recv_timeout(wait)?;
         return Ok(f.map(|f| (0, one.bus.rx_stamp().unwrap_or_else(Instant::now), f)));
     }
     let start = Instant::now();
@@ -77,7 +82,7 @@ fn next_frame(w: &mut [Watched]) -> Result<Option<(usize, Instant, CanFrame)>, H
             }
         }
         let waited = start.elapsed();
-        if waited >= Duration::from_millis(50) {
+        if waited >= wait {
             return Ok(None);
         }
         if waited < SPIN_BEFORE_SLEEP {
@@ -92,6 +97,11 @@ fn next_frame(w: &mut [Watched]) -> Result<Option<(usize, Instant, CanFrame)>, H
 pub fn run(ctx: &Ctx, a: MonitorArgs) -> Result<i32> {
     let map = &ctx.buses;
     let several = map.buses.len() > 1;
+    // Before any bus opens: a bad or non-loopback address is a usage error (exit 2).
+    let names: Vec<Option<String>> = map.buses.iter().map(|b| b.name.clone()).collect();
+    let mut live = a.live.start(&names)?;
+    // The live view's parameter requests wait for the loop: wake it often.
+    let wait = Duration::from_millis(if live.is_some() { 2 } else { 50 });
     let mut w = Vec::new();
     for (i, entry) in map.buses.iter().enumerate() {
         let raw = vlca_host::transport::open(&entry.spec)
@@ -116,7 +126,14 @@ pub fn run(ctx: &Ctx, a: MonitorArgs) -> Result<i32> {
     let end = a.duration.map(|d| start + Duration::from_secs_f64(d));
     let mut last_table = Instant::now();
     while !ctx.stopped() && end.is_none_or(|e| Instant::now() < e) {
-        let Some((i, at, f)) = next_frame(&mut w)? else {
+        let next = next_frame(&mut w, wait)?;
+        if let Some(l) = live.as_mut() {
+            if let Some((i, at, f)) = &next {
+                l.frame(*i, vlca_host::session::host_ns(*at), f);
+            }
+            l.poll(&mut |i, f| Ok(w[i].bus.send(f)?))?;
+        }
+        let Some((i, at, f)) = next else {
             continue;
         };
         w[i].book.update(&f);
@@ -165,6 +182,9 @@ pub fn run(ctx: &Ctx, a: MonitorArgs) -> Result<i32> {
             }
         }
     }
+    if let Some(l) = live {
+        l.stop();
+    }
     Ok(exit::OK)
 }
 
@@ -177,6 +197,7 @@ fn print_table(ctx: &Ctx, b: &Watched, t_s: f64) {
             // The same clock as the candump lines: seconds since the start.
             if let Some(o) = v.as_object_mut() {
                 o.insert("t_s".into(), serde_json::json!(t_s));
+                o.insert("bench".into(), b.book.bench.contains(n).into());
                 if let Some(name) = &b.name {
                     o.insert("bus".into(), name.clone().into());
                 }
@@ -193,8 +214,14 @@ fn print_table(ctx: &Ctx, b: &Watched, t_s: f64) {
                 Some(name) => format!("{name}/{n}"),
                 None => format!("{n:>2}"),
             };
+            // The bench configuration reports no force or joint angle: say so in the row.
+            let bench = if b.book.bench.contains(n) {
+                " bench"
+            } else {
+                ""
+            };
             println!(
-                "node {at} {:<8} fault {:<12} F {:>8.1} N  q {:>7.3} rad  i_q {:>6.2} A  T_w {:>5.1} C  T_h {:>5.1} C{dup}",
+                "node {at}{bench} {:<8} fault {:<12} F {:>8.1} N  q {:>7.3} rad  i_q {:>6.2} A  T_w {:>5.1} C  T_h {:>5.1} C{dup}",
                 t.status.state.name(), t.status.fault.name(), t.force_n,
                 t.joint_pos_rad, t.i_q_a, t.winding_temp_c, t.housing_temp_c
             );

@@ -81,7 +81,7 @@ pub fn run(ctx: &Ctx, a: ScanArgs) -> Result<i32> {
         }));
     } else {
         println!(
-            "{}node  firmware  protocol hash  instance",
+            "{}node  firmware  protocol hash  instance  config",
             if named { "bus       " } else { "" }
         );
         for (i, found) in &per_bus {
@@ -96,7 +96,7 @@ pub fn run(ctx: &Ctx, a: ScanArgs) -> Result<i32> {
                         .join(",")
                 };
                 println!(
-                    "{}{:>4}  {:<8}  0x{:08x}     {inst}{}{}",
+                    "{}{:>4}  {:<8}  0x{:08x}     {inst:<8}  {}{}{}",
                     if named {
                         format!("{:<10}", label(*i))
                     } else {
@@ -105,6 +105,9 @@ pub fn run(ctx: &Ctx, a: ScanArgs) -> Result<i32> {
                     n.node,
                     n.firmware,
                     n.protocol_hash,
+                    // The bench configuration (only the motor's sensors wired) is named; an
+                    // actuator with every sensor says so too.
+                    if n.bench { "bench" } else { "full" },
                     if n.hash_matches { "" } else { "  <- MISMATCH" },
                     if n.duplicate_id {
                         "  <- DUPLICATE ID"

@@ -67,6 +67,12 @@ pub struct SimArgs {
     /// Simulated seconds per wall second.
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
+    /// Serve boards that take firmware updates over the bus (`vlca flash --bus`), trusting
+    /// this Ed25519 public key file (`vlca image keygen`): each actuator gets a simulated
+    /// STM32G431 flash (16 KiB active partition) holding a sealed image of version 1.0.0, and
+    /// reboots through embassy-boot when an update asks for it. Actuators only.
+    #[arg(long, value_name = "PUBKEY")]
+    pub update_key: Option<std::path::PathBuf>,
 }
 
 impl SimArgs {
@@ -75,6 +81,15 @@ impl SimArgs {
         vlca_host::client::node_id(self.node)?;
         if !(self.speed > 0.0 && self.speed.is_finite()) {
             return Err(vlca_host::HostError::Input("--speed must be > 0".into()));
+        }
+        if self.update_key.is_some()
+            && self.nodes.is_none()
+            && self.model != Some(Model::Actuator)
+            && self.buses.is_none()
+        {
+            return Err(vlca_host::HostError::Input(
+                "--update-key serves updatable actuators: add --nodes N or --model actuator".into(),
+            ));
         }
         if self.model == Some(Model::Leg) && (self.buses.is_some() || self.nodes.is_some()) {
             return Err(vlca_host::HostError::Input(
@@ -97,6 +112,14 @@ impl SimArgs {
             seed: self.seed,
             ideal: self.ideal,
             instance_seed: Some(process_instance_seed()),
+            update_key: match &self.update_key {
+                Some(p) => Some(
+                    vlca_host::image_sign::read_public_key(p)
+                        .map_err(|e| vlca_host::HostError::file(p, e))?
+                        .to_bytes(),
+                ),
+                None => None,
+            },
         })
     }
 }

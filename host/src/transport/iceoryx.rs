@@ -395,6 +395,12 @@ impl Transport for IceoryxBus {
         true
     }
 
+    /// The virtual bus carries FD frames, and the simulator's nodes run the firmware core,
+    /// which takes the setpoints' FD forms.
+    fn fd_setpoints(&self) -> bool {
+        true
+    }
+
     fn lost_frames(&self) -> u64 {
         self.lost
     }

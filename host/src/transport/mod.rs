@@ -125,8 +125,17 @@ pub trait Transport: Send {
         Ok(self.try_recv()?.map(|f| (UNKNOWN_ORIGIN, f)))
     }
 
-    /// True when the bus carries CAN FD frames (up to 64 data bytes).
+    /// True when the transport can carry CAN FD frames (up to 64 data bytes).
     fn supports_fd(&self) -> bool;
+
+    /// True when the bus runs CAN FD, so that every node on it takes FD frames: then a
+    /// [`crate::session::Session`] sends the setpoints' CAN FD forms, with their sequence
+    /// counter (docs/protocol.md, "End-to-end protection"). Stricter than
+    /// [`Transport::supports_fd`]: an FD-capable adapter on a bus of classic-only nodes (the
+    /// boards' FDCAN runs classic CAN) must keep to classic frames. Default: false.
+    fn fd_setpoints(&self) -> bool {
+        false
+    }
 
     /// Frames the transport knows it lost (for example a full receive buffer); 0 when it cannot
     /// tell.

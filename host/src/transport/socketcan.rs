@@ -51,6 +51,20 @@ enum Sock {
 pub struct SocketCanBus {
     spec: String,
     sock: Sock,
+    /// The interface is configured for CAN FD ([`Transport::fd_setpoints`]).
+    fd_bus: bool,
+}
+
+/// The MTU of a CAN interface configured for CAN FD (`CANFD_MTU`, linux/can.h); a classic one
+/// has 16 (`CAN_MTU`).
+const CANFD_MTU: u32 = 72;
+
+/// Whether interface `iface` has the CAN FD MTU (read from sysfs; false when unreadable).
+fn fd_configured(iface: &str) -> bool {
+    std::fs::read_to_string(format!("/sys/class/net/{iface}/mtu"))
+        .ok()
+        .and_then(|s| s.trim().parse::<u32>().ok())
+        == Some(CANFD_MTU)
 }
 
 impl SocketCanBus {
@@ -77,7 +91,8 @@ impl SocketCanBus {
             Sock::Classic(s) => s.set_nonblocking(true),
         };
         nb.map_err(open_err)?;
-        Ok(Self { spec, sock })
+        let fd_bus = matches!(sock, Sock::Fd(_)) && fd_configured(iface);
+        Ok(Self { spec, sock, fd_bus })
     }
 }
 
@@ -145,6 +160,13 @@ impl Transport for SocketCanBus {
 
     fn supports_fd(&self) -> bool {
         matches!(self.sock, Sock::Fd(_))
+    }
+
+    /// Only on an interface configured for CAN FD (`ip link set IFACE type can ... dbitrate
+    /// ... fd on`, which makes its MTU 72): the bus is then FD, and so are its nodes. An FD
+    /// socket on a classic interface (MTU 16) keeps to classic setpoints.
+    fn fd_setpoints(&self) -> bool {
+        self.fd_bus
     }
 
     fn describe(&self) -> String {

@@ -41,6 +41,36 @@ pub struct Counts {
     pub log: String,
 }
 
+/// Goal of the current step, QEMU instructions (docs/flashing.md, "Instruction counts"): a
+/// tenth of the core cycles in a 40 kHz period, for scale.
+pub const CURRENT_GOAL: f64 = 425.0;
+/// Goal of the force step, QEMU instructions (same).
+pub const FORCE_GOAL: f64 = 2000.0;
+
+impl Counts {
+    /// The instruction-count table of docs/performance.md (its `pil` section, written by
+    /// `performance-report`); `documented_instruction_counts_are_current` looks for it.
+    pub fn performance_table(&self) -> String {
+        let goal = |v: f64, g: f64| format!("≤ {g:.0}: {}", if v <= g { "met" } else { "MISSED" });
+        format!(
+            "| QEMU mps2-an386 Cortex-M4F, `-icount shift=0` | instructions | goal |\n\
+             |---|---|---|\n\
+             | `current_step`, mean per call | {:.0} | {} |\n\
+             | `current_step`, longest single call (to within {:.0}) | {:.0} | - |\n\
+             | `force_step` (PD_m + DOB, force mode), mean per call | {:.0} | {} |\n\
+             | `force_step`, longest single call (to within {:.0}) | {:.0} | - |\n",
+            self.current_step,
+            goal(self.current_step, CURRENT_GOAL),
+            self.per_tick,
+            self.current_worst,
+            self.force_step,
+            goal(self.force_step, FORCE_GOAL),
+            self.per_tick,
+            self.force_worst,
+        )
+    }
+}
+
 /// Builds and boots the QEMU image and measures the two steps.
 pub fn run() -> anyhow::Result<Counts> {
     let image = qemu::build_image()?;

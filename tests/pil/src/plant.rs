@@ -45,6 +45,8 @@ impl Plant for SmallPlant {
             joint_pos_rad: joint_rad.unwrap_or(0.0),
             load_cell_n: a.force_n(),
             housing_c: 25.0,
+            // No thermistor on this plant's motor (its sensors read none).
+            stator_ntc_c: 25.0,
             // One pole pair, encoder zero at the electrical zero (the factory's board).
             electrical_rad: a.theta_rad,
         }

@@ -281,6 +281,22 @@ pub fn boards_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../firmware/boards")
 }
 
+/// The `--config` value that `firmware/boards/build-all.sh` passes too: it remaps the checkout
+/// and the cargo home out of the images' source paths, so that an image's size depends only on
+/// its sources, and the two builds share one set of fingerprints.
+pub fn remap_config() -> anyhow::Result<String> {
+    let root = boards_dir().join("../..").canonicalize()?;
+    let cargo_home = std::env::var_os("CARGO_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cargo")))
+        .ok_or_else(|| anyhow::anyhow!("neither CARGO_HOME nor HOME is set"))?;
+    Ok(format!(
+        "target.thumbv7em-none-eabihf.rustflags=[\"--remap-path-prefix={}=.\", \"--remap-path-prefix={}=/cargo\"]",
+        root.display(),
+        cargo_home.display()
+    ))
+}
+
 /// Builds the QEMU image (`cargo build --release` in its own workspace, with its own target
 /// directory), seals a copy and returns the copy's path.
 pub fn build_image() -> anyhow::Result<PathBuf> {
@@ -290,7 +306,7 @@ pub fn build_image() -> anyhow::Result<PathBuf> {
         .unwrap_or_else(|| crate_dir.join("target"));
     let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
         .current_dir(&crate_dir)
-        .args(["build", "--release"])
+        .args(["build", "--release", "--config", &remap_config()?])
         .env("CARGO_TARGET_DIR", &target_dir)
         // The outer cargo's settings must not leak into the inner, different-target build.
         .env_remove("RUSTFLAGS")

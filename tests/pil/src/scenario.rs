@@ -150,8 +150,14 @@ pub fn rates(sc: &Scenario) -> Rates {
 
 /// Runs the scenario against `core` (lent: the caller keeps it, to quit an emulator).
 pub fn run<C: ControlCore>(core: &mut C, sc: &Scenario) -> anyhow::Result<Trace> {
+    // The nominal plant (`Spread::IDEAL`): this harness compares the core on the emulated chip
+    // with the same core on the host, step for step, and its tracking check only shows that the
+    // loop really ran. In the default world the calibration spread's static error alone puts the
+    // true force 12.0 N (6 %) off a 200 N step, beyond that check's 5 %; the plant-in-the-loop
+    // suites measure that world (docs/sim.md, "Spread").
     let cfg = ActuatorSimConfig {
         rates: rates(sc),
+        spread: vlca_sim::spread::Spread::IDEAL,
         ..ActuatorSimConfig::default()
     };
     match sc.plant {

@@ -114,4 +114,11 @@ fn documented_instruction_counts_are_current() {
             "docs/flashing.md is stale: it must contain \"{row}\""
         );
     }
+    let perf = include_str!("../../../docs/performance.md");
+    let table = c.performance_table();
+    assert!(
+        perf.contains(&table),
+        "docs/performance.md is stale: its `pil` section must be\n{table}\n\
+         (`cargo run -p vlca-tests --bin performance-report -- --only pil`)"
+    );
 }

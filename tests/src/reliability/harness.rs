@@ -11,8 +11,10 @@
 use vlca_firmware::node::NodeTelemetry;
 use vlca_firmware::safety::state::{legal, State};
 use vlca_firmware::Instant;
+use vlca_protocol::e2e::{self, counter_slot, COUNTER_SLOTS};
 use vlca_protocol::{
-    decode, encode, FaultCode, Message, NmtCommand, NodeId, NodeState, ParamId, ParamStatus,
+    decode, encode, CanFrame, FaultCode, Message, NmtCommand, NodeId, NodeState, ParamId,
+    ParamStatus,
 };
 use vlca_sim::{ActuatorSim, ActuatorSimConfig, SimError};
 
@@ -73,6 +75,13 @@ pub struct Bench {
     pub peak_bus_v: f64,
     /// Largest |true elastomer force| seen, N.
     pub peak_force_n: f64,
+    /// Send setpoints in their CAN FD forms, each kind with its own sequence counter (what a
+    /// host session does on an FD bus; docs/protocol.md, "End-to-end protection").
+    pub fd_setpoints: bool,
+    /// The next counter of each FD setpoint kind ([`vlca_protocol::e2e::counter_slot`]).
+    fd_counters: [u8; COUNTER_SLOTS],
+    /// The last frame queued to the node.
+    pub last_frame: Option<CanFrame>,
     last: (State, FaultCode),
 }
 
@@ -95,6 +104,9 @@ impl Bench {
             peak_winding_c: f64::NEG_INFINITY,
             peak_bus_v: 0.0,
             peak_force_n: 0.0,
+            fd_setpoints: false,
+            fd_counters: [0; COUNTER_SLOTS],
+            last_frame: None,
             last,
         })
     }
@@ -119,11 +131,25 @@ impl Bench {
         self.sim.node().telemetry()
     }
 
-    /// Queues one message to the node as a classic frame.
+    /// Queues one message to the node: a setpoint in its CAN FD form with the next counter of
+    /// its kind when [`Bench::fd_setpoints`] is set, everything else as a classic frame.
     pub fn send(&mut self, msg: &Message) -> Result<(), BenchError> {
-        let frame = encode(self.node, msg, false)
-            .map_err(|e| BenchError::Encode(format!("{msg:?}: {e:?}")))?;
+        let fd = match e2e::fd_form(msg, 0).and_then(|m| counter_slot(&m)) {
+            Some((slot, _)) if self.fd_setpoints => self.fd_counters.get_mut(slot).map(|c| {
+                let counter = *c;
+                *c = c.wrapping_add(1);
+                e2e::fd_form(msg, counter)
+            }),
+            _ => None,
+        }
+        .flatten();
+        let frame = match &fd {
+            Some(m) => encode(self.node, m, true),
+            None => encode(self.node, msg, false),
+        }
+        .map_err(|e| BenchError::Encode(format!("{msg:?}: {e:?}")))?;
         self.sim.send(frame)?;
+        self.last_frame = Some(frame);
         Ok(())
     }
 

@@ -107,7 +107,7 @@ impl Outcome {
 }
 
 /// The scenarios, in table order: (row, one-line description, whether it is slow).
-pub const SCENARIOS: [(&str, &str, bool); 23] = [
+pub const SCENARIOS: [(&str, &str, bool); 24] = [
     ("1", "command stream stops (watchdog)", false),
     (
         "2a",
@@ -122,6 +122,12 @@ pub const SCENARIOS: [(&str, &str, bool); 23] = [
     (
         "2c",
         "1 % of frames lost, 1 % corrupted undetected (a CRC escape)",
+        false,
+    ),
+    (
+        "2d",
+        "CAN FD setpoints with a counter: 1 % lost, 1 % corrupted undetected, 5 % duplicated, 5 % \
+         reordered; then the host repeats its last frame",
         false,
     ),
     (
@@ -182,6 +188,7 @@ pub fn run(id: &str) -> Outcome {
         "2a" => s02_loss(0.01, "2a", desc("2a")),
         "2b" => s02_loss(0.10, "2b", desc("2b")),
         "2c" => s02c_undetected(),
+        "2d" => s02d_fd_counter(),
         "3" => s03_bus_off(),
         "4" => s04_dup_reorder(),
         "5" => s05_encoder_lost(),
@@ -594,6 +601,101 @@ fn s02c_undetected() -> Result<Outcome, BenchError> {
         r.wrong_periods,
         r.max_wrong_n,
         r.longest_wrong_run,
+        r.rms_n,
+        r.max_n,
+        base.rms_n,
+        base.max_n
+    );
+    o.finish(&b);
+    Ok(o)
+}
+
+/// Row 2c on a CAN FD bus with the setpoints' FD forms (docs/protocol.md, "End-to-end
+/// protection"), plus the frames the counter is for: duplicates and reordered (late) frames on
+/// the bus, and at the end a stuck host that repeats its last frame.
+fn s02d_fd_counter() -> Result<Outcome, BenchError> {
+    let mut o = Outcome::new("2d", desc("2d"));
+    let mut b = bench_with(
+        105,
+        Output::Blocked,
+        BusConfig {
+            drop_prob: 0.01,
+            undetected_corrupt_prob: 0.01,
+            duplicate_prob: 0.05,
+            reorder_prob: 0.05,
+            ..BusConfig::default()
+        },
+    )?;
+    b.fd_setpoints = true;
+    o.check("enables", enable_lossy(&mut b)?);
+    let from = b.now_us();
+    let r = track_sine(&mut b, 2.0, 0.5)?;
+    let base = baseline().unwrap_or_default();
+    let st = b.sim.bus_stats();
+    o.check("no fault, stays enabled", enabled_throughout(&b, from));
+    o.check(
+        format!(
+            "force stays below the 5900 N limit (peak {:.0} N)",
+            b.peak_force_n
+        ),
+        b.peak_force_n < 5900.0,
+    );
+    o.check(
+        format!(
+            "faults were injected ({} lost, {} corrupted undetected, {} duplicated, {} \
+             reordered)",
+            st.dropped, st.undetected_corrupted, st.duplicated, st.reordered
+        ),
+        st.dropped > 0 && st.undetected_corrupted > 0 && st.duplicated > 0 && st.reordered > 0,
+    );
+    o.check(
+        format!(
+            "the node follows only setpoints the host sent (it followed {} periods of values \
+             never sent)",
+            r.wrong_periods
+        ),
+        r.wrong_periods == 0,
+    );
+    let tel = *b.telemetry();
+    let corrupt = tel.rx_errors.saturating_sub(tel.setpoints_refused);
+    o.check(
+        format!(
+            "the end-to-end check refused corrupted setpoints ({corrupt}) and the counter \
+             repeated or late ones ({}), and counted lost ones ({})",
+            tel.setpoints_refused, tel.setpoints_lost
+        ),
+        corrupt > 0 && tel.setpoints_refused > 0 && tel.setpoints_lost > 0,
+    );
+    // A stuck host: the last frame, again every period. Repeats do not feed the watchdog.
+    let frame = b.last_frame;
+    let inj = b.now_us();
+    for _ in 0..200 {
+        if let Some(f) = frame {
+            b.sim.send(f)?;
+        }
+        b.step(None)?;
+    }
+    let wd = b.sim.node().config().safety.watchdog_timeout_ms as f64;
+    let ch = b.first_change_after(inj);
+    o.detected(inj, ch, wd + 2.0);
+    o.check(
+        "stopping with CommandTimeout while the repeats still come",
+        ch.is_some_and(|c| c.state == State::Stopping && c.fault == FaultCode::CommandTimeout),
+    );
+    let repeats = b.telemetry().setpoints_refused - tel.setpoints_refused;
+    o.reaction = format!(
+        "tolerated: of {} frames corrupted past the CRC, the node refused {corrupt} on the \
+         end-to-end check; of {} duplicated and {} reordered frames it refused {} setpoints \
+         as repeated or late by their counters, and counted {} setpoints lost by counter \
+         jumps; {} periods on a value never sent; RMS error {:.1} N, max {:.0} N (row 0: \
+         {:.1} N, {:.0} N); a host repeating its last frame: {repeats} repeats refused, \
+         CommandTimeout as if silent",
+        st.undetected_corrupted,
+        st.duplicated,
+        st.reordered,
+        tel.setpoints_refused,
+        tel.setpoints_lost,
+        r.wrong_periods,
         r.rms_n,
         r.max_n,
         base.rms_n,

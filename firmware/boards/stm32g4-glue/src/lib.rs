@@ -9,9 +9,11 @@
 //!
 //! - **Current loop.** TIM1 runs centre-aligned complementary PWM at the configured current-loop
 //!   rate. Channel 4 (PWM mode 2, compare at the top of the count) drives TRGO2, which starts
-//!   the injected sequences of ADC1 and ADC2 when all low-side switches conduct, i.e. when the
-//!   low-side shunts carry the phase currents. ADC1's end-of-injected-sequence interrupt
-//!   (`ADC1_2`, the highest priority) converts the samples to SI units and calls
+//!   the injected sequences of ADC1 (I_U) and ADC2 (I_V, I_W) when all low-side switches
+//!   conduct, i.e. when the low-side shunts carry the phase currents. ADC2's
+//!   end-of-injected-sequence interrupt (`ADC1_2`, the highest priority, 0.9 µs after the
+//!   trigger) reads the slow input the previous interrupt converted and starts the next
+//!   ([`SlowAdc`], regular conversions), converts the samples to SI units and calls
 //!   `Node::current_step`; the duties go straight into TIM1's compare registers, and a disabled
 //!   bridge clears MOE (all six switches off).
 //! - **Force loop.** Every `current_loop_hz / force_loop_hz`-th current interrupt calls
@@ -33,9 +35,9 @@
 //! - **Encoders.** The motor quadrature encoder on TIM4 and the elastomer quadrature sensor on
 //!   TIM2, both in encoder mode; the 16-bit counts are extended to `i32` by their deltas.
 //! - **Analog.** Phase currents through the internal OPAMPs in the biased PGA mode, each
-//!   phase's zero measured at boot with the bridge off, bus voltage, the board's NTC (fed to the
-//!   core's housing-temperature input) and the absolute elastomer sensor, with the board's gains
-//!   in [`AnalogScaling`].
+//!   phase's zero measured at boot with the bridge off (injected conversions), bus voltage, the
+//!   board's NTC (fed to the core's housing-temperature input) and the absolute elastomer sensor
+//!   (regular conversions, [`SlowAdc`]), with the board's gains in [`AnalogScaling`].
 //! - **Image check.** At boot the image verifies its own header (chip, protocol hash, length,
 //!   CRC) and the chip's `DBGMCU_IDCODE`; a bad image never enables the bridge and never joins
 //!   the bus.
@@ -50,11 +52,18 @@
 //! - **Safe state** ([`safe_state`]): dead time, OSSI = 1 with low idle levels, TIM1 frozen
 //!   (outputs off) while the probe halts the core, lockup/parity/ECC into TIM1's break, MOE
 //!   cleared first on panic and HardFault, and an IWDG petted by the current-loop interrupt.
+//! - **Over-current cut** ([`over_current`]): DAC3 and one comparator per phase on the op-amp
+//!   inputs into TIM1's break, so a current above the board data's limit opens the bridge in
+//!   hardware; the interrupt reports the break to the core as `OverCurrent`.
+//! - **Index and Halls.** The motor encoder's index is captured on TIM4 CH3
+//!   ([`index_capture`]) and reported as `ForceSample::motor_index`; Hall inputs
+//!   ([`hall_inputs`]) fill `CurrentSample::hall` when the board data has them.
 //! - **Register read-back** ([`readback`]): after init the boot log prints the registers that
 //!   carry the board data, each compared with what the data asks for; `docs/flashing.md`'s
 //!   bring-up checklist starts from it.
 #![no_std]
 
+pub mod over_current;
 pub mod readback;
 pub mod safe_state;
 
@@ -63,16 +72,17 @@ use core::sync::atomic::{AtomicU32, Ordering};
 use critical_section::Mutex;
 use defmt_rtt as _;
 use embassy_executor::{SpawnError, SpawnToken, Spawner};
-use embassy_stm32::adc::{Adc, AdcChannel, Exten, InjectedAdc, SampleTime};
+use embassy_stm32::adc::{Adc, AdcChannel, AnyAdcChannel, Exten, InjectedAdc, SampleTime};
 use embassy_stm32::can::filter::{Action, FilterType, StandardFilter, StandardFilterSlot};
 use embassy_stm32::can::{self as fdcan, CanConfigurator, CanRx, CanTx, Frame};
-use embassy_stm32::gpio::{self, AnyPin, Level, Output, OutputType, Pull, Speed};
+use embassy_stm32::gpio::{self, AnyPin, Input, Level, Output, OutputType, Pull, Speed};
 use embassy_stm32::opamp::{BiasPin, NonInvertingPin, OpAmp, OpAmpGain, OpAmpSpeed};
 use embassy_stm32::peripherals::{
     ADC1, ADC2, FDCAN1, IWDG, OPAMP1, OPAMP2, OPAMP3, TIM1, TIM2, TIM4,
 };
 use embassy_stm32::time::Hertz;
 use embassy_stm32::timer::complementary_pwm::{ComplementaryPwm, ComplementaryPwmPin};
+use embassy_stm32::timer::input_capture::CapturePin;
 use embassy_stm32::timer::low_level::CountingMode;
 use embassy_stm32::timer::qei::{self, Qei};
 use embassy_stm32::timer::simple_pwm::PwmPin;
@@ -238,12 +248,97 @@ pub struct BoardParts {
     pub motor_encoder: Qei<'static, TIM4>,
     /// Elastomer quadrature deflection sensor (TIM2).
     pub deflection_encoder: Qei<'static, TIM2>,
-    /// ADC1 injected: phase U current, bus voltage, board temperature, absolute deflection.
-    pub adc1: InjectedAdc<'static, ADC1, 4>,
+    /// ADC1 injected: phase U current.
+    pub adc1: InjectedAdc<'static, ADC1, 1>,
     /// ADC2 injected: phase V current, phase W current.
     pub adc2: InjectedAdc<'static, ADC2, 2>,
+    /// ADC1 regular: bus voltage, board temperature, absolute deflection ([`SlowAdc`]).
+    pub slow: SlowAdc,
     /// Front-end gains.
     pub scaling: AnalogScaling,
+    /// The motor encoder's index on TIM4 CH3 ([`index_capture`]), if the board data has one.
+    pub motor_index: Option<CapturePin<'static, TIM4, Ch3>>,
+    /// The motor's Hall sensors A, B, C ([`hall_inputs`]), if the board data has them.
+    pub hall: Option<[Input<'static>; 3]>,
+}
+
+/// The motor encoder's index pulse as TIM4 channel 3's input (PB8 on both boards, TIM4_CH3 in
+/// the chips' pin data), pulled up like the encoder's A and B. [`run`] sets the channel to
+/// capture the counter on the rising edge; every force step reports a capture since the last one
+/// as `ForceSample::motor_index`.
+pub fn index_capture(
+    pin: Peri<'static, impl TimerPin<TIM4, Ch3>>,
+) -> CapturePin<'static, TIM4, Ch3> {
+    CapturePin::new(pin, Pull::Up)
+}
+
+/// The motor's Hall sensors A, B, C as inputs with pull-ups (open-collector sensors), read in
+/// every current step into `CurrentSample::hall` (bit 0 = A).
+pub fn hall_inputs(
+    a: Peri<'static, impl gpio::Pin>,
+    b: Peri<'static, impl gpio::Pin>,
+    c: Peri<'static, impl gpio::Pin>,
+) -> [Input<'static>; 3] {
+    [
+        Input::new(a, Pull::Up),
+        Input::new(b, Pull::Up),
+        Input::new(c, Pull::Up),
+    ]
+}
+
+/// The slow inputs (bus voltage, board temperature, absolute deflection) as ADC1 regular
+/// conversions, one per current-loop interrupt in [`vlca_board_config::SLOW_ROUND`]'s order:
+/// each interrupt reads the conversion the previous one started (DR, which clears EOC) and
+/// starts the next by software (SQR1 with one rank, ADSTART). The injected sequence keeps the
+/// currents alone, so the interrupt starts within a microsecond of the trigger; a regular
+/// conversion takes 2.5 µs after the interrupt's start, long before the next trigger, and an
+/// injected trigger that came during one would pre-empt it (RM0440, ADC "injected channel
+/// management", as recalled) without touching the current samples.
+pub struct SlowAdc {
+    /// ADC1 channel of the bus, temperature and deflection inputs, from the board's pins.
+    channels: [u8; 3],
+    /// Their latest codes (0 until converted; the 1024 calibration periods convert each many
+    /// times before the node sees one).
+    codes: [u16; 3],
+    /// The slot of `SLOW_ROUND` being converted.
+    slot: usize,
+    /// Held so the pins stay analog inputs of ADC1.
+    _pins: [AnyAdcChannel<'static, ADC1>; 3],
+}
+
+impl SlowAdc {
+    /// Index of a slow role in `channels` and `codes`.
+    fn index(role: AnalogRole) -> Option<usize> {
+        match role {
+            AnalogRole::BusVoltage => Some(0),
+            AnalogRole::BoardTemperature => Some(1),
+            AnalogRole::Deflection => Some(2),
+            _ => None,
+        }
+    }
+
+    /// Reads the finished conversion and starts the next; a few register accesses, no wait.
+    fn service(&mut self) {
+        use vlca_board_config::SLOW_ROUND;
+        let adc = pac::ADC1;
+        let role_at = |slot: usize| SLOW_ROUND.get(slot).copied().and_then(Self::index);
+        if adc.isr().read().eoc() {
+            let code = adc.dr().read().rdata();
+            if let Some(c) = role_at(self.slot).and_then(|i| self.codes.get_mut(i)) {
+                *c = code;
+            }
+            self.slot = (self.slot + 1) % SLOW_ROUND.len();
+        }
+        if !adc.cr().read().adstart() {
+            if let Some(&ch) = role_at(self.slot).and_then(|i| self.channels.get(i)) {
+                adc.sqr1().modify(|w| {
+                    w.set_l(0);
+                    w.set_sq(0, ch);
+                });
+                adc.cr().modify(|w| w.set_adstart(true));
+            }
+        }
+    }
 }
 
 /// Extends a 16-bit hardware counter to an `i32` by accumulating signed deltas.
@@ -298,6 +393,9 @@ struct Control {
     force_every: u64,
     max_duty: f32,
     bridge_on: bool,
+    /// TIM1's break was active at the last interrupt (the over-current cut), so that one trip
+    /// is reported once, not at every interrupt while the comparator stays high.
+    break_active: bool,
     /// The value of [`BUS_OFF_EVENTS`] already reported to the node.
     bus_off_seen: u32,
     /// When to restart the FDCAN after a bus-off, µs since boot (`None`: nothing pending).
@@ -374,8 +472,10 @@ impl Control {
         // Every interrupt pets the watchdog: when the ADC trigger or this interrupt stops, the
         // IWDG resets the chip within the board's timeout, and the reset opens the bridge.
         self.wdg.pet();
-        let [i_u, bus, temp, defl] = self.parts.adc1.read_injected_samples();
+        let [i_u] = self.parts.adc1.read_injected_samples();
         let [i_v, i_w] = self.parts.adc2.read_injected_samples();
+        self.parts.slow.service();
+        let [bus, temp, defl] = self.parts.slow.codes;
         let Some(zero_v) = self.zero.zero_v else {
             self.calibrate_zero([i_u, i_v, i_w]);
             return;
@@ -396,6 +496,23 @@ impl Control {
         let bus_v = s.volts(bus) * s.bus_v_per_v;
         let motor_counts = self.motor.update(self.parts.motor_encoder.count());
         let now = Instant::from_micros(self.tick.saturating_mul(1_000_000) / self.current_hz);
+        // The over-current cut cleared MOE in hardware: the bridge is open, and the core hears
+        // of it as its own trip, so that it latches `OverCurrent` and MOE is set again only
+        // after a `ClearFaults` and a new enable (and only while no comparator is high).
+        let tripped = over_current::take_break();
+        if tripped {
+            self.bridge_on = false;
+            if !self.break_active {
+                self.node.report_fault(now, FaultCode::OverCurrent);
+                defmt::error!("vlca: hardware over-current cut, bridge open");
+            }
+        }
+        self.break_active = tripped;
+        let hall = self.parts.hall.as_ref().map_or(0, |h| {
+            h.iter()
+                .enumerate()
+                .fold(0u8, |bits, (i, pin)| bits | (u8::from(pin.is_high()) << i))
+        });
 
         let duties = self.node.current_step(
             now,
@@ -405,8 +522,8 @@ impl Control {
                 i_c_a: i_abc[2],
                 bus_v,
                 motor_counts,
-                // The Hall inputs are not wired yet (docs/firmware.md "Commissioning").
-                hall: 0,
+                // 0 unless the board data has Halls (`BoardConfig::motor_hall`).
+                hall,
             },
         );
         // A failed zero calibration never lets the bridge switch (and keeps the node in its
@@ -443,8 +560,7 @@ impl Control {
         if self.tick.is_multiple_of(self.force_every) {
             let sample = ForceSample {
                 motor_counts,
-                // The index pulse (ENCO_Z) is not wired to a capture channel in this glue.
-                motor_index: false,
+                motor_index: self.parts.motor_index.is_some() && take_index_capture(),
                 deflection_abs_counts: ((s.volts(defl) - s.deflection_zero_v)
                     * s.deflection_counts_per_v) as i32,
                 deflection_quad_counts: self
@@ -458,6 +574,8 @@ impl Control {
                 // protects the power stage, not the winding (docs/flashing.md).
                 housing_temp_c: s.temp_c_at_0v + s.volts(temp) * s.temp_c_per_v,
                 bus_v,
+                // No motor thermistor read on these boards yet (docs/flashing.md).
+                motor_ntc_c: f32::NAN,
             };
             self.bus_off(now);
             if !self.zero.ok {
@@ -568,6 +686,37 @@ fn set_encoder_filters() {
     });
 }
 
+/// TIM4 channel 3 as an input capture of the motor encoder's count on the index pulse's rising
+/// edge (CCMR2.CC3S = 0b01, IC3 on TI3; stm32-metapac calls that value `TI4`, its name from
+/// channel 2's and 4's view), with the encoder inputs' filter. The encoder mode (SMCR.SMS) is
+/// untouched: it uses channels 1 and 2 only.
+fn set_index_capture() {
+    use pac::timer::vals::{CcmrInputCcs, FilterValue};
+    let tim = pac::TIM4;
+    tim.ccer().modify(|w| w.set_cce(2, false));
+    tim.ccmr_input(1).modify(|w| {
+        w.set_ccs(0, CcmrInputCcs::TI4);
+        w.set_icf(0, FilterValue::FDTS_DIV4_N8);
+    });
+    tim.ccer().modify(|w| {
+        w.set_ccp(2, false);
+        w.set_ccnp(2, false);
+        w.set_cce(2, true);
+    });
+}
+
+/// Whether the index was captured since the last call: CC3IF, which reading CCR3 clears. The
+/// captured count itself (CCR3) is not used yet (docs/firmware.md: the index refinement).
+fn take_index_capture() -> bool {
+    let tim = pac::TIM4;
+    if tim.sr().read().ccif(2) {
+        let _ = tim.ccr(2).read();
+        true
+    } else {
+        false
+    }
+}
+
 /// Starts the DWT cycle counter, which the current-loop interrupt reads to measure itself.
 fn enable_cycle_counter() {
     // SAFETY: DCB and DWT are used by nothing else in the image (defmt-rtt does not touch
@@ -577,7 +726,7 @@ fn enable_cycle_counter() {
     core.DWT.enable_cycle_counter();
 }
 
-/// The current-loop interrupt: ADC1/ADC2 end of injected sequence.
+/// The current-loop interrupt: ADC2's end of injected sequence (the vector ADC1 and ADC2 share).
 #[interrupt]
 fn ADC1_2() {
     critical_section::with(|cs| {
@@ -612,6 +761,9 @@ fn start(
         parts.pwm.enable(ch);
     }
     set_encoder_filters();
+    if parts.motor_index.is_some() {
+        set_index_capture();
+    }
     let mut wdg = IndependentWatchdog::new(iwdg, board.iwdg_timeout_us);
     enable_cycle_counter();
     let control = Control {
@@ -633,6 +785,7 @@ fn start(
         force_every,
         max_duty: max as f32,
         bridge_on: false,
+        break_active: false,
         bus_off_seen: 0,
         can_restart_at_us: None,
     };
@@ -954,7 +1107,7 @@ static OPAMP_V: StaticCell<OpAmp<'static, OPAMP2>> = StaticCell::new();
 static OPAMP_W: StaticCell<OpAmp<'static, OPAMP3>> = StaticCell::new();
 
 /// The HAL's sample time for the board data's.
-fn sample_time(st: vlca_board_config::SampleTime) -> SampleTime {
+pub(crate) fn sample_time(st: vlca_board_config::SampleTime) -> SampleTime {
     use vlca_board_config::SampleTime as S;
     match st {
         S::Cycles2_5 => SampleTime::CYCLES2_5,
@@ -982,6 +1135,16 @@ fn pga_gain(gain: u8) -> OpAmpGain {
     }
 }
 
+/// ADCx_SMPR1/2.SMPy for channel `ch` (0..=9 in SMPR1, 10..=18 in SMPR2; others ignored).
+pub(crate) fn set_sample_time(adc: pac::adc::Adc, ch: u8, st: SampleTime) {
+    let ch = usize::from(ch);
+    if ch <= 9 {
+        adc.smpr().modify(|w| w.set_smp(ch, st));
+    } else if ch <= 18 {
+        adc.smpr2().modify(|w| w.set_smp(ch - 10, st));
+    }
+}
+
 /// The board's sample time for `role` (6.5 cycles if the data has no such input, which
 /// `BoardConfig::validate` would not pass for a slow input).
 fn sample_time_of(board: &BoardConfig, role: AnalogRole) -> SampleTime {
@@ -993,12 +1156,13 @@ fn sample_time_of(board: &BoardConfig, role: AnalogRole) -> SampleTime {
 }
 
 /// The OPAMPs in biased PGA mode (×16 with the gain network's ground node on VINM0, outputs
-/// internal to the ADCs) and the two injected sequences, both started by TIM1's TRGO2: ADC1
-/// `[I_U, V_bus, temperature, deflection]` with the end-of-sequence interrupt that runs the
-/// loops, ADC2 `[I_V, I_W]`. The sample times are the board's: short for the op-amp outputs,
-/// long (92.5 cycles, 2.2 µs) for the three slow inputs behind 16 kΩ; they come after I_U in
-/// the sequence, so the current is still sampled at the trigger. Call it once: the OPAMP
-/// drivers live in statics.
+/// internal to the ADCs), the two injected sequences, both started by TIM1's TRGO2, ADC1
+/// `[I_U]` and ADC2 `[I_V, I_W]` with the end-of-sequence interrupt that runs the loops (ADC2's
+/// is the longer sequence, 0.9 µs), and the slow inputs as ADC1 regular conversions
+/// ([`SlowAdc`]). The sample times are the board's: short for the op-amp outputs, long
+/// (92.5 cycles, 2.2 µs) for the three slow inputs behind 16 kΩ, written to ADC1_SMPRx before
+/// the injected sequence starts (the register is writable only with ADSTART = JADSTART = 0).
+/// Call it once: the OPAMP drivers live in statics.
 ///
 /// The HAL's channel conversion (`degrade_adc`) drops the op-amp's output handle, whose `Drop`
 /// disables the op-amp; the op-amps are enabled again here, after the sequences are set up, and
@@ -1006,7 +1170,11 @@ fn sample_time_of(board: &BoardConfig, role: AnalogRole) -> SampleTime {
 pub fn analog<IU, IV, IW, BU, BV, BW, BUS, TEMP, DEFL>(
     pins: AnalogPins<IU, IV, IW, BU, BV, BW, BUS, TEMP, DEFL>,
     board: &BoardConfig,
-) -> (InjectedAdc<'static, ADC1, 4>, InjectedAdc<'static, ADC2, 2>)
+) -> (
+    InjectedAdc<'static, ADC1, 1>,
+    InjectedAdc<'static, ADC2, 2>,
+    SlowAdc,
+)
 where
     IU: NonInvertingPin<OPAMP1> + gpio::Pin,
     IV: NonInvertingPin<OPAMP2> + gpio::Pin,
@@ -1027,30 +1195,58 @@ where
     let i_w = op_w.pga_biased_int(pins.i_w, pins.bias_w, gain);
 
     let st = |role| sample_time_of(board, role);
-    let adc1 = Adc::new(pins.adc1, Default::default()).setup_injected_conversions(
-        [
-            (i_u.degrade_adc(), st(AnalogRole::CurrentU)),
-            (pins.bus.degrade_adc(), st(AnalogRole::BusVoltage)),
-            (pins.temp.degrade_adc(), st(AnalogRole::BoardTemperature)),
-            (pins.deflection.degrade_adc(), st(AnalogRole::Deflection)),
-        ],
+    let adc1 = Adc::new(pins.adc1, Default::default());
+    let adc2 = Adc::new(pins.adc2, Default::default());
+    // The comparators' inputs at zero current, before any trigger runs.
+    over_current::measure_vinp_zeros(board);
+    let slow_pins = [
+        pins.bus.degrade_adc(),
+        pins.temp.degrade_adc(),
+        pins.deflection.degrade_adc(),
+    ];
+    let slow_roles = [
+        AnalogRole::BusVoltage,
+        AnalogRole::BoardTemperature,
+        AnalogRole::Deflection,
+    ];
+    let channels = slow_pins.each_ref().map(|p| p.get_hw_channel());
+    for (&ch, role) in channels.iter().zip(slow_roles) {
+        set_sample_time(pac::ADC1, ch, st(role));
+    }
+    // Regular conversions are read by the current-loop interrupt, never interrupt it.
+    pac::ADC1.ier().modify(|w| {
+        w.set_eocie(false);
+        w.set_eosie(false);
+    });
+    let adc1 = adc1.setup_injected_conversions(
+        [(i_u.degrade_adc(), st(AnalogRole::CurrentU))],
         triggers::TIM1_TRGO2,
         Exten::RISING_EDGE,
-        true,
+        false,
     );
-    let adc2 = Adc::new(pins.adc2, Default::default()).setup_injected_conversions(
+    let adc2 = adc2.setup_injected_conversions(
         [
             (i_v.degrade_adc(), st(AnalogRole::CurrentV)),
             (i_w.degrade_adc(), st(AnalogRole::CurrentW)),
         ],
         triggers::TIM1_TRGO2,
         Exten::RISING_EDGE,
-        false,
+        true,
     );
+    let slow = SlowAdc {
+        channels,
+        codes: [0; 3],
+        slot: 0,
+        _pins: slow_pins,
+    };
     for opamp in [pac::OPAMP1, pac::OPAMP2, pac::OPAMP3] {
         opamp.csr().modify(|w| w.set_opampen(true));
     }
-    (adc1, adc2)
+    // The comparators watch the op-amps' input pins, set to analog above.
+    if !over_current::configure(board) {
+        defmt::error!("vlca: DAC3 not ready; the read-back will say whether the cut holds");
+    }
+    (adc1, adc2, slow)
 }
 
 bind_interrupts!(struct Irqs {
@@ -1120,7 +1316,14 @@ pub fn run(spawner: Spawner, board: Board, config: Config) {
             false
         }
     };
-    if !boot_check(chip) || !hw_ok {
+    // The board crate wires what the data names: Halls the data has but the crate left out
+    // would read 0 while the core expects them (and the other way round).
+    let wired = hw.motor_hall.is_some() == parts.hall.is_some()
+        && hw.motor_index.is_some() == parts.motor_index.is_some();
+    if !wired {
+        defmt::error!("vlca: Hall or index pins differ from the board data; the bridge stays off");
+    }
+    if !boot_check(chip) || !hw_ok || !wired {
         // Left as built, bridge off, never dropped (as long as the image runs): their teardown
         // would only add flash.
         core::mem::forget(parts);

@@ -4,7 +4,7 @@
 //! mismatch means the HAL or the glue did not program what the host tests validated.
 
 use embassy_stm32::pac;
-use vlca_board_config::{BoardConfig, ClockSource};
+use vlca_board_config::{BoardConfig, ClockSource, Conversion};
 
 fn verdict(ok: bool) -> &'static str {
     if ok {
@@ -127,6 +127,125 @@ pub fn report(board: &BoardConfig) -> bool {
     check(
         "FDCAN rejects what no filter accepts",
         gfc.anfs().to_bits() == 0b11 && gfc.anfe().to_bits() == 0b11 && gfc.rrfs() && gfc.rrfe(),
+    );
+
+    // The over-current cut: DAC3 at the board's code on both channels, internal mode, HFSEL
+    // for a clock above 160 MHz; each phase's comparator enabled on INP0 against DACA, not
+    // inverted, at the board's hysteresis, and low now (the bridge is off, so no current: a
+    // high output here means a threshold below the zero-current level, and a break that would
+    // never let MOE set); TIM1_AF1 with exactly those comparators into the break and no BKIN.
+    let dac = pac::DAC3;
+    let (dcr, mcr) = (dac.cr().read(), dac.mcr().read());
+    let code = board.over_current_dac_code();
+    let dor = [dac.dor(0).read().dor(), dac.dor(1).read().dor()];
+    defmt::info!(
+        "vlca: DAC3 CR {=u32:#010x} MCR {=u32:#010x} DOR {} {} (code {} = {} V, cut at {} A)",
+        dcr.0,
+        mcr.0,
+        dor[0],
+        dor[1],
+        code,
+        board.over_current_threshold_v(),
+        board.over_current.limit_a
+    );
+    use pac::dac::vals::Mode;
+    check(
+        "DAC3 threshold (both channels, internal, HFSEL)",
+        (0..2).all(|ch| dcr.en(ch) && !dcr.ten(ch) && mcr.mode(ch) == Mode::NORMAL_INT_BUFDIS)
+            && mcr.hfsel() == 0b10
+            && dor == [code, code],
+    );
+    let oc = &board.over_current;
+    let hyst = crate::over_current::hysteresis(oc.hysteresis_mv);
+    for &n in &oc.comparators {
+        let Some(c) = crate::over_current::comp(n) else {
+            check("COMP of the board data exists", false);
+            continue;
+        };
+        let csr = c.csr().read();
+        defmt::info!("vlca: COMP{} CSR {=u32:#010x}", n, csr.0);
+        use pac::comp::vals::{Inm, Polarity};
+        check(
+            "COMP enabled on INP0 against DAC3, not inverted, locked",
+            csr.en()
+                && !csr.inpsel()
+                && csr.inmsel() == Inm::DACA
+                && csr.polarity() == Polarity::NOT_INVERTED
+                && csr.hyst() == hyst
+                && csr.lock(),
+        );
+        check("COMP low at zero current", !csr.value());
+    }
+    // The op-amp inputs' zero-current levels, measured at boot: the threshold above assumes
+    // them (an input far below it would leave the cut far above its limit, undetected).
+    let z = crate::over_current::vinp_zeros_v(board);
+    defmt::info!(
+        "vlca: op-amp input zeros U {} V {} W {} V (the threshold assumes {} ± {} V)",
+        z[0],
+        z[1],
+        z[2],
+        board.current.nominal_zero_v,
+        board.vinp_zero_tolerance_v()
+    );
+    check(
+        "op-amp inputs at the threshold's zero level",
+        board.vinp_zeros_ok(z),
+    );
+    let af1 = pac::TIM1.af1().read();
+    defmt::info!("vlca: TIM1 AF1 {=u32:#010x}", af1.0);
+    let wanted = |i: usize| oc.comparators.iter().any(|&n| usize::from(n) == i + 1);
+    check(
+        "TIM1 break from the comparators, not BKIN",
+        !af1.bkine()
+            && (0..4).all(|i| af1.bkcmpe(i) == wanted(i))
+            && (0..4).all(|i| af1.bkcmpp(i) == pac::timer::vals::Bkinp::NOT_INVERTED),
+    );
+    check("TIM1 no break pending", !pac::TIM1.sr().read().bif(0));
+
+    // The index capture on TIM4 CH3 (input on TI3, enabled), when the board has an index.
+    if board.motor_index.is_some() {
+        let ccmr = pac::TIM4.ccmr_input(1).read();
+        let ccer = pac::TIM4.ccer().read();
+        check(
+            "TIM4 CH3 captures the index",
+            ccmr.ccs(0) == pac::timer::vals::CcmrInputCcs::TI4 && ccer.cce(2) && !ccer.ccp(2),
+        );
+    }
+
+    // The injected sequences hold the currents alone (ADC1 one rank, ADC2 two) and only ADC2's
+    // end of sequence interrupts; no regular-conversion interrupt on ADC1; each slow input's
+    // ADC1 channel (from the board data's pin and chip) carries the board data's sample time.
+    let (j1, j2) = (pac::ADC1.jsqr().read(), pac::ADC2.jsqr().read());
+    let (ie1, ie2) = (pac::ADC1.ier().read(), pac::ADC2.ier().read());
+    check(
+        "ADC injected: currents only, ADC2 interrupts",
+        j1.jl() == 0
+            && j2.jl() == 1
+            && !ie1.jeosie()
+            && ie2.jeosie()
+            && !ie1.eocie()
+            && !ie1.eosie(),
+    );
+    let (smpr1, smpr2) = (pac::ADC1.smpr().read(), pac::ADC1.smpr2().read());
+    let slow_ok = board
+        .analog
+        .iter()
+        .filter(|a| a.conversion == Conversion::Regular)
+        .all(|a| {
+            let st = crate::sample_time(a.sample);
+            match a
+                .pin
+                .and_then(|p| board.chip.adc1_channel(p))
+                .map(usize::from)
+            {
+                Some(ch) if ch <= 9 => smpr1.smp(ch) == st,
+                Some(ch) if ch <= 18 => smpr2.smp(ch - 10) == st,
+                _ => false,
+            }
+        });
+    check(
+        "ADC1 slow inputs: the board's channels and sample times",
+        slow_ok,
     );
 
     // ADC clock prescaler (42.5 MHz) and the slow inputs' sample times.

@@ -8,7 +8,7 @@
 //! (RM0440, advanced-control timers, "Using the break function").
 
 use embassy_stm32::pac;
-use embassy_stm32::pac::timer::vals::{Bkp, Lock, Ossi, Ossr};
+use embassy_stm32::pac::timer::vals::{Bkinp, Bkp, Lock, Ossi, Ossr};
 use vlca_board_config::BoardConfig;
 
 /// Opens the bridge at once: TIM1_BDTR.MOE cleared, all six outputs to their idle (low) level.
@@ -26,9 +26,12 @@ pub fn open_bridge() {
 /// - DTG: the board's dead time ([`vlca_board_config::Bridge::dtg`]).
 /// - OSSI = 1, OSSR = 1, OISx = OISxN = 0: with MOE clear (off, break, debug halt) every output
 ///   is driven low; in run mode a disabled channel is driven inactive too.
-/// - BKE = 1 with the BKIN pin disconnected (AF1.BKINE = 0): only the system break sources
-///   reach the break input, i.e. the core lockup, SRAM parity and flash ECC links set in
-///   [`link_system_faults_to_break`]. AOE = 0: after a break only software sets MOE again.
+/// - BKE = 1 with the BKIN pin disconnected (AF1.BKINE = 0): the system break sources (the
+///   core lockup, SRAM parity and flash ECC links set in [`link_system_faults_to_break`]) and
+///   the over-current comparators of the board data (AF1.BKCMPxE, polarity not inverted, so
+///   a comparator output high breaks; [`crate::over_current`] enables them) reach the break
+///   input. AOE = 0: after a break only software sets MOE again. AF1 is written here, before
+///   the LOCK write, whether or not LOCK level 1 covers it.
 pub fn configure_bridge_off_state(board: &BoardConfig) -> bool {
     let Ok(dtg) = board.bridge.dtg() else {
         return false;
@@ -40,7 +43,18 @@ pub fn configure_bridge_off_state(board: &BoardConfig) -> bool {
             w.set_oisn(n, false);
         }
     });
-    tim.af1().modify(|w| w.set_bkine(false));
+    tim.af1().modify(|w| {
+        w.set_bkine(false);
+        // COMP1..4 only: `BoardConfig::validate` refuses any other, and the fields exist
+        // for x = 1..=4 (BKCMPxP).
+        for &n in &board.over_current.comparators {
+            if (1..=4).contains(&n) {
+                let i = usize::from(n - 1);
+                w.set_bkcmpe(i, true);
+                w.set_bkcmpp(i, Bkinp::NOT_INVERTED);
+            }
+        }
+    });
     tim.bdtr().modify(|w| {
         w.set_moe(false);
         w.set_dtg(dtg);

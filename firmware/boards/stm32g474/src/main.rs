@@ -42,8 +42,9 @@ async fn main(spawner: Spawner) {
         w_n: p.PB15,
     };
     // Phase currents through OPAMP1..3 (VINP PA1, PA7, PB0); VBUS on PA0 (ADC1_IN1),
-    // temperature on PC0 (ADC1_IN6), absolute elastomer sensor on PB12 (ADC1_IN11).
-    let (adc1, adc2) = glue::analog(
+    // temperature on PC0 (ADC1_IN6), absolute elastomer sensor on PB12 (ADC1_IN11), the last
+    // three as regular conversions.
+    let (adc1, adc2, slow) = glue::analog(
         AnalogPins {
             adc1: p.ADC1,
             adc2: p.ADC2,
@@ -75,9 +76,13 @@ async fn main(spawner: Spawner) {
             deflection_encoder: glue::encoder(p.TIM2, p.PA15, p.PB3),
             adc1,
             adc2,
+            slow,
             // The reference power stage copies the B-G431B-ESC1's front end (UM2516), temperature
             // network on PC0 instead of PB14.
             scaling: AnalogScaling::B_G431B_ESC1.with_board(&BOARD),
+            // The encoder's index (Z) on PB8, TIM4 CH3; no Halls (`BOARD.motor_hall`).
+            motor_index: Some(glue::index_capture(p.PB8)),
+            hall: None,
         },
         // FDCAN1: RX PA11, TX PA12 to an external transceiver.
         can: glue::can(p.FDCAN1, p.PA11, p.PA12),

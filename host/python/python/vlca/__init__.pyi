@@ -98,6 +98,7 @@ class FaultCode(IntEnum):
     COMMISSION_MOTION = 26
     COMMISSION_TIMEOUT = 27
     HALL_INVALID = 28
+    MODE_UNAVAILABLE = 29
 
 class ParamId(IntEnum):
     """Parameter ids (vlca_protocol::ParamId); details in vlca.PARAMS."""
@@ -147,6 +148,7 @@ class ParamId(IntEnum):
     HALL_SENSORS = 43
     HALL_OFFSET_RAD = 44
     HALL_REVERSED = 45
+    SENSOR_WIRING = 46
 
 class NodeState(IntEnum):
     """The node state machine (vlca_protocol::NodeState), CiA 402 style."""
@@ -194,6 +196,7 @@ class ParamStatus(IntEnum):
     LOCKED = 4
     UNKNOWN_ID = 5
     STORAGE_FAILED = 6
+    NOT_SUPPORTED = 7
 
 class TelemetrySlot(IntEnum):
     """The slow field a classic Telemetry frame carries (its `slot`)."""

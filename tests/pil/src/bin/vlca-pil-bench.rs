@@ -10,14 +10,10 @@
 //! loop overhead is measured with an empty loop of the same length and subtracted. The core is
 //! first run in closed loop against the host plant for 0.3 s so that the timed steps take the
 //! paths of a running actuator.
-use vlca_pil::bench::{self, N_CURRENT, N_FORCE};
+use vlca_pil::bench::{self, CURRENT_GOAL, FORCE_GOAL, N_CURRENT, N_FORCE};
 
 /// STM32G431/G474 maximum core clock, Hz (data sheets DS12589, DS12288).
 const CORE_HZ: f64 = 170e6;
-/// Goals (docs/flashing.md, "Instruction counts"), in instructions: 425 for the current step
-/// (a tenth of the core cycles in a 40 kHz period, for scale), 2000 for force.
-const CURRENT_GOAL: f64 = 425.0;
-const FORCE_GOAL: f64 = 2000.0;
 
 fn main() -> anyhow::Result<()> {
     let c = bench::run()?;

@@ -1,0 +1,352 @@
+//! `vlca flash --bus` against simulated boards that take updates (`vlca sim --update-key`):
+//! both nodes of a bus updated at once, a signature refused by the host and by the node, a
+//! killed update, and an enabled node's refusal (docs/flashing.md, "Update over the bus").
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Output, Stdio};
+use std::time::Duration;
+
+use common::{elf_with, prefix, realtime, vlca, wait_output, Killed};
+use vlca_image::{ChipId, Header, HEADER_LEN, HEADER_OFFSET};
+
+/// Exit codes of `vlca` (`vlca_host::error::exit`).
+const REJECTED: i32 = 6;
+const CHECK: i32 = 7;
+
+fn dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vlca-flash-bus-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A sealed STM32G431 image ELF of `len` bytes and version 2.0.0 (the served boards run 1.0.0).
+fn image_v2(path: &Path, len: usize) {
+    let chip = ChipId::Stm32g431cb;
+    let map = chip.memory_map();
+    let mut img: Vec<u8> = (0..len as u32).map(|i| (i * 13 % 251) as u8).collect();
+    img[HEADER_OFFSET..HEADER_OFFSET + HEADER_LEN].copy_from_slice(
+        &Header::unsealed(chip, vlca_protocol::PROTOCOL_HASH as u64, [2, 0, 0]).to_bytes(),
+    );
+    let mut elf = elf_with(map.flash_origin, &img);
+    vlca_image::elf::seal_elf(&mut elf, map.flash_origin, map.flash_len, map.fill).unwrap();
+    std::fs::write(path, &elf).unwrap();
+}
+
+/// Keys `a` (the boards trust it) and `b` (another owner's), an image signed with each.
+struct Files {
+    d: PathBuf,
+}
+
+impl Files {
+    fn new(tag: &str, len: usize) -> Self {
+        let d = dir(tag);
+        for k in ["a", "b"] {
+            let out = vlca("none", &["image", "keygen", "--out", s(&d.join(k))])
+                .output()
+                .unwrap();
+            assert!(out.status.success(), "{out:?}");
+        }
+        image_v2(&d.join("v2.elf"), len);
+        for k in ["a", "b"] {
+            let key = d.join(k).join("update-key.sec");
+            let sig = d.join(format!("v2.{k}.sig"));
+            let out = vlca(
+                "none",
+                &[
+                    "image",
+                    "sign",
+                    s(&d.join("v2.elf")),
+                    "--key",
+                    s(&key),
+                    "-o",
+                    s(&sig),
+                ],
+            )
+            .output()
+            .unwrap();
+            assert!(out.status.success(), "{out:?}");
+        }
+        Self { d }
+    }
+    fn p(&self, name: &str) -> String {
+        s(&self.d.join(name)).to_string()
+    }
+    fn pubkey(&self) -> String {
+        self.p("a/update-key.pub")
+    }
+}
+
+/// `vlca sim --nodes N --update-key` on `prefix`, given time to come up.
+fn serve(p: &str, f: &Files, nodes: u8) -> Killed {
+    let child = vlca(
+        p,
+        &[
+            "sim",
+            "--nodes",
+            &nodes.to_string(),
+            "--update-key",
+            &f.pubkey(),
+            "--duration",
+            "120",
+        ],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
+    std::thread::sleep(Duration::from_millis(800));
+    Killed(child)
+}
+
+fn flash(p: &str, f: &Files, extra: &[&str]) -> Output {
+    let mut args = vec!["--json", "flash", "--node", "all"];
+    args.extend_from_slice(extra);
+    let c = vlca(p, &args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let _ = f;
+    wait_output(c, Duration::from_secs(90), "vlca flash --bus")
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "{e}: {}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        )
+    })
+}
+
+/// The firmware versions `vlca scan` reports, by node.
+fn scan(p: &str) -> Vec<(u64, String)> {
+    let out = vlca(p, &["--json", "scan"]).output().unwrap();
+    let v = json(&out);
+    v["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| {
+            (
+                n["node"].as_u64().unwrap(),
+                n["firmware"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect()
+}
+
+fn good(f: &Files) -> Vec<String> {
+    vec![
+        f.p("v2.elf"),
+        "--sig".into(),
+        f.p("v2.a.sig"),
+        "--key".into(),
+        f.pubkey(),
+    ]
+}
+
+fn args(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+#[test]
+fn flash_bus_updates_both_nodes_to_version_2_and_scan_shows_it() {
+    let _turn = realtime();
+    let p = prefix("flash-all");
+    let f = Files::new("all", 6000);
+    let _sim = serve(&p, &f, 2);
+    assert_eq!(
+        scan(&p),
+        [(1, "1.0.0".to_string()), (2, "1.0.0".to_string())]
+    );
+    let mut a = good(&f);
+    a.push("--confirm".into());
+    let out = flash(&p, &f, &args(&a));
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{v}");
+    let nodes = v["nodes"].as_array().unwrap();
+    assert_eq!(nodes.len(), 2, "{v}");
+    for n in nodes {
+        assert_eq!(n["outcome"], "updated", "{v}");
+        assert_eq!(n["old_version"], "1.0.0", "{v}");
+        assert_eq!(n["new_version"], "2.0.0", "{v}");
+        // Broadcast: each node counted every block it got, and no node needed many resends.
+        let (sent, blocks) = (
+            n["blocks_sent"].as_u64().unwrap(),
+            n["blocks"].as_u64().unwrap(),
+        );
+        assert!(sent >= blocks && sent < blocks * 2, "{v}");
+    }
+    assert_eq!(
+        scan(&p),
+        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
+    );
+    // Confirmed: a second update is accepted (a trial image would refuse it, trial_pending).
+    let out = flash(&p, &f, &args(&good(&f)));
+    assert_eq!(out.status.code(), Some(0), "{}", json(&out));
+}
+
+#[test]
+fn a_wrong_signature_is_refused_by_the_host_and_by_the_node() {
+    let _turn = realtime();
+    let p = prefix("flash-sig");
+    let f = Files::new("sig", 3000);
+    let _sim = serve(&p, &f, 1);
+    // Signed with key b, checked against key a: the host refuses before sending anything.
+    let out = flash(
+        &p,
+        &f,
+        &[
+            &f.p("v2.elf"),
+            "--sig",
+            &f.p("v2.b.sig"),
+            "--key",
+            &f.pubkey(),
+        ],
+    );
+    assert_eq!(out.status.code(), Some(CHECK), "{out:?}");
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("nothing was sent"),
+        "{out:?}"
+    );
+    // Sent anyway: the node verifies it at the commit and refuses it.
+    let out = flash(
+        &p,
+        &f,
+        &[&f.p("v2.elf"), "--sig", &f.p("v2.b.sig"), "--no-verify"],
+    );
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(REJECTED), "{v}");
+    assert_eq!(v["nodes"][0]["outcome"], "refused", "{v}");
+    assert_eq!(v["nodes"][0]["status"], "bad_signature", "{v}");
+    assert_eq!(scan(&p), [(1, "1.0.0".to_string())]);
+}
+
+#[test]
+fn a_killed_update_leaves_version_1_and_a_second_run_succeeds() {
+    let _turn = realtime();
+    let p = prefix("flash-kill");
+    let f = Files::new("kill", 12000);
+    let _sim = serve(&p, &f, 2);
+    let a = good(&f);
+    let mut argv = vec!["flash", "--node", "all"];
+    argv.extend(args(&a));
+    let mut c = vlca(&p, &argv)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Mid-transfer: 12 KiB take about 0.6 s of blocks at 4000 frames/s, plus the page writes.
+    std::thread::sleep(Duration::from_millis(1000));
+    assert!(
+        c.try_wait().unwrap().is_none(),
+        "the update ended before the kill"
+    );
+    c.kill().unwrap();
+    let _ = c.wait();
+    assert_eq!(
+        scan(&p),
+        [(1, "1.0.0".to_string()), (2, "1.0.0".to_string())]
+    );
+    // The nodes' sessions are still open (they close 5 s after the last frame); a new begin
+    // starts the transfer over.
+    let out = flash(&p, &f, &args(&a));
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{v}");
+    assert_eq!(
+        scan(&p),
+        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
+    );
+}
+
+#[test]
+fn an_enabled_node_refuses_and_the_host_says_so() {
+    let _turn = realtime();
+    let p = prefix("flash-enabled");
+    let f = Files::new("enabled", 3000);
+    let _sim = serve(&p, &f, 2);
+    // Node 2 enabled and streaming zero current for the whole update.
+    let stream = vlca(
+        &p,
+        &[
+            "stream",
+            "--node",
+            "2",
+            "--mode",
+            "current",
+            "--wave",
+            "step:0",
+            "--duration",
+            "20",
+        ],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
+    let _stream = Killed(stream);
+    std::thread::sleep(Duration::from_millis(1500));
+    let out = flash(&p, &f, &args(&good(&f)));
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(REJECTED), "{v}");
+    let by_id = |id: u64| {
+        v["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|n| n["id"] == id)
+            .cloned()
+            .unwrap()
+    };
+    assert_eq!(by_id(1)["outcome"], "updated", "{v}");
+    assert_eq!(by_id(2)["outcome"], "refused", "{v}");
+    assert_eq!(by_id(2)["status"], "not_disabled", "{v}");
+    assert_eq!(
+        scan(&p),
+        [(1, "2.0.0".to_string()), (2, "1.0.0".to_string())]
+    );
+}
+
+/// The figure of docs/flashing.md ("Updating several nodes"): four nodes, one 12 KiB image,
+/// broadcast against one node after another. Printed with `--nocapture`.
+#[test]
+fn four_nodes_at_once_take_less_time_than_one_after_another() {
+    let _turn = realtime();
+    let p = prefix("flash-four");
+    let f = Files::new("four", 12 * 1024);
+    let _sim = serve(&p, &f, 4);
+    let mut seconds = Vec::new();
+    for mode in [None, Some("--sequential")] {
+        let mut a = good(&f);
+        a.push("--confirm".into());
+        a.extend(mode.map(String::from));
+        let out = flash(&p, &f, &args(&a));
+        let v = json(&out);
+        assert_eq!(out.status.code(), Some(0), "{v}");
+        let nodes = v["nodes"].as_array().unwrap();
+        assert_eq!(nodes.len(), 4, "{v}");
+        let s = nodes
+            .iter()
+            .map(|n| n["seconds"].as_f64().unwrap())
+            .fold(0.0, f64::max);
+        let blocks: u64 = nodes
+            .iter()
+            .map(|n| n["blocks_sent"].as_u64().unwrap())
+            .sum();
+        println!(
+            "4 nodes, 12 KiB, classic CAN, {}: {s:.2} s, {blocks} blocks counted over the nodes",
+            mode.unwrap_or("broadcast")
+        );
+        seconds.push(s);
+    }
+    assert!(seconds[0] < seconds[1] * 0.6, "{seconds:?}");
+}
