@@ -4,7 +4,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-stage() { printf '\n==> %s\n' "$*"; }
+# Each stage prints the seconds since the suite started, so a slow run says where its time went.
+suite_start=$SECONDS
+stage() { printf '\n==> [%4d s] %s\n' "$((SECONDS - suite_start))" "$*"; }
 
 stage "prerequisites (scripts/setup.sh)"
 bash scripts/setup.sh
@@ -61,4 +63,4 @@ stage "fuzz: every cargo-fuzz target (bounded, ${VLCA_FUZZ_SECONDS:-20} s each)"
 bash scripts/fuzz.sh "${VLCA_FUZZ_SECONDS:-20}"
 
 echo
-echo "all stages passed"
+echo "all stages passed in $((SECONDS - suite_start)) s"
