@@ -554,9 +554,13 @@ mod tests {
                 .collect(),
         };
         let stop = AtomicBool::new(false);
-        let period = Duration::from_millis(2);
+        // The claim is the cycle's, not the machine's latency: a period well above the bus
+        // threads' scheduling delay on a loaded 2-core machine (docs/performance.md, "Several
+        // buses", has p99s of several ms), so that a late thread shows as a broken cycle only
+        // when the session really splits one cycle's frames. The latencies are the bench's.
+        let period = Duration::from_millis(20);
         let st = ms
-            .run_paced(period, Duration::from_millis(60), &stop, |ms, _, _| {
+            .run_paced(period, period * 30, &stop, |ms, _, _| {
                 ms.send_all(&Message::ForceSetpoint {
                     force_n: 1.0,
                     ff_n: 0.0,
