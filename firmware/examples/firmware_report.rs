@@ -129,6 +129,10 @@ fn detection(c: &Config, code: FaultCode) -> String {
             vlca_firmware::commission::hall::HALL_TOLERANCE_DEG
         ),
         FaultCode::ModeUnavailable => "a force, joint-position or joint-impedance setpoint, or an enable with one, while sensor_wiring is 1 (bench)".into(),
+        FaultCode::MotorEncoderCounts => format!(
+            "a motor-encoder index more than {} counts from this power cycle's first index's count within the revolution (detail: the slip, counts)",
+            vlca_firmware::sensing::checks::INDEX_TOLERANCE_COUNTS
+        ),
     }
 }
 

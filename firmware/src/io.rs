@@ -76,8 +76,11 @@ impl PhaseDuties {
 pub struct ForceSample {
     /// Motor quadrature encoder, accumulated counts (wraps).
     pub motor_counts: i32,
-    /// Motor encoder index pulse seen since the last force step.
-    pub motor_index: bool,
+    /// The motor encoder's count latched at its index pulse since the last force step, on the
+    /// same accumulated scale as `motor_counts` (`None` without an index since then, and on a
+    /// board without an index input). Latched on the index's rising edge in either direction;
+    /// the core checks it for lost counts (`sensing::checks::IndexCheck`).
+    pub motor_index_counts: Option<i32>,
     /// Absolute elastomer deflection sensor, raw counts.
     pub deflection_abs_counts: i32,
     /// Quadrature elastomer deflection sensor, accumulated counts.

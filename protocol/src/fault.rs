@@ -75,11 +75,16 @@ pub enum FaultCode {
     /// force, joint-position or joint-impedance setpoint in the bench configuration): the
     /// setpoint, or the enable with it, is refused (docs/firmware.md "Bench configuration").
     ModeUnavailable = 29,
+    /// The motor encoder's index came at a different count within the revolution than the
+    /// first index after power-up: counts were lost or gained (noise, a missed edge), so the
+    /// commutation angle is no longer trustworthy. The `Fault` frame's detail is the slip in
+    /// counts (signed, as an `i16`).
+    MotorEncoderCounts = 30,
 }
 
 impl FaultCode {
     /// Every code, in numeric order.
-    pub const ALL: [FaultCode; 30] = [
+    pub const ALL: [FaultCode; 31] = [
         FaultCode::None,
         FaultCode::OverCurrent,
         FaultCode::BusOverVoltage,
@@ -110,6 +115,7 @@ impl FaultCode {
         FaultCode::CommissionTimeout,
         FaultCode::HallInvalid,
         FaultCode::ModeUnavailable,
+        FaultCode::MotorEncoderCounts,
     ];
 
     /// Largest code the heartbeat's 7-bit fault field carries: its eighth bit is the bench
@@ -159,6 +165,7 @@ impl FaultCode {
             FaultCode::CommissionTimeout => "commission_timeout",
             FaultCode::HallInvalid => "hall_invalid",
             FaultCode::ModeUnavailable => "mode_unavailable",
+            FaultCode::MotorEncoderCounts => "motor_encoder_counts",
         }
     }
 }

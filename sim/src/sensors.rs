@@ -4,7 +4,7 @@
 //!
 //! | sensor | resolution | default noise (1σ) | latency |
 //! |---|---|---|---|
-//! | motor quadrature + index | 2048 counts/rev | none (quantisation) | 0 |
+//! | motor quadrature + index | 2048 counts/rev, index at count 0 ([`MOTOR_INDEX_COUNT`]) | none (quantisation) | 0 |
 //! | phase-current ADC | 12 bit over ±40 A (19.5 mA) | 30 mA | 0 (sampled at PWM centre) |
 //! | bus voltage | 12 bit over 0-80 V (19.5 mV) | 50 mV | 0 |
 //! | deflection, absolute | 1 µm/count, ±2000 valid, saturates at ±2047 | 0.3 µm | 1 tick |
@@ -19,6 +19,11 @@
 
 use crate::rng::SimRng;
 use vlca_firmware::{CurrentSample, ForceSample};
+
+/// The motor encoder's index within each revolution, counts from the rotor's zero angle: 0,
+/// so that the index is at the count where the revolution starts (chosen; a real encoder's
+/// index is wherever its disc puts it, and the firmware only compares indexes with each other).
+pub const MOTOR_INDEX_COUNT: i64 = 0;
 
 /// Length of the history ring buffer in ticks (bounds every latency).
 pub const HISTORY: usize = 64;
@@ -239,6 +244,10 @@ pub struct Sensors {
     pub deflection_abs_fault_counts: i32,
     /// Motor encoder lost: counts freeze at their last value.
     pub motor_encoder_lost: bool,
+    /// Counts the motor encoder's counter gained (negative: lost) against the rotor, e.g. from
+    /// missed edges (fault injection; 0 by default): added to every count it reports, the
+    /// index's too, while the index itself stays where the rotor puts it.
+    pub motor_count_slip: i32,
     /// Load-cell fault: reading = gain × true + offset (defaults 1 and 0).
     pub load_cell_fault_gain: f64,
     /// Load-cell fault offset, N.
@@ -302,6 +311,7 @@ impl Sensors {
             last_rev: None,
             deflection_abs_fault_counts: 0,
             motor_encoder_lost: false,
+            motor_count_slip: 0,
             load_cell_fault_gain: 1.0,
             load_cell_fault_n: 0.0,
             phase_current_fault_a: [0.0; 3],
@@ -359,7 +369,8 @@ impl Sensors {
         let cpr = f64::from(self.params.motor_counts_per_rev);
         let c = floor_i64(pos_rad * cpr / std::f64::consts::TAU);
         let c = if self.params.motor_reversed { -c } else { c };
-        self.frozen_motor_counts = c as i32; // accumulated counts wrap like a 32-bit timer
+        // Accumulated counts wrap like a 32-bit timer.
+        self.frozen_motor_counts = (c as i32).wrapping_add(self.motor_count_slip);
         self.frozen_motor_counts
     }
 
@@ -417,9 +428,17 @@ impl Sensors {
         let s_m = self.delayed(p.motor_latency_ticks);
         let motor_counts = self.motor_counts(s_m.motor_pos_rad);
         let rev = floor_i64(s_m.motor_pos_rad / std::f64::consts::TAU);
-        let motor_index = match self.last_rev {
-            Some(r) => r != rev && !self.motor_encoder_lost,
-            None => false,
+        // The index is one count wide at [`MOTOR_INDEX_COUNT`] of each revolution: crossing the
+        // revolution's boundary either way, the counter reads that count at the index's rising
+        // edge (entered from below turning forward, from above turning back), so the capture
+        // is the boundary's count in both directions, plus any injected slip.
+        let motor_index_counts = match self.last_rev {
+            Some(r) if r != rev && !self.motor_encoder_lost => {
+                let at = r.max(rev) * i64::from(p.motor_counts_per_rev) + MOTOR_INDEX_COUNT;
+                let at = if p.motor_reversed { -at } else { at };
+                Some((at as i32).wrapping_add(self.motor_count_slip))
+            }
+            _ => None,
         };
         self.last_rev = Some(rev);
 
@@ -454,7 +473,7 @@ impl Sensors {
         let s_v = self.delayed(p.bus_voltage.latency_ticks);
         let mut sample = ForceSample {
             motor_counts,
-            motor_index,
+            motor_index_counts,
             deflection_abs_counts: abs_counts,
             deflection_quad_counts: quad_counts,
             joint_abs_counts: joint_counts,
@@ -533,11 +552,33 @@ mod tests {
                 ..Snapshot::default()
             });
             let f = s.force_sample();
-            pulses += usize::from(f.motor_index);
+            if let Some(c) = f.motor_index_counts {
+                pulses += 1;
+                assert_eq!(c, 2048 * pulses);
+            }
             assert_eq!(f.deflection_abs_counts, 2047);
         }
         // 0 .. 19.8 rad crosses 3 revolution boundaries.
         assert_eq!(pulses, 3);
+    }
+
+    #[test]
+    fn the_index_count_is_the_same_both_ways_and_carries_a_slip() {
+        let mut s = Sensors::new(SensorParams::noiseless(), 1, 0);
+        let mut seen = Vec::new();
+        // Forward over the boundary at 2 pi, back over it, forward again with 3 counts lost.
+        for (k, pos) in [6.0, 6.4, 6.0, 6.4].into_iter().enumerate() {
+            if k == 3 {
+                s.motor_count_slip = -3;
+            }
+            s.record(Snapshot {
+                motor_pos_rad: pos,
+                ..Snapshot::default()
+            });
+            let f = s.force_sample();
+            seen.push(f.motor_index_counts);
+        }
+        assert_eq!(seen, [None, Some(2048), Some(2048), Some(2045)]);
     }
 
     #[test]

@@ -140,7 +140,7 @@ fn op() -> impl Strategy<Value = Op> {
         1 => (any::<i32>(), -3000i32..3000, any::<i32>(), -9000i32..9000, value(), value(), value())
             .prop_map(|(m, da, dq, j, l, t, v)| Op::Force(ForceSample {
                 motor_counts: m,
-                motor_index: false,
+                motor_index_counts: None,
                 deflection_abs_counts: da,
                 deflection_quad_counts: dq,
                 joint_abs_counts: j,

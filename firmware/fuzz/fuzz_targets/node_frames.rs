@@ -301,7 +301,9 @@ fuzz_target!(|input: &[u8]| {
                 let g = |i: usize| v.get(i).copied().unwrap_or(0);
                 let s = ForceSample {
                     motor_counts: i32::from(g(0) as i8) * 256,
-                    motor_index: g(1) & 1 == 1,
+                    // An index at a fuzzed count near the motor count: healthy or slipped.
+                    motor_index_counts: (g(1) & 1 == 1)
+                        .then(|| i32::from(g(0) as i8) * 256 + i32::from(g(1) as i8 >> 1)),
                     deflection_abs_counts: i32::from(i16::from_le_bytes([g(2), g(3)])) / 8,
                     deflection_quad_counts: i32::from(i16::from_le_bytes([g(4), g(5)])),
                     joint_abs_counts: i32::from(i16::from_le_bytes([g(6), g(7)])) / 4,

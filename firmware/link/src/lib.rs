@@ -146,7 +146,7 @@ pub const fn raw_len(command: u8) -> Option<usize> {
 }
 
 const RAW_CURRENT: usize = 6 + 5 * 4;
-const RAW_FORCE: usize = 6 + 4 + 1 + 3 * 4 + 3 * 4;
+const RAW_FORCE: usize = 6 + 4 + 1 + 4 + 3 * 4 + 3 * 4;
 
 fn le_u32(s: &[u8], at: usize) -> Result<u32, WireError> {
     let b = s.get(at..at + 4).ok_or(WireError::BadLength)?;
@@ -324,7 +324,9 @@ pub fn encode_host(line: &HostLine) -> LineBuf {
             out.byte(b'k');
             out.raw_u48(now.micros);
             out.raw(&s.motor_counts.to_le_bytes());
-            out.byte(s.motor_index as u8);
+            // The index count: a presence byte, then the count (0 without one).
+            out.byte(s.motor_index_counts.is_some() as u8);
+            out.raw(&s.motor_index_counts.unwrap_or(0).to_le_bytes());
             out.raw(&s.deflection_abs_counts.to_le_bytes());
             out.raw(&s.deflection_quad_counts.to_le_bytes());
             out.raw(&s.joint_abs_counts.to_le_bytes());
@@ -391,13 +393,16 @@ pub fn decode_host(s: &[u8]) -> Result<HostLine, WireError> {
                 Instant::from_micros(le_u48(s, 1)?),
                 ForceSample {
                     motor_counts: i(7)?,
-                    motor_index: s.get(11).copied().unwrap_or(0) != 0,
-                    deflection_abs_counts: i(12)?,
-                    deflection_quad_counts: i(16)?,
-                    joint_abs_counts: i(20)?,
-                    load_cell_n: f(24)?,
-                    housing_temp_c: f(28)?,
-                    bus_v: f(32)?,
+                    motor_index_counts: match s.get(11).copied().unwrap_or(0) {
+                        0 => None,
+                        _ => Some(i(12)?),
+                    },
+                    deflection_abs_counts: i(16)?,
+                    deflection_quad_counts: i(20)?,
+                    joint_abs_counts: i(24)?,
+                    load_cell_n: f(28)?,
+                    housing_temp_c: f(32)?,
+                    bus_v: f(36)?,
                     // The link's force line has no thermistor field (its boards have none, their
                     // Config says not fitted): the default, so that a line round-trips.
                     motor_ntc_c: 0.0,
@@ -533,7 +538,7 @@ mod tests {
                 Instant::from_micros(1_000),
                 ForceSample {
                     motor_counts: i32::MIN,
-                    motor_index: true,
+                    motor_index_counts: Some(-2047),
                     deflection_abs_counts: -2000,
                     deflection_quad_counts: 13, // 0x0D = '\r' inside a raw payload
                     joint_abs_counts: 16383,

@@ -208,6 +208,8 @@ impl Node {
         p.offset_turns = t;
         self.kept.foc.set_params(p);
         self.config.motor.electrical_offset_rad = t * fastmath::TAU;
+        // A new commutation reference: the index's reference follows it.
+        self.index.rereference();
     }
 
     fn send_commission_status(&mut self, step: CommissionStep, fault: FaultCode) {

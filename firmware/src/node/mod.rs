@@ -63,6 +63,7 @@ use crate::thermal::ThermalObserver;
 use crate::update::Updater;
 use control::ControlConfig;
 use measure::Measurement;
+use crate::sensing::checks::IndexCheck;
 use supervision::Checks;
 use tx::TxQueue;
 use vlca_protocol::e2e::COUNTER_SLOTS;
@@ -332,6 +333,10 @@ pub struct Node {
     e2e_counters: [Option<u8>; COUNTER_SLOTS],
     /// The measurement chain: rebuilt by a change that is refused while enabled, and by a clear.
     measure: Measurement,
+    /// The motor encoder's index check: not rebuilt by a clear, so that a slip still counts
+    /// after one; re-referenced with the commutation offset (a configuration change with the
+    /// bridge off, which a commissioning run makes, or a Hall edge).
+    index: IndexCheck,
     telemetry_tick: u32,
     telemetry_index: u32,
     next_heartbeat_us: u64,
@@ -393,6 +398,7 @@ impl Node {
             derived,
             kept: Kept::new(&working),
             measure: Measurement::new(&working),
+            index: IndexCheck::new(&working),
             state: State::Disabled,
             fault: FaultCode::None,
             damping: false,
@@ -515,6 +521,13 @@ impl Node {
     /// one whose offset this power cycle measured.
     pub fn rotor_angle_known(&self) -> bool {
         !self.config.motor.encoder_incremental || self.angle_known || self.angle_coarse
+    }
+
+    /// The last motor-encoder index's phase error against this power cycle's first index,
+    /// counts (0 before the second index): a `MotorEncoderCounts` fault's slip, which its
+    /// `Fault` frame carries as the detail.
+    pub fn index_slip_counts(&self) -> i32 {
+        self.index.slip_counts()
     }
 
     /// The rotor angle came from a commissioning run or a Hall edge this power cycle (not only

@@ -9,6 +9,7 @@
 //! [`super`]): no state is copied out and restored.
 
 use super::measure::Measurement;
+use crate::sensing::checks::IndexCheck;
 use super::{Derived, Node};
 use crate::config::{Config, ConfigError, SensorWiring};
 use crate::fastmath;
@@ -217,6 +218,8 @@ impl Node {
         } else {
             // Sensor scales, filter cutoffs and loop rates may have changed.
             self.measure = Measurement::new(&c);
+            // The counts per revolution or the commutation offset may have changed.
+            self.index = IndexCheck::new(&c);
         }
         self.watchdog.set_timeout_ms(c.safety.watchdog_timeout_ms);
         self.config = c;

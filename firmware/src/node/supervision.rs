@@ -219,6 +219,18 @@ impl Node {
         {
             self.raise_fault(now, code, 0);
         }
+        // Lost counts, at each index. An incremental encoder's commutation offset is then
+        // wrong by the slip: the node forgets the rotor angle, so that the next enable waits
+        // for a new one (commissioning or a Hall edge, which re-reference the index).
+        if let Some(slip) = self.index.update(s.motor_index_counts) {
+            let detail = slip.clamp(i32::from(i16::MIN), i32::from(i16::MAX)) as i16 as u16;
+            self.raise_fault(now, FaultCode::MotorEncoderCounts, detail);
+            if self.config.motor.encoder_incremental {
+                self.angle_known = false;
+                self.angle_coarse = false;
+                self.update_hall_tracking();
+            }
+        }
         if let Some(code) = self
             .derived
             .checks

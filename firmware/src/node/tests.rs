@@ -1234,7 +1234,7 @@ proptest! {
                     }
                 }
                 Action::Force(m, abs, q, j, l, temp, v) => {
-                    node.force_step(now, &ForceSample { motor_counts: m, motor_index: false, deflection_abs_counts: abs, deflection_quad_counts: q, joint_abs_counts: j, load_cell_n: l, housing_temp_c: temp, bus_v: v, motor_ntc_c: f32::NAN });
+                    node.force_step(now, &ForceSample { motor_counts: m, motor_index_counts: None, deflection_abs_counts: abs, deflection_quad_counts: q, joint_abs_counts: j, load_cell_n: l, housing_temp_c: temp, bus_v: v, motor_ntc_c: f32::NAN });
                 }
                 Action::Frame(id, data, len) => {
                     if let Ok(f) = CanFrame::from_parts(id, data.get(..len as usize).unwrap_or(&[]), false) {

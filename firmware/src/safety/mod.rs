@@ -31,6 +31,8 @@ pub const fn reaction(code: FaultCode) -> FaultReaction {
         FaultCode::OverCurrent
         | FaultCode::BusUnderVoltage
         | FaultCode::MotorEncoderLost
+        // Slipped counts move the commutation angle: damping would drive with a wrong one.
+        | FaultCode::MotorEncoderCounts
         | FaultCode::NonFiniteMeasurement
         | FaultCode::CurrentOffsetCalibration
         | FaultCode::ConfigInvalid
