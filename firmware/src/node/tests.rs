@@ -3,6 +3,7 @@
 
 use super::*;
 use crate::fastmath;
+use crate::sensing::checks::INDEX_TOLERANCE_COUNTS;
 use crate::io::{CurrentSample, PhaseDuties};
 use proptest::prelude::*;
 use std::vec::Vec;
@@ -354,6 +355,18 @@ fn every_fault_is_detected_reported_and_clearable() {
         d(),
         |r| r.force.motor_counts = r.force.motor_counts.wrapping_add(1_000),
         |_| {},
+    );
+    check_fault(
+        FaultCode::MotorEncoderCounts,
+        d(),
+        |r| {
+            // The reference index, then one a revolution on with 20 counts gained (every
+            // later force step repeats it: still 20 off).
+            r.force.motor_index_counts = Some(100);
+            r.ms(1);
+            r.force.motor_index_counts = Some(100 + 2048 + 20);
+        },
+        |r| r.force.motor_index_counts = None,
     );
     check_fault(
         FaultCode::HousingOverTemp,
@@ -1769,6 +1782,79 @@ fn a_bench_node_spins_its_motor_above_300_rad_s_with_its_unwired_inputs_and_no_f
         spin_ms(&mut r, 520);
     }
     assert_eq!(r.faults().first(), Some(&FaultCode::MotorEncoderLost));
+}
+
+/// Spins the rig's motor by `counts` in one force step, and reports an index if the count
+/// crossed one: the index is one count wide at 300 (mod 2048) counts, latched at that count in
+/// both directions, plus the counter's `slip`.
+fn spin_with_index(r: &mut Rig, counts: i32, slip: i32) {
+    let before = r.force.motor_counts.wrapping_sub(slip);
+    let after = before.wrapping_add(counts);
+    let rev = |c: i32| (c - 300).div_euclid(2048);
+    r.force.motor_index_counts = (rev(before) != rev(after))
+        .then(|| rev(before).max(rev(after)) * 2048 + 300 + slip);
+    spin_ms(r, counts);
+}
+
+#[test]
+fn lost_counts_trip_at_the_next_index_and_report_the_slip() {
+    let mut r = Rig::enabled(spinning_config());
+    // Many revolutions both ways at up to 500 counts per ms (1534 rad/s), with a slip within
+    // the tolerance: no trip.
+    let mut slip = 0;
+    for k in 0..4000 {
+        let speed = [500, -500, 137, -311][k / 1000];
+        if k == 2500 {
+            slip = INDEX_TOLERANCE_COUNTS;
+            r.force.motor_counts += slip;
+        }
+        r.send(&Message::CurrentSetpoint { i_q_a: 0.0 });
+        spin_with_index(&mut r, speed, slip);
+    }
+    assert_eq!(r.node.state(), State::Enabled, "{:?}", r.faults());
+    assert_eq!(r.node.index_slip_counts(), INDEX_TOLERANCE_COUNTS);
+    // Eleven counts lost: the next index is 5 - 11 = -6 counts off, which trips; the bridge
+    // opens and the frame carries the slip.
+    r.force.motor_counts -= 11;
+    slip -= 11;
+    for _ in 0..20 {
+        r.send(&Message::CurrentSetpoint { i_q_a: 0.0 });
+        spin_with_index(&mut r, 300, slip);
+    }
+    assert_eq!(r.node.fault(), FaultCode::MotorEncoderCounts);
+    assert_eq!(
+        fault_frames(&r),
+        std::vec![(FaultCode::MotorEncoderCounts, (-6i16) as u16)]
+    );
+    assert_eq!(r.node.index_slip_counts(), -6);
+    r.ms(2);
+    assert!(!r.last_duties.enabled);
+    // A clear keeps the reference: the slip trips again at the next index.
+    r.force.motor_index_counts = None;
+    r.send(&Message::Nmt(NmtCommand::ClearFaults));
+    r.ms(2);
+    assert_eq!(r.node.state(), State::Ready);
+    for _ in 0..10 {
+        spin_with_index(&mut r, 300, slip);
+    }
+    assert_eq!(r.node.fault(), FaultCode::MotorEncoderCounts);
+}
+
+#[test]
+fn one_count_over_the_tolerance_trips_turning_backwards() {
+    let mut r = Rig::enabled(spinning_config());
+    for _ in 0..30 {
+        r.send(&Message::CurrentSetpoint { i_q_a: 0.0 });
+        spin_with_index(&mut r, -450, 0);
+    }
+    assert_eq!(r.node.state(), State::Enabled);
+    r.force.motor_counts += INDEX_TOLERANCE_COUNTS + 1;
+    for _ in 0..10 {
+        r.send(&Message::CurrentSetpoint { i_q_a: 0.0 });
+        spin_with_index(&mut r, -450, INDEX_TOLERANCE_COUNTS + 1);
+    }
+    assert_eq!(r.node.fault(), FaultCode::MotorEncoderCounts);
+    assert_eq!(r.node.index_slip_counts(), INDEX_TOLERANCE_COUNTS + 1);
 }
 
 fn fault_frames(r: &Rig) -> Vec<(FaultCode, u16)> {

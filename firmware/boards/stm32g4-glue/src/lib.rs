@@ -56,7 +56,7 @@
 //!   inputs into TIM1's break, so a current above the board data's limit opens the bridge in
 //!   hardware; the interrupt reports the break to the core as `OverCurrent`.
 //! - **Index and Halls.** The motor encoder's index is captured on TIM4 CH3
-//!   ([`index_capture`]) and reported as `ForceSample::motor_index`; Hall inputs
+//!   ([`index_capture`]) and reported as `ForceSample::motor_index_counts`; Hall inputs
 //!   ([`hall_inputs`]) fill `CurrentSample::hall` when the board data has them.
 //! - **Register read-back** ([`readback`]): after init the boot log prints the registers that
 //!   carry the board data, each compared with what the data asks for; `docs/flashing.md`'s
@@ -265,7 +265,7 @@ pub struct BoardParts {
 /// The motor encoder's index pulse as TIM4 channel 3's input (PB8 on both boards, TIM4_CH3 in
 /// the chips' pin data), pulled up like the encoder's A and B. [`run`] sets the channel to
 /// capture the counter on the rising edge; every force step reports a capture since the last one
-/// as `ForceSample::motor_index`.
+/// as `ForceSample::motor_index_counts`, extended to the accumulated count.
 pub fn index_capture(
     pin: Peri<'static, impl TimerPin<TIM4, Ch3>>,
 ) -> CapturePin<'static, TIM4, Ch3> {
@@ -354,6 +354,16 @@ impl Unwrap16 {
         self.last = raw;
         self.total = self.total.wrapping_add(delta as i32);
         self.total
+    }
+
+    /// A 16-bit capture of the same counter (the index's CCR3) on the accumulated scale: its
+    /// signed distance from the last [`Unwrap16::update`]'s reading, which takes the high bits
+    /// from the accumulated count and corrects a wrap between capture and read. Exact while
+    /// the capture is within 2^15 counts of that reading: it is at most one force period old,
+    /// 517 counts at the core's 1587 rad/s limit with 2048 counts per revolution.
+    fn extend(&self, raw: u16) -> i32 {
+        let delta = raw.wrapping_sub(self.last) as i16;
+        self.total.wrapping_add(i32::from(delta))
     }
 }
 
@@ -560,7 +570,11 @@ impl Control {
         if self.tick.is_multiple_of(self.force_every) {
             let sample = ForceSample {
                 motor_counts,
-                motor_index: self.parts.motor_index.is_some() && take_index_capture(),
+                motor_index_counts: if self.parts.motor_index.is_some() {
+                    take_index_capture().map(|c| self.motor.extend(c))
+                } else {
+                    None
+                },
                 deflection_abs_counts: ((s.volts(defl) - s.deflection_zero_v)
                     * s.deflection_counts_per_v) as i32,
                 deflection_quad_counts: self
@@ -705,15 +719,16 @@ fn set_index_capture() {
     });
 }
 
-/// Whether the index was captured since the last call: CC3IF, which reading CCR3 clears. The
-/// captured count itself (CCR3) is not used yet (docs/firmware.md: the index refinement).
-fn take_index_capture() -> bool {
+/// The counter captured at the index since the last call (CCR3, 16 bits), if any: CC3IF says
+/// one came, and reading CCR3 clears it. Two indexes within one force period (a rotor rocking
+/// across it) leave the later capture, which is as good (RM0440, "Input capture mode": a
+/// second capture before the read sets CC3OF and overwrites CCR3).
+fn take_index_capture() -> Option<u16> {
     let tim = pac::TIM4;
     if tim.sr().read().ccif(2) {
-        let _ = tim.ccr(2).read();
-        true
+        Some(tim.ccr(2).read().ccr() as u16)
     } else {
-        false
+        None
     }
 }
 
