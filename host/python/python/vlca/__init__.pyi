@@ -99,6 +99,7 @@ class FaultCode(IntEnum):
     COMMISSION_TIMEOUT = 27
     HALL_INVALID = 28
     MODE_UNAVAILABLE = 29
+    MOTOR_ENCODER_COUNTS = 30
 
 class ParamId(IntEnum):
     """Parameter ids (vlca_protocol::ParamId); details in vlca.PARAMS."""
