@@ -124,7 +124,10 @@ fn counts_lost_at_speed_trip_motor_encoder_counts_at_the_next_index() {
     }
     println!("tripped after {tripped_after_s:?} s: {run:?}");
     assert_eq!(sim.node().fault(), FaultCode::MotorEncoderCounts);
-    assert!(tripped_after_s.is_some_and(|t| t < 0.02), "{tripped_after_s:?}");
+    assert!(
+        tripped_after_s.is_some_and(|t| t < 0.02),
+        "{tripped_after_s:?}"
+    );
     assert_eq!(
         run.faults.first(),
         Some(&(FaultCode::MotorEncoderCounts, (-12i16) as u16))

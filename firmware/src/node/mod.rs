@@ -58,12 +58,12 @@ use crate::safety::state::State;
 use crate::safety::watchdog::Watchdog;
 use crate::safety::ActiveShort;
 use crate::sensing::calibration::{CalibrationError, StiffnessCalibration, StiffnessFit};
+use crate::sensing::checks::IndexCheck;
 use crate::thermal::ThermalObserver;
 #[cfg(feature = "update")]
 use crate::update::Updater;
 use control::ControlConfig;
 use measure::Measurement;
-use crate::sensing::checks::IndexCheck;
 use supervision::Checks;
 use tx::TxQueue;
 use vlca_protocol::e2e::COUNTER_SLOTS;

@@ -9,11 +9,11 @@
 //! [`super`]): no state is copied out and restored.
 
 use super::measure::Measurement;
-use crate::sensing::checks::IndexCheck;
 use super::{Derived, Node};
 use crate::config::{Config, ConfigError, SensorWiring};
 use crate::fastmath;
 use crate::safety::state::State;
+use crate::sensing::checks::IndexCheck;
 use vlca_protocol::{ParamId, ParamStatus};
 
 /// The value of `id` in `c`. `offsets_a` supplies the measured current offsets (read-only).

@@ -3,8 +3,8 @@
 
 use super::*;
 use crate::fastmath;
-use crate::sensing::checks::INDEX_TOLERANCE_COUNTS;
 use crate::io::{CurrentSample, PhaseDuties};
+use crate::sensing::checks::INDEX_TOLERANCE_COUNTS;
 use proptest::prelude::*;
 use std::vec::Vec;
 use vlca_protocol::{
@@ -1791,8 +1791,8 @@ fn spin_with_index(r: &mut Rig, counts: i32, slip: i32) {
     let before = r.force.motor_counts.wrapping_sub(slip);
     let after = before.wrapping_add(counts);
     let rev = |c: i32| (c - 300).div_euclid(2048);
-    r.force.motor_index_counts = (rev(before) != rev(after))
-        .then(|| rev(before).max(rev(after)) * 2048 + 300 + slip);
+    r.force.motor_index_counts =
+        (rev(before) != rev(after)).then(|| rev(before).max(rev(after)) * 2048 + 300 + slip);
     spin_ms(r, counts);
 }
 

@@ -252,8 +252,14 @@ mod tests {
         // Whole revolutions either way, the edge convention's few counts, and the i32 wrap.
         for k in [1, 2, -3, 100, -7] {
             assert_eq!(chk.update(Some(1234 + k * cpr)), None);
-            assert_eq!(chk.update(Some(1234 + k * cpr + INDEX_TOLERANCE_COUNTS)), None);
-            assert_eq!(chk.update(Some(1234 + k * cpr - INDEX_TOLERANCE_COUNTS)), None);
+            assert_eq!(
+                chk.update(Some(1234 + k * cpr + INDEX_TOLERANCE_COUNTS)),
+                None
+            );
+            assert_eq!(
+                chk.update(Some(1234 + k * cpr - INDEX_TOLERANCE_COUNTS)),
+                None
+            );
         }
         assert_eq!(chk.slip_counts(), -INDEX_TOLERANCE_COUNTS);
         // Six counts lost: a slip, signed, against the first index, not the last.

@@ -726,7 +726,7 @@ fn set_index_capture() {
 fn take_index_capture() -> Option<u16> {
     let tim = pac::TIM4;
     if tim.sr().read().ccif(2) {
-        Some(tim.ccr(2).read().ccr() as u16)
+        Some(tim.ccr(2).read().ccr())
     } else {
         None
     }
