@@ -13,6 +13,7 @@ use super::{Derived, Node};
 use crate::config::{Config, ConfigError, SensorWiring};
 use crate::fastmath;
 use crate::safety::state::State;
+use crate::sensing::checks::IndexCheck;
 use vlca_protocol::{ParamId, ParamStatus};
 
 /// The value of `id` in `c`. `offsets_a` supplies the measured current offsets (read-only).
@@ -217,6 +218,8 @@ impl Node {
         } else {
             // Sensor scales, filter cutoffs and loop rates may have changed.
             self.measure = Measurement::new(&c);
+            // The counts per revolution or the commutation offset may have changed.
+            self.index = IndexCheck::new(&c);
         }
         self.watchdog.set_timeout_ms(c.safety.watchdog_timeout_ms);
         self.config = c;
