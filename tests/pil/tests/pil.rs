@@ -97,6 +97,27 @@ fn documented_instruction_counts_are_current() {
     let c = vlca_pil::bench::run().expect("bench in QEMU");
     assert!(c.enabled, "the timed steps must take the enabled path");
     let doc = include_str!("../../../docs/flashing.md");
+    // The means are exact. A longest single call is counted in whole SysTick ticks
+    // (`Counts::per_tick` instructions), and where that tick falls against the call depends on
+    // how long the image waited for the host's frames, so a call near a tick boundary reads one
+    // tick apart between runs: the documented figure must match to within that resolution, which
+    // the tables state ("to within 40"). A change of more than a tick still fails.
+    let tick = c.per_tick;
+    let worst = |prefix: &str, measured: f64| -> f64 {
+        let documented = documented_number(doc, prefix)
+            .unwrap_or_else(|| panic!("docs/flashing.md has no row \"{prefix} N |\""));
+        assert!(
+            (documented - measured).abs() <= tick + 0.5,
+            "docs/flashing.md is stale: \"{prefix}\" says {documented:.0}, measured {measured:.0} \
+             (resolution {tick:.0})"
+        );
+        documented
+    };
+    let documented = vlca_pil::bench::Counts {
+        current_worst: worst("| current_step, worst | ", c.current_worst),
+        force_worst: worst("| force_step, worst | ", c.force_worst),
+        ..c.clone()
+    };
     let rows = [
         format!("| current_step | {:.0} |", c.current_step),
         format!("| force_step | {:.0} |", c.force_step),
@@ -104,10 +125,11 @@ fn documented_instruction_counts_are_current() {
             "| current + force (the tick that runs both, as the boards' interrupt does) | {:.0} |",
             c.current_step + c.force_step
         ),
-        format!("| current_step, worst | {:.0} |", c.current_worst),
-        format!("| force_step, worst | {:.0} |", c.force_worst),
     ];
-    println!("{rows:?}");
+    println!(
+        "{rows:?}; worst {:.0} / {:.0}",
+        c.current_worst, c.force_worst
+    );
     for row in rows {
         assert!(
             doc.contains(&row),
@@ -115,10 +137,17 @@ fn documented_instruction_counts_are_current() {
         );
     }
     let perf = include_str!("../../../docs/performance.md");
-    let table = c.performance_table();
+    let table = documented.performance_table();
     assert!(
         perf.contains(&table),
-        "docs/performance.md is stale: its `pil` section must be\n{table}\n\
-         (`cargo run -p vlca-tests --bin performance-report -- --only pil`)"
+        "docs/performance.md is stale: its `pil` section must be\n{}\n\
+         (`cargo run -p vlca-tests --bin performance-report -- --only pil`)",
+        c.performance_table()
     );
+}
+
+/// The number that follows `prefix` in `doc` (up to the next `|`), if the row is there.
+fn documented_number(doc: &str, prefix: &str) -> Option<f64> {
+    let rest = &doc[doc.find(prefix)? + prefix.len()..];
+    rest[..rest.find('|')?].trim().replace(' ', "").parse().ok()
 }
