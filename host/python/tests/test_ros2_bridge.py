@@ -7,11 +7,14 @@ attachment and the payloads must be what rmw_zenoh writes.
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import shutil
 import socket
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -222,3 +225,189 @@ def test_ros2_topic_echo_sees_the_bridge(bridge_bin, bus_name, spawn):
                        capture_output=True, text=True, timeout=60)
     router.stop()
     assert r.returncode == 0 and "node1" in r.stdout, r
+
+
+# --- Commands off loopback: mTLS and Zenoh's access control (docs/ros2.md) ---------------------
+
+REPO = Path(__file__).resolve().parents[3]
+CERTS_SCRIPT = REPO / "scripts" / "ros2-certs.sh"
+
+
+@pytest.fixture
+def certs(tmp_path):
+    """The certificates as docs/ros2.md makes them: scripts/ros2-certs.sh DIR CN..."""
+    if shutil.which("openssl") is None:
+        pytest.skip("no `openssl` CLI on PATH")
+    d = tmp_path / "certs"
+    r = subprocess.run(["bash", str(CERTS_SCRIPT), str(d), "operator", "intruder"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r
+    for name in ["ca", "bridge", "operator", "intruder"]:
+        assert (d / f"{name}.pem").is_file() and (d / f"{name}.key").is_file(), name
+    return d
+
+
+@pytest.fixture
+def foreign_certs(tmp_path, certs):
+    """Another CA's `operator`: the right CN, the wrong CA."""
+    d = tmp_path / "foreign"
+    r = subprocess.run(["bash", str(CERTS_SCRIPT), str(d), "operator"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r
+    # The peer trusts the bridge's CA, but offers the foreign certificate.
+    shutil.copy(certs / "ca.pem", d / "ca.pem")
+    return d
+
+
+def tls_peer(certs, port, cn):
+    """A peer that connects to the bridge's TLS listener, with the client certificate of `cn`
+    (None: with the CA only, no certificate of its own)."""
+    tls = {"root_ca_certificate": str(certs / "ca.pem"), "enable_mtls": True,
+           "verify_name_on_connect": True}
+    if cn is not None:
+        tls.update(connect_certificate=str(certs / f"{cn}.pem"),
+                   connect_private_key=str(certs / f"{cn}.key"))
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", f'["tls/127.0.0.1:{port}"]')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("transport/link/tls", json.dumps(tls))
+    return zenoh.open(conf)
+
+
+def tcp_peer(port):
+    """A plain TCP peer that connects to the bridge's loopback TCP listener."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", f'["tcp/127.0.0.1:{port}"]')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
+def publish_force(ts, z, value, seconds, key=FORCE_KEY):
+    """`value` N on the command topic at 200 Hz for `seconds`, as `ros2 topic pub -r 200`."""
+    pub = z.declare_publisher(key)
+    gid = [ext.UInt8(b) for b in range(16)]
+    for k in range(int(seconds * 200)):
+        att = ext.z_serialize((ext.Int64(k + 1), ext.Int64(time.time_ns()), gid))
+        pub.put(force_command(ts, value), attachment=att)
+        time.sleep(0.005)
+    pub.undeclare()
+
+
+def watched(ts, inbox, since):
+    """The largest |force| and whether the node was ever enabled, in the samples after `since`."""
+    forces, enabled = [], False
+    for t, _, payload, _ in list(inbox.samples):
+        if t < since:
+            continue
+        m = ts.deserialize_cdr(payload, "control_msgs/msg/DynamicJointState")
+        v = dict(zip(m.interface_values[0].interface_names, m.interface_values[0].values))
+        forces.append(abs(v["force"]))
+        enabled = enabled or v["state"] == ENABLED
+    return (max(forces) if forces else None), enabled
+
+
+def test_mtls_commands_only_from_listed_peers(bridge_bin, bus_name, spawn, certs,
+                                              foreign_certs):
+    """On a TLS listener with client certificates required and `--command-peer operator`:
+    (b) a valid certificate with another CN, (c) no certificate, and a plain TCP peer on
+    loopback cannot command; (a) CN=operator can."""
+    tls_port, tcp_port = free_port(), free_port()
+    ts = typestore()
+    sim = spawn([bridge_bin, "sim", "--bus", f"iceoryx2:{bus_name}", "--model", "actuator"])
+    time.sleep(1.0)
+    br = spawn([bridge_bin, "--bus", f"iceoryx2:{bus_name}", "bridge", "zenoh",
+                "--listen", f"tls/127.0.0.1:{tls_port}", "--listen", f"tcp/127.0.0.1:{tcp_port}",
+                "--tls-ca", str(certs / "ca.pem"), "--tls-cert", str(certs / "bridge.pem"),
+                "--tls-key", str(certs / "bridge.key"), "--allow-commands", "--mode", "force",
+                "--command-peer", "operator", "--duration", "40"])
+    assert br.wait_for_output("bridge: authentication", 30.0), (sim.stop(), br.stop())
+    assert br.wait_for_output("certificate CN operator", 1.0), br.stop()
+
+    # A valid certificate of another CN connects and sees the state (default allow)...
+    with tls_peer(certs, tls_port, "intruder") as intruder:
+        inbox = Inbox()
+        intruder.declare_subscriber("0/dynamic_joint_states/*/*", inbox)
+        assert wait_until(lambda: len(inbox.samples) >= 5, 10.0), br.stop()
+        # (b) ...but its commands are denied by the access control: the node stays idle.
+        t0 = time.monotonic()
+        publish_force(ts, intruder, 100.0, 1.5)
+        # A wildcard put that intersects the topic escapes the rule on the topic's key
+        # expression; the bridge takes only the topic's own key and counts the rest.
+        publish_force(ts, intruder, 100.0, 0.1, key="0/vlca/**")
+        time.sleep(0.2)
+        force, enabled = watched(ts, inbox, t0)
+        assert force is not None and force < 20.0 and not enabled, (force, enabled)
+
+        # (c) No client certificate: the TLS handshake fails, so it sees nothing and its
+        # commands go nowhere.
+        with tls_peer(certs, tls_port, None) as anonymous:
+            seen = Inbox()
+            anonymous.declare_subscriber("0/dynamic_joint_states/*/*", seen)
+            time.sleep(1.0)
+            t0 = time.monotonic()
+            publish_force(ts, anonymous, 100.0, 1.5)
+            force, enabled = watched(ts, inbox, t0)
+            assert force is not None and force < 20.0 and not enabled, (force, enabled)
+            assert seen.samples == [], "a peer without a certificate reached the bridge"
+
+        # CN=operator, but from another CA: the handshake fails too.
+        with tls_peer(foreign_certs, tls_port, "operator") as forged:
+            seen = Inbox()
+            forged.declare_subscriber("0/dynamic_joint_states/*/*", seen)
+            time.sleep(1.0)
+            t0 = time.monotonic()
+            publish_force(ts, forged, 100.0, 1.5)
+            force, enabled = watched(ts, inbox, t0)
+            assert force is not None and force < 20.0 and not enabled, (force, enabled)
+            assert seen.samples == [], "a certificate of another CA reached the bridge"
+
+        # A plain TCP peer on loopback is unauthenticated: not listed, so denied too.
+        with tcp_peer(tcp_port) as plain:
+            time.sleep(1.0)
+            t0 = time.monotonic()
+            publish_force(ts, plain, 100.0, 1.5)
+            force, enabled = watched(ts, inbox, t0)
+            assert force is not None and force < 20.0 and not enabled, (force, enabled)
+
+        # (a) CN=operator, listed: followed.
+        with tls_peer(certs, tls_port, "operator") as operator:
+            time.sleep(1.0)
+            publish_force(ts, operator, 0.0, 0.3)
+            t0 = time.monotonic()
+            publish_force(ts, operator, 100.0, 1.5)
+            following = last_dynamic(ts, inbox)
+            force, enabled = watched(ts, inbox, t0)
+            assert enabled and following["state"] == ENABLED, following
+            assert abs(following["force"] - 100.0) < 20.0, following
+
+    assert br.wait_for_output("bridge: published", 60.0), br.stop()
+    out, err = br.stop()
+    m = re.search(r"(\d+) command samples rejected", out)
+    assert m is not None, (out, err)
+    # The bridge sees only the wildcard puts; what the access control denied never reached it.
+    print(f"\nbridge: {m.group(0)} (the 20 wildcard puts; denied puts are not visible to it)")
+    assert int(m.group(1)) == 20, out
+    assert "certificate CN operator" in out, out
+
+
+def test_mtls_refusals(bridge_bin, certs):
+    """Exit 2 with a clear message: commands over plain TCP off loopback even with mTLS,
+    mTLS commands without a --command-peer, a missing certificate, a key that is not one."""
+    tls = ["--tls-ca", str(certs / "ca.pem"), "--tls-cert", str(certs / "bridge.pem"),
+           "--tls-key", str(certs / "bridge.key")]
+    cases = [
+        (["--listen", "tcp/0.0.0.0:0", *tls, "--command-peer", "operator"], "plain TCP"),
+        (["--listen", "tls/0.0.0.0:0", *tls], "--command-peer"),
+        (["--listen", "tls/0.0.0.0:0", "--command-peer", "operator"], "needs mTLS"),
+        (["--listen", "tls/0.0.0.0:0", *tls[:4], "--tls-key", str(certs / "absent.key"),
+          "--command-peer", "operator"], "--tls-key"),
+        (["--listen", "tls/0.0.0.0:0", *tls[:4], "--tls-key", str(certs / "ca.pem"),
+          "--command-peer", "operator"], "--tls-key"),
+    ]
+    for extra, needle in cases:
+        r = subprocess.run([str(bridge_bin), "bridge", "zenoh", "--allow-commands", *extra],
+                           capture_output=True, text=True, timeout=30)
+        assert r.returncode == 2, (extra, r)
+        assert needle in r.stderr, (needle, r.stderr)

@@ -3,11 +3,12 @@
 //! setpoint every cycle while ROS commands are fresh; a stale command stream stops the
 //! setpoints (the firmware's watchdog would stop the node) and the host disables the nodes.
 
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use clap::{Args, Subcommand};
-use vlca_host::bridge::{wire, Bridge, Topics, ZenohOptions};
+use vlca_host::bridge::{wire, Bridge, Tls, Topics, ZenohOptions};
 use vlca_host::error::exit;
 use vlca_host::multibus::MultiSession;
 use vlca_host::robot::{BusMap, Target};
@@ -53,6 +54,22 @@ pub struct ZenohArgs {
     /// joint in the mode's unit); without it the bridge publishes state only.
     #[arg(long)]
     pub allow_commands: bool,
+    /// mTLS: the CA certificate (PEM) every peer's certificate must chain to; with
+    /// --tls-cert and --tls-key it enables `tls/HOST:PORT` endpoints with client
+    /// certificates required.
+    #[arg(long, value_name = "FILE")]
+    pub tls_ca: Option<PathBuf>,
+    /// mTLS: the bridge's certificate (PEM), signed by --tls-ca.
+    #[arg(long, value_name = "FILE")]
+    pub tls_cert: Option<PathBuf>,
+    /// mTLS: the private key (PEM) of --tls-cert.
+    #[arg(long, value_name = "FILE")]
+    pub tls_key: Option<PathBuf>,
+    /// With --allow-commands and mTLS: a certificate common name whose peers may publish
+    /// commands (repeat); Zenoh's access control denies the command topic to every other
+    /// peer. Needed for commands on a tls/ endpoint off loopback.
+    #[arg(long, value_name = "CN")]
+    pub command_peer: Vec<String>,
     /// Control mode of the commands (topic `~/force_commands`, `~/current_commands`,
     /// `~/joint_position_commands`, `~/motor_position_commands`, `~/impedance_commands`).
     #[arg(long, value_enum, default_value = "force")]
@@ -229,6 +246,8 @@ fn run_zenoh(ctx: &Ctx, a: ZenohArgs) -> Result<i32> {
         listen: a.listen.clone(),
         connect: a.connect.clone(),
         multicast_scouting: a.multicast_scouting,
+        tls: Tls::from_parts(a.tls_ca.clone(), a.tls_cert.clone(), a.tls_key.clone())?,
+        command_peers: a.command_peer.clone(),
     };
     opts.check(a.allow_commands)?;
     if !(a.telemetry_timeout.is_finite() && (0.005..=10.0).contains(&a.telemetry_timeout)) {
@@ -305,6 +324,10 @@ fn run_zenoh(ctx: &Ctx, a: ZenohArgs) -> Result<i32> {
                 None => "; state only (no --allow-commands)".into(),
             }
         );
+        eprintln!(
+            "bridge: authentication: {}",
+            opts.auth_mode(a.allow_commands)
+        );
     }
     let result = cycle_loop(ctx, &a, &mut ms, &mut bridge, &joints, &liveness);
     // Safe stop on every path, confirmed unless the nodes are gone.
@@ -325,12 +348,14 @@ fn run_zenoh(ctx: &Ctx, a: ZenohArgs) -> Result<i32> {
             if ctx.json {
                 super::print_json(&serde_json::json!({
                     "published": published, "commands_rejected": rejected,
+                    "authentication": opts.auth_mode(a.allow_commands),
                 }));
             } else {
                 println!(
                     "bridge: published {published} state samples; {rejected} command samples \
-                     rejected{}",
-                    why.map(|w| format!(" (last: {w})")).unwrap_or_default()
+                     rejected{}; authentication: {}",
+                    why.map(|w| format!(" (last: {w})")).unwrap_or_default(),
+                    opts.auth_mode(a.allow_commands)
                 );
             }
             Ok(exit::OK)
