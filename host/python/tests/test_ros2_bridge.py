@@ -261,8 +261,8 @@ def foreign_certs(tmp_path, certs):
 
 def tls_peer(certs, port, cn):
     """A peer that connects to the bridge's TLS listener, with the client certificate of `cn`
-    (None: with the CA only, no certificate of its own)."""
-    tls = {"root_ca_certificate": str(certs / "ca.pem"), "enable_mtls": True,
+    (None: with the CA only, offering no certificate of its own, as a client without mTLS)."""
+    tls = {"root_ca_certificate": str(certs / "ca.pem"), "enable_mtls": cn is not None,
            "verify_name_on_connect": True}
     if cn is not None:
         tls.update(connect_certificate=str(certs / f"{cn}.pem"),
