@@ -83,12 +83,19 @@ pub struct SeenFault {
     pub code: FaultCode,
 }
 
+/// A copy of every frame a [`Session`] sends or takes, with its stamp (Unix ns, the one the
+/// recorder writes): how a live view (`vlca stream --foxglove`) sees the session's traffic
+/// without a second reader on the bus.
+pub type FrameTap = Box<dyn FnMut(u64, &CanFrame) + Send>;
+
 /// One bus with bookkeeping.
 pub struct Session {
     /// The transport.
     pub bus: Box<dyn Transport>,
     /// Recorder, when recording.
     pub recorder: Option<Recorder>,
+    /// Live-view feed, when one is attached ([`FrameTap`]).
+    pub tap: Option<FrameTap>,
     /// Latest telemetry per node.
     pub book: TelemetryBook,
     /// Fault frames received.
@@ -161,6 +168,7 @@ impl Session {
     pub fn new(bus: Box<dyn Transport>, recorder: Option<Recorder>) -> Self {
         Self {
             recorder,
+            tap: None,
             book: TelemetryBook::default(),
             faults: Vec::new(),
             rx_frames: 0,
@@ -178,6 +186,9 @@ impl Session {
     pub fn send_frame(&mut self, frame: &CanFrame) -> Result<()> {
         self.bus.send(frame)?;
         self.tx_frames += 1;
+        if let Some(t) = self.tap.as_mut() {
+            t(unix_ns(), frame);
+        }
         if let Some(r) = self.recorder.as_mut() {
             r.record(unix_ns(), frame)?;
         }
@@ -251,6 +262,9 @@ impl Session {
                 e.last = msg.name();
             }
             _ => {}
+        }
+        if let Some(t) = self.tap.as_mut() {
+            t(host_ns(at), &frame);
         }
         if let Some(r) = self.recorder.as_mut() {
             r.record(host_ns(at), &frame)?;

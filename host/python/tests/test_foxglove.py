@@ -271,3 +271,47 @@ def test_writes_need_the_flag_and_the_node_checks_them(
         c.close()
     out, err = proc.stop()
     assert "panicked" not in err, err
+
+
+def test_stream_serves_the_live_view_of_what_it_drives(vlca_bin: Path, served: str, spawn) -> None:
+    """`vlca stream --foxglove`: the stream's own setpoints and the node's answers on the same
+    channels, a parameter read through the node while it streams, and a clean exit."""
+    proc = spawn(
+        [vlca_bin, "--bus", f"iceoryx2:{served}", "stream", "--mode", "force",
+         "--wave", "step:80:0.2", "--duration", "4", "--foxglove", "127.0.0.1:0"]
+    )
+    if not proc.wait_for_output("foxglove: live view on", TIMEOUT_S):
+        out, err = proc.stop()
+        if "built without the live view" in err and os.environ.get("VLCA_REQUIRE_SIM") != "1":
+            pytest.skip("this vlca has no `foxglove` feature")
+        pytest.fail(f"no live view:\n{out}\n{err}")
+    url = next(m.group(1) for line in proc.err if (m := BANNER.search(line)))
+    c = Client(url)
+    try:
+        c.wait(lambda op: op["op"] == "serverInfo", what="serverInfo")
+        snap = c.channel("/vlca/node1/TelemetrySnapshot")
+        # The setpoints the stream sends (the virtual bus runs CAN FD: their FD form).
+        setp = c.channel("/vlca/node1/ForceSetpointFd")
+        c.ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": 1, "channelId": snap["id"]}, {"id": 2, "channelId": setp["id"]}]}))
+        name = "/vlca/node1/stiffness_n_per_m"
+        assert values(c.get([name], "g1"))[name] > 0, "a parameter read while streaming"
+        end = time.monotonic() + TIMEOUT_S
+        followed = False
+        while time.monotonic() < end and not followed:
+            try:
+                c._take(c.ws.recv(timeout=1.0))
+            except TimeoutError:
+                continue
+            snaps = [json.loads(m[2]) for m in c.messages if m[0] == 1]
+            followed = any(s["state"] == "enabled" and abs(s["force_n"] - 80.0) < 15.0
+                           for s in snaps[-50:])
+        sent = [json.loads(m[2]) for m in c.messages if m[0] == 2]
+        check_against_schema(sent[-1], json.loads(setp["schema"]))
+        assert sent and sent[-1]["force_n"] == pytest.approx(80.0), sent[-1:]
+        assert followed, "the live view never showed the node enabled near the 80 N it was sent"
+    finally:
+        c.close()
+    assert proc.p.wait(timeout=TIMEOUT_S) == 0, "".join(proc.err)
+    out, err = proc.stop()
+    assert "streamed" in out and "panicked" not in err, err

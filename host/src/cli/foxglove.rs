@@ -1,5 +1,5 @@
 //! `--foxglove ADDR` and its access flags, shared by the commands that offer the live view
-//! (`vlca monitor`): the server itself is `vlca_host::foxglove` (feature `foxglove`).
+//! (`vlca monitor`, `vlca stream`): the server itself is `vlca_host::foxglove` (feature `foxglove`).
 
 use clap::Args;
 use vlca_host::HostError;

@@ -2,6 +2,7 @@
 //! summary; the nodes are disabled on the way out, whatever the way out is.
 
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
@@ -16,6 +17,7 @@ use vlca_host::waveform::{self, Waveform};
 use vlca_host::HostError;
 use vlca_protocol::{ForceController, Message, NmtCommand};
 
+use super::foxglove::Live;
 use super::{print_json, Ctx};
 
 /// Control mode.
@@ -101,6 +103,8 @@ pub struct StreamArgs {
     /// Fail (exit 8) when a node's telemetry is silent this long, s.
     #[arg(long, default_value_t = 0.15)]
     pub telemetry_timeout: f64,
+    #[command(flatten)]
+    pub live: super::foxglove::LiveArgs,
 }
 
 impl Mode {
@@ -252,7 +256,25 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
         telemetry_timeout: Duration::from_secs_f64(a.telemetry_timeout),
         ..Liveness::default()
     };
+    // Before any bus opens: a bad or non-loopback address is a usage error (exit 2). The live
+    // view's buses are the streamed ones, in the sessions' order.
+    let names: Vec<Option<String>> = which
+        .iter()
+        .map(|(i, _)| ctx.buses.buses.get(*i).and_then(|b| b.name.clone()))
+        .collect();
+    let live = a.live.start(&names)?.map(|l| Arc::new(Mutex::new(l)));
     let mut ms = MultiSession::open(&ctx.buses, &which, recorder.as_ref())?;
+    // The live view sees what the sessions send and take, stamped as a recording is.
+    if let Some(l) = &live {
+        for (bus, b) in ms.buses.iter_mut().enumerate() {
+            let l = Arc::clone(l);
+            b.session.tap = Some(Box::new(move |t_ns, f| {
+                if let Ok(mut l) = l.lock() {
+                    l.frame(bus, t_ns, f);
+                }
+            }));
+        }
+    }
     // The buses' handles hold the file now; the last of them closes it.
     if let Some(r) = recorder {
         r.finish()?;
@@ -317,6 +339,9 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
                 pb.set_position(k);
                 pb.set_message(live_line(ms));
             }
+            if let Some(l) = &live {
+                poll_live(l, ms)?;
+            }
             Ok(())
         },
     );
@@ -355,6 +380,10 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
         }));
     }
     ms.finish()?;
+    // The sessions, and with them the taps' references, are gone: the view can stop.
+    if let Some(l) = live.and_then(|l| Arc::into_inner(l)?.into_inner().ok()) {
+        l.stop();
+    }
     let stats = match result {
         Ok(st) => st,
         Err(HostError::Interrupted) => {
@@ -413,6 +442,22 @@ pub fn run(ctx: &Ctx, a: StreamArgs) -> Result<i32> {
         exit::OK
     } else {
         exit::CHECK
+    })
+}
+
+/// Serves the live view's queued parameter requests on the streamed buses (`--foxglove`,
+/// docs/host.md "Live in Foxglove"). Its frames go to the transport directly: sent through
+/// the session they would reach the view's own tap, whose lock this holds. The answers come
+/// back through the sessions and their taps.
+fn poll_live(live: &Mutex<Live>, ms: &mut MultiSession) -> vlca_host::Result<()> {
+    let Ok(mut live) = live.lock() else {
+        return Ok(());
+    };
+    live.poll(&mut |bus, f| match ms.buses.get_mut(bus) {
+        Some(b) => Ok(b.session.bus.send(f)?),
+        None => Err(HostError::Input(format!(
+            "the live view addressed bus {bus}, which this stream does not drive"
+        ))),
     })
 }
 
