@@ -149,9 +149,12 @@ def served(vlca_sim_cmd: Path, bus_name: str, spawn) -> str:
     return bus_name
 
 
-def start_live(vlca_bin: Path, bus_name: str, spawn, *extra: str):
+def start_live(vlca_bin: Path, bus_name: str, spawn, *extra: str, command=None):
+    """Starts `command` (default: `vlca monitor`) with `--foxglove 127.0.0.1:0` on `bus_name`
+    and connects a client to the URL it prints."""
+    command = command or ["monitor", "--format", "table"]
     proc = spawn(
-        [vlca_bin, "--bus", f"iceoryx2:{bus_name}", "monitor", "--format", "table",
+        [vlca_bin, "--bus", f"iceoryx2:{bus_name}", *command,
          "--foxglove", "127.0.0.1:0", *extra]
     )
     if not proc.wait_for_output("foxglove: live view on", TIMEOUT_S):
@@ -276,19 +279,11 @@ def test_writes_need_the_flag_and_the_node_checks_them(
 def test_stream_serves_the_live_view_of_what_it_drives(vlca_bin: Path, served: str, spawn) -> None:
     """`vlca stream --foxglove`: the stream's own setpoints and the node's answers on the same
     channels, a parameter read through the node while it streams, and a clean exit."""
-    proc = spawn(
-        [vlca_bin, "--bus", f"iceoryx2:{served}", "stream", "--mode", "force",
-         "--wave", "step:80:0.2", "--duration", "4", "--foxglove", "127.0.0.1:0"]
+    proc, c = start_live(
+        vlca_bin, served, spawn,
+        command=["stream", "--mode", "force", "--wave", "step:80:0.2", "--duration", "4"],
     )
-    if not proc.wait_for_output("foxglove: live view on", TIMEOUT_S):
-        out, err = proc.stop()
-        if "built without the live view" in err and os.environ.get("VLCA_REQUIRE_SIM") != "1":
-            pytest.skip("this vlca has no `foxglove` feature")
-        pytest.fail(f"no live view:\n{out}\n{err}")
-    url = next(m.group(1) for line in proc.err if (m := BANNER.search(line)))
-    c = Client(url)
     try:
-        c.wait(lambda op: op["op"] == "serverInfo", what="serverInfo")
         snap = c.channel("/vlca/node1/TelemetrySnapshot")
         # The setpoints the stream sends (the virtual bus runs CAN FD: their FD form).
         setp = c.channel("/vlca/node1/ForceSetpointFd")
