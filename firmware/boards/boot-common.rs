@@ -7,7 +7,7 @@ use core::cell::RefCell;
 
 use cortex_m_rt::{entry, exception};
 use embassy_boot_stm32::{BootLoader, BootLoaderConfig};
-use embassy_stm32::flash::{Flash, BANK1_REGION};
+use embassy_stm32::flash::{Flash, FLASH_BASE};
 use embassy_stm32::gpio::{AnyPin, Level, Output, Speed};
 use embassy_stm32::Peri;
 use embassy_sync::blocking_mutex::Mutex;
@@ -38,8 +38,9 @@ fn bridge_low(pins: [Peri<'static, AnyPin>; 6]) {
 fn main() -> ! {
     let p = embassy_stm32::init(Default::default());
     bridge_low(bridge_pins!(p));
-    let layout = Flash::new_blocking(p.FLASH).into_blocking_regions();
-    let flash = Mutex::new(RefCell::new(layout.bank1_region));
+    // The whole flash, addressed from its origin: on the dual-bank G474 the partitions span
+    // both banks (ACTIVE in bank 1, state and DFU in bank 2), on the G431 it is the one bank.
+    let flash = Mutex::new(RefCell::new(Flash::new_blocking(p.FLASH)));
     let linked = BootLoaderConfig::from_linkerfile_blocking(&flash, &flash, &flash);
     let active_offset = linked.active.offset();
     // The state partition behind the guard the application writes it through: without it a
@@ -55,7 +56,7 @@ fn main() -> ! {
     let bl = BootLoader::prepare::<_, _, _, PAGE>(config);
     // SAFETY: ACTIVE holds an image linked for it (vector table first); `load` sets VTOR and
     // the stack pointer from it and jumps.
-    unsafe { bl.load(BANK1_REGION.base() + active_offset) }
+    unsafe { bl.load(FLASH_BASE as u32 + active_offset) }
 }
 
 /// A fault in the bootloader resets the chip; the bridge pins are inputs again during reset.

@@ -1,20 +1,21 @@
-/* The STM32G474RE bootloader (embassy-boot). Single-bank mode: 512 KiB flash in 128 pages of
-   4 KiB (RM0440 §3.3.1); 128 KiB SRAM from 0x20000000 (RM0440 §2.2). The application's memory.x
+/* The STM32G474RE bootloader (embassy-boot). Dual-bank mode (DBANK = 1, the factory setting):
+   512 KiB flash in two banks of 256 KiB, pages of 2 KiB (RM0440 §3.3.1); 128 KiB SRAM from
+   0x20000000 (RM0440 §2.2). Bootloader and ACTIVE in bank 1, state and DFU in bank 2. The application's memory.x
    (firmware/boards/stm32g474/memory.x) holds the same partitions; both are checked against
    vlca-image's ChipId::partitions by firmware/image/tests/memory_x.rs. FLASH is the BOOTLOADER
    partition: the bootloader's own code. */
 MEMORY
 {
   BOOTLOADER       : ORIGIN = 0x08000000, LENGTH = 24K
-  BOOTLOADER_STATE : ORIGIN = 0x08006000, LENGTH = 4K
-  ACTIVE           : ORIGIN = 0x08007000, LENGTH = 240K
-  DFU              : ORIGIN = 0x08043000, LENGTH = 244K
+  ACTIVE           : ORIGIN = 0x08006000, LENGTH = 232K
+  BOOTLOADER_STATE : ORIGIN = 0x08040000, LENGTH = 4K
+  DFU              : ORIGIN = 0x08041000, LENGTH = 234K
   FLASH            : ORIGIN = 0x08000000, LENGTH = 24K
   RAM              : ORIGIN = 0x20000000, LENGTH = 128K
 }
 
 /* embassy-boot's BootLoaderConfig::from_linkerfile_blocking reads the partitions as offsets
-   from the flash origin (the bank the embassy-stm32 flash driver addresses from 0). */
+   from the flash origin (where the embassy-stm32 flash driver addresses from 0, across both banks). */
 __bootloader_state_start = ORIGIN(BOOTLOADER_STATE) - ORIGIN(BOOTLOADER);
 __bootloader_state_end = ORIGIN(BOOTLOADER_STATE) + LENGTH(BOOTLOADER_STATE) - ORIGIN(BOOTLOADER);
 __bootloader_active_start = ORIGIN(ACTIVE) - ORIGIN(BOOTLOADER);

@@ -1,22 +1,23 @@
-/* STM32G474RET6 (DS12288), single-bank mode: 512 KiB flash in 128 pages of 4 KiB (RM0440 §3.3.1);
-   128 KiB SRAM as SRAM1 (80 KiB) + SRAM2 (16 KiB) + CCM SRAM (32 KiB) aliased contiguously from
-   0x20000000 (RM0440 §2.2). */
-/* The bootloader's partition map (firmware/boards/stm32g474-boot/memory.x holds the same). The
-   application is linked for ACTIVE: FLASH is the ACTIVE partition. Both files are checked
-   against vlca-image's ChipId::partitions and ChipId::memory_map by
-   firmware/image/tests/memory_x.rs. */
+/* STM32G474RET6 (DS12288) in dual-bank mode (option bit DBANK = 1, the factory setting): 512 KiB
+   flash in two banks of 256 KiB, pages of 2 KiB (RM0440 §3.3.1); 128 KiB SRAM as SRAM1 (80 KiB)
+   + SRAM2 (16 KiB) + CCM SRAM (32 KiB) aliased contiguously from 0x20000000 (RM0440 §2.2). */
+/* The bootloader's partition map (firmware/boards/stm32g474-boot/memory.x holds the same):
+   bootloader and ACTIVE in bank 1, state and DFU in bank 2, so that the application writes an
+   update without stalling its own code (read-while-write, RM0440 §3.3.8). The application is
+   linked for ACTIVE: FLASH is the ACTIVE partition. Both files are checked against vlca-image's
+   ChipId::partitions and ChipId::memory_map by firmware/image/tests/memory_x.rs. */
 MEMORY
 {
   BOOTLOADER       : ORIGIN = 0x08000000, LENGTH = 24K
-  BOOTLOADER_STATE : ORIGIN = 0x08006000, LENGTH = 4K
-  ACTIVE           : ORIGIN = 0x08007000, LENGTH = 240K
-  DFU              : ORIGIN = 0x08043000, LENGTH = 244K
-  FLASH            : ORIGIN = 0x08007000, LENGTH = 240K
+  ACTIVE           : ORIGIN = 0x08006000, LENGTH = 232K
+  BOOTLOADER_STATE : ORIGIN = 0x08040000, LENGTH = 4K
+  DFU              : ORIGIN = 0x08041000, LENGTH = 234K
+  FLASH            : ORIGIN = 0x08006000, LENGTH = 232K
   RAM              : ORIGIN = 0x20000000, LENGTH = 128K
 }
 
 /* embassy-boot's FirmwareUpdater finds DFU and the state through these (offsets from the flash
-   origin, the bank the embassy-stm32 flash driver addresses from 0). */
+   origin, where the embassy-stm32 flash driver addresses from 0, across both banks). */
 __bootloader_state_start = ORIGIN(BOOTLOADER_STATE) - ORIGIN(BOOTLOADER);
 __bootloader_state_end = ORIGIN(BOOTLOADER_STATE) + LENGTH(BOOTLOADER_STATE) - ORIGIN(BOOTLOADER);
 __bootloader_dfu_start = ORIGIN(DFU) - ORIGIN(BOOTLOADER);

@@ -136,7 +136,7 @@ impl ChipId {
                 ram_len: 32 * 1024,
                 fill: 0xFF,
             },
-            // DS12288, single-bank mode: 512 KiB flash; 128 KiB SRAM as SRAM1 (80 KiB) + SRAM2
+            // DS12288: 512 KiB flash (two banks); 128 KiB SRAM as SRAM1 (80 KiB) + SRAM2
             // (16 KiB) + CCM SRAM (32 KiB) aliased contiguously from 0x2000_0000.
             // The application is linked for the ACTIVE partition ([`ChipId::partitions`]); the
             // bootloader owns the flash below it.
@@ -225,7 +225,7 @@ impl Region {
     }
 }
 
-/// The bootloader's flash layout of a chip (embassy-boot's four partitions, in address order).
+/// The bootloader's flash layout of a chip (embassy-boot's four partitions).
 /// The bootloader crate's and the application's `memory.x` both write it out, and
 /// `tests/memory_x.rs` checks them against it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -242,18 +242,24 @@ pub struct Partitions {
     pub page: u32,
     /// The flash programming unit, bytes (a double word on the STM32G4).
     pub write: u32,
+    /// The flash bank, bytes: the whole flash on a single-bank chip. On a dual-bank chip one
+    /// bank can be erased and programmed while the CPU runs from the other (RM0440 §3.3.8,
+    /// read-while-write).
+    pub bank: u32,
 }
 
 impl Partitions {
-    /// The four partitions in address order.
+    /// The four partitions: bootloader, state, active, DFU.
     pub const fn regions(&self) -> [Region; 4] {
         [self.bootloader, self.state, self.active, self.dfu]
     }
 
-    /// Whether the layout meets embassy-boot's rules: partitions page-aligned, contiguous
-    /// and inside `flash`; DFU at least one page larger than ACTIVE; and the state partition
-    /// large enough for the swap progress (2 + 4 words per ACTIVE page, `assert_partitions` in
-    /// embassy-boot's `boot_loader.rs`).
+    /// Whether the layout meets embassy-boot's rules and ours: partitions page-aligned,
+    /// disjoint and inside `flash`, the bootloader at its origin, none across a bank boundary;
+    /// DFU at least one page larger than ACTIVE; the state partition large enough for the
+    /// swap progress (2 + 4 words per ACTIVE page, `assert_partitions` in embassy-boot's
+    /// `boot_loader.rs`); and on a dual-bank flash, the two partitions the application writes
+    /// (state and DFU) outside the bank it runs from ([`Partitions::writes_beside_active`]).
     pub const fn check(&self, flash: Region) -> bool {
         let [boot, state, active, dfu] = self.regions();
         let Some(pages) = active.len.checked_div(self.page) else {
@@ -262,17 +268,51 @@ impl Partitions {
         let Some(words) = state.len.checked_div(self.write) else {
             return false;
         };
-        self.whole_pages(boot)
-            && self.whole_pages(state)
-            && self.whole_pages(active)
-            && self.whole_pages(dfu)
-            && boot.origin == flash.origin
-            && state.origin as u64 == end_of(boot)
-            && active.origin as u64 == end_of(state)
-            && dfu.origin as u64 == end_of(active)
-            && end_of(dfu) <= end_of(flash)
+        let regions = self.regions();
+        let mut i = 0;
+        while i < regions.len() {
+            let r = regions[i];
+            if !self.whole_pages(r)
+                || !matches!(r.origin.checked_rem(self.page), Some(0))
+                || (r.origin as u64) < flash.origin as u64
+                || end_of(r) > end_of(flash)
+                || self.bank_of(r.origin) != self.bank_of(r.end().saturating_sub(1))
+            {
+                return false;
+            }
+            let mut j = i + 1;
+            while j < regions.len() {
+                let o = regions[j];
+                if (r.origin as u64) < end_of(o) && (o.origin as u64) < end_of(r) {
+                    return false;
+                }
+                j += 1;
+            }
+            i += 1;
+        }
+        let dual = (flash.len as u64) > self.bank as u64;
+        boot.origin == flash.origin
             && dfu.len as u64 >= active.len as u64 + self.page as u64
             && 2 + 4 * (pages as u64) <= words as u64
+            && (!dual || self.writes_beside_active())
+    }
+
+    /// True when state and DFU lie in another bank than ACTIVE: the application then writes
+    /// the update while it runs, without stalling its own instruction fetches.
+    pub const fn writes_beside_active(&self) -> bool {
+        let active = self.bank_of(self.active.origin);
+        self.bank_of(self.state.origin) != active && self.bank_of(self.dfu.origin) != active
+    }
+
+    /// The bank an address lies in (0 for the first), counted from the bootloader's origin.
+    const fn bank_of(&self, addr: u32) -> u32 {
+        match addr
+            .saturating_sub(self.bootloader.origin)
+            .checked_div(self.bank)
+        {
+            Some(b) => b,
+            None => 0,
+        }
     }
 
     /// A non-empty whole number of pages.
@@ -286,9 +326,10 @@ const fn end_of(r: Region) -> u64 {
     r.origin as u64 + r.len as u64
 }
 
-/// STM32G431CB: 128 KiB in 64 pages of 2 KiB (RM0440 §3.3.1, category 2). The application
-/// needs at most 54 KiB for this layout; the image does not fit it yet (docs/flashing.md,
-/// "Image sizes"), so on this chip the application is still linked for the whole flash.
+/// STM32G431CB: 128 KiB in 64 pages of 2 KiB, one bank (RM0440 §3.3.1, category 2). The
+/// application needs at most 54 KiB for this layout; the image does not fit it yet
+/// (docs/flashing.md, "Image sizes"), so on this chip the application is still linked for the
+/// whole flash.
 const G431_PARTITIONS: Partitions = Partitions {
     bootloader: Region {
         origin: 0x0800_0000,
@@ -308,29 +349,33 @@ const G431_PARTITIONS: Partitions = Partitions {
     },
     page: 2 * 1024,
     write: 8,
+    bank: 128 * 1024,
 };
 
-/// STM32G474RE in single-bank mode: 512 KiB in 128 pages of 4 KiB (RM0440 §3.3.1,
-/// category 3, DBANK = 0).
+/// STM32G474RE in dual-bank mode (DBANK = 1, the factory setting): two banks of 256 KiB in
+/// pages of 2 KiB (RM0440 §3.3.1, category 3). Bootloader and ACTIVE fill bank 1; state and
+/// DFU are in bank 2, so the application writes an update, and marks its boot good, without
+/// stalling its own code (RM0440 §3.3.8, read-while-write).
 const G474_PARTITIONS: Partitions = Partitions {
     bootloader: Region {
         origin: 0x0800_0000,
         len: 24 * 1024,
     },
-    state: Region {
+    active: Region {
         origin: 0x0800_6000,
+        len: 232 * 1024,
+    },
+    state: Region {
+        origin: 0x0804_0000,
         len: 4 * 1024,
     },
-    active: Region {
-        origin: 0x0800_7000,
-        len: 240 * 1024,
-    },
     dfu: Region {
-        origin: 0x0804_3000,
-        len: 244 * 1024,
+        origin: 0x0804_1000,
+        len: 234 * 1024,
     },
-    page: 4 * 1024,
+    page: 2 * 1024,
     write: 8,
+    bank: 256 * 1024,
 };
 
 /// A chip's memory map as the linker sees it (the `MEMORY` block of its board's `memory.x`).

@@ -145,14 +145,47 @@ fn the_partition_check_refuses_what_embassy_boot_refuses() {
         !dfu_too_small.check(flash),
         "DFU must be a page larger than ACTIVE"
     );
-    let gap = Partitions {
+    let overlap = Partitions {
         active: Region {
-            origin: good.active.origin + good.page,
+            origin: good.active.origin - good.page,
             ..good.active
         },
         ..good
     };
-    assert!(!gap.check(flash), "partitions must be contiguous");
+    assert!(!overlap.check(flash), "partitions must not overlap");
+    let across_banks = Partitions {
+        active: Region {
+            len: good.active.len + good.page,
+            ..good.active
+        },
+        ..good
+    };
+    assert!(
+        !across_banks.check(flash),
+        "no partition across a bank boundary"
+    );
+    // On the dual-bank G474 the application must not write the bank it runs from.
+    let state_beside_code = Partitions {
+        state: Region {
+            origin: good.active.origin,
+            len: good.state.len,
+        },
+        active: Region {
+            origin: good.active.origin + good.state.len,
+            len: good.active.len - good.state.len,
+        },
+        ..good
+    };
+    assert!(!state_beside_code.writes_beside_active());
+    assert!(
+        !state_beside_code.check(flash),
+        "state and DFU outside ACTIVE's bank"
+    );
+    assert!(good.writes_beside_active());
+    // A single-bank chip has no other bank: the rule does not apply there.
+    let g431 = ChipId::Stm32g431cb.partitions().expect("G431 partitions");
+    assert!(!g431.writes_beside_active());
+    assert!(g431.check(ChipId::Stm32g431cb.chip_flash()));
     let unaligned = Partitions {
         bootloader: Region {
             len: good.bootloader.len + 8,
@@ -163,13 +196,12 @@ fn the_partition_check_refuses_what_embassy_boot_refuses() {
     assert!(!unaligned.check(flash), "page-aligned");
     let overflow = Partitions {
         dfu: Region {
-            len: good.dfu.len + good.page,
+            len: flash.end() - good.dfu.origin + good.page,
             ..good.dfu
         },
         ..good
     };
     assert!(!overflow.check(flash), "inside the chip's flash");
-    // 4 KiB of state holds 512 double words: 2 + 4 per ACTIVE page allows 127 pages.
     let state_short = Partitions {
         state: Region {
             len: 0,

@@ -18,12 +18,14 @@ impl Node {
     /// verifying the signature and marking the swap, or marking a trial boot good once its
     /// self-check passed; and the session timeout and the self-check itself.
     ///
-    /// The board calls it regularly (every force step is enough) where a flash job may stall
-    /// the core: on a single-bank STM32G4 an erase or a program stalls every fetch from flash,
-    /// so the current loop's interrupt waits too. A job runs only while no session would let
-    /// the bridge drive (updates are refused unless disabled), or during a trial boot, whose
-    /// one job is the single-word `mark_booted`. The board's watchdog must allow the longest
-    /// job: a page erase and program, about 43 ms on the STM32G4 (docs/flashing.md).
+    /// The board calls it regularly (every force step is enough). A job stalls its caller: on
+    /// a single-bank STM32G4 an erase or a program stalls every fetch from flash, so the
+    /// current loop's interrupt waits too, and a board may run the jobs in that interrupt. So
+    /// no job runs while the bridge may drive ([`NodeView::energized`](crate::update::NodeView)):
+    /// sessions need a disabled node, and a trial boot that passed its self-check while
+    /// enabled is marked good (`mark_booted` erases the state page) at the next moment the
+    /// bridge is off. The board's watchdog must allow the longest job: a page erase and
+    /// program, about 43 ms on the STM32G4 (docs/flashing.md).
     pub fn update_service<S: UpdateStorage>(&mut self, now: Instant, storage: &mut S) {
         let view = self.update_view();
         if let Some(m) = self.update.service(now.micros, &view, storage) {
@@ -59,6 +61,7 @@ impl Node {
             state: self.state,
             fault: self.fault,
             sensors_ok: self.sensors_seen && self.bus_ok,
+            energized: self.energized(),
         }
     }
 

@@ -115,6 +115,10 @@ pub struct NodeView {
     pub fault: FaultCode,
     /// Sensors plausible: a force sample has been seen and the bus voltage is within limits.
     pub sensors_ok: bool,
+    /// The bridge may drive (enabled, stopping, calibrating, or damping after a fault): no
+    /// flash job runs then, since an erase stalls the CPU (or, on a board that runs the jobs
+    /// in its current-loop interrupt, the current loop) for tens of milliseconds.
+    pub energized: bool,
 }
 
 /// One open session.
@@ -560,6 +564,11 @@ impl Updater {
                 self.report(status)
             });
         }
+        // Sessions open only on a disabled node, and enables are refused while one is open;
+        // this keeps the rule that no flash job runs with the bridge on should that change.
+        if view.energized {
+            return None;
+        }
         let s = self.session.as_mut()?;
         if s.flush_pending() {
             return Some(self.flush(storage));
@@ -622,7 +631,9 @@ impl Updater {
 
 /// The trial boot's self-check: a fault fails it (and asks for the reset that rolls back);
 /// a confirm, or [`TRIAL_ENABLED_US`] enabled without a fault, passes it and marks the boot
-/// good. Returns the status to report and whether the boot is now confirmed.
+/// good. The mark erases the state page, so it waits until the bridge is off; a fault after
+/// the pass does not undo it. Returns the status to report and whether the boot is now
+/// confirmed.
 fn self_check<S: UpdateStorage>(
     t: &mut Trial,
     now_us: u64,
@@ -633,21 +644,23 @@ fn self_check<S: UpdateStorage>(
     if t.failed {
         return None;
     }
-    // A watchdog stop (`Stopping`, then `Disabled`) is the host's silence, not the image's.
-    if view.state == State::Fault {
-        t.failed = true;
-        *reset_wanted = true;
-        return Some((UpdateStatus::SelfCheckFailed, false));
-    }
-    if view.state == State::Enabled {
-        let since = *t.enabled_since_us.get_or_insert(now_us);
-        if now_us.saturating_sub(since) >= TRIAL_ENABLED_US {
-            t.confirm = true;
-        }
-    } else {
-        t.enabled_since_us = None;
-    }
     if !t.confirm {
+        // A watchdog stop (`Stopping`, then `Disabled`) is the host's silence, not the image's.
+        if view.state == State::Fault {
+            t.failed = true;
+            *reset_wanted = true;
+            return Some((UpdateStatus::SelfCheckFailed, false));
+        }
+        if view.state == State::Enabled {
+            let since = *t.enabled_since_us.get_or_insert(now_us);
+            if now_us.saturating_sub(since) >= TRIAL_ENABLED_US {
+                t.confirm = true;
+            }
+        } else {
+            t.enabled_since_us = None;
+        }
+    }
+    if !t.confirm || view.energized {
         return None;
     }
     match storage.mark_booted() {

@@ -95,6 +95,7 @@ fn disabled() -> NodeView {
         state: State::Disabled,
         fault: FaultCode::None,
         sensors_ok: true,
+        energized: false,
     }
 }
 
@@ -478,12 +479,13 @@ fn trial() -> (Updater, Ram) {
 }
 
 #[test]
-fn a_trial_boot_is_marked_good_after_two_seconds_enabled_without_a_fault() {
+fn a_trial_boot_passes_after_two_seconds_enabled_and_is_marked_once_the_bridge_is_off() {
     let (mut u, mut ram) = trial();
     // A trial boot takes no update.
     assert_eq!(status_of(&begin(&mut u, 4096)), UpdateStatus::TrialPending);
     let on = NodeView {
         state: State::Enabled,
+        energized: true,
         ..disabled()
     };
     assert_eq!(u.service(1_000_000, &on, &mut ram), None);
@@ -491,8 +493,24 @@ fn a_trial_boot_is_marked_good_after_two_seconds_enabled_without_a_fault() {
     assert_eq!(u.service(2_000_000, &disabled(), &mut ram), None);
     assert_eq!(u.service(2_500_000, &on, &mut ram), None);
     assert_eq!(u.service(4_400_000, &on, &mut ram), None);
+    // Passed at 4.5 s, but the mark erases a flash page: not while the bridge drives, and a
+    // fault after the pass does not fail it.
+    assert_eq!(u.service(4_500_000, &on, &mut ram), None);
+    assert_eq!(u.service(60_000_000, &on, &mut ram), None);
+    let damping = NodeView {
+        state: State::Fault,
+        fault: FaultCode::OverCurrent,
+        energized: true,
+        ..disabled()
+    };
+    assert_eq!(u.service(60_000_100, &damping, &mut ram), None);
     assert_eq!(ram.booted_marks, 0);
-    let m = u.service(4_500_000, &on, &mut ram).unwrap();
+    assert!(!u.take_reset_request());
+    let open = NodeView {
+        energized: false,
+        ..damping
+    };
+    let m = u.service(60_000_200, &open, &mut ram).unwrap();
     assert_eq!(status_of(&m), UpdateStatus::Ok);
     assert_eq!(ram.booted_marks, 1);
     assert_eq!(u.phase(), UpdatePhase::Idle);
@@ -506,6 +524,7 @@ fn a_fault_during_the_trial_fails_it_and_asks_for_the_rollback_reset() {
         state: State::Fault,
         fault: FaultCode::OverCurrent,
         sensors_ok: true,
+        energized: false,
     };
     let m = u.service(10, &faulted, &mut ram).unwrap();
     assert_eq!(status_of(&m), UpdateStatus::SelfCheckFailed);
@@ -703,4 +722,70 @@ fn an_enabled_node_refuses_a_begin() {
         "{out:?}"
     );
     assert!(!n.updating());
+}
+
+/// The node's own view: a trial that passes while the bridge drives is marked only once the
+/// node is disabled, so that no state-page erase stalls a driving current loop.
+#[test]
+fn a_node_marks_its_passed_trial_only_after_it_is_disabled() {
+    let mut n = ready_node();
+    let mut ram = Ram {
+        trial: true,
+        ..Ram::default()
+    };
+    n.update_service(Instant::from_micros(1500), &mut ram);
+    assert_eq!(n.update_phase(), UpdatePhase::Trial);
+    send(&mut n, 2000, me(), &Message::Nmt(NmtCommand::Enable));
+    let sample = ForceSample {
+        bus_v: 48.0,
+        housing_temp_c: 25.0,
+        ..ForceSample::default()
+    };
+    // One millisecond of the node: 20 current steps (the default 20 kHz), then the force step.
+    let step_ms = |n: &mut Node, t: u64, sample: &ForceSample| {
+        for k in 0..20 {
+            let c = CurrentSample {
+                bus_v: 48.0,
+                ..CurrentSample::default()
+            };
+            n.current_step(Instant::from_micros(t - 1000 + k * 50), &c);
+        }
+        n.force_step(Instant::from_micros(t), sample);
+    };
+    let mut enabled_ms = 0;
+    for ms in 3..=3000u64 {
+        let t = ms * 1000;
+        if ms % 10 == 0 {
+            // Commands keep the command watchdog fed.
+            send(&mut n, t, me(), &Message::CurrentSetpoint { i_q_a: 0.0 });
+        }
+        step_ms(&mut n, t, &sample);
+        n.update_service(Instant::from_micros(t), &mut ram);
+        drain(&mut n);
+        if n.status().state == NodeState::Enabled {
+            enabled_ms += 1;
+        }
+    }
+    // Enabled well past the 2 s the self-check asks for, and never marked meanwhile.
+    assert!(enabled_ms > 2500, "enabled for {enabled_ms} ms");
+    assert_eq!(n.status().state, NodeState::Enabled);
+    assert_eq!(ram.booted_marks, 0);
+    send(&mut n, 3_001_000, me(), &Message::Nmt(NmtCommand::Disable));
+    let mut marked_at = None;
+    for ms in 3002..=4000u64 {
+        let t = ms * 1000;
+        step_ms(&mut n, t, &sample);
+        n.update_service(Instant::from_micros(t), &mut ram);
+        drain(&mut n);
+        if ram.booted_marks == 1 && marked_at.is_none() {
+            marked_at = Some(ms);
+            assert!(!matches!(
+                n.status().state,
+                NodeState::Enabled | NodeState::Stopping
+            ));
+        }
+    }
+    assert!(marked_at.is_some(), "never marked after the disable");
+    assert_eq!(ram.booted_marks, 1);
+    assert_eq!(n.update_phase(), UpdatePhase::Idle);
 }

@@ -66,6 +66,8 @@
 pub mod over_current;
 pub mod readback;
 pub mod safe_state;
+#[cfg(feature = "update")]
+pub mod update_flash;
 
 use core::cell::RefCell;
 use core::sync::atomic::{AtomicU32, Ordering};
@@ -410,7 +412,32 @@ struct Control {
     bus_off_seen: u32,
     /// When to restart the FDCAN after a bus-off, µs since boot (`None`: nothing pending).
     can_restart_at_us: Option<u64>,
+    /// The update partitions and the pending reset (feature `update`).
+    #[cfg(feature = "update")]
+    update: UpdateGlue,
 }
+
+/// The update storage over bank 2 of a dual-bank chip ([`update_flash`]).
+#[cfg(feature = "update")]
+type UpdateStorage = vlca_firmware::update::embassy::EmbassyBootStorage<
+    update_flash::Bank2Partition,
+    vlca_firmware::update::embassy::StateGuard<update_flash::Bank2Partition>,
+>;
+
+/// What the current-loop interrupt keeps for the update over the bus.
+#[cfg(feature = "update")]
+struct UpdateGlue {
+    /// `None` when the chip cannot take updates (single-bank mode, or no partition map): every
+    /// `UpdateBegin` is then refused with `not_supported`.
+    storage: Option<UpdateStorage>,
+    /// When to reset for the swap or the rollback, µs since boot.
+    reset_at_us: Option<u64>,
+}
+
+/// Time between the node's reset request and the reset, µs: its report (one frame) leaves the
+/// transmit queue and the bus well within it.
+#[cfg(feature = "update")]
+pub const UPDATE_RESET_DRAIN_US: u64 = 20_000;
 
 /// Hold-off between a bus-off and the glue's restart of the controller, ms. A design choice,
 /// not a protocol constant: a node whose transmitter keeps failing then costs the bus at most
@@ -601,6 +628,8 @@ impl Control {
             while let Ok(frame) = RX.try_receive() {
                 self.node.handle_frame(now, &frame);
             }
+            #[cfg(feature = "update")]
+            self.update_jobs(now);
             while let Some(frame) = self.node.poll_tx() {
                 if TX.try_send(frame).is_err() {
                     break; // the bus is behind; telemetry is dropped, never blocks the loop
@@ -620,6 +649,26 @@ impl Control {
                 self.max_cycles,
                 self.board.clock.sysclk_hz() / self.board.bridge.pwm_hz
             );
+        }
+    }
+
+    /// The update's flash jobs and its reset. A job (a page erase and program, about 44 ms)
+    /// runs here, in the current-loop interrupt: the core runs none while the bridge may
+    /// drive, the partitions are in the bank the code does not run from, and the driver pets
+    /// the watchdog while it waits ([`update_flash`]). The node's clock counts interrupts, so
+    /// it stands still for a job's length.
+    #[cfg(feature = "update")]
+    fn update_jobs(&mut self, now: Instant) {
+        if let Some(storage) = self.update.storage.as_mut() {
+            self.node.update_service(now, storage);
+        }
+        if self.node.take_reset_request() && self.update.reset_at_us.is_none() {
+            self.update.reset_at_us = Some(now.micros.saturating_add(UPDATE_RESET_DRAIN_US));
+        }
+        if self.update.reset_at_us.is_some_and(|at| now.micros >= at) {
+            defmt::info!("vlca: update: reset for the bootloader");
+            safe_state::open_bridge();
+            cortex_m::peripheral::SCB::sys_reset();
         }
     }
 
@@ -758,6 +807,7 @@ fn start(
     mut parts: BoardParts,
     node: Node,
     iwdg: Peri<'static, IWDG>,
+    #[cfg(feature = "update")] update: Option<UpdateStorage>,
 ) {
     let rates = node.config().rates;
     let current_hz = rates.current_loop_hz.max(1) as u64;
@@ -803,6 +853,11 @@ fn start(
         break_active: false,
         bus_off_seen: 0,
         can_restart_at_us: None,
+        #[cfg(feature = "update")]
+        update: UpdateGlue {
+            storage: update,
+            reset_at_us: None,
+        },
     };
     // `start` runs once (`run` calls it once, before the executor starts), so the cell is
     // empty; a second call would find it full and leave the running loop as it is.
@@ -1363,7 +1418,16 @@ pub fn run(spawner: Spawner, board: Board, config: Config) {
     // The heartbeat's instance nonce: a second board with the same node id is told apart by
     // its different unique id, even when both act in the same microsecond.
     node.set_instance_id(vlca_firmware::instance_id_from_uid(&unique_id()));
-    start(hw, parts, node, iwdg);
+    #[cfg(feature = "update")]
+    let update = update_storage(chip, hw, &mut node);
+    start(
+        hw,
+        parts,
+        node,
+        iwdg,
+        #[cfg(feature = "update")]
+        update,
+    );
     if !readback::report(hw) {
         // A register differs from the board data the host tests validated: the bridge must not
         // switch on it. As for a bad image, the node never joins the bus, so no Enable reaches it
@@ -1384,6 +1448,55 @@ fn spawn<S>(spawner: Spawner, token: Result<SpawnToken<S>, SpawnError>, name: &s
         Ok(token) => spawner.spawn(token),
         Err(_) => defmt::error!("vlca: cannot spawn the {} task", name),
     }
+}
+
+/// The update storage and the node's update configuration, when the chip can take updates:
+/// a partition map whose state and DFU lie beside ACTIVE's bank, an image linked for ACTIVE, and
+/// the flash in dual-bank mode. Otherwise `None`, with the reason in the log.
+#[cfg(feature = "update")]
+fn update_storage(chip: ChipId, hw: &BoardConfig, node: &mut Node) -> Option<UpdateStorage> {
+    use vlca_firmware::update::embassy::{EmbassyBootStorage, StateGuard};
+    use vlca_firmware::update::UpdateConfig;
+    let Some(p) = chip.partitions() else {
+        defmt::error!("vlca: update: no partition map for this chip; updates refused");
+        return None;
+    };
+    if !chip.boots_from_active() || !p.writes_beside_active() {
+        defmt::error!("vlca: update: the image is not linked for ACTIVE beside its update partitions; updates refused");
+        return None;
+    }
+    if !pac::FLASH.optr().read().dbank() {
+        defmt::error!("vlca: update: the flash is in single-bank mode (option bit DBANK = 0); updates refused");
+        return None;
+    }
+    let sysclk = hw.clock.sysclk_hz();
+    let (Some(dfu), Some(state)) = (
+        update_flash::Bank2Partition::new(p.dfu, sysclk),
+        update_flash::Bank2Partition::new(p.state, sysclk),
+    ) else {
+        defmt::error!("vlca: update: state or DFU outside bank 2; updates refused");
+        return None;
+    };
+    extern "C" {
+        /// The bootloader's copy of the update public key (`memory.x`: `ORIGIN(BOOTLOADER) +
+        /// 0x400`, firmware/boards/boot-common.rs).
+        static __vlca_update_key: [u8; 32];
+    }
+    // SAFETY: the linker script places the symbol on 32 bytes of the bootloader's flash.
+    let public_key = unsafe { core::ptr::read_volatile(core::ptr::addr_of!(__vlca_update_key)) };
+    node.set_update_config(UpdateConfig {
+        chip,
+        public_key,
+        max_image_len: p.active.len,
+    });
+    defmt::info!(
+        "vlca: update: DFU {=u32:#x}+{=u32}, state {=u32:#x}+{=u32}",
+        p.dfu.origin,
+        p.dfu.len,
+        p.state.origin,
+        p.state.len
+    );
+    Some(EmbassyBootStorage::new(dfu, StateGuard::new(state)))
 }
 
 #[embassy_executor::task]

@@ -4,8 +4,8 @@
 #![no_std]
 #![no_main]
 
-/// The G474's flash page in single-bank mode (RM0440 §3.3.1).
-const PAGE_SIZE: usize = 4096;
+/// The G474's flash page in dual-bank mode (RM0440 §3.3.1).
+const PAGE_SIZE: usize = 2048;
 
 /// The six gate-driver inputs of the generic G474 board (docs/flashing.md, "Pin map").
 macro_rules! bridge_pins {
