@@ -62,19 +62,29 @@ for b in $boards; do
 done
 
 # Clippy on the shared STM32G4 glue. It is a path dependency of the board crates, and clippy in a
-# board workspace lints only that workspace's members, so it is linted here on its own, with the
-# G431 board's lockfile (a temporary copy) and target dir, whose dependencies are built already.
-if [[ " $boards " == *" b-g431b-esc1 "* && "${BOARDS_LINT:-1}" == 1 ]]; then
-  echo "==> clippy on stm32g4-glue (stm32g431cb)" >&2
-  glue="$here/stm32g4-glue"
-  esc1_target="${BOARDS_TARGET_PREFIX:+${BOARDS_TARGET_PREFIX}b-g431b-esc1}"
-  esc1_target="${esc1_target:-$here/b-g431b-esc1/target}"
-  cp "$here/b-g431b-esc1/Cargo.lock" "$glue/Cargo.lock"
-  trap 'rm -f "$glue/Cargo.lock"' EXIT
-  (cd "$glue" && env -u RUSTFLAGS CARGO_TARGET_DIR="$esc1_target" cargo clippy -q --release "${remap[@]}" \
-    --target thumbv7em-none-eabihf --features embassy-stm32/stm32g431cb -- -D warnings)
+# board workspace lints only that workspace's members, so it is linted here on its own, once per
+# board that builds it: with that board's lockfile (a temporary copy), target dir and features
+# (the G474 with the update over the bus, `update`), whose dependencies are built already.
+lint_glue() {
+  local board="$1" features="$2"
+  echo "==> clippy on stm32g4-glue ($board: $features)" >&2
+  local glue="$here/stm32g4-glue"
+  local target="${BOARDS_TARGET_PREFIX:+${BOARDS_TARGET_PREFIX}$board}"
+  target="${target:-$here/$board/target}"
+  cp "$here/$board/Cargo.lock" "$glue/Cargo.lock"
+  trap 'rm -f "$here/stm32g4-glue/Cargo.lock"' EXIT
+  (cd "$glue" && env -u RUSTFLAGS CARGO_TARGET_DIR="$target" cargo clippy -q --release "${remap[@]}" \
+    --target thumbv7em-none-eabihf --features "$features" -- -D warnings)
   rm -f "$glue/Cargo.lock"
   trap - EXIT
+}
+if [[ "${BOARDS_LINT:-1}" == 1 ]]; then
+  if [[ " $boards " == *" b-g431b-esc1 "* ]]; then
+    lint_glue b-g431b-esc1 embassy-stm32/stm32g431cb
+  fi
+  if [[ " $boards " == *" stm32g474 "* ]]; then
+    lint_glue stm32g474 update,embassy-stm32/stm32g474re,embassy-stm32/dual-bank
+  fi
 fi
 
 echo "| image | chip | flash B | flash limit B | flash % | static RAM B | RAM limit B | RAM % |"

@@ -75,8 +75,8 @@ impl Bank2Partition {
     pub fn new(r: Region, sysclk_hz: u32) -> Option<Self> {
         let inside = r.origin >= BANK2_ORIGIN
             && r.end() <= BANK2_ORIGIN + BANK2_LEN
-            && r.origin % PAGE as u32 == 0
-            && r.len % PAGE as u32 == 0
+            && r.origin.is_multiple_of(PAGE as u32)
+            && r.len.is_multiple_of(PAGE as u32)
             && r.len > 0;
         inside.then_some(Self {
             origin: r.origin,
@@ -174,7 +174,8 @@ impl NorFlash for Bank2Partition {
     const ERASE_SIZE: usize = PAGE;
 
     fn erase(&mut self, from: u32, to: u32) -> Result<(), FlashError> {
-        if to < from || from as usize % PAGE != 0 || to as usize % PAGE != 0 {
+        if to < from || !(from as usize).is_multiple_of(PAGE) || !(to as usize).is_multiple_of(PAGE)
+        {
             return Err(FlashError::OutOfBounds);
         }
         let start = self.span(from, (to - from) as usize)?;
@@ -196,7 +197,7 @@ impl NorFlash for Bank2Partition {
     }
 
     fn write(&mut self, offset: u32, bytes: &[u8]) -> Result<(), FlashError> {
-        if offset as usize % WORD != 0 || bytes.len() % WORD != 0 {
+        if !(offset as usize).is_multiple_of(WORD) || !bytes.len().is_multiple_of(WORD) {
             return Err(FlashError::OutOfBounds);
         }
         let start = self.span(offset, bytes.len())?;
