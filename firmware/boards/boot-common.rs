@@ -59,6 +59,25 @@ fn main() -> ! {
     unsafe { bl.load(FLASH_BASE as u32 + active_offset) }
 }
 
+/// A flash double ECC error raises the NMI (RM0440, "Error code correction"). A power cut tears
+/// the double word being programmed, and `prepare_boot` reads the state partition's progress
+/// words: there the read goes on with the word as the flash returns it, which embassy-boot
+/// takes for written or not (the case the simulator's power-cut sweep covers). Any other NMI
+/// resets the chip.
+#[exception]
+unsafe fn NonMaskableInt() {
+    let eccr = embassy_stm32::pac::FLASH.eccr().read();
+    if crate::CHIP
+        .partitions()
+        .is_some_and(|p| p.ecc_error_tolerated(eccr.0))
+    {
+        // ECCD is write-one-to-clear; the other bits written as 0 leave them as they are or off.
+        embassy_stm32::pac::FLASH.eccr().write(|w| w.set_eccd(true));
+        return;
+    }
+    cortex_m::peripheral::SCB::sys_reset()
+}
+
 /// A fault in the bootloader resets the chip; the bridge pins are inputs again during reset.
 #[exception]
 unsafe fn HardFault(_frame: &cortex_m_rt::ExceptionFrame) -> ! {

@@ -304,6 +304,36 @@ impl Partitions {
         self.bank_of(self.state.origin) != active && self.bank_of(self.dfu.origin) != active
     }
 
+    /// The address of a flash ECC error from the FLASH_ECCR register's value (RM0440, "Flash ECC register"):
+    /// ADDR_ECC (bits 0..=18) is the byte offset in the bank that BK_ECC (bit 21) names.
+    pub const fn ecc_fail_address(&self, eccr: u32) -> u32 {
+        let offset = eccr & ECCR_ADDR_MASK;
+        let bank = if eccr & ECCR_BK_ECC != 0 {
+            self.bank
+        } else {
+            0
+        };
+        self.bootloader
+            .origin
+            .saturating_add(bank)
+            .saturating_add(offset)
+    }
+
+    /// Whether a double ECC error (FLASH_ECCR's value `eccr`) may be read through: only in the
+    /// state partition of the user flash. A power cut tears the double word being programmed
+    /// there (a progress word, the magic), and the STM32G4 raises the NMI when the bootloader
+    /// or the image reads it; embassy-boot reads such a word as written or not, which the
+    /// power-cut sweep of the simulator (`sim/tests/update.rs`, a torn word reads as random
+    /// bytes) shows to be safe. Anywhere else (code, DFU, ACTIVE, system flash) the reset is
+    /// the answer.
+    pub const fn ecc_error_tolerated(&self, eccr: u32) -> bool {
+        let addr = self.ecc_fail_address(eccr);
+        eccr & ECCR_ECCD != 0
+            && eccr & ECCR_SYSF_ECC == 0
+            && addr >= self.state.origin
+            && (addr as u64) < end_of(self.state)
+    }
+
     /// The bank an address lies in (0 for the first), counted from the bootloader's origin.
     const fn bank_of(&self, addr: u32) -> u32 {
         match addr
@@ -320,6 +350,16 @@ impl Partitions {
         r.len != 0 && matches!(r.len.checked_rem(self.page), Some(0))
     }
 }
+
+/// FLASH_ECCR (RM0440, "Flash ECC register"): ECCD, a double error detected (the NMI's cause; write 1 to
+/// clear).
+pub const ECCR_ECCD: u32 = 1 << 31;
+/// FLASH_ECCR: BK_ECC, the error is in bank 2 (dual-bank mode).
+pub const ECCR_BK_ECC: u32 = 1 << 21;
+/// FLASH_ECCR: SYSF_ECC, the error is in the system flash.
+pub const ECCR_SYSF_ECC: u32 = 1 << 22;
+/// FLASH_ECCR: ADDR_ECC, the failing byte offset within its bank.
+pub const ECCR_ADDR_MASK: u32 = 0x0007_FFFF;
 
 /// One past the last address, without overflow.
 const fn end_of(r: Region) -> u64 {

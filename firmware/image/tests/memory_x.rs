@@ -295,3 +295,27 @@ fn the_parser_reads_what_it_checks() {
     assert_eq!(flash_offset(text, "_stext"), 0x440);
     assert_eq!(flash_offset(text, ".image_header"), 0x400);
 }
+
+#[test]
+fn only_a_double_ecc_error_in_the_state_partition_is_read_through() {
+    use vlca_image::{ECCR_BK_ECC, ECCR_ECCD, ECCR_SYSF_ECC};
+    let g474 = ChipId::Stm32g474re.partitions().expect("G474 partitions");
+    // State at 0x0804_0000: bank 2, offset 0.
+    let state = ECCR_ECCD | ECCR_BK_ECC | 0x0008;
+    assert_eq!(g474.ecc_fail_address(state), 0x0804_0008);
+    assert!(g474.ecc_error_tolerated(state));
+    // The same offset in bank 1 is the bootloader's code; one past the state is DFU.
+    assert!(!g474.ecc_error_tolerated(ECCR_ECCD | 0x0008));
+    let dfu = ECCR_ECCD | ECCR_BK_ECC | g474.state.len;
+    assert_eq!(g474.ecc_fail_address(dfu), g474.dfu.origin);
+    assert!(!g474.ecc_error_tolerated(dfu));
+    // ACTIVE, the system flash, and no double error at all.
+    let active = ECCR_ECCD | (g474.active.origin - g474.bootloader.origin);
+    assert!(!g474.ecc_error_tolerated(active));
+    assert!(!g474.ecc_error_tolerated(state | ECCR_SYSF_ECC));
+    assert!(!g474.ecc_error_tolerated(state & !ECCR_ECCD));
+    // The single-bank G431: its state at 0x0800_4000, no bank bit.
+    let g431 = ChipId::Stm32g431cb.partitions().expect("G431 partitions");
+    assert!(g431.ecc_error_tolerated(ECCR_ECCD | 0x4000 | 0x7F8));
+    assert!(!g431.ecc_error_tolerated(ECCR_ECCD | 0x4800));
+}

@@ -22,5 +22,8 @@ macro_rules! bridge_pins {
     };
 }
 
+/// The chip, for its partition map (the NMI handler's ECC check).
+const CHIP: vlca_image::ChipId = vlca_image::ChipId::Stm32g431cb;
+
 #[path = "../../boot-common.rs"]
 mod common;

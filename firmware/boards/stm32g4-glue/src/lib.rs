@@ -1420,6 +1420,7 @@ pub fn run(spawner: Spawner, board: Board, config: Config) {
     node.set_instance_id(vlca_firmware::instance_id_from_uid(&unique_id()));
     #[cfg(feature = "update")]
     let update = update_storage(chip, hw, &mut node);
+    safe_state::set_ecc_chip(chip);
     start(
         hw,
         parts,

@@ -130,3 +130,34 @@ unsafe fn HardFault(_frame: &cortex_m_rt::ExceptionFrame) -> ! {
         core::sync::atomic::compiler_fence(core::sync::atomic::Ordering::SeqCst);
     }
 }
+
+/// The chip whose partition map the NMI handler checks an ECC error against (`ChipId` as
+/// `u32`; 0 until the boot sets it, when no ECC error is read through).
+static ECC_CHIP: core::sync::atomic::AtomicU32 = core::sync::atomic::AtomicU32::new(0);
+
+/// Lets the NMI handler read through a double ECC error in `chip`'s state partition.
+pub fn set_ecc_chip(chip: vlca_image::ChipId) {
+    ECC_CHIP.store(chip as u32, core::sync::atomic::Ordering::Relaxed);
+}
+
+/// NMI: a flash double ECC error raises it (RM0440, "Error code correction"). In the state
+/// partition, which a power cut can leave with a torn double word that the update storage
+/// reads (`mark_booted`, the boot state), the read goes on with the word as the flash returns
+/// it, as in the bootloader (`firmware/boards/boot-common.rs`); every other NMI opens the
+/// bridge and resets. The ECC error also reaches TIM1's break (the system break sources
+/// above), so the bridge is off either way.
+#[cortex_m_rt::exception]
+unsafe fn NonMaskableInt() {
+    let eccr = pac::FLASH.eccr().read();
+    let chip = vlca_image::ChipId::from_u32(ECC_CHIP.load(core::sync::atomic::Ordering::Relaxed));
+    if chip
+        .and_then(|c| c.partitions())
+        .is_some_and(|p| p.ecc_error_tolerated(eccr.0))
+    {
+        // ECCD is write-one-to-clear.
+        pac::FLASH.eccr().write(|w| w.set_eccd(true));
+        return;
+    }
+    open_bridge();
+    cortex_m::peripheral::SCB::sys_reset()
+}
