@@ -41,9 +41,12 @@ stage "python package: pip install ./host/python, then pytest host/python/tests"
 python -m pip install --quiet ./host/python
 # The tests that talk to `vlca sim` use this binary and must not skip here; with the live view
 # (host/python/tests/test_foxglove.py) and the Zenoh bridge (test_ros2_bridge.py, docs/ros2.md).
-cargo build -p vlca-host --bin vlca $host_features
-VLCA_BIN="${CARGO_TARGET_DIR:-$PWD/target}/debug/vlca" VLCA_REQUIRE_SIM=1 \
-  python -m pytest host/python/tests -q
+# The binary `cargo test --workspace` built for the host's integration tests, with the same
+# features: a `cargo build -p vlca-host` would resolve another feature set and rebuild about 50
+# of its dependencies. Built here only if that stage left none.
+vlca_bin="${CARGO_TARGET_DIR:-$PWD/target}/debug/vlca"
+[[ -x "$vlca_bin" ]] || cargo build -p vlca-host --bin vlca $host_features
+VLCA_BIN="$vlca_bin" VLCA_REQUIRE_SIM=1 python -m pytest host/python/tests -q
 
 stage "boards: every image builds, is sealed and fits its chip; QEMU processor in the loop"
 # Board crates are their own workspaces (docs/flashing.md); the script fails if an image does
