@@ -268,27 +268,18 @@ impl Partitions {
         let Some(words) = state.len.checked_div(self.write) else {
             return false;
         };
-        let regions = self.regions();
-        let mut i = 0;
-        while i < regions.len() {
-            let r = regions[i];
-            if !self.whole_pages(r)
-                || !matches!(r.origin.checked_rem(self.page), Some(0))
-                || (r.origin as u64) < flash.origin as u64
-                || end_of(r) > end_of(flash)
-                || self.bank_of(r.origin) != self.bank_of(r.end().saturating_sub(1))
-            {
-                return false;
-            }
-            let mut j = i + 1;
-            while j < regions.len() {
-                let o = regions[j];
-                if (r.origin as u64) < end_of(o) && (o.origin as u64) < end_of(r) {
-                    return false;
-                }
-                j += 1;
-            }
-            i += 1;
+        let inside = self.fits(boot, flash)
+            && self.fits(state, flash)
+            && self.fits(active, flash)
+            && self.fits(dfu, flash);
+        let disjoint = disjoint(boot, state)
+            && disjoint(boot, active)
+            && disjoint(boot, dfu)
+            && disjoint(state, active)
+            && disjoint(state, dfu)
+            && disjoint(active, dfu);
+        if !inside || !disjoint {
+            return false;
         }
         let dual = (flash.len as u64) > self.bank as u64;
         boot.origin == flash.origin
@@ -345,6 +336,15 @@ impl Partitions {
         }
     }
 
+    /// Whole pages, page-aligned, inside `flash`, and inside one bank.
+    const fn fits(&self, r: Region, flash: Region) -> bool {
+        self.whole_pages(r)
+            && matches!(r.origin.checked_rem(self.page), Some(0))
+            && r.origin >= flash.origin
+            && end_of(r) <= end_of(flash)
+            && self.bank_of(r.origin) == self.bank_of(r.end().saturating_sub(1))
+    }
+
     /// A non-empty whole number of pages.
     const fn whole_pages(&self, r: Region) -> bool {
         r.len != 0 && matches!(r.len.checked_rem(self.page), Some(0))
@@ -360,6 +360,11 @@ pub const ECCR_BK_ECC: u32 = 1 << 21;
 pub const ECCR_SYSF_ECC: u32 = 1 << 22;
 /// FLASH_ECCR: ADDR_ECC, the failing byte offset within its bank.
 pub const ECCR_ADDR_MASK: u32 = 0x0007_FFFF;
+
+/// Whether two regions share no byte.
+const fn disjoint(a: Region, b: Region) -> bool {
+    end_of(a) <= b.origin as u64 || end_of(b) <= a.origin as u64
+}
 
 /// One past the last address, without overflow.
 const fn end_of(r: Region) -> u64 {
