@@ -216,65 +216,19 @@ pub fn versions(
 
 /// The next frame of the shared stream: control frames first, then a broadcast block when
 /// every open session wants it and may have it, else the block of the node furthest behind,
-/// else a resend to a silent node.
+/// else a resend to a silent node ([`vlca_protocol::update_share`], which the simulator's
+/// several-node figures drive too).
 fn next_frame(
     sessions: &mut [HostUpdate],
     now_us: u64,
     held_since: &mut Option<u64>,
     opts: &Options,
 ) -> Option<CanFrame> {
-    for h in sessions.iter_mut() {
-        if let Some(f) = h.take_control(now_us) {
-            return Some(f);
-        }
-    }
-    let open: Vec<usize> = (0..sessions.len())
-        .filter(|&i| !sessions[i].finished())
-        .collect();
-    let first = *open.first()?;
-    let want = sessions[first].wanted_block();
-    let same = want.is_some() && open.iter().all(|&i| sessions[i].wanted_block() == want);
-    let granted = open
-        .iter()
-        .filter(|&&i| sessions[i].granted_block().is_some())
-        .count();
-    if opts.broadcast && open.len() > 1 && same && granted > 0 {
-        let m = want?;
-        if granted == open.len() {
-            *held_since = None;
-            let f = sessions[first].block_frame(m, NodeId::BROADCAST);
-            for &i in &open {
-                sessions[i].sent_block(m);
-            }
-            return f;
-        }
-        // Some windows are still closed (their page is being written): wait for them a while.
-        let since = *held_since.get_or_insert(now_us);
-        if now_us.saturating_sub(since) < opts.hold.as_micros() as u64 {
-            return open.iter().find_map(|&i| {
-                if sessions[i].granted_block().is_none() {
-                    sessions[i].poll_silence(now_us)
-                } else {
-                    None
-                }
-            });
-        }
-    } else {
-        *held_since = None;
-    }
-    // The granted node furthest behind, alone.
-    if let Some(&i) = open
-        .iter()
-        .filter(|&&i| sessions[i].granted_block().is_some())
-        .min_by_key(|&&i| sessions[i].granted_block())
-    {
-        let h = &mut sessions[i];
-        let b = h.granted_block()?;
-        let f = h.block_frame(b, h.node());
-        h.sent_block(b);
-        return f;
-    }
-    open.iter().find_map(|&i| sessions[i].poll_silence(now_us))
+    let sharing = vlca_protocol::update_share::Sharing {
+        broadcast: opts.broadcast,
+        hold_us: opts.hold.as_micros() as u64,
+    };
+    vlca_protocol::update_share::next_shared_frame(sessions, now_us, held_since, sharing)
 }
 
 /// Sends `msg` to `node`; a message that does not encode is a protocol error.
@@ -283,6 +237,45 @@ fn send(bus: &mut dyn Transport, node: NodeId, msg: &Message) -> Result<()> {
         .map_err(|e| HostError::Protocol(format!("cannot encode {}: {e}", msg.name())))?;
     bus.send(&f)?;
     Ok(())
+}
+
+/// How long an interrupted run waits for the nodes to answer its abort.
+const ABORT_WAIT: Duration = Duration::from_millis(500);
+
+/// Aborts the sessions of `nodes` and waits up to `wait` until each node answered the abort
+/// (`aborted`, or `no_session` once it closed), sending it again every 50 ms: the process
+/// exits right after an interruption, and a frame sent just before the exit may never reach
+/// the bus (iceoryx2 discards what its subscribers have not taken when the publisher leaves;
+/// a node may have missed it). Returns the nodes that never answered.
+fn abort_sessions(
+    bus: &mut dyn Transport,
+    nodes: &[NodeId],
+    wait: Duration,
+) -> Result<Vec<NodeId>> {
+    let mut pending = nodes.to_vec();
+    let start = Instant::now();
+    while !pending.is_empty() && start.elapsed() < wait {
+        for n in &pending {
+            send(bus, *n, &Message::UpdateControl(UpdateCommand::Abort))?;
+        }
+        let round = Instant::now();
+        while !pending.is_empty() && round.elapsed() < Duration::from_millis(50) {
+            let Some(f) = bus.recv_timeout(Duration::from_millis(5))? else {
+                continue;
+            };
+            if let Ok((
+                from,
+                Message::UpdateReport {
+                    status: UpdateStatus::Aborted | UpdateStatus::NoSession,
+                    ..
+                },
+            )) = decode(&f)
+            {
+                pending.retain(|n| *n != from);
+            }
+        }
+    }
+    Ok(pending)
 }
 
 /// Updates `nodes` on `bus` with `image`, and waits for their reboots. `old` holds each
@@ -415,9 +408,12 @@ pub fn run(
     if interrupted {
         // The node's session would close by itself after 5 s; abort it now, so that the node
         // can be enabled at once. The old image stays: nothing was marked.
-        for s in sessions.iter().filter(|s| !s.finished()) {
-            send(bus, s.node(), &Message::UpdateControl(UpdateCommand::Abort))?;
-        }
+        let open: Vec<NodeId> = sessions
+            .iter()
+            .filter(|s| !s.finished())
+            .map(HostUpdate::node)
+            .collect();
+        abort_sessions(bus, &open, ABORT_WAIT)?;
         report(&sessions, &mut progress);
         return Ok(results);
     }

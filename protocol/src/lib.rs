@@ -51,6 +51,8 @@ pub mod types;
 pub mod update;
 #[cfg(feature = "std")]
 pub mod update_host;
+#[cfg(feature = "std")]
+pub mod update_share;
 mod version;
 
 pub use fault::FaultCode;
