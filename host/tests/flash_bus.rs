@@ -1,6 +1,7 @@
 //! `vlca flash --bus` against simulated boards that take updates (`vlca sim --update-key`):
-//! both nodes of a bus updated at once, a signature refused by the host and by the node, a
-//! killed update, and an enabled node's refusal (docs/flashing.md, "Update over the bus").
+//! both nodes of a bus updated at once (classic CAN and CAN FD), a signature refused by the
+//! host and by the node, a killed and an interrupted (Ctrl-C) update, an enabled node's
+//! refusal, and twelve nodes on three buses at once (docs/flashing.md, "Update over the bus").
 
 mod common;
 
@@ -8,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Output, Stdio};
 use std::time::Duration;
 
-use common::{elf_with, prefix, realtime, vlca, wait_output, Killed};
+use common::{elf_with, prefix, realtime, signal, vlca, wait_output, Killed};
 use vlca_image::{ChipId, Header, HEADER_LEN, HEADER_OFFSET};
 
 /// Exit codes of `vlca` (`vlca_host::error::exit`).
@@ -85,22 +86,20 @@ impl Files {
 
 /// `vlca sim --nodes N --update-key` on `prefix`, given time to come up.
 fn serve(p: &str, f: &Files, nodes: u8) -> Killed {
-    let child = vlca(
-        p,
-        &[
-            "sim",
-            "--nodes",
-            &nodes.to_string(),
-            "--update-key",
-            &f.pubkey(),
-            "--duration",
-            "120",
-        ],
-    )
-    .stdout(Stdio::null())
-    .stderr(Stdio::null())
-    .spawn()
-    .unwrap();
+    serve_with(p, f, &["--nodes", &nodes.to_string()])
+}
+
+/// `vlca sim EXTRA --update-key` on `prefix`, given time to come up.
+fn serve_with(p: &str, f: &Files, extra: &[&str]) -> Killed {
+    let key = f.pubkey();
+    let mut a = vec!["sim"];
+    a.extend_from_slice(extra);
+    a.extend_from_slice(&["--update-key", &key, "--duration", "120"]);
+    let child = vlca(p, &a)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
     std::thread::sleep(Duration::from_millis(800));
     Killed(child)
 }
@@ -129,7 +128,14 @@ fn json(out: &Output) -> serde_json::Value {
 
 /// The firmware versions `vlca scan` reports, by node.
 fn scan(p: &str) -> Vec<(u64, String)> {
-    let out = vlca(p, &["--json", "scan"]).output().unwrap();
+    scan_on(p, "iceoryx2:vlca")
+}
+
+/// The firmware versions `vlca scan` reports on bus `spec`, by node.
+fn scan_on(p: &str, spec: &str) -> Vec<(u64, String)> {
+    let out = vlca(p, &["--json", "--bus", spec, "scan"])
+        .output()
+        .unwrap();
     let v = json(&out);
     v["nodes"]
         .as_array()
@@ -349,4 +355,193 @@ fn four_nodes_at_once_take_less_time_than_one_after_another() {
         seconds.push(s);
     }
     assert!(seconds[0] < seconds[1] * 0.6, "{seconds:?}");
+}
+
+/// Data blocks of a transfer of a `len`-byte image: the 64-byte signature, then the image,
+/// in blocks of `block` bytes.
+fn blocks_of(len: usize, block: usize) -> u64 {
+    (64 + len).div_ceil(block) as u64
+}
+
+#[test]
+fn flash_bus_fd_updates_both_nodes_in_fd_blocks() {
+    let _turn = realtime();
+    let p = prefix("flash-fd");
+    let len = 6000;
+    let f = Files::new("fd", len);
+    // The virtual bus carries CAN FD frames (1/5 Mbit/s on the simulated wire): no flag.
+    let _sim = serve(&p, &f, 2);
+    let mut a = good(&f);
+    a.extend(["--fd".to_string(), "--confirm".to_string()]);
+    let out = flash(&p, &f, &args(&a));
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{v}");
+    let nodes = v["nodes"].as_array().unwrap();
+    assert_eq!(nodes.len(), 2, "{v}");
+    let (fd, classic) = (blocks_of(len, 62), blocks_of(len, 6));
+    for n in nodes {
+        assert_eq!(n["outcome"], "updated", "{v}");
+        assert_eq!(n["new_version"], "2.0.0", "{v}");
+        // The FD path: 62-byte blocks, not the classic 6-byte ones.
+        let blocks = n["blocks"].as_u64().unwrap();
+        assert_eq!(blocks, fd, "{v}");
+        assert_ne!(blocks, classic, "{v}");
+        let sent = n["blocks_sent"].as_u64().unwrap();
+        assert!(sent >= blocks && sent < blocks * 2, "{v}");
+    }
+    assert_eq!(
+        scan(&p),
+        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
+    );
+}
+
+#[test]
+fn ctrl_c_aborts_the_update_leaves_version_1_and_a_second_run_succeeds() {
+    let _turn = realtime();
+    let p = prefix("flash-int");
+    let f = Files::new("int", 16000);
+    let _sim = serve(&p, &f, 2);
+    let a = good(&f);
+    let mut argv = vec!["--json", "flash", "--node", "all"];
+    argv.extend(args(&a));
+    let mut c = vlca(&p, &argv)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The progress lines (stderr, also under --json): wait until blocks are acknowledged.
+    let stderr = c.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for l in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if tx.send(l).is_err() {
+                break;
+            }
+        }
+    });
+    let start = std::time::Instant::now();
+    let mut seen = Vec::new();
+    let flowing = loop {
+        let Ok(l) = rx.recv_timeout(Duration::from_secs(20)) else {
+            break false;
+        };
+        seen.push(l.clone());
+        // "node  1: sending     25% (670/2677 blocks)"
+        let acked = l
+            .split_once('(')
+            .and_then(|(_, r)| r.split_once('/'))
+            .and_then(|(n, _)| n.parse::<u64>().ok());
+        if l.contains("sending") && acked.is_some_and(|n| n > 0) {
+            break true;
+        }
+        assert!(start.elapsed() < Duration::from_secs(20), "{seen:?}");
+    };
+    assert!(flowing, "no blocks flowed: {seen:?}");
+    signal(&c, "INT");
+    let stopped = std::time::Instant::now();
+    let out = wait_output(c, Duration::from_secs(20), "interrupted vlca flash");
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(130), "{v} {seen:?}");
+    let nodes = v["nodes"].as_array().unwrap();
+    assert_eq!(nodes.len(), 2, "{v}");
+    for n in nodes {
+        assert_eq!(n["outcome"], "interrupted", "{v}");
+        let (sent, blocks) = (
+            n["blocks_sent"].as_u64().unwrap(),
+            n["blocks"].as_u64().unwrap(),
+        );
+        assert!(sent < blocks, "stopped mid-transfer: {v}");
+    }
+    // The abort got through: the nodes' sessions are closed at once (a dead host's stay open
+    // 5 s, and an open session refuses an enable as busy).
+    let en = vlca(&p, &["enable", "--node", "1,2"]).output().unwrap();
+    assert!(
+        stopped.elapsed() < Duration::from_secs(4),
+        "the enable came too late to tell"
+    );
+    assert_eq!(en.status.code(), Some(0), "{en:?}");
+    let dis = vlca(&p, &["disable", "--node", "1,2"]).output().unwrap();
+    assert_eq!(dis.status.code(), Some(0), "{dis:?}");
+    assert_eq!(
+        scan(&p),
+        [(1, "1.0.0".to_string()), (2, "1.0.0".to_string())]
+    );
+    let mut a = good(&f);
+    a.push("--confirm".into());
+    let out = flash(&p, &f, &args(&a));
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{v}");
+    assert_eq!(
+        scan(&p),
+        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
+    );
+}
+
+/// The "12 nodes on 3 buses" figure of docs/flashing.md: `vlca sim --buses 3 --nodes 4`, one
+/// `vlca flash` over the map updating all twelve at once (one thread per bus), the served
+/// boards' whole 16 KiB active partition. The wall time is printed with `--nocapture`.
+#[test]
+fn twelve_nodes_on_three_buses_are_updated_at_once() {
+    let _turn = realtime();
+    let p = prefix("flash-fleet");
+    let len = 16 * 1024;
+    let f = Files::new("fleet", len);
+    let _sim = serve_with(&p, &f, &["--buses", "3", "--nodes", "4"]);
+    let mut argv: Vec<String> = vec!["--json".into()];
+    for b in 1..=3 {
+        argv.extend(["--bus".into(), format!("bus{b}=iceoryx2:bus{b}")]);
+    }
+    argv.extend(["flash".into(), "--node".into(), "all".into()]);
+    argv.extend(good(&f));
+    argv.push("--confirm".into());
+    let start = std::time::Instant::now();
+    let c = vlca(&p, &args(&argv))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = wait_output(c, Duration::from_secs(90), "vlca flash over three buses");
+    let wall = start.elapsed().as_secs_f64();
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{v}");
+    let nodes = v["nodes"].as_array().unwrap();
+    assert_eq!(nodes.len(), 12, "{v}");
+    let mut seen = Vec::new();
+    for n in nodes {
+        assert_eq!(n["outcome"], "updated", "{v}");
+        assert_eq!(n["new_version"], "2.0.0", "{v}");
+        assert_eq!(n["blocks"].as_u64(), Some(blocks_of(len, 6)), "{v}");
+        seen.push((
+            n["bus"].as_str().unwrap().to_string(),
+            n["id"].as_u64().unwrap(),
+        ));
+    }
+    seen.sort();
+    let want: Vec<(String, u64)> = (1..=3)
+        .flat_map(|b| (1..=4).map(move |i| (format!("bus{b}"), i)))
+        .collect();
+    assert_eq!(seen, want, "{v}");
+    let slowest = nodes
+        .iter()
+        .map(|n| n["seconds"].as_f64().unwrap())
+        .fold(0.0, f64::max);
+    println!(
+        "12 nodes on 3 buses, {len} bytes, classic CAN, broadcast, --confirm: {wall:.2} s wall \
+         (the command, scans included), slowest node {slowest:.2} s"
+    );
+    for b in 1..=3 {
+        let spec = format!("iceoryx2:bus{b}");
+        assert_eq!(
+            scan_on(&p, &spec),
+            (1..=4)
+                .map(|i| (i, "2.0.0".to_string()))
+                .collect::<Vec<_>>(),
+            "{spec}"
+        );
+    }
+    assert!(wall <= 10.0, "{wall:.2} s for 12 nodes on 3 buses");
 }
