@@ -819,3 +819,264 @@ pub fn updatable_actuators(
         Ok(UpdatableNode::new(rig, fw, instance_seed, endpoint))
     })
 }
+
+pub use vlca_protocol::update_share::{next_shared_frame, Sharing};
+
+/// One board of a [`FleetRig`]: its flash, the running application, and its frames on either
+/// side of a flash stall.
+struct FleetBoard {
+    rig: UpdateRig,
+    app: App,
+    start_us: u64,
+    /// Frames received, handled at the node's next tick (its receive FIFO).
+    inbox: Vec<CanFrame>,
+    /// Frames the node sent and when they may go on the bus (µs from the start): after the
+    /// stall of the tick that sent them.
+    outbox: Vec<(u64, CanFrame)>,
+    flash_us: u64,
+    reset_at_us: Option<u64>,
+}
+
+/// Timing of a several-node update over one bus.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FleetTiming {
+    /// Simulated time from the begin to the last node's reset request (or to the end of the
+    /// run), s.
+    pub elapsed_s: f64,
+    /// The longest time one node's flash kept it stalled, s.
+    pub flash_s: f64,
+    /// Time the bus was busy, s.
+    pub bus_busy_s: f64,
+    /// Frames on the bus.
+    pub frames: u64,
+}
+
+impl FleetTiming {
+    /// The fraction of the bus's time it was busy during the update.
+    pub fn bus_load(&self) -> f64 {
+        if self.elapsed_s > 0.0 {
+            self.bus_busy_s / self.elapsed_s
+        } else {
+            0.0
+        }
+    }
+}
+
+/// Several boards (node ids 1..=N) on one simulated [`CanBus`] updated at once by one host,
+/// with the stream `vlca flash --bus` sends ([`next_shared_frame`]: broadcast blocks, a node
+/// that fell behind served alone): the several-node figures of docs/flashing.md. Stepped a
+/// millisecond at a time ([`Self::step_ms`]), so that several rigs (several buses, one host
+/// thread each) can run side by side in simulated time.
+pub struct FleetRig {
+    boards: Vec<FleetBoard>,
+    sessions: Vec<HostUpdate>,
+    can: CanBus,
+    sharing: Sharing,
+    held_since: Option<u64>,
+    now_us: u64,
+    tokens: f64,
+    last_token_us: u64,
+    /// Frames the host sends per second at most (`vlca flash --rate`, default 4000): a host
+    /// that keeps the bus saturated starves the nodes whose identifiers lose the arbitration
+    /// to its blocks, so that their acknowledgements never get out.
+    pub frames_per_s: f64,
+}
+
+/// Frames the host may send at once after a pause, as `vlca flash` does.
+const HOST_BURST: f64 = 8.0;
+
+impl FleetRig {
+    /// The boards of `rigs` (freshly booted: node `i + 1` on `rigs[i]`) on a bus of `bus`,
+    /// and a host session per node sending the sealed `image` signed with `signature`, in CAN
+    /// FD blocks if `fd`, shared as `sharing` says. 1..=15 boards; the image needs its vlca
+    /// header.
+    pub fn new(
+        rigs: Vec<UpdateRig>,
+        image: &[u8],
+        signature: &[u8; 64],
+        fd: bool,
+        sharing: Sharing,
+        bus: BusConfig,
+    ) -> Result<Self, crate::SimError> {
+        if rigs.is_empty() || rigs.len() > usize::from(NodeId::MAX) {
+            return Err(crate::SimError::InvalidConfig(format!(
+                "{} boards on one bus: node ids 1..={} take 1 to {} of them",
+                rigs.len(),
+                NodeId::MAX,
+                NodeId::MAX
+            )));
+        }
+        let mut boards = Vec::new();
+        let mut sessions = Vec::new();
+        for (i, rig) in rigs.into_iter().enumerate() {
+            let id = i as u8 + 1;
+            let node = NodeId::actuator(id).ok_or_else(|| {
+                crate::SimError::InvalidConfig(format!("node id {id}: not an actuator"))
+            })?;
+            let host = host_update(node, image, signature, fd).ok_or_else(|| {
+                crate::SimError::InvalidConfig("the image has no vlca header".into())
+            })?;
+            sessions.push(host);
+            let app = rig.app_with(Config {
+                node_id: id,
+                ..Config::default()
+            });
+            boards.push(FleetBoard {
+                start_us: app.t_us,
+                rig,
+                app,
+                inbox: Vec::new(),
+                outbox: Vec::new(),
+                flash_us: 0,
+                reset_at_us: None,
+            });
+        }
+        let n = boards.len();
+        Ok(Self {
+            boards,
+            sessions,
+            can: CanBus::new(bus, n + 1),
+            sharing,
+            held_since: None,
+            now_us: 0,
+            tokens: 0.0,
+            last_token_us: 0,
+            frames_per_s: 4000.0,
+        })
+    }
+
+    /// One millisecond: the bus and the host in 100 µs steps (the host sends at most
+    /// [`Self::frames_per_s`], up to four frames queued), then every node that is not
+    /// stalled handles what it received and runs its tick; a flash job's stall holds the
+    /// node's frames until it ends, as [`UpdateRig::run_bus`] does for one node.
+    pub fn step_ms(&mut self) {
+        let until_us = self.now_us + 1000;
+        while self.can.now_ns() < until_us * 1000 {
+            let now_us = self.can.now_ns() / 1000;
+            for (i, b) in self.boards.iter_mut().enumerate() {
+                let mut k = 0;
+                while k < b.outbox.len() {
+                    if b.outbox[k].0 <= now_us {
+                        let (_, f) = b.outbox.remove(k);
+                        let _ = self.can.send(i + 1, f);
+                    } else {
+                        k += 1;
+                    }
+                }
+            }
+            self.tokens = (self.tokens
+                + (now_us - self.last_token_us) as f64 * 1e-6 * self.frames_per_s)
+                .min(HOST_BURST);
+            self.last_token_us = now_us;
+            while self.can.pending(0) < 4 && self.tokens >= 1.0 {
+                self.tokens -= 1.0;
+                match next_shared_frame(
+                    &mut self.sessions,
+                    now_us,
+                    &mut self.held_since,
+                    self.sharing,
+                ) {
+                    Some(f) => {
+                        let _ = self.can.send(0, f);
+                    }
+                    None => {
+                        self.tokens += 1.0;
+                        break;
+                    }
+                }
+            }
+            let step = (self.can.now_ns() + 100_000).min(until_us * 1000);
+            let (boards, sessions) = (&mut self.boards, &mut self.sessions);
+            self.can.advance(step, |d| {
+                for (i, b) in boards.iter_mut().enumerate() {
+                    if d.reaches(i + 1) && b.reset_at_us.is_none() {
+                        b.inbox.push(d.frame);
+                    }
+                }
+                if d.reaches(0) {
+                    for s in sessions.iter_mut() {
+                        s.on_frame(d.at_ns / 1000, &d.frame);
+                    }
+                }
+            });
+        }
+        for b in &mut self.boards {
+            if b.reset_at_us.is_some() || b.app.t_us - b.start_us > self.now_us {
+                continue; // reset, or stalled by its flash
+            }
+            for f in b.inbox.drain(..) {
+                b.app
+                    .node
+                    .handle_frame(Instant::from_micros(b.app.t_us), &f);
+            }
+            let mut out = Vec::new();
+            b.flash_us += b.app.tick_ms(&b.rig.flash, &mut out);
+            let at = b.app.t_us - b.start_us;
+            b.outbox.extend(out.into_iter().map(|f| (at, f)));
+            if b.app.node.take_reset_request() {
+                b.reset_at_us = Some(at);
+            }
+        }
+        self.now_us = until_us;
+    }
+
+    /// True once every session ended and every node whose session marked the image asked
+    /// for its reset.
+    pub fn finished(&self) -> bool {
+        self.sessions
+            .iter()
+            .zip(&self.boards)
+            .all(|(s, b)| s.finished() && (s.phase() != HostPhase::Done || b.reset_at_us.is_some()))
+    }
+
+    /// Steps until [`Self::finished`] or `max_ms` simulated milliseconds; returns the timing.
+    pub fn run(&mut self, max_ms: u64) -> FleetTiming {
+        while !self.finished() && self.now_us < max_ms * 1000 {
+            self.step_ms();
+        }
+        self.timing()
+    }
+
+    /// The timing so far: to the last reset request once every node asked for one.
+    pub fn timing(&self) -> FleetTiming {
+        let end_us = if self.boards.iter().all(|b| b.reset_at_us.is_some()) {
+            self.boards
+                .iter()
+                .filter_map(|b| b.reset_at_us)
+                .max()
+                .unwrap_or(0)
+        } else {
+            self.now_us
+        };
+        let stats = self.can.stats();
+        FleetTiming {
+            elapsed_s: end_us as f64 * 1e-6,
+            flash_s: self.boards.iter().map(|b| b.flash_us).max().unwrap_or(0) as f64 * 1e-6,
+            bus_busy_s: stats.busy_ns as f64 * 1e-9,
+            frames: stats.frames,
+        }
+    }
+
+    /// The host's sessions, node `i + 1`'s at `i`.
+    pub fn sessions(&self) -> &[HostUpdate] {
+        &self.sessions
+    }
+
+    /// The boards' flashes, node `i + 1`'s at `i`.
+    pub fn rigs(&self) -> impl Iterator<Item = &UpdateRig> {
+        self.boards.iter().map(|b| &b.rig)
+    }
+
+    /// Boots every board (after the run: embassy-boot's swap of a marked update); each
+    /// board's outcome and its swap's flash time, s. The boards swap at the same time.
+    pub fn boot_all(&self) -> Vec<(BootOutcome, f64)> {
+        self.boards
+            .iter()
+            .map(|b| {
+                b.rig.flash.borrow_mut().take_busy_ns();
+                let o = b.rig.boot();
+                (o, b.rig.flash.borrow_mut().take_busy_ns() as f64 * 1e-9)
+            })
+            .collect()
+    }
+}

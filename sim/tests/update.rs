@@ -540,3 +540,60 @@ fn a_served_board_reboots_into_the_update_and_an_unconfirmed_trial_rolls_back() 
     assert_eq!(sim.core(0).unwrap().version(), V1);
     assert_eq!(version_reply(&mut sim, 1), Some(V1));
 }
+
+/// Several boards on one bus under the host's shared stream (`FleetRig`, the algorithm of
+/// `vlca flash --bus`): every node marks the image and boots it, and broadcasting the blocks
+/// takes clearly less time than sending each node its own.
+#[test]
+fn a_fleet_rig_updates_every_node_and_broadcast_beats_one_stream_per_node() {
+    use vlca_sim::update::{FleetRig, Sharing};
+    let signer = Signer::from_seed([9; 32]);
+    let v1 = sealed_image(4096, ChipId::Stm32g431cb, [1, 0, 0], 1);
+    let v2 = sealed_image(8192, ChipId::Stm32g431cb, [2, 0, 0], 2);
+    let sig = signer.sign(&v2);
+    let rigs = |n: usize| -> Vec<UpdateRig> {
+        (0..n)
+            .map(|i| {
+                UpdateRig::new(
+                    Layout::SMALL,
+                    ChipId::Stm32g431cb,
+                    signer.public_key(),
+                    &v1,
+                    i as u64,
+                )
+            })
+            .collect()
+    };
+    let mut seconds = Vec::new();
+    for broadcast in [true, false] {
+        let sharing = Sharing {
+            broadcast,
+            hold_us: 60_000,
+        };
+        let mut f = FleetRig::new(rigs(3), &v2, &sig, false, sharing, BusConfig::default())
+            .expect("three boards");
+        let t = f.run(60_000);
+        assert!(f.finished(), "broadcast {broadcast}: {t:?}");
+        for s in f.sessions() {
+            assert_eq!(s.phase(), HostPhase::Done, "node {}", s.node());
+        }
+        for (o, swap_s) in f.boot_all() {
+            assert_eq!(o, image([2, 0, 0], true));
+            assert!(swap_s > 0.0);
+        }
+        assert!(t.bus_load() > 0.0 && t.bus_load() <= 1.0, "{t:?}");
+        seconds.push(t.elapsed_s);
+    }
+    println!(
+        "3 nodes, 8 KiB, classic CAN: broadcast {:.2} s, one stream per node {:.2} s",
+        seconds[0], seconds[1]
+    );
+    assert!(seconds[0] < 0.6 * seconds[1], "{seconds:?}");
+    // No boards, or more than the node ids: refused, not a panic.
+    let sharing = Sharing {
+        broadcast: true,
+        hold_us: 60_000,
+    };
+    assert!(FleetRig::new(Vec::new(), &v2, &sig, false, sharing, BusConfig::default()).is_err());
+    assert!(FleetRig::new(rigs(16), &v2, &sig, false, sharing, BusConfig::default()).is_err());
+}
