@@ -2,8 +2,11 @@
 //! the real core's update logic and embassy-boot on the simulated STM32G4 flash
 //! (`vlca_sim::flash`: the data sheet's page-erase and double-word program times), the frames
 //! on the simulated bus (`vlca_sim::bus`: their stuffed bit times), and the same transfer from
-//! the worst-case frame model of `protocol/src/busload.rs`. docs/flashing.md ("Update over the
-//! bus") quotes what this prints.
+//! the worst-case frame model of `protocol/src/busload.rs`. Then several nodes at once
+//! (`vlca_sim::update::FleetRig`: the stream `vlca flash --bus` sends, broadcast blocks): four
+//! nodes on one bus, and twelve on three independent buses (three rigs stepped side by side in
+//! simulated time, as the host's one thread per bus runs them), with the bus load during the
+//! update. docs/flashing.md ("Update over the bus", "Figures") quotes what this prints.
 //!
 //! ```text
 //! cargo run -p vlca-sim --example update_time
@@ -13,14 +16,64 @@ use std::mem::size_of;
 use vlca_firmware::update::Updater;
 use vlca_firmware::Node;
 use vlca_image::ChipId;
-use vlca_protocol::busload::{CLASSIC_1M, FD_1M_5M};
+use vlca_protocol::busload::{cycle_load, TelemetryChoice, CLASSIC_1M, FD_1M_5M};
 use vlca_protocol::update::{CLASSIC_BLOCK_LEN, FD_BLOCK_LEN, SIGNATURE_LEN};
 use vlca_protocol::NodeId;
 use vlca_sim::bus::BusConfig;
 use vlca_sim::flash::{PAGE_BYTES, PAGE_ERASE_NS, WORD_BYTES, WORD_PROGRAM_NS};
 use vlca_sim::update::{
-    host_update, sealed_image, BootOutcome, HostPhase, Layout, RunEnd, Signer, UpdateRig, RIG_NODE,
+    host_update, sealed_image, BootOutcome, FleetRig, FleetTiming, HostPhase, Layout, RunEnd,
+    Sharing, Signer, UpdateRig, RIG_NODE,
 };
+
+/// `vlca flash --bus`'s sharing: broadcast, a node's open window held 60 ms for the others'.
+const SHARING: Sharing = Sharing {
+    broadcast: true,
+    hold_us: 60_000,
+};
+
+/// A bus of `nodes` boards (flash seeds from `seed`) holding `v1`, ready to take `v2`.
+fn fleet(
+    nodes: usize,
+    seed: u64,
+    v1: &[u8],
+    v2: &[u8],
+    sig: &[u8; 64],
+    fd: bool,
+    signer: &Signer,
+) -> FleetRig {
+    let rigs = (0..nodes)
+        .map(|i| {
+            UpdateRig::new(
+                Layout::G431,
+                ChipId::Stm32g431cb,
+                signer.public_key(),
+                v1,
+                seed + i as u64,
+            )
+        })
+        .collect();
+    FleetRig::new(rigs, v2, sig, fd, SHARING, BusConfig::default()).expect("a valid fleet")
+}
+
+/// Checks that every node of `rig` marked the image and boots it as a trial; returns the
+/// longest swap, s.
+fn check_updated(rig: &FleetRig) -> f64 {
+    for s in rig.sessions() {
+        assert_eq!(s.phase(), HostPhase::Done, "node {}", s.node());
+    }
+    let boots = rig.boot_all();
+    for (o, _) in &boots {
+        assert_eq!(
+            *o,
+            BootOutcome::Image {
+                version: [0, 2, 0],
+                trial: true
+            }
+        );
+    }
+    boots.iter().map(|b| b.1).fold(0.0, f64::max)
+}
 
 fn main() {
     let layout = Layout::G431;
@@ -90,6 +143,71 @@ fn main() {
             model,
         );
     }
+
+    println!();
+    println!("Several nodes at once (FleetRig: the host's stream of `vlca flash --bus`, broadcast blocks, a node");
+    println!("that fell behind served alone, at most 4000 frames/s: `vlca flash`'s default --rate), the same image");
+    println!("and flash; each bus has its own simulated wire and host thread, so three buses run side by side and");
+    println!("take the slowest bus's time:");
+    println!();
+    println!("| bus | nodes | transfer (begin to last reset) | swap at the next boot | total | bus busy during the transfer |");
+    println!("|---|---|---|---|---|---|");
+    let mut loads = Vec::new();
+    for (name, fd) in [("classic 1 Mbit/s", false), ("CAN FD 1/5 Mbit/s", true)] {
+        // One bus of four.
+        let mut one = fleet(4, 10, &v1, &v2, &sig, fd, &signer);
+        let t = one.run(120_000);
+        let swap = check_updated(&one);
+        println!(
+            "| {name} | 4 on 1 bus | {:.2} s | {swap:.2} s | **{:.2} s** | {:.2} s ({:.0} %) |",
+            t.elapsed_s,
+            t.elapsed_s + swap,
+            t.bus_busy_s,
+            100.0 * t.bus_load()
+        );
+        loads.push((name, fd, t.bus_load()));
+        // Three buses of four, stepped side by side in simulated time.
+        let mut three: Vec<FleetRig> = (0..3)
+            .map(|b| fleet(4, 100 * (b + 1), &v1, &v2, &sig, fd, &signer))
+            .collect();
+        let mut ms = 0;
+        while three.iter().any(|r| !r.finished()) && ms < 120_000 {
+            for r in three.iter_mut().filter(|r| !r.finished()) {
+                r.step_ms();
+            }
+            ms += 1;
+        }
+        let times: Vec<FleetTiming> = three.iter().map(FleetRig::timing).collect();
+        let swaps: Vec<f64> = three.iter().map(check_updated).collect();
+        let slowest = times.iter().map(|t| t.elapsed_s).fold(0.0, f64::max);
+        let swap = swaps.iter().copied().fold(0.0, f64::max);
+        let load = times.iter().map(FleetTiming::bus_load).fold(0.0, f64::max);
+        println!(
+            "| {name} | 12 on 3 buses (4 each) | {slowest:.2} s (buses {}) | {swap:.2} s | **{:.2} s** | {:.0} % (busiest bus) |",
+            times
+                .iter()
+                .map(|t| format!("{:.2}", t.elapsed_s))
+                .collect::<Vec<_>>()
+                .join(", "),
+            slowest + swap,
+            100.0 * load
+        );
+    }
+    println!();
+    for (name, fd, load) in loads {
+        let bus = if fd { FD_1M_5M } else { CLASSIC_1M };
+        let stream = cycle_load(&bus, 4, TelemetryChoice::Fast, 1000, 10)
+            .expect("the stream's frames encode")
+            .load();
+        println!(
+            "{name}: the bus is {:.0} % busy during the update of 4 nodes (blocks, acknowledgements and the nodes' own \
+             1 kHz telemetry); a 1 kHz setpoint stream of the same 4 nodes alone needs {:.0} % (worst case).",
+            100.0 * load,
+            100.0 * stream as f64,
+        );
+    }
+    println!("An update never shares a bus with a running stream: a node takes an update only while disabled (an");
+    println!("enabled node, one a stream drives, answers the begin with `not_disabled`), so a robot is updated at rest.");
     println!();
     println!("Not included: the signature check's CPU time (SHA-512 over the image and one Ed25519 verification,");
     println!("not measured on the chip), the reset itself and the new image's start-up.");
