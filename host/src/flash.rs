@@ -38,8 +38,13 @@ pub struct FlashArgs {
     #[arg(long)]
     pub dry_run: bool,
     /// Update over the bus (`--bus`) instead of the probe: this node id, or `all` for every
-    /// node that answers a scan. Needs `--sig` and `--key`.
-    #[arg(long, value_name = "N|all", help_heading = "Update over the bus")]
+    /// node that answers a scan (on every bus of a map of several, one thread per bus); also a
+    /// comma-separated list of BUS/NODE, BUS/all and joint names. Needs `--sig` and `--key`.
+    #[arg(
+        long,
+        value_name = "N|all|BUS/NODE,...",
+        help_heading = "Update over the bus"
+    )]
     pub node: Option<String>,
     /// The image's signature file (`vlca image sign`).
     #[arg(long, value_name = "SIGFILE", help_heading = "Update over the bus")]
