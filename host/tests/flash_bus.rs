@@ -545,3 +545,45 @@ fn twelve_nodes_on_three_buses_are_updated_at_once() {
     }
     assert!(wall <= 10.0, "{wall:.2} s for 12 nodes on 3 buses");
 }
+
+/// `--node` lists over a map: only the nodes named are updated, a bus left out is untouched,
+/// and a bus where nobody answers is that bus's error while the others go on.
+#[test]
+fn a_node_list_over_several_buses_updates_only_those_and_reports_a_silent_bus() {
+    let _turn = realtime();
+    let p = prefix("flash-list");
+    let f = Files::new("list", 3000);
+    let _sim = serve_with(&p, &f, &["--buses", "2", "--nodes", "2"]);
+    let mut argv: Vec<String> = vec!["--json".into()];
+    for b in ["bus1", "bus2", "ghost"] {
+        argv.extend(["--bus".into(), format!("{b}=iceoryx2:{b}")]);
+    }
+    argv.extend(["flash".into(), "--node".into(), "bus1/2,ghost/all".into()]);
+    argv.extend(good(&f));
+    let c = vlca(&p, &args(&argv))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = wait_output(c, Duration::from_secs(60), "vlca flash with a node list");
+    let v = json(&out);
+    // ghost has no nodes: exit 5 (no node), reported as its error; bus1/2 is updated anyway.
+    assert_eq!(out.status.code(), Some(5), "{v}");
+    let nodes = v["nodes"].as_array().unwrap();
+    assert_eq!(nodes.len(), 1, "{v}");
+    assert_eq!(nodes[0]["bus"], "bus1", "{v}");
+    assert_eq!(nodes[0]["id"], 2, "{v}");
+    assert_eq!(nodes[0]["outcome"], "updated", "{v}");
+    let errors = v["errors"].as_array().unwrap();
+    assert_eq!(errors.len(), 1, "{v}");
+    assert_eq!(errors[0]["bus"], "ghost", "{v}");
+    assert_eq!(errors[0]["code"], 5, "{v}");
+    assert_eq!(
+        scan_on(&p, "iceoryx2:bus1"),
+        [(1, "1.0.0".to_string()), (2, "2.0.0".to_string())]
+    );
+    assert_eq!(
+        scan_on(&p, "iceoryx2:bus2"),
+        [(1, "1.0.0".to_string()), (2, "1.0.0".to_string())]
+    );
+}
