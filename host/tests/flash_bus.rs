@@ -395,16 +395,13 @@ fn flash_bus_fd_updates_both_nodes_in_fd_blocks() {
     );
 }
 
-#[test]
-fn ctrl_c_aborts_the_update_leaves_version_1_and_a_second_run_succeeds() {
-    let _turn = realtime();
-    let p = prefix("flash-int");
-    let f = Files::new("int", 16000);
-    let _sim = serve(&p, &f, 2);
-    let a = good(&f);
+/// `vlca --json flash --node all EXTRA` interrupted with SIGINT once its progress lines
+/// (stderr, also under --json) show acknowledged blocks; its output, when the signal was sent,
+/// and the progress lines seen.
+fn interrupted_flash(p: &str, extra: &[String]) -> (Output, std::time::Instant, Vec<String>) {
     let mut argv = vec!["--json", "flash", "--node", "all"];
-    argv.extend(args(&a));
-    let mut c = vlca(&p, &argv)
+    argv.extend(args(extra));
+    let mut c = vlca(p, &argv)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -444,6 +441,17 @@ fn ctrl_c_aborts_the_update_leaves_version_1_and_a_second_run_succeeds() {
     signal(&c, "INT");
     let stopped = std::time::Instant::now();
     let out = wait_output(c, Duration::from_secs(20), "interrupted vlca flash");
+    (out, stopped, seen)
+}
+
+#[test]
+fn ctrl_c_aborts_the_update_leaves_version_1_and_a_second_run_succeeds() {
+    let _turn = realtime();
+    let p = prefix("flash-int");
+    let f = Files::new("int", 16000);
+    let _sim = serve(&p, &f, 2);
+    let a = good(&f);
+    let (out, stopped, seen) = interrupted_flash(&p, &a);
     let v = json(&out);
     assert_eq!(out.status.code(), Some(130), "{v} {seen:?}");
     let nodes = v["nodes"].as_array().unwrap();
@@ -584,6 +592,35 @@ fn a_node_list_over_several_buses_updates_only_those_and_reports_a_silent_bus() 
     );
     assert_eq!(
         scan_on(&p, "iceoryx2:bus2"),
+        [(1, "1.0.0".to_string()), (2, "1.0.0".to_string())]
+    );
+}
+
+/// Ctrl-C during the first node of `--sequential`: that node is aborted, and the one never
+/// begun is reported too, both `interrupted`, both still on 1.0.0.
+#[test]
+fn ctrl_c_in_a_sequential_update_reports_every_node_interrupted() {
+    let _turn = realtime();
+    let p = prefix("flash-int-seq");
+    let f = Files::new("int-seq", 16000);
+    let _sim = serve(&p, &f, 2);
+    let mut a = good(&f);
+    a.push("--sequential".into());
+    let (out, _, seen) = interrupted_flash(&p, &a);
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(130), "{v} {seen:?}");
+    let nodes = v["nodes"].as_array().unwrap();
+    assert_eq!(nodes.len(), 2, "{v}");
+    for n in nodes {
+        assert_eq!(n["outcome"], "interrupted", "{v}");
+        assert_eq!(n["old_version"], "1.0.0", "{v}");
+    }
+    assert_eq!(
+        nodes[1]["blocks_sent"], 0,
+        "the second node was never begun: {v}"
+    );
+    assert_eq!(
+        scan(&p),
         [(1, "1.0.0".to_string()), (2, "1.0.0".to_string())]
     );
 }
