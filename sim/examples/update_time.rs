@@ -26,6 +26,10 @@ use vlca_sim::update::{
     Sharing, Signer, UpdateRig, RIG_NODE,
 };
 
+/// The G474 figure's image length, bytes: about the G474 image with the update logic
+/// (docs/performance.md, "Board images": 146 852 B when this was written), rounded up to pages.
+const G474_IMAGE_LEN: usize = 72 * 2048;
+
 /// `vlca flash --bus`'s sharing: broadcast, a node's open window held 60 ms for the others'.
 const SHARING: Sharing = Sharing {
     broadcast: true,
@@ -141,6 +145,49 @@ fn main() {
             swap_s,
             t.elapsed_s + swap_s,
             model,
+        );
+    }
+
+    // The G474: its partition map (232 KiB active), an image of about the G474 image's size.
+    let g474 = Layout::of_chip(ChipId::Stm32g474re).expect("the G474 map has 2 KiB pages");
+    let g474_len = G474_IMAGE_LEN;
+    let g474_v1 = sealed_image(g474_len, ChipId::Stm32g474re, [0, 1, 0], 3);
+    let g474_v2 = sealed_image(g474_len, ChipId::Stm32g474re, [0, 2, 0], 4);
+    let g474_sig = signer.sign(&g474_v2);
+    println!();
+    println!(
+        "STM32G474 (dual-bank map: state {} KiB, active {} KiB, update {} KiB), a {g474_len}-byte image (about the",
+        g474.state_pages * 2,
+        g474.active_pages * 2,
+        g474.dfu_pages * 2
+    );
+    println!("G474 image with the update logic, docs/performance.md), the same flash times; the swap covers the whole");
+    println!("active partition, whatever the image's length:");
+    println!();
+    println!("| bus | blocks | transfer (begin to reset) | of which flash stalls | swap at the next boot | total |");
+    println!("|---|---|---|---|---|---|");
+    for (name, fd) in [("classic 1 Mbit/s", false), ("CAN FD 1/5 Mbit/s", true)] {
+        let rig = UpdateRig::new(g474, ChipId::Stm32g474re, signer.public_key(), &g474_v1, 5);
+        let mut app = rig.app();
+        let mut host = host_update(node, &g474_v2, &g474_sig, fd).unwrap();
+        let (end, t) = rig.run_bus(&mut app, &mut host, BusConfig::default(), 120_000);
+        assert_eq!((end, host.phase()), (RunEnd::Reset, HostPhase::Done));
+        rig.flash.borrow_mut().take_busy_ns();
+        assert_eq!(
+            rig.boot(),
+            BootOutcome::Image {
+                version: [0, 2, 0],
+                trial: true
+            }
+        );
+        let swap_s = rig.flash.borrow_mut().take_busy_ns() as f64 * 1e-9;
+        let block = if fd { FD_BLOCK_LEN } else { CLASSIC_BLOCK_LEN };
+        println!(
+            "| {name} | {} | {:.2} s | {:.2} s | {swap_s:.2} s | **{:.2} s** |",
+            (SIGNATURE_LEN + g474_len).div_ceil(block),
+            t.elapsed_s,
+            t.flash_s,
+            t.elapsed_s + swap_s,
         );
     }
 

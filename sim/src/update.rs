@@ -52,6 +52,25 @@ impl Layout {
         dfu_pages: 9,
     };
 
+    /// The simulated layout of a chip's partition map ([`ChipId::partitions`]): its state,
+    /// active and update partitions, in pages of the simulated 2 KiB. `None` for a chip
+    /// without a map or with another page size. The bootloader and the banks are not
+    /// simulated: the simulated board stalls for every flash job, as the images' current
+    /// loop does wherever its flash lies.
+    pub const fn of_chip(chip: ChipId) -> Option<Layout> {
+        let Some(p) = chip.partitions() else {
+            return None;
+        };
+        if p.page as usize != PAGE_BYTES {
+            return None;
+        }
+        Some(Layout {
+            state_pages: p.state.len / p.page,
+            active_pages: p.active.len / p.page,
+            dfu_pages: p.dfu.len / p.page,
+        })
+    }
+
     /// Pages of the simulated flash.
     pub const fn pages(&self) -> u32 {
         self.state_pages + self.active_pages + self.dfu_pages
