@@ -58,6 +58,10 @@ pub struct FlashArgs {
     /// Update the nodes one after another instead of sharing broadcast blocks.
     #[arg(long, help_heading = "Update over the bus")]
     pub sequential: bool,
+    /// Begin every node at block 0 instead of resuming an interrupted update from the last
+    /// page the node wrote.
+    #[arg(long, help_heading = "Update over the bus")]
+    pub no_resume: bool,
     /// Frames per second the host sends at most.
     #[arg(long, default_value_t = 4000.0, help_heading = "Update over the bus")]
     pub rate: f64,

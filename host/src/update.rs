@@ -12,9 +12,12 @@
 //!
 //! After the transfer the host waits for each node's reboot (its `VersionReply` with the new
 //! image's version) and, with [`Options::confirm`], confirms the trial boot. Success is only
-//! the new version reported by the node. The protocol has no resume: a new `UpdateBegin`
-//! starts at block 0, and until a commit marks the swap the old image stays active, so an
-//! interrupted update is simply run again.
+//! the new version reported by the node. Until a commit marks the swap the old image stays
+//! active, so an interrupted update is simply run again; with [`Options::resume`] each node
+//! is first asked to resume (`UpdateResume`) from the last page it wrote, and begins at block
+//! 0 only if it cannot. Nodes that resume at different blocks are served by the catch-up
+//! above: the one furthest behind gets its blocks addressed until the others' block is its
+//! own, then the broadcast stream goes on.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -60,6 +63,9 @@ pub struct Options {
     pub reboot_timeout: Duration,
     /// Send `UpdateControl confirm` after the reboot, so that the new image stays.
     pub confirm: bool,
+    /// Ask each node to resume an interrupted update first (`vlca flash` unless
+    /// `--no-resume`); false begins every node at block 0.
+    pub resume: bool,
 }
 
 impl Default for Options {
@@ -72,6 +78,7 @@ impl Default for Options {
             give_up: Duration::from_secs(3),
             reboot_timeout: Duration::from_secs(15),
             confirm: false,
+            resume: true,
         }
     }
 }
@@ -146,6 +153,8 @@ pub struct NodeResult {
     pub blocks_sent: u64,
     /// Blocks in the transfer.
     pub blocks: u32,
+    /// The block the node resumed at (0: the transfer began at block 0).
+    pub resumed_from: u32,
 }
 
 /// What the progress callback sees of a node.
@@ -157,6 +166,8 @@ pub struct Progress {
     pub acked: u32,
     /// Blocks in the transfer.
     pub total: u32,
+    /// The block the node resumed at (0: it began at block 0).
+    pub resumed_from: u32,
     /// Where it stands, in words (`streaming`, `rebooting`, `updated`, ...).
     pub stage: &'static str,
 }
@@ -320,6 +331,7 @@ pub fn run(
             seconds: 0.0,
             blocks_sent: 0,
             blocks: 0,
+            resumed_from: 0,
         })
         .collect();
     // Only the nodes that answered take part.
@@ -338,6 +350,7 @@ pub fn run(
             opts.fd,
         );
         s.give_up_us = opts.give_up.as_micros() as u64;
+        s.set_resume(opts.resume);
         s.start_at(0);
         sessions.push(s);
         index.push(i);
@@ -363,6 +376,7 @@ pub fn run(
                 id: s.node().raw(),
                 acked: s.acked_blocks(),
                 total: s.total_blocks(),
+                resumed_from: s.resumed_from(),
                 stage: stage(s),
             })
             .collect();
@@ -401,6 +415,7 @@ pub fn run(
         let r = &mut results[i];
         r.blocks = s.total_blocks();
         r.blocks_sent = s.stats().blocks_sent;
+        r.resumed_from = s.resumed_from();
         r.seconds = t0.elapsed().as_secs_f64();
         match s.phase() {
             HostPhase::Failed(st) => {

@@ -606,7 +606,7 @@ mod tests {
         // Changing the wire definition must change this number: update it deliberately, and the
         // firmware, host and image-header owners learn of it from the failing test.
         assert_eq!(PROTOCOL_HASH, compute_hash());
-        assert_eq!(PROTOCOL_HASH, 0x16f8_1b1e);
+        assert_eq!(PROTOCOL_HASH, 0x344f_7ec3);
         let f = fields::FORCE_SP;
         let h = hash_field(FNV_OFFSET, &f);
         let variants = [

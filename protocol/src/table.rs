@@ -1834,4 +1834,44 @@ messages! {
                 => Message::UpdateControl(UpdateCommand::Confirm);
         ],
     }
+
+    /// Continues a session that ended without a commit (a timeout, an abort) from the last
+    /// page the node wrote (docs/protocol.md, "Firmware update", "Resume"): answered by an
+    /// [`Message::UpdateAck`] whose `next_seq` is the first block to send, or refused with
+    /// `not_resumable` (the host then begins again).
+    UpdateResume {
+        /// Sealed image length, bytes (as in the interrupted session's `UpdateBegin`).
+        image_len: u32,
+        /// The image's CRC-32, as its header carries it: which image the retained pages are of.
+        image_crc: u32,
+    } = 0x47 {
+        len: 7, classic, NodeOrAll, HostToNode,
+        doc: "resumes an interrupted update session at the node's last written page; answered by UpdateAck",
+        fields: [
+            /// UpdateResume: image length.
+            UPD_RES_LEN = Field::integer("image_len", 0, 24, false, "sealed image length, bytes"),
+            /// UpdateResume: the image CRC.
+            UPD_RES_CRC = Field::integer("image_crc", 24, 32, false, "the image header's CRC-32"),
+        ],
+        write(w) Message::UpdateResume { image_len, image_crc } => {
+            w.int(&UPD_RES_LEN, i64::from(*image_len))?;
+            w.int(&UPD_RES_CRC, i64::from(*image_crc))?;
+        },
+        read(r, low) Message::UpdateResume {
+            image_len: r.int(&UPD_RES_LEN)? as u32,
+            image_crc: r.int(&UPD_RES_CRC)? as u32,
+        },
+        golden: [
+            "UpdateResume 55296 B, crc 0x12345678", node 1, classic, 0x471,
+            "00 d8 00 78 56 34 12" => Message::UpdateResume {
+                image_len: 55_296,
+                image_crc: 0x1234_5678,
+            };
+            "UpdateResume, all nodes", node 0, classic, 0x470,
+            "00 d8 00 78 56 34 12" => Message::UpdateResume {
+                image_len: 55_296,
+                image_crc: 0x1234_5678,
+            };
+        ],
+    }
 }

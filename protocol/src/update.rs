@@ -1,4 +1,4 @@
-//! Firmware update over the bus: the enumerations of the update messages (kinds 0x40..=0x46 of
+//! Firmware update over the bus: the enumerations of the update messages (kinds 0x40..=0x47 of
 //! [`crate::table`]) and the constants of the transfer.
 //!
 //! A session (docs/protocol.md, "Firmware update"): `UpdateBegin` (image length, chip, protocol
@@ -7,6 +7,8 @@
 //! frame, or `UpdateDataFd`, 62 bytes a CAN FD frame), never more than the window the node's
 //! last `UpdateAck` granted; `UpdateCommit` (the image's CRC-32) ends it, and the node answers
 //! with an `UpdateReport`. `UpdateControl` aborts, asks for a report, or confirms a trial boot.
+//! `UpdateResume` (image length, the header's CRC-32) continues a session that ended without a
+//! commit from the last page the node wrote, instead of block 0.
 //!
 //! Every outcome is an [`UpdateStatus`] with a stable number: the update messages carry their
 //! own status, apart from the fault codes and parameter statuses.
@@ -71,8 +73,12 @@ wire_enum! {
         TrialPending = 20 => "trial_pending",
         /// A block or commit while the node is still writing or verifying: resend later.
         Busy = 21 => "busy",
+        /// `UpdateResume` refused: the node retains no interrupted session of this image (none
+        /// was interrupted, or a reset, a new begin or a completed update discarded it, or
+        /// the length or CRC differ). The host begins again from block 0.
+        NotResumable = 22 => "not_resumable",
     }
-    names: 22
+    names: 23
 }
 
 wire_enum! {
@@ -115,11 +121,12 @@ mod tests {
         assert_eq!(UpdateStatus::BadSignature.number(), 8);
         assert_eq!(UpdateStatus::WindowOverflow.number(), 12);
         assert_eq!(UpdateStatus::Busy.number(), 21);
+        assert_eq!(UpdateStatus::NotResumable.number(), 22);
         for s in UpdateStatus::ALL {
             assert_eq!(UpdateStatus::from_u8(s.number()), Some(*s));
             assert_eq!(UpdateStatus::from_name(s.name()), Some(*s));
         }
-        assert_eq!(UpdateStatus::from_u8(22), None);
+        assert_eq!(UpdateStatus::from_u8(23), None);
         assert_eq!(UpdatePhase::from_u8(5), None);
         assert_eq!(UpdateCommand::from_u8(0), None);
         assert_eq!(CLASSIC_BLOCK_LEN + 2, crate::frame::MAX_CLASSIC_LEN);

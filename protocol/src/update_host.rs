@@ -8,6 +8,11 @@
 //! the frames [`HostUpdate::poll`] returns. Several nodes share one stream of broadcast blocks
 //! through [`HostUpdate::granted_block`] and [`HostUpdate::sent_block`].
 //!
+//! With [`HostUpdate::set_resume`], a session opens with `UpdateResume` instead of the begin:
+//! a node that retains an interrupted session of this image grants the blocks after its last
+//! written page ([`HostUpdate::resumed_from`]); one that answers `not_resumable`, or stays
+//! silent for [`HostUpdate::timeout_us`] (firmware without resume), gets the begin.
+//!
 //! ```
 //! use vlca_protocol::update_host::{HostPhase, HostUpdate};
 //! use vlca_protocol::{decode, Message, NodeId};
@@ -94,6 +99,11 @@ pub struct HostUpdate {
     pub give_up_us: u64,
     /// Restarts allowed after a CRC mismatch or an abort.
     pub max_restarts: u64,
+    /// Open with `UpdateResume` ([`Self::set_resume`]).
+    resume: bool,
+    /// The control frame in flight is a resume (its refusal or silence falls back to a begin).
+    resuming: bool,
+    resumed_from: u32,
     stats: HostStats,
 }
 
@@ -132,6 +142,9 @@ impl HostUpdate {
             timeout_us: 100_000,
             give_up_us: u64::MAX,
             max_restarts: 3,
+            resume: false,
+            resuming: false,
+            resumed_from: 0,
             stats: HostStats::default(),
         };
         h.restart(0);
@@ -150,15 +163,68 @@ impl HostUpdate {
         self.next = 0;
         self.acked = 0;
         self.window_end = 0;
+        self.resumed_from = 0;
         self.phase = HostPhase::Begin;
-        self.control = Some(Message::UpdateBegin {
-            image_len: self.image_len,
-            chip: self.chip,
-            protocol_hash: PROTOCOL_HASH,
-        });
+        self.resuming = self.resume;
+        self.control = Some(self.opening());
         self.last_rx_us = now_us;
         self.heard_us = now_us;
         self.stats.restarts += 1;
+    }
+
+    /// The frame that opens the session: the resume while one is tried, else the begin.
+    fn opening(&self) -> Message {
+        if self.resuming {
+            Message::UpdateResume {
+                image_len: self.image_len,
+                image_crc: self.image_crc,
+            }
+        } else {
+            Message::UpdateBegin {
+                image_len: self.image_len,
+                chip: self.chip,
+                protocol_hash: PROTOCOL_HASH,
+            }
+        }
+    }
+
+    /// The node cannot resume: the begin, at once.
+    fn fall_back_to_begin(&mut self, now_us: u64) {
+        self.resuming = false;
+        self.control = Some(self.opening());
+        self.last_rx_us = now_us;
+    }
+
+    /// The block a resume's acknowledgement names: `seq` is its low 16 bits, and the node
+    /// resumes inside the transfer; `None` if that leaves more than one block (a classic
+    /// transfer of more than 65536 blocks), which the host then begins again.
+    fn resume_index(&self, seq: u16) -> Option<u32> {
+        let mut found = None;
+        let mut idx = u32::from(seq);
+        while idx <= self.total_blocks {
+            if found.is_some() {
+                return None;
+            }
+            found = Some(idx);
+            idx = idx.checked_add(1 << 16)?;
+        }
+        found
+    }
+
+    /// Open the session with `UpdateResume`, and begin only if the node cannot resume
+    /// (`vlca flash` sets it unless `--no-resume`). Off by default: a session starts at block
+    /// 0. Set before the first frame is sent; it also applies to the restarts.
+    pub fn set_resume(&mut self, on: bool) {
+        self.resume = on;
+        if self.phase == HostPhase::Begin && self.control.is_some() {
+            self.resuming = on;
+            self.control = Some(self.opening());
+        }
+    }
+
+    /// The block the node resumed at (0 for a session that began at block 0).
+    pub fn resumed_from(&self) -> u32 {
+        self.resumed_from
     }
 
     /// The node this session updates.
@@ -261,12 +327,11 @@ impl HostUpdate {
         // A lost acknowledgement or a lost last block: resend what provokes an answer.
         self.stats.timeouts += 1;
         self.last_rx_us = now_us;
+        // A node that does not answer a resume (older firmware, which drops the unknown
+        // message) gets the begin.
+        self.resuming = false;
         let m = match self.phase {
-            HostPhase::Begin => Message::UpdateBegin {
-                image_len: self.image_len,
-                chip: self.chip,
-                protocol_hash: PROTOCOL_HASH,
-            },
+            HostPhase::Begin => self.opening(),
             HostPhase::Committing => Message::UpdateCommit {
                 image_crc: self.image_crc,
             },
@@ -321,7 +386,27 @@ impl HostUpdate {
             } => {
                 self.last_rx_us = now_us;
                 self.heard_us = now_us;
-                let idx = self.full_index(next_seq);
+                let mut idx = self.full_index(next_seq);
+                if self.phase == HostPhase::Begin && self.resuming {
+                    match status {
+                        UpdateStatus::Ok => match self.resume_index(next_seq) {
+                            Some(at) => {
+                                self.resuming = false;
+                                self.resumed_from = at;
+                                self.next = at;
+                                self.acked = at;
+                                idx = at;
+                            }
+                            None => return self.fall_back_to_begin(now_us),
+                        },
+                        UpdateStatus::NotResumable => return self.fall_back_to_begin(now_us),
+                        // The answers to an earlier session's blocks still in flight.
+                        UpdateStatus::StaleSequence
+                        | UpdateStatus::SequenceGap
+                        | UpdateStatus::WindowOverflow => return,
+                        _ => {}
+                    }
+                }
                 match status {
                     UpdateStatus::Ok
                     | UpdateStatus::StaleSequence

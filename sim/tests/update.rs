@@ -540,3 +540,97 @@ fn a_served_board_reboots_into_the_update_and_an_unconfirmed_trial_rolls_back() 
     assert_eq!(sim.core(0).unwrap().version(), V1);
     assert_eq!(version_reply(&mut sim, 1), Some(V1));
 }
+
+/// Sends `m` to the rig's node.
+fn send_to_node(app: &mut vlca_sim::update::App, m: &Message) {
+    let f = vlca_protocol::encode(node(), m, false).unwrap();
+    app.node
+        .handle_frame(vlca_firmware::Instant::from_micros(app.t_us), &f);
+}
+
+/// Half a transfer, then the host goes away: silent for the session timeout, or aborting
+/// (Ctrl-C). Returns the application with the interrupted session.
+fn interrupted(s: &Setup, fd: bool, abort: bool) -> vlca_sim::update::App {
+    assert_eq!(s.rig.boot(), image(V1, false));
+    let mut app = s.rig.app();
+    let sig = s.signer.sign(&s.v2);
+    let mut host = host_update(node(), &s.v2, &sig, fd).unwrap();
+    assert_eq!(
+        s.rig.run_direct(&mut app, Some(&mut host), 3),
+        RunEnd::TimedOut
+    );
+    assert!(app.node.updating());
+    assert!(host.acked_blocks() > 0 && host.acked_blocks() < host.total_blocks());
+    if abort {
+        send_to_node(
+            &mut app,
+            &Message::UpdateControl(vlca_protocol::UpdateCommand::Abort),
+        );
+    }
+    // Nobody on the bus for longer than the session timeout.
+    s.rig.run_direct(&mut app, None, 5_100);
+    assert!(!app.node.updating());
+    app
+}
+
+#[test]
+fn an_interrupted_update_resumes_at_the_last_written_page_and_boots_the_new_image() {
+    for (fd, abort) in [(false, false), (false, true), (true, false)] {
+        let s = setup(21);
+        let mut app = interrupted(&s, fd, abort);
+        let sig = s.signer.sign(&s.v2);
+        let mut host = host_update(node(), &s.v2, &sig, fd).unwrap();
+        host.set_resume(true);
+        host.start_at(app.t_us);
+        host.start_at(app.t_us);
+        assert_eq!(
+            s.rig.run_direct(&mut app, Some(&mut host), 5_000),
+            RunEnd::Reset,
+            "fd {fd}, abort {abort}"
+        );
+        assert_eq!(host.phase(), HostPhase::Done);
+        let (from, sent, total) = (
+            host.resumed_from(),
+            host.stats().blocks_sent,
+            host.total_blocks(),
+        );
+        println!(
+            "{}, {}: resumed at block {from}, {sent} blocks sent of the transfer's {total}",
+            if fd { "CAN FD" } else { "classic" },
+            if abort { "aborted" } else { "timed out" },
+        );
+        assert!(from > 0, "fd {fd}, abort {abort}");
+        assert!(
+            sent < u64::from(total),
+            "fd {fd}, abort {abort}: {sent} of {total}"
+        );
+        assert_eq!(sent, u64::from(total - from), "fd {fd}, abort {abort}");
+        assert_eq!(s.rig.boot(), image(V2, true), "fd {fd}, abort {abort}");
+        let mut app = s.rig.app();
+        confirmed(&s, &mut app);
+        assert_eq!(s.rig.boot(), image(V2, false));
+    }
+}
+
+#[test]
+fn a_reset_between_the_interruption_and_the_resume_makes_the_host_begin_again() {
+    let s = setup(22);
+    let _ = interrupted(&s, false, false);
+    // The power goes (a reset): RAM, and with it what the node retained, is lost.
+    assert_eq!(s.rig.boot(), image(V1, false));
+    let mut app = s.rig.app();
+    let sig = s.signer.sign(&s.v2);
+    let mut host = host_update(node(), &s.v2, &sig, false).unwrap();
+    host.set_resume(true);
+    host.start_at(app.t_us);
+    assert_eq!(
+        s.rig.run_direct(&mut app, Some(&mut host), 5_000),
+        RunEnd::Reset
+    );
+    assert_eq!(host.phase(), HostPhase::Done);
+    assert_eq!(host.resumed_from(), 0);
+    // Refused (`not_resumable`), not a silence the host gave up on.
+    assert_eq!(host.stats().timeouts, 0, "{:?}", host.stats());
+    assert!(host.stats().blocks_sent >= u64::from(host.total_blocks()));
+    assert_eq!(s.rig.boot(), image(V2, true));
+}

@@ -38,6 +38,7 @@ impl Node {
         match msg {
             #[cfg(feature = "update")]
             Message::UpdateBegin { .. }
+            | Message::UpdateResume { .. }
             | Message::UpdateData { .. }
             | Message::UpdateDataFd { .. }
             | Message::UpdateCommit { .. }

@@ -75,6 +75,10 @@ impl Node {
                 chip,
                 protocol_hash,
             } => Some(self.update.begin(t, &view, image_len, chip, protocol_hash)),
+            Message::UpdateResume {
+                image_len,
+                image_crc,
+            } => Some(self.update.resume(t, &view, image_len, image_crc)),
             Message::UpdateData { seq, data } => {
                 self.update.block(t, BlockKind::Classic, seq, &data)
             }

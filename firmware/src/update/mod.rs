@@ -23,6 +23,15 @@
 //!   commit's, then a signature that does not verify (`bad_signature`): the swap is marked
 //!   only after both pass.
 //!
+//! Resume ([`Updater::resume`], `UpdateResume`): a session that ends without a commit (the
+//! [`SESSION_TIMEOUT_US`] silence, or `UpdateControl abort`, which a host's Ctrl-C sends) leaves
+//! a fixed-size record in RAM ([`Retained`]): the begin's length, the block kind, the signature,
+//! the checked header, how many image bytes `update_service` wrote to the update partition
+//! (whole pages: the RAM page buffer is dropped) and the CRC-32 over exactly those bytes. An
+//! `UpdateResume` with the same length and header CRC continues from the first block after
+//! them, so the commit still checks the CRC of the whole image and verifies the signature over
+//! the partition. A begin, a marked update or a reset (RAM is lost) discards the record.
+//!
 //! The trial boot ([`BootState::Trial`]): after a swap the bootloader boots the new image
 //! once; it stays only if it is marked good before the next reset. The core marks it (through
 //! [`UpdateStorage::mark_booted`], in `update_service`) when its self-check passes: the node
@@ -117,6 +126,21 @@ pub struct NodeView {
     pub sensors_ok: bool,
 }
 
+/// What an interrupted session leaves for [`Updater::resume`]: everything the checks of its
+/// first bytes established, and the running CRC at the end of the written pages.
+#[derive(Clone, Copy, Debug)]
+struct Retained {
+    image_len: u32,
+    kind: BlockKind,
+    /// The signature is checked at the commit, over the partition, but it arrives first.
+    signature: [u8; SIGNATURE_LEN],
+    header: Header,
+    /// Image bytes in the update partition (written by `update_service`, never the buffer).
+    written: u32,
+    /// The image CRC over those `written` bytes.
+    crc: Crc32,
+}
+
 /// One open session.
 #[derive(Clone, Debug)]
 struct Session {
@@ -132,6 +156,8 @@ struct Session {
     written: u32,
     /// The header, once received and checked.
     header: Option<Header>,
+    /// The image CRC over the `written` bytes (fed at each page write, so that an interrupted
+    /// session's CRC is exactly that of its written pages).
     crc: Crc32,
     /// The `next_index` a refusal was last sent for, and when: one per value in a burst.
     nak_for: Option<(u32, u64)>,
@@ -156,6 +182,36 @@ impl Session {
             commit: false,
             last_frame_us: now_us,
         }
+    }
+
+    /// The session `r` left, continued from the first block that reaches past its written
+    /// bytes; [`Session::take`] skips that block's bytes the partition already holds.
+    fn resumed(r: &Retained, now_us: u64) -> Self {
+        let mut s = Self::new(r.image_len, now_us);
+        s.kind = Some(r.kind);
+        s.signature = r.signature;
+        s.header = Some(r.header);
+        s.crc = r.crc;
+        s.written = r.written;
+        s.buf_offset = r.written;
+        s.next_index = (SIGNATURE_LEN as u32).saturating_add(r.written) / r.kind.bytes();
+        s
+    }
+
+    /// What this session leaves if it ends now: only once a page is written (the header,
+    /// which is in the first page, was checked), and never while committing.
+    fn retained(&self) -> Option<Retained> {
+        if self.commit || self.written == 0 {
+            return None;
+        }
+        Some(Retained {
+            image_len: self.image_len,
+            kind: self.kind?,
+            signature: self.signature,
+            header: self.header?,
+            written: self.written,
+            crc: self.crc,
+        })
     }
 
     fn total(&self) -> u32 {
@@ -206,13 +262,10 @@ impl Session {
                 continue;
             }
             let at = t - SIGNATURE_LEN as u32;
-            // The image CRC reads the header's CRC field as zero (vlca-image `image_crc`).
-            let crc_byte = if (CRC_AT..CRC_AT + 4).contains(&at) {
-                0
-            } else {
-                b
-            };
-            self.crc.update(&[crc_byte]);
+            // The first block of a resumed session starts before the written pages' end.
+            if at < self.buf_offset.saturating_add(self.buf_len as u32) {
+                continue;
+            }
             if let Some(slot) = self.buf.get_mut(self.buf_len) {
                 *slot = b;
                 self.buf_len += 1;
@@ -246,6 +299,17 @@ impl Session {
     }
 }
 
+/// Feeds image bytes `bytes`, which start at image byte `offset`, to the image CRC, which
+/// reads the header's CRC field as zero (vlca-image `image_crc`).
+fn crc_image_bytes(crc: &mut Crc32, offset: u32, bytes: &[u8]) {
+    let end = offset.saturating_add(bytes.len() as u32);
+    let field_start = (CRC_AT.clamp(offset, end) - offset) as usize;
+    let field_end = ((CRC_AT + 4).clamp(offset, end) - offset) as usize;
+    crc.update(bytes.get(..field_start).unwrap_or(&[]));
+    crc.update([0u8; 4].get(..field_end - field_start).unwrap_or(&[]));
+    crc.update(bytes.get(field_end..).unwrap_or(&[]));
+}
+
 /// The trial boot's self-check.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Trial {
@@ -270,6 +334,8 @@ pub struct Updater {
     config: Option<UpdateConfig>,
     boot: Boot,
     session: Option<Session>,
+    /// What the last session that ended without a commit left for a resume.
+    retained: Option<Retained>,
     /// The verified image is marked: the next reset swaps it in.
     marked: bool,
     reset_wanted: bool,
@@ -298,6 +364,7 @@ impl Updater {
             config: None,
             boot: Boot::Unknown,
             session: None,
+            retained: None,
             marked: false,
             reset_wanted: false,
             refused: 0,
@@ -373,6 +440,8 @@ impl Updater {
         let Some(cfg) = self.config else {
             return refuse(UpdateStatus::NotSupported);
         };
+        // A begin always starts over: what an earlier session left is of no use any more.
+        self.retained = None;
         if self.marked {
             return refuse(UpdateStatus::Busy);
         }
@@ -398,6 +467,64 @@ impl Updater {
         let m = ack(&s, UpdateStatus::Ok);
         self.session = Some(s);
         m
+    }
+
+    /// `UpdateResume`: continues the session an interruption left (see the module docs) if its
+    /// image length and header CRC are these, answering like a begin with the first block to
+    /// send; else `not_resumable`. An open session of the same image (a host that was killed
+    /// and restarted within the session timeout) is resumed the same way, from its last
+    /// written page.
+    pub fn resume(
+        &mut self,
+        now_us: u64,
+        view: &NodeView,
+        image_len: u32,
+        image_crc: u32,
+    ) -> Message {
+        let refuse = |status| Message::UpdateAck {
+            next_seq: 0,
+            window: 0,
+            status,
+        };
+        if self.config.is_none() {
+            return refuse(UpdateStatus::NotSupported);
+        }
+        // A marked update left nothing to resume (`not_resumable` below); its begin would be
+        // refused `busy` until the reset.
+        if matches!(self.boot, Boot::Trial(_)) {
+            return refuse(UpdateStatus::TrialPending);
+        }
+        if !matches!(view.state, State::Disabled | State::Ready) {
+            return refuse(UpdateStatus::NotDisabled);
+        }
+        if self.session.as_ref().is_some_and(|s| s.commit) {
+            return refuse(UpdateStatus::Busy);
+        }
+        if let Some(s) = self.session.take() {
+            self.retained = s.retained();
+        }
+        // Taken when it matches: the resumed session leaves its own record if it is
+        // interrupted in turn. A record of another image stays (a begin discards it).
+        let r = match self.retained {
+            Some(r) if r.image_len == image_len && r.header.crc32 == image_crc => r,
+            _ => return refuse(UpdateStatus::NotResumable),
+        };
+        self.retained = None;
+        let s = Session::resumed(&r, now_us);
+        let m = ack(&s, UpdateStatus::Ok);
+        self.session = Some(s);
+        m
+    }
+
+    /// Ends the open session without a commit (timeout, abort), keeping what a resume needs.
+    fn interrupt(&mut self) -> bool {
+        match self.session.take() {
+            Some(s) => {
+                self.retained = s.retained();
+                true
+            }
+            None => false,
+        }
     }
 
     /// A refusal for the session's present `next_index`, once per value within
@@ -513,7 +640,7 @@ impl Updater {
     pub fn control(&mut self, view: &NodeView, cmd: UpdateCommand) -> Message {
         match cmd {
             UpdateCommand::Abort => {
-                if self.session.take().is_some() {
+                if self.interrupt() {
                     self.report(UpdateStatus::Aborted)
                 } else {
                     self.report(UpdateStatus::NoSession)
@@ -578,6 +705,8 @@ impl Updater {
                 self.marked = true;
                 self.reset_wanted = true;
             }
+            // Verified or not, the transfer is over: nothing is left to resume.
+            self.retained = None;
             // The closed session's counts, so that the host sees what was written.
             return Some(Message::UpdateReport {
                 status,
@@ -587,7 +716,7 @@ impl Updater {
             });
         }
         if now_us.saturating_sub(s.last_frame_us) > SESSION_TIMEOUT_US {
-            self.session = None;
+            self.interrupt();
             return Some(self.report(UpdateStatus::Aborted));
         }
         None
@@ -612,6 +741,7 @@ impl Updater {
         if result.is_err() {
             return self.close(UpdateStatus::FlashError);
         }
+        crc_image_bytes(&mut s.crc, s.buf_offset, s.buf.get(..len).unwrap_or(&[]));
         s.written = s.written.saturating_add(len as u32);
         s.buf.copy_within(len..s.buf_len, 0);
         s.buf_len -= len;

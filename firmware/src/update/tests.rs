@@ -704,3 +704,327 @@ fn an_enabled_node_refuses_a_begin() {
     );
     assert!(!n.updating());
 }
+
+/// The transfer `sig ‖ img` in classic blocks.
+fn classic_blocks(sig: &[u8; 64], img: &[u8]) -> Vec<[u8; 6]> {
+    let stream: Vec<u8> = sig.iter().chain(img.iter()).copied().collect();
+    stream
+        .chunks(6)
+        .map(|c| {
+            let mut b = [0u8; 6];
+            b[..c.len()].copy_from_slice(c);
+            b
+        })
+        .collect()
+}
+
+/// Streams `blocks` from the acknowledgement `first` (a begin's or a resume's) on, as
+/// [`transfer`] does, until every block is sent and written or `stop` blocks were sent.
+/// Returns the blocks sent.
+fn stream_from(
+    u: &mut Updater,
+    ram: &mut Ram,
+    blocks: &[[u8; 6]],
+    first: Message,
+    stop: usize,
+) -> usize {
+    let (mut next, mut end) = match first {
+        Message::UpdateAck {
+            next_seq,
+            window,
+            status: UpdateStatus::Ok,
+        } => (next_seq as usize, next_seq as usize + window as usize),
+        m => panic!("not a grant: {m:?}"),
+    };
+    let mut sent = 0;
+    while next < blocks.len() {
+        while next < end {
+            if sent == stop {
+                return sent;
+            }
+            if let Some(m) = u.block(0, BlockKind::Classic, next as u16, &blocks[next]) {
+                match m {
+                    Message::UpdateAck {
+                        next_seq,
+                        window,
+                        status: UpdateStatus::Ok,
+                    } => end = next_seq as usize + window as usize,
+                    m => panic!("block {next} refused: {m:?}"),
+                }
+            }
+            next += 1;
+            sent += 1;
+        }
+        match u.service(0, &disabled(), ram) {
+            Some(Message::UpdateAck {
+                next_seq, window, ..
+            }) => end = next_seq as usize + window as usize,
+            other => panic!("expected an acknowledgement, got {other:?}"),
+        }
+    }
+    sent
+}
+
+fn crc_of(img: &[u8]) -> u32 {
+    Header::parse(&img[HEADER_OFFSET..]).unwrap().crc32
+}
+
+fn resume(u: &mut Updater, img: &[u8]) -> Message {
+    u.resume(0, &disabled(), img.len() as u32, crc_of(img))
+}
+
+/// Commits and runs the signature check: the report.
+fn commit_and_verify(u: &mut Updater, ram: &mut Ram, img: &[u8]) -> Message {
+    if let Some(m) = u.commit(0, crc_of(img)) {
+        return m;
+    }
+    u.service(0, &disabled(), ram).unwrap()
+}
+
+/// How an interruption ends a session.
+#[derive(Clone, Copy, Debug)]
+enum Interruption {
+    Timeout,
+    Abort,
+}
+
+fn interrupt(u: &mut Updater, ram: &mut Ram, how: Interruption) {
+    let m = match how {
+        Interruption::Timeout => u.service(SESSION_TIMEOUT_US + 1, &disabled(), ram).unwrap(),
+        Interruption::Abort => u.control(&disabled(), UpdateCommand::Abort),
+    };
+    assert_eq!(status_of(&m), UpdateStatus::Aborted, "{how:?}");
+    assert!(!u.is_open());
+}
+
+#[test]
+fn an_interrupted_session_resumes_at_its_last_written_page_and_commits() {
+    let img = good_image(9000);
+    let blocks = classic_blocks(&SIG, &img);
+    for how in [Interruption::Timeout, Interruption::Abort] {
+        let (mut u, mut ram) = (updater(), Ram::default());
+        let first = begin(&mut u, img.len());
+        // 1000 blocks: 6000 transfer bytes, 5936 image bytes, 2 pages written and 1840 bytes
+        // in the page buffer.
+        assert_eq!(stream_from(&mut u, &mut ram, &blocks, first, 1000), 1000);
+        assert_eq!(ram.pages_written, 2);
+        interrupt(&mut u, &mut ram, how);
+        let m = resume(&mut u, &img);
+        // The block that holds transfer byte 64 + 4096 (the first not written).
+        assert_eq!(
+            m,
+            Message::UpdateAck {
+                next_seq: 693,
+                window: 342,
+                status: UpdateStatus::Ok
+            },
+            "{how:?}"
+        );
+        assert!(u.is_open());
+        let sent = stream_from(&mut u, &mut ram, &blocks, m, usize::MAX);
+        println!(
+            "{how:?}: fresh {} blocks, resumed at block 693: {sent} blocks",
+            blocks.len()
+        );
+        assert_eq!(sent, blocks.len() - 693);
+        assert!(sent < blocks.len());
+        // The interrupted session's 2 pages, then the other 3 of ceil(9000 / 2048).
+        assert_eq!(ram.pages_written, 5);
+        assert_eq!(&ram.dfu[..img.len()], &img[..]);
+        // The CRC covers the whole image, and the signature (retained) verifies.
+        let r = commit_and_verify(&mut u, &mut ram, &img);
+        assert_eq!(
+            r,
+            Message::UpdateReport {
+                status: UpdateStatus::Ok,
+                phase: UpdatePhase::Marked,
+                next_seq: blocks.len() as u16,
+                written: 9000,
+            },
+            "{how:?}"
+        );
+        assert!(ram.marked);
+    }
+}
+
+#[test]
+fn a_session_still_open_is_resumed_from_its_last_written_page() {
+    // A host killed and started again within the session timeout.
+    let img = good_image(9000);
+    let blocks = classic_blocks(&SIG, &img);
+    let (mut u, mut ram) = (updater(), Ram::default());
+    let first = begin(&mut u, img.len());
+    stream_from(&mut u, &mut ram, &blocks, first, 1000);
+    assert!(u.is_open());
+    let m = resume(&mut u, &img);
+    assert!(
+        matches!(m, Message::UpdateAck { next_seq: 693, .. }),
+        "{m:?}"
+    );
+    stream_from(&mut u, &mut ram, &blocks, m, usize::MAX);
+    assert_eq!(
+        status_of(&commit_and_verify(&mut u, &mut ram, &img)),
+        UpdateStatus::Ok
+    );
+    assert!(ram.marked);
+}
+
+#[test]
+fn a_resume_of_another_length_or_crc_is_not_resumable() {
+    let img = good_image(9000);
+    let blocks = classic_blocks(&SIG, &img);
+    let (mut u, mut ram) = (updater(), Ram::default());
+    let first = begin(&mut u, img.len());
+    stream_from(&mut u, &mut ram, &blocks, first, 1000);
+    interrupt(&mut u, &mut ram, Interruption::Abort);
+    let (len, crc) = (img.len() as u32, crc_of(&img));
+    for (l, c) in [(len + 1, crc), (len - 1, crc), (len, crc ^ 1)] {
+        let m = u.resume(0, &disabled(), l, c);
+        assert_eq!(
+            m,
+            Message::UpdateAck {
+                next_seq: 0,
+                window: 0,
+                status: UpdateStatus::NotResumable
+            },
+            "{l} {c:x}"
+        );
+        assert!(!u.is_open());
+    }
+    // An enabled node refuses it as it refuses a begin, and keeps what it retained.
+    let enabled = NodeView {
+        state: State::Enabled,
+        ..disabled()
+    };
+    assert_eq!(
+        status_of(&u.resume(0, &enabled, len, crc)),
+        UpdateStatus::NotDisabled
+    );
+    // The matching resume still continues.
+    assert_eq!(status_of(&resume(&mut u, &img)), UpdateStatus::Ok);
+}
+
+#[test]
+fn a_new_begin_or_a_completed_update_leaves_nothing_to_resume() {
+    let img = good_image(9000);
+    let blocks = classic_blocks(&SIG, &img);
+    let (mut u, mut ram) = (updater(), Ram::default());
+    // Nothing was ever interrupted.
+    assert_eq!(status_of(&resume(&mut u, &img)), UpdateStatus::NotResumable);
+    let first = begin(&mut u, img.len());
+    stream_from(&mut u, &mut ram, &blocks, first, 1000);
+    interrupt(&mut u, &mut ram, Interruption::Timeout);
+    // A begin discards it, also once its own session is interrupted before a page.
+    let first = begin(&mut u, img.len());
+    stream_from(&mut u, &mut ram, &blocks, first, 10);
+    interrupt(&mut u, &mut ram, Interruption::Abort);
+    assert_eq!(status_of(&resume(&mut u, &img)), UpdateStatus::NotResumable);
+    // A completed (marked) update.
+    let first = begin(&mut u, img.len());
+    stream_from(&mut u, &mut ram, &blocks, first, 1000);
+    interrupt(&mut u, &mut ram, Interruption::Abort);
+    let m = resume(&mut u, &img);
+    stream_from(&mut u, &mut ram, &blocks, m, usize::MAX);
+    assert_eq!(
+        status_of(&commit_and_verify(&mut u, &mut ram, &img)),
+        UpdateStatus::Ok
+    );
+    assert_eq!(status_of(&resume(&mut u, &img)), UpdateStatus::NotResumable);
+    // A reset: a new updater, RAM lost.
+    let mut u = updater();
+    assert_eq!(status_of(&resume(&mut u, &img)), UpdateStatus::NotResumable);
+}
+
+#[test]
+fn a_failed_commit_leaves_nothing_to_resume() {
+    let img = good_image(9000);
+    let blocks = classic_blocks(&SIG, &img);
+    let (mut u, mut ram) = (updater(), Ram::default());
+    let first = begin(&mut u, img.len());
+    stream_from(&mut u, &mut ram, &blocks, first, usize::MAX);
+    assert_eq!(
+        status_of(&u.commit(0, crc_of(&img) ^ 1).unwrap()),
+        UpdateStatus::CrcMismatch
+    );
+    assert_eq!(status_of(&resume(&mut u, &img)), UpdateStatus::NotResumable);
+}
+
+#[test]
+fn a_partly_filled_page_buffer_is_not_counted() {
+    let img = good_image(9000);
+    let blocks = classic_blocks(&SIG, &img);
+    let (mut u, mut ram) = (updater(), Ram::default());
+    // 300 blocks: 1736 image bytes, all in the page buffer: nothing to resume.
+    let first = begin(&mut u, img.len());
+    stream_from(&mut u, &mut ram, &blocks, first, 300);
+    assert_eq!(ram.pages_written, 0);
+    interrupt(&mut u, &mut ram, Interruption::Abort);
+    assert_eq!(status_of(&resume(&mut u, &img)), UpdateStatus::NotResumable);
+    // 500 blocks: 2936 image bytes, one page written, 888 bytes buffered: resumed at the
+    // page, block (64 + 2048) / 6.
+    let first = begin(&mut u, img.len());
+    stream_from(&mut u, &mut ram, &blocks, first, 500);
+    assert_eq!(ram.pages_written, 1);
+    assert!(matches!(
+        u.report(UpdateStatus::Ok),
+        Message::UpdateReport {
+            next_seq: 500,
+            written: 2048,
+            ..
+        }
+    ));
+    interrupt(&mut u, &mut ram, Interruption::Timeout);
+    let m = resume(&mut u, &img);
+    assert!(
+        matches!(m, Message::UpdateAck { next_seq: 352, .. }),
+        "{m:?}"
+    );
+    assert!(matches!(
+        u.report(UpdateStatus::Ok),
+        Message::UpdateReport {
+            next_seq: 352,
+            written: 2048,
+            ..
+        }
+    ));
+    stream_from(&mut u, &mut ram, &blocks, m, usize::MAX);
+    assert_eq!(&ram.dfu[..img.len()], &img[..]);
+    assert_eq!(
+        status_of(&commit_and_verify(&mut u, &mut ram, &img)),
+        UpdateStatus::Ok
+    );
+}
+
+#[test]
+fn an_update_resume_frame_reaches_the_update_logic() {
+    let mut n = ready_node();
+    open_session(&mut n);
+    send(
+        &mut n,
+        0,
+        me(),
+        &Message::UpdateControl(UpdateCommand::Abort),
+    );
+    drain(&mut n);
+    // Nothing written: not resumable, answered over the bus.
+    send(
+        &mut n,
+        0,
+        me(),
+        &Message::UpdateResume {
+            image_len: 4096,
+            image_crc: 0,
+        },
+    );
+    let out = drain(&mut n);
+    assert!(
+        out.iter().any(|m| matches!(
+            m,
+            Message::UpdateAck {
+                status: UpdateStatus::NotResumable,
+                ..
+            }
+        )),
+        "{out:?}"
+    );
+}

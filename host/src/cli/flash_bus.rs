@@ -81,8 +81,13 @@ impl Lines {
             let pct = (100 * u64::from(p.acked))
                 .checked_div(u64::from(p.total))
                 .unwrap_or(0);
+            let resumed = if p.resumed_from > 0 {
+                format!(", resumed at block {}", p.resumed_from)
+            } else {
+                String::new()
+            };
             format!(
-                "node {:>2}: {:<10} {:>3}% ({}/{} blocks)",
+                "node {:>2}: {:<10} {:>3}% ({}/{} blocks{resumed})",
                 p.id, p.stage, pct, p.acked, p.total
             )
         };
@@ -138,6 +143,7 @@ pub fn run(ctx: &Ctx, a: &FlashArgs) -> Result<i32> {
         frames_per_s: a.rate,
         confirm: a.confirm,
         broadcast: !a.sequential,
+        resume: !a.no_resume,
         ..Options::default()
     };
     if !ctx.json {
@@ -195,12 +201,17 @@ pub fn run(ctx: &Ctx, a: &FlashArgs) -> Result<i32> {
     } else {
         for r in &results {
             println!(
-                "node {:>2}: {:?} {} -> {} in {:.2} s{}",
+                "node {:>2}: {:?} {} -> {} in {:.2} s{}{}",
                 r.id,
                 r.outcome,
                 r.old_version.as_deref().unwrap_or("?"),
                 r.new_version.as_deref().unwrap_or("?"),
                 r.seconds,
+                if r.resumed_from > 0 {
+                    format!(", resumed at block {}", r.resumed_from)
+                } else {
+                    String::new()
+                },
                 r.status
                     .as_deref()
                     .map(|s| format!(" (node says {s})"))
