@@ -1,6 +1,6 @@
 //! `vlca flash --bus` against simulated boards that take updates (`vlca sim --update-key`):
 //! both nodes of a bus updated at once, a signature refused by the host and by the node, a
-//! killed update, and an enabled node's refusal (docs/flashing.md, "Update over the bus").
+//! killed update resumed (or begun again with `--no-resume`), and an enabled node's refusal (docs/flashing.md, "Update over the bus").
 
 mod common;
 
@@ -231,6 +231,51 @@ fn a_wrong_signature_is_refused_by_the_host_and_by_the_node() {
     assert_eq!(scan(&p), [(1, "1.0.0".to_string())]);
 }
 
+/// Starts `vlca flash --node all` with `a` and kills it (SIGKILL: no abort reaches the nodes)
+/// once its progress lines say 30 % of the transfer is acknowledged: at least two of the six
+/// pages are written by then (the nodes acknowledge a page once it is written). The nodes still run version 1.
+fn kill_mid_transfer(p: &str, a: &[String]) {
+    use std::io::BufRead;
+    let mut argv = vec!["flash", "--node", "all"];
+    argv.extend(args(a));
+    let mut c = vlca(p, &argv)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let err = std::io::BufReader::new(c.stderr.take().unwrap());
+    let mut seen = Vec::new();
+    for line in err.lines() {
+        let line = line.unwrap();
+        // "node  1: sending     34% (694/2011 blocks)"
+        let pct = line
+            .split('%')
+            .next()
+            .and_then(|h| h.rsplit(' ').next())
+            .and_then(|n| n.parse::<u32>().ok());
+        let far = line.contains("sending") && pct.is_some_and(|p| p >= 30);
+        seen.push(line);
+        if far {
+            break;
+        }
+    }
+    assert!(
+        c.try_wait().unwrap().is_none(),
+        "the update ended before the kill: {seen:?}"
+    );
+    c.kill().unwrap();
+    let _ = c.wait();
+    println!("killed after: {seen:?}");
+    assert!(
+        seen.iter().any(|l| l.contains("sending")),
+        "no progress: {seen:?}"
+    );
+    assert_eq!(
+        scan(p),
+        [(1, "1.0.0".to_string()), (2, "1.0.0".to_string())]
+    );
+}
+
 #[test]
 fn a_killed_update_leaves_version_1_and_a_second_run_succeeds() {
     let _turn = realtime();
@@ -238,30 +283,60 @@ fn a_killed_update_leaves_version_1_and_a_second_run_succeeds() {
     let f = Files::new("kill", 12000);
     let _sim = serve(&p, &f, 2);
     let a = good(&f);
-    let mut argv = vec!["flash", "--node", "all"];
-    argv.extend(args(&a));
-    let mut c = vlca(&p, &argv)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    // Mid-transfer: 12 KiB take about 0.6 s of blocks at 4000 frames/s, plus the page writes.
-    std::thread::sleep(Duration::from_millis(1000));
-    assert!(
-        c.try_wait().unwrap().is_none(),
-        "the update ended before the kill"
-    );
-    c.kill().unwrap();
-    let _ = c.wait();
-    assert_eq!(
-        scan(&p),
-        [(1, "1.0.0".to_string()), (2, "1.0.0".to_string())]
-    );
-    // The nodes' sessions are still open (they close 5 s after the last frame); a new begin
-    // starts the transfer over.
+    kill_mid_transfer(&p, &a);
+    // The nodes' sessions are still open (they close 5 s after the last frame): the second
+    // run resumes each from its last written page.
     let out = flash(&p, &f, &args(&a));
     let v = json(&out);
     assert_eq!(out.status.code(), Some(0), "{v}");
+    for n in v["nodes"].as_array().unwrap() {
+        let (from, sent, blocks) = (
+            n["resumed_from"].as_u64().unwrap(),
+            n["blocks_sent"].as_u64().unwrap(),
+            n["blocks"].as_u64().unwrap(),
+        );
+        println!(
+            "node {}, 12000 B, classic CAN, after a kill: resumed at block {from}, {sent} blocks \
+             sent of the transfer's {blocks}",
+            n["id"]
+        );
+        assert!(from > 0, "{v}");
+        assert!(sent < blocks, "{v}");
+        assert_eq!(n["new_version"], "2.0.0", "{v}");
+    }
+    assert_eq!(
+        scan(&p),
+        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
+    );
+}
+
+#[test]
+fn no_resume_begins_every_node_at_block_0() {
+    let _turn = realtime();
+    let p = prefix("flash-no-resume");
+    let f = Files::new("no-resume", 12000);
+    let _sim = serve(&p, &f, 2);
+    let a = good(&f);
+    kill_mid_transfer(&p, &a);
+    let mut b = a.clone();
+    b.push("--no-resume".into());
+    let out = flash(&p, &f, &args(&b));
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{v}");
+    for n in v["nodes"].as_array().unwrap() {
+        let (from, sent, blocks) = (
+            n["resumed_from"].as_u64().unwrap(),
+            n["blocks_sent"].as_u64().unwrap(),
+            n["blocks"].as_u64().unwrap(),
+        );
+        println!(
+            "node {}, 12000 B, classic CAN, after a kill, --no-resume: {sent} blocks sent of \
+             the transfer's {blocks}",
+            n["id"]
+        );
+        assert_eq!(from, 0, "{v}");
+        assert!(sent >= blocks, "{v}");
+    }
     assert_eq!(
         scan(&p),
         [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]

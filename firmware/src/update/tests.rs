@@ -1028,3 +1028,14 @@ fn an_update_resume_frame_reaches_the_update_logic() {
         "{out:?}"
     );
 }
+
+#[test]
+fn what_an_interruption_retains_is_a_small_fixed_record() {
+    let retained = core::mem::size_of::<Option<Retained>>();
+    println!(
+        "retained for a resume: {retained} bytes; the update logic: {} bytes",
+        core::mem::size_of::<Updater>()
+    );
+    // Length, kind, signature, header, written count and CRC state: no page buffer.
+    assert!(retained < 200, "{retained}");
+}
