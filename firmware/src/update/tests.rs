@@ -914,7 +914,20 @@ fn a_new_begin_or_a_completed_update_leaves_nothing_to_resume() {
     let first = begin(&mut u, img.len());
     stream_from(&mut u, &mut ram, &blocks, first, 1000);
     interrupt(&mut u, &mut ram, Interruption::Timeout);
-    // A begin discards it, also once its own session is interrupted before a page.
+    // A begin discards it, even one the node refuses (another image: here another chip).
+    let other = u.begin(
+        0,
+        &disabled(),
+        img.len() as u32,
+        CHIP as u8 ^ 1,
+        PROTOCOL_HASH,
+    );
+    assert_eq!(status_of(&other), UpdateStatus::WrongChip);
+    assert_eq!(status_of(&resume(&mut u, &img)), UpdateStatus::NotResumable);
+    // And a session begun anew leaves nothing once it is interrupted before a page.
+    let first = begin(&mut u, img.len());
+    stream_from(&mut u, &mut ram, &blocks, first, 1000);
+    interrupt(&mut u, &mut ram, Interruption::Timeout);
     let first = begin(&mut u, img.len());
     stream_from(&mut u, &mut ram, &blocks, first, 10);
     interrupt(&mut u, &mut ram, Interruption::Abort);

@@ -239,6 +239,7 @@ class UpdateStatus(IntEnum):
     NOT_CONFIRMABLE = 19
     TRIAL_PENDING = 20
     BUSY = 21
+    NOT_RESUMABLE = 22
 
 class UpdatePhase(IntEnum):
     """Where a node's firmware update stands (vlca_protocol::UpdatePhase)."""
