@@ -470,3 +470,97 @@ impl HostUpdate {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn node() -> NodeId {
+        NodeId::actuator(1).unwrap()
+    }
+
+    fn sent(h: &mut HostUpdate, now_us: u64) -> Option<Message> {
+        h.poll(now_us).map(|f| decode(&f).unwrap().1)
+    }
+
+    fn ack(next_seq: u16, window: u16, status: UpdateStatus) -> CanFrame {
+        let m = Message::UpdateAck {
+            next_seq,
+            window,
+            status,
+        };
+        encode(node(), &m, false).unwrap()
+    }
+
+    fn resuming(image: &[u8]) -> HostUpdate {
+        let mut h = HostUpdate::new(node(), image, 1, 0xABCD, &[7; 64], false);
+        h.set_resume(true);
+        h
+    }
+
+    #[test]
+    fn a_resume_goes_first_and_its_grant_starts_the_stream_there() {
+        let image = [0u8; 9000];
+        let mut h = resuming(&image);
+        assert_eq!(
+            sent(&mut h, 0),
+            Some(Message::UpdateResume {
+                image_len: 9000,
+                image_crc: 0xABCD
+            })
+        );
+        h.on_frame(1_000, &ack(693, 342, UpdateStatus::Ok));
+        assert_eq!(h.phase(), HostPhase::Streaming);
+        assert_eq!(h.resumed_from(), 693);
+        assert!(matches!(
+            sent(&mut h, 1_000),
+            Some(Message::UpdateData { seq: 693, .. })
+        ));
+    }
+
+    #[test]
+    fn not_resumable_or_a_silence_falls_back_to_the_begin() {
+        let image = [0u8; 9000];
+        let mut h = resuming(&image);
+        sent(&mut h, 0);
+        h.on_frame(1_000, &ack(0, 0, UpdateStatus::NotResumable));
+        assert!(matches!(
+            sent(&mut h, 1_000),
+            Some(Message::UpdateBegin {
+                image_len: 9000,
+                ..
+            })
+        ));
+        assert_eq!(h.phase(), HostPhase::Begin);
+        // A node that never answers the resume (firmware without it).
+        let mut h = resuming(&image);
+        sent(&mut h, 0);
+        assert_eq!(sent(&mut h, 50_000), None);
+        assert!(matches!(
+            sent(&mut h, 100_001),
+            Some(Message::UpdateBegin { .. })
+        ));
+        h.on_frame(101_000, &ack(0, 35, UpdateStatus::Ok));
+        assert_eq!(h.resumed_from(), 0);
+        assert_eq!(h.phase(), HostPhase::Streaming);
+    }
+
+    #[test]
+    fn a_resumed_block_number_must_be_unambiguous() {
+        // A classic transfer of more than 65536 blocks: seq 5 is block 5 or block 65541.
+        let image = std::vec![0u8; 400_000];
+        let mut h = resuming(&image);
+        assert!(h.total_blocks() > 65_541);
+        sent(&mut h, 0);
+        h.on_frame(1_000, &ack(5, 342, UpdateStatus::Ok));
+        assert!(matches!(
+            sent(&mut h, 1_000),
+            Some(Message::UpdateBegin { .. })
+        ));
+        // Within 65536 blocks the number is the block.
+        let image = [0u8; 9000];
+        let h = resuming(&image);
+        assert_eq!(h.resume_index(693), Some(693));
+        assert_eq!(h.resume_index(60_000), None);
+    }
+}
