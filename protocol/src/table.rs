@@ -1769,7 +1769,8 @@ messages! {
         phase: UpdatePhase,
         /// The next block expected (0 outside a session).
         next_seq: u16,
-        /// Image bytes written to the update partition in this session.
+        /// Image bytes written to the update partition in this session (a resumed session
+        /// counts the pages its interrupted one wrote).
         written: u32,
     } = 0x45 {
         len: 8, classic, Node, NodeToHost,

@@ -609,7 +609,10 @@ impl Updater {
             return Some(self.close(status));
         }
         // The begin's window was counted in the larger blocks: a smaller first block widens it.
-        (first && kind != BlockKind::Fd).then(|| ack(s, UpdateStatus::Ok))
+        // A resumed session whose pages were all written has nothing to write after its last
+        // block: no page write will acknowledge it, so this answer does (window 0: commit).
+        let done = s.all_received() && !s.flush_pending();
+        ((first && kind != BlockKind::Fd) || done).then(|| ack(s, UpdateStatus::Ok))
     }
 
     /// `UpdateCommit`: checks the CRC and queues the signature check, or refuses.

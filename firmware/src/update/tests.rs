@@ -848,6 +848,46 @@ fn an_interrupted_session_resumes_at_its_last_written_page_and_commits() {
 }
 
 #[test]
+fn a_session_interrupted_before_its_commit_resumes_at_its_last_block_and_commits() {
+    let img = good_image(9000);
+    let blocks = classic_blocks(&SIG, &img);
+    let (mut u, mut ram) = (updater(), Ram::default());
+    let first = begin(&mut u, img.len());
+    assert_eq!(
+        stream_from(&mut u, &mut ram, &blocks, first, usize::MAX),
+        blocks.len()
+    );
+    interrupt(&mut u, &mut ram, Interruption::Abort);
+    // Every page is written: the block holding the last image byte is sent again, and its
+    // acknowledgement (nothing left to write) says so.
+    let m = resume(&mut u, &img);
+    assert!(
+        matches!(
+            m,
+            Message::UpdateAck {
+                next_seq: 1510,
+                window: 1,
+                ..
+            }
+        ),
+        "{m:?}"
+    );
+    assert_eq!(
+        u.block(0, BlockKind::Classic, 1510, &blocks[1510]),
+        Some(Message::UpdateAck {
+            next_seq: 1511,
+            window: 0,
+            status: UpdateStatus::Ok
+        })
+    );
+    assert_eq!(
+        status_of(&commit_and_verify(&mut u, &mut ram, &img)),
+        UpdateStatus::Ok
+    );
+    assert_eq!(ram.pages_written, 5);
+}
+
+#[test]
 fn a_session_still_open_is_resumed_from_its_last_written_page() {
     // A host killed and started again within the session timeout.
     let img = good_image(9000);
