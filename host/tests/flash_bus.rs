@@ -1,6 +1,7 @@
 //! `vlca flash --bus` against simulated boards that take updates (`vlca sim --update-key`):
 //! both nodes of a bus updated at once, a signature refused by the host and by the node, a
-//! killed update resumed (or begun again with `--no-resume`), and an enabled node's refusal (docs/flashing.md, "Update over the bus").
+//! killed or Ctrl-C'd update resumed (or begun again with `--no-resume`), and an enabled node's
+//! refusal (docs/flashing.md, "Update over the bus").
 
 mod common;
 
@@ -231,10 +232,11 @@ fn a_wrong_signature_is_refused_by_the_host_and_by_the_node() {
     assert_eq!(scan(&p), [(1, "1.0.0".to_string())]);
 }
 
-/// Starts `vlca flash --node all` with `a` and kills it (SIGKILL: no abort reaches the nodes)
-/// once its progress lines say 30 % of the transfer is acknowledged: at least two of the six
-/// pages are written by then (the nodes acknowledge a page once it is written). The nodes still run version 1.
-fn kill_mid_transfer(p: &str, a: &[String]) {
+/// Starts `vlca flash --node all` with `a` and stops it once its progress lines say 30 % of
+/// the transfer is acknowledged: at least two of the six pages are written by then (a node
+/// acknowledges a page once it is written). SIGKILL: no abort reaches the nodes; with
+/// `ctrl_c`, SIGINT: the host aborts the sessions and exits 130. The nodes still run 1.0.0.
+fn kill_mid_transfer(p: &str, a: &[String], ctrl_c: bool) {
     use std::io::BufRead;
     let mut argv = vec!["flash", "--node", "all"];
     argv.extend(args(a));
@@ -243,10 +245,16 @@ fn kill_mid_transfer(p: &str, a: &[String]) {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    // Read on a thread to the end: a closed stderr would fail the host's own messages.
     let err = std::io::BufReader::new(c.stderr.take().unwrap());
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in err.lines().map_while(|l| l.ok()) {
+            let _ = tx.send(line);
+        }
+    });
     let mut seen = Vec::new();
-    for line in err.lines() {
-        let line = line.unwrap();
+    while let Ok(line) = rx.recv_timeout(Duration::from_secs(30)) {
         // "node  1: sending     34% (694/2011 blocks)"
         let pct = line
             .split('%')
@@ -263,9 +271,22 @@ fn kill_mid_transfer(p: &str, a: &[String]) {
         c.try_wait().unwrap().is_none(),
         "the update ended before the kill: {seen:?}"
     );
-    c.kill().unwrap();
-    let _ = c.wait();
-    println!("killed after: {seen:?}");
+    if ctrl_c {
+        let pid = c.id().to_string();
+        let sent = std::process::Command::new("kill")
+            .args(["-INT", &pid])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+        let code = wait_output(c, Duration::from_secs(20), "vlca flash after Ctrl-C")
+            .status
+            .code();
+        assert_eq!(code, Some(130), "{seen:?}");
+    } else {
+        c.kill().unwrap();
+        let _ = c.wait();
+    }
+    println!("stopped after: {seen:?}");
     assert!(
         seen.iter().any(|l| l.contains("sending")),
         "no progress: {seen:?}"
@@ -283,7 +304,7 @@ fn a_killed_update_leaves_version_1_and_a_second_run_succeeds() {
     let f = Files::new("kill", 12000);
     let _sim = serve(&p, &f, 2);
     let a = good(&f);
-    kill_mid_transfer(&p, &a);
+    kill_mid_transfer(&p, &a, false);
     // The nodes' sessions are still open (they close 5 s after the last frame): the second
     // run resumes each from its last written page.
     let out = flash(&p, &f, &args(&a));
@@ -311,13 +332,45 @@ fn a_killed_update_leaves_version_1_and_a_second_run_succeeds() {
 }
 
 #[test]
+fn an_update_stopped_by_ctrl_c_is_resumed_by_the_next_run() {
+    let _turn = realtime();
+    let p = prefix("flash-ctrl-c");
+    let f = Files::new("ctrl-c", 12000);
+    let _sim = serve(&p, &f, 2);
+    let a = good(&f);
+    // The abort closes the sessions at once; the nodes keep their written pages.
+    kill_mid_transfer(&p, &a, true);
+    let out = flash(&p, &f, &args(&a));
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{v}");
+    for n in v["nodes"].as_array().unwrap() {
+        let (from, sent, blocks) = (
+            n["resumed_from"].as_u64().unwrap(),
+            n["blocks_sent"].as_u64().unwrap(),
+            n["blocks"].as_u64().unwrap(),
+        );
+        println!(
+            "node {}, 12000 B, classic CAN, after Ctrl-C: resumed at block {from}, {sent} blocks \
+             sent of the transfer's {blocks}",
+            n["id"]
+        );
+        assert!(from > 0, "{v}");
+        assert!(sent < blocks, "{v}");
+    }
+    assert_eq!(
+        scan(&p),
+        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
+    );
+}
+
+#[test]
 fn no_resume_begins_every_node_at_block_0() {
     let _turn = realtime();
     let p = prefix("flash-no-resume");
     let f = Files::new("no-resume", 12000);
     let _sim = serve(&p, &f, 2);
     let a = good(&f);
-    kill_mid_transfer(&p, &a);
+    kill_mid_transfer(&p, &a, false);
     let mut b = a.clone();
     b.push("--no-resume".into());
     let out = flash(&p, &f, &args(&b));
