@@ -237,8 +237,18 @@ fn a_wrong_signature_is_refused_by_the_host_and_by_the_node() {
 /// acknowledges a page once it is written). SIGKILL: no abort reaches the nodes; with
 /// `ctrl_c`, SIGINT: the host aborts the sessions and exits 130. The nodes still run 1.0.0.
 fn kill_mid_transfer(p: &str, a: &[String], ctrl_c: bool) {
+    stop_at(p, a, ctrl_c, "all", 30);
+    assert_eq!(
+        scan(p),
+        [(1, "1.0.0".to_string()), (2, "1.0.0".to_string())]
+    );
+}
+
+/// Starts `vlca flash --node NODE` with `a` and stops it (as [`kill_mid_transfer`]) once a
+/// progress line says `pct` % or more is acknowledged.
+fn stop_at(p: &str, a: &[String], ctrl_c: bool, node: &str, pct: u32) {
     use std::io::BufRead;
-    let mut argv = vec!["flash", "--node", "all"];
+    let mut argv = vec!["flash", "--node", node];
     argv.extend(args(a));
     let mut c = vlca(p, &argv)
         .stdout(Stdio::null())
@@ -256,12 +266,12 @@ fn kill_mid_transfer(p: &str, a: &[String], ctrl_c: bool) {
     let mut seen = Vec::new();
     while let Ok(line) = rx.recv_timeout(Duration::from_secs(30)) {
         // "node  1: sending     34% (694/2011 blocks)"
-        let pct = line
+        let got = line
             .split('%')
             .next()
             .and_then(|h| h.rsplit(' ').next())
             .and_then(|n| n.parse::<u32>().ok());
-        let far = line.contains("sending") && pct.is_some_and(|p| p >= 30);
+        let far = line.contains("sending") && got.is_some_and(|p| p >= pct);
         seen.push(line);
         if far {
             break;
@@ -290,10 +300,6 @@ fn kill_mid_transfer(p: &str, a: &[String], ctrl_c: bool) {
     assert!(
         seen.iter().any(|l| l.contains("sending")),
         "no progress: {seen:?}"
-    );
-    assert_eq!(
-        scan(p),
-        [(1, "1.0.0".to_string()), (2, "1.0.0".to_string())]
     );
 }
 
@@ -356,6 +362,51 @@ fn an_update_stopped_by_ctrl_c_is_resumed_by_the_next_run() {
         );
         assert!(from > 0, "{v}");
         assert!(sent < blocks, "{v}");
+    }
+    assert_eq!(
+        scan(&p),
+        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
+    );
+}
+
+#[test]
+fn nodes_resumed_at_different_blocks_are_caught_up_and_both_updated() {
+    let _turn = realtime();
+    let p = prefix("flash-apart");
+    let f = Files::new("apart", 12000);
+    let _sim = serve(&p, &f, 2);
+    let a = good(&f);
+    kill_mid_transfer(&p, &a, false);
+    // Node 1 alone gets further (it resumes, and is stopped again past 60 %).
+    stop_at(&p, &a, false, "1", 60);
+    let out = flash(&p, &f, &args(&a));
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{v}");
+    let by_id = |id: u64| {
+        v["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|n| n["id"] == id)
+            .cloned()
+            .unwrap()
+    };
+    let (n1, n2) = (by_id(1), by_id(2));
+    let at = |n: &serde_json::Value, k: &str| n[k].as_u64().unwrap();
+    println!(
+        "12000 B, classic CAN, nodes apart: node 1 resumed at block {}, {} blocks sent; node 2 \
+         at block {}, {} blocks sent; the transfer has {}",
+        at(&n1, "resumed_from"),
+        at(&n1, "blocks_sent"),
+        at(&n2, "resumed_from"),
+        at(&n2, "blocks_sent"),
+        at(&n1, "blocks")
+    );
+    assert!(at(&n1, "resumed_from") > at(&n2, "resumed_from"), "{v}");
+    assert!(at(&n2, "resumed_from") > 0, "{v}");
+    for n in [&n1, &n2] {
+        assert!(at(n, "blocks_sent") < at(n, "blocks"), "{v}");
+        assert_eq!(n["new_version"], "2.0.0", "{v}");
     }
     assert_eq!(
         scan(&p),
