@@ -25,7 +25,7 @@
 //!
 //! Resume ([`Updater::resume`], `UpdateResume`): a session that ends without a commit (the
 //! [`SESSION_TIMEOUT_US`] silence, or `UpdateControl abort`, which a host's Ctrl-C sends) leaves
-//! a fixed-size record in RAM ([`Retained`]): the begin's length, the block kind, the signature,
+//! a fixed-size record in RAM (`Retained`): the begin's length, the block kind, the signature,
 //! the checked header, how many image bytes `update_service` wrote to the update partition
 //! (whole pages: the RAM page buffer is dropped) and the CRC-32 over exactly those bytes. An
 //! `UpdateResume` with the same length and header CRC continues from the first block after
