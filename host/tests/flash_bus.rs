@@ -1,7 +1,8 @@
 //! `vlca flash --bus` against simulated boards that take updates (`vlca sim --update-key`):
 //! both nodes of a bus updated at once (classic CAN and CAN FD), a signature refused by the
-//! host and by the node, a killed and an interrupted (Ctrl-C) update, an enabled node's
-//! refusal, and twelve nodes on three buses at once (docs/flashing.md, "Update over the bus").
+//! host and by the node, a killed or Ctrl-C'd update resumed (or begun again with
+//! `--no-resume`), an enabled node's refusal, and twelve nodes on three buses at once
+//! (docs/flashing.md, "Update over the bus").
 
 mod common;
 
@@ -237,6 +238,77 @@ fn a_wrong_signature_is_refused_by_the_host_and_by_the_node() {
     assert_eq!(scan(&p), [(1, "1.0.0".to_string())]);
 }
 
+/// Starts `vlca flash --node all` with `a` and stops it once its progress lines say 30 % of
+/// the transfer is acknowledged: at least two of the six pages are written by then (a node
+/// acknowledges a page once it is written). SIGKILL: no abort reaches the nodes; with
+/// `ctrl_c`, SIGINT: the host aborts the sessions and exits 130. The nodes still run 1.0.0.
+fn kill_mid_transfer(p: &str, a: &[String], ctrl_c: bool) {
+    stop_at(p, a, ctrl_c, "all", 30);
+    assert_eq!(
+        scan(p),
+        [(1, "1.0.0".to_string()), (2, "1.0.0".to_string())]
+    );
+}
+
+/// Starts `vlca flash --node NODE` with `a` and stops it (as [`kill_mid_transfer`]) once a
+/// progress line says `pct` % or more is acknowledged.
+fn stop_at(p: &str, a: &[String], ctrl_c: bool, node: &str, pct: u32) {
+    use std::io::BufRead;
+    let mut argv = vec!["flash", "--node", node];
+    argv.extend(args(a));
+    let mut c = vlca(p, &argv)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Read on a thread to the end: a closed stderr would fail the host's own messages.
+    let err = std::io::BufReader::new(c.stderr.take().unwrap());
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in err.lines().map_while(|l| l.ok()) {
+            let _ = tx.send(line);
+        }
+    });
+    let mut seen = Vec::new();
+    while let Ok(line) = rx.recv_timeout(Duration::from_secs(30)) {
+        // "node  1: sending     34% (694/2011 blocks)"
+        let got = line
+            .split('%')
+            .next()
+            .and_then(|h| h.rsplit(' ').next())
+            .and_then(|n| n.parse::<u32>().ok());
+        let far = line.contains("sending") && got.is_some_and(|p| p >= pct);
+        seen.push(line);
+        if far {
+            break;
+        }
+    }
+    assert!(
+        c.try_wait().unwrap().is_none(),
+        "the update ended before the kill: {seen:?}"
+    );
+    if ctrl_c {
+        let pid = c.id().to_string();
+        let sent = std::process::Command::new("kill")
+            .args(["-INT", &pid])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+        let code = wait_output(c, Duration::from_secs(20), "vlca flash after Ctrl-C")
+            .status
+            .code();
+        assert_eq!(code, Some(130), "{seen:?}");
+    } else {
+        c.kill().unwrap();
+        let _ = c.wait();
+    }
+    println!("stopped after: {seen:?}");
+    assert!(
+        seen.iter().any(|l| l.contains("sending")),
+        "no progress: {seen:?}"
+    );
+}
+
 #[test]
 fn a_killed_update_leaves_version_1_and_a_second_run_succeeds() {
     let _turn = realtime();
@@ -244,30 +316,137 @@ fn a_killed_update_leaves_version_1_and_a_second_run_succeeds() {
     let f = Files::new("kill", 12000);
     let _sim = serve(&p, &f, 2);
     let a = good(&f);
-    let mut argv = vec!["flash", "--node", "all"];
-    argv.extend(args(&a));
-    let mut c = vlca(&p, &argv)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    // Mid-transfer: 12 KiB take about 0.6 s of blocks at 4000 frames/s, plus the page writes.
-    std::thread::sleep(Duration::from_millis(1000));
-    assert!(
-        c.try_wait().unwrap().is_none(),
-        "the update ended before the kill"
-    );
-    c.kill().unwrap();
-    let _ = c.wait();
-    assert_eq!(
-        scan(&p),
-        [(1, "1.0.0".to_string()), (2, "1.0.0".to_string())]
-    );
-    // The nodes' sessions are still open (they close 5 s after the last frame); a new begin
-    // starts the transfer over.
+    kill_mid_transfer(&p, &a, false);
+    // The nodes' sessions are still open (they close 5 s after the last frame): the second
+    // run resumes each from its last written page.
     let out = flash(&p, &f, &args(&a));
     let v = json(&out);
     assert_eq!(out.status.code(), Some(0), "{v}");
+    for n in v["nodes"].as_array().unwrap() {
+        let (from, sent, blocks) = (
+            n["resumed_from"].as_u64().unwrap(),
+            n["blocks_sent"].as_u64().unwrap(),
+            n["blocks"].as_u64().unwrap(),
+        );
+        println!(
+            "node {}, 12000 B, classic CAN, after a kill: resumed at block {from}, {sent} blocks \
+             sent of the transfer's {blocks}",
+            n["id"]
+        );
+        assert!(from > 0, "{v}");
+        assert!(sent < blocks, "{v}");
+        assert_eq!(n["new_version"], "2.0.0", "{v}");
+    }
+    assert_eq!(
+        scan(&p),
+        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
+    );
+}
+
+#[test]
+fn an_update_stopped_by_ctrl_c_is_resumed_by_the_next_run() {
+    let _turn = realtime();
+    let p = prefix("flash-ctrl-c");
+    let f = Files::new("ctrl-c", 12000);
+    let _sim = serve(&p, &f, 2);
+    let a = good(&f);
+    // The abort closes the sessions at once; the nodes keep their written pages.
+    kill_mid_transfer(&p, &a, true);
+    let out = flash(&p, &f, &args(&a));
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{v}");
+    for n in v["nodes"].as_array().unwrap() {
+        let (from, sent, blocks) = (
+            n["resumed_from"].as_u64().unwrap(),
+            n["blocks_sent"].as_u64().unwrap(),
+            n["blocks"].as_u64().unwrap(),
+        );
+        println!(
+            "node {}, 12000 B, classic CAN, after Ctrl-C: resumed at block {from}, {sent} blocks \
+             sent of the transfer's {blocks}",
+            n["id"]
+        );
+        assert!(from > 0, "{v}");
+        assert!(sent < blocks, "{v}");
+    }
+    assert_eq!(
+        scan(&p),
+        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
+    );
+}
+
+#[test]
+fn nodes_resumed_at_different_blocks_are_caught_up_and_both_updated() {
+    let _turn = realtime();
+    let p = prefix("flash-apart");
+    let f = Files::new("apart", 12000);
+    let _sim = serve(&p, &f, 2);
+    let a = good(&f);
+    kill_mid_transfer(&p, &a, false);
+    // Node 1 alone gets further (it resumes, and is stopped again past 60 %).
+    stop_at(&p, &a, false, "1", 60);
+    let out = flash(&p, &f, &args(&a));
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{v}");
+    let by_id = |id: u64| {
+        v["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|n| n["id"] == id)
+            .cloned()
+            .unwrap()
+    };
+    let (n1, n2) = (by_id(1), by_id(2));
+    let at = |n: &serde_json::Value, k: &str| n[k].as_u64().unwrap();
+    println!(
+        "12000 B, classic CAN, nodes apart: node 1 resumed at block {}, {} blocks sent; node 2 \
+         at block {}, {} blocks sent; the transfer has {}",
+        at(&n1, "resumed_from"),
+        at(&n1, "blocks_sent"),
+        at(&n2, "resumed_from"),
+        at(&n2, "blocks_sent"),
+        at(&n1, "blocks")
+    );
+    assert!(at(&n1, "resumed_from") > at(&n2, "resumed_from"), "{v}");
+    assert!(at(&n2, "resumed_from") > 0, "{v}");
+    for n in [&n1, &n2] {
+        assert!(at(n, "blocks_sent") < at(n, "blocks"), "{v}");
+        assert_eq!(n["new_version"], "2.0.0", "{v}");
+    }
+    assert_eq!(
+        scan(&p),
+        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
+    );
+}
+
+#[test]
+fn no_resume_begins_every_node_at_block_0() {
+    let _turn = realtime();
+    let p = prefix("flash-no-resume");
+    let f = Files::new("no-resume", 12000);
+    let _sim = serve(&p, &f, 2);
+    let a = good(&f);
+    kill_mid_transfer(&p, &a, false);
+    let mut b = a.clone();
+    b.push("--no-resume".into());
+    let out = flash(&p, &f, &args(&b));
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{v}");
+    for n in v["nodes"].as_array().unwrap() {
+        let (from, sent, blocks) = (
+            n["resumed_from"].as_u64().unwrap(),
+            n["blocks_sent"].as_u64().unwrap(),
+            n["blocks"].as_u64().unwrap(),
+        );
+        println!(
+            "node {}, 12000 B, classic CAN, after a kill, --no-resume: {sent} blocks sent of \
+             the transfer's {blocks}",
+            n["id"]
+        );
+        assert_eq!(from, 0, "{v}");
+        assert!(sent >= blocks, "{v}");
+    }
     assert_eq!(
         scan(&p),
         [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]

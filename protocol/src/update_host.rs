@@ -8,6 +8,11 @@
 //! the frames [`HostUpdate::poll`] returns. Several nodes share one stream of broadcast blocks
 //! through [`HostUpdate::granted_block`] and [`HostUpdate::sent_block`].
 //!
+//! With [`HostUpdate::set_resume`], a session opens with `UpdateResume` instead of the begin:
+//! a node that retains an interrupted session of this image grants the blocks after its last
+//! written page ([`HostUpdate::resumed_from`]); one that answers `not_resumable`, or stays
+//! silent for [`HostUpdate::timeout_us`] (firmware without resume), gets the begin.
+//!
 //! ```
 //! use vlca_protocol::update_host::{HostPhase, HostUpdate};
 //! use vlca_protocol::{decode, Message, NodeId};
@@ -94,6 +99,11 @@ pub struct HostUpdate {
     pub give_up_us: u64,
     /// Restarts allowed after a CRC mismatch or an abort.
     pub max_restarts: u64,
+    /// Open with `UpdateResume` ([`Self::set_resume`]).
+    resume: bool,
+    /// The control frame in flight is a resume (its refusal or silence falls back to a begin).
+    resuming: bool,
+    resumed_from: u32,
     stats: HostStats,
 }
 
@@ -132,6 +142,9 @@ impl HostUpdate {
             timeout_us: 100_000,
             give_up_us: u64::MAX,
             max_restarts: 3,
+            resume: false,
+            resuming: false,
+            resumed_from: 0,
             stats: HostStats::default(),
         };
         h.restart(0);
@@ -150,15 +163,68 @@ impl HostUpdate {
         self.next = 0;
         self.acked = 0;
         self.window_end = 0;
+        self.resumed_from = 0;
         self.phase = HostPhase::Begin;
-        self.control = Some(Message::UpdateBegin {
-            image_len: self.image_len,
-            chip: self.chip,
-            protocol_hash: PROTOCOL_HASH,
-        });
+        self.resuming = self.resume;
+        self.control = Some(self.opening());
         self.last_rx_us = now_us;
         self.heard_us = now_us;
         self.stats.restarts += 1;
+    }
+
+    /// The frame that opens the session: the resume while one is tried, else the begin.
+    fn opening(&self) -> Message {
+        if self.resuming {
+            Message::UpdateResume {
+                image_len: self.image_len,
+                image_crc: self.image_crc,
+            }
+        } else {
+            Message::UpdateBegin {
+                image_len: self.image_len,
+                chip: self.chip,
+                protocol_hash: PROTOCOL_HASH,
+            }
+        }
+    }
+
+    /// The node cannot resume: the begin, at once.
+    fn fall_back_to_begin(&mut self, now_us: u64) {
+        self.resuming = false;
+        self.control = Some(self.opening());
+        self.last_rx_us = now_us;
+    }
+
+    /// The block a resume's acknowledgement names: `seq` is its low 16 bits, and the node
+    /// resumes inside the transfer; `None` if that leaves more than one block (a classic
+    /// transfer of more than 65536 blocks), which the host then begins again.
+    fn resume_index(&self, seq: u16) -> Option<u32> {
+        let mut found = None;
+        let mut idx = u32::from(seq);
+        while idx <= self.total_blocks {
+            if found.is_some() {
+                return None;
+            }
+            found = Some(idx);
+            idx = idx.checked_add(1 << 16)?;
+        }
+        found
+    }
+
+    /// Open the session with `UpdateResume`, and begin only if the node cannot resume
+    /// (`vlca flash` sets it unless `--no-resume`). Off by default: a session starts at block
+    /// 0. Set before the first frame is sent; it also applies to the restarts.
+    pub fn set_resume(&mut self, on: bool) {
+        self.resume = on;
+        if self.phase == HostPhase::Begin && self.control.is_some() {
+            self.resuming = on;
+            self.control = Some(self.opening());
+        }
+    }
+
+    /// The block the node resumed at (0 for a session that began at block 0).
+    pub fn resumed_from(&self) -> u32 {
+        self.resumed_from
     }
 
     /// The node this session updates.
@@ -261,12 +327,11 @@ impl HostUpdate {
         // A lost acknowledgement or a lost last block: resend what provokes an answer.
         self.stats.timeouts += 1;
         self.last_rx_us = now_us;
+        // A node that does not answer a resume (older firmware, which drops the unknown
+        // message) gets the begin.
+        self.resuming = false;
         let m = match self.phase {
-            HostPhase::Begin => Message::UpdateBegin {
-                image_len: self.image_len,
-                chip: self.chip,
-                protocol_hash: PROTOCOL_HASH,
-            },
+            HostPhase::Begin => self.opening(),
             HostPhase::Committing => Message::UpdateCommit {
                 image_crc: self.image_crc,
             },
@@ -321,7 +386,27 @@ impl HostUpdate {
             } => {
                 self.last_rx_us = now_us;
                 self.heard_us = now_us;
-                let idx = self.full_index(next_seq);
+                let mut idx = self.full_index(next_seq);
+                if self.phase == HostPhase::Begin && self.resuming {
+                    match status {
+                        UpdateStatus::Ok => match self.resume_index(next_seq) {
+                            Some(at) => {
+                                self.resuming = false;
+                                self.resumed_from = at;
+                                self.next = at;
+                                self.acked = at;
+                                idx = at;
+                            }
+                            None => return self.fall_back_to_begin(now_us),
+                        },
+                        UpdateStatus::NotResumable => return self.fall_back_to_begin(now_us),
+                        // The answers to an earlier session's blocks still in flight.
+                        UpdateStatus::StaleSequence
+                        | UpdateStatus::SequenceGap
+                        | UpdateStatus::WindowOverflow => return,
+                        _ => {}
+                    }
+                }
                 match status {
                     UpdateStatus::Ok
                     | UpdateStatus::StaleSequence
@@ -383,5 +468,99 @@ impl HostUpdate {
             }
             _ => {}
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn node() -> NodeId {
+        NodeId::actuator(1).unwrap()
+    }
+
+    fn sent(h: &mut HostUpdate, now_us: u64) -> Option<Message> {
+        h.poll(now_us).map(|f| decode(&f).unwrap().1)
+    }
+
+    fn ack(next_seq: u16, window: u16, status: UpdateStatus) -> CanFrame {
+        let m = Message::UpdateAck {
+            next_seq,
+            window,
+            status,
+        };
+        encode(node(), &m, false).unwrap()
+    }
+
+    fn resuming(image: &[u8]) -> HostUpdate {
+        let mut h = HostUpdate::new(node(), image, 1, 0xABCD, &[7; 64], false);
+        h.set_resume(true);
+        h
+    }
+
+    #[test]
+    fn a_resume_goes_first_and_its_grant_starts_the_stream_there() {
+        let image = [0u8; 9000];
+        let mut h = resuming(&image);
+        assert_eq!(
+            sent(&mut h, 0),
+            Some(Message::UpdateResume {
+                image_len: 9000,
+                image_crc: 0xABCD
+            })
+        );
+        h.on_frame(1_000, &ack(693, 342, UpdateStatus::Ok));
+        assert_eq!(h.phase(), HostPhase::Streaming);
+        assert_eq!(h.resumed_from(), 693);
+        assert!(matches!(
+            sent(&mut h, 1_000),
+            Some(Message::UpdateData { seq: 693, .. })
+        ));
+    }
+
+    #[test]
+    fn not_resumable_or_a_silence_falls_back_to_the_begin() {
+        let image = [0u8; 9000];
+        let mut h = resuming(&image);
+        sent(&mut h, 0);
+        h.on_frame(1_000, &ack(0, 0, UpdateStatus::NotResumable));
+        assert!(matches!(
+            sent(&mut h, 1_000),
+            Some(Message::UpdateBegin {
+                image_len: 9000,
+                ..
+            })
+        ));
+        assert_eq!(h.phase(), HostPhase::Begin);
+        // A node that never answers the resume (firmware without it).
+        let mut h = resuming(&image);
+        sent(&mut h, 0);
+        assert_eq!(sent(&mut h, 50_000), None);
+        assert!(matches!(
+            sent(&mut h, 100_001),
+            Some(Message::UpdateBegin { .. })
+        ));
+        h.on_frame(101_000, &ack(0, 35, UpdateStatus::Ok));
+        assert_eq!(h.resumed_from(), 0);
+        assert_eq!(h.phase(), HostPhase::Streaming);
+    }
+
+    #[test]
+    fn a_resumed_block_number_must_be_unambiguous() {
+        // A classic transfer of more than 65536 blocks: seq 5 is block 5 or block 65541.
+        let image = std::vec![0u8; 400_000];
+        let mut h = resuming(&image);
+        assert!(h.total_blocks() > 65_541);
+        sent(&mut h, 0);
+        h.on_frame(1_000, &ack(5, 342, UpdateStatus::Ok));
+        assert!(matches!(
+            sent(&mut h, 1_000),
+            Some(Message::UpdateBegin { .. })
+        ));
+        // Within 65536 blocks the number is the block.
+        let image = [0u8; 9000];
+        let h = resuming(&image);
+        assert_eq!(h.resume_index(693), Some(693));
+        assert_eq!(h.resume_index(60_000), None);
     }
 }
