@@ -260,6 +260,7 @@ fn run_bus(
                 seconds: 0.0,
                 blocks_sent: 0,
                 blocks: 0,
+                resumed_from: 0,
             }));
             continue;
         }
