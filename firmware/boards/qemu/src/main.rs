@@ -10,6 +10,16 @@
 
 mod uart;
 
+#[cfg(feature = "update")]
+#[allow(dead_code)] // the image uses the partitions it writes and its own
+#[path = "../../qemu-partitions.rs"]
+mod partitions;
+#[cfg(feature = "update")]
+#[path = "../../qemu-flash.rs"]
+mod flash;
+#[cfg(feature = "update")]
+mod update;
+
 use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
@@ -39,7 +49,17 @@ const VERSION: vlca_protocol::FwVersion = vlca_protocol::FwVersion::from_cargo(
 
 /// QEMU aliases ZBT SSRAM1 (the image, at 0x0) at 0x0040_0000; reading through the alias avoids
 /// forming a slice at address 0.
+#[cfg(not(feature = "update"))]
 const IMAGE_ALIAS: usize = 0x0040_0000;
+
+/// Where the image starts (its vector table), in the alias, and how far it may extend: the
+/// whole linked flash, or (feature `update`) the ACTIVE partition behind the bootloader.
+#[cfg(not(feature = "update"))]
+const IMAGE_BASE: usize = IMAGE_ALIAS;
+#[cfg(not(feature = "update"))]
+const IMAGE_MAX: usize = ChipId::Mps2An386.flash_bytes() as usize;
+#[cfg(feature = "update")]
+use update::{IMAGE_BASE, IMAGE_MAX};
 
 fn check_image() -> Result<Header, ImageError> {
     // The header is read with volatile loads: the compiler would otherwise fold the unsealed
@@ -47,13 +67,13 @@ fn check_image() -> Result<Header, ImageError> {
     let mut hdr = [0u8; HEADER_LEN];
     for (i, b) in hdr.iter_mut().enumerate() {
         // SAFETY: inside the 4 MiB SSRAM1 alias, which always exists on mps2-an386.
-        *b = unsafe { ((IMAGE_ALIAS + HEADER_OFFSET + i) as *const u8).read_volatile() };
+        *b = unsafe { ((IMAGE_BASE + HEADER_OFFSET + i) as *const u8).read_volatile() };
     }
     let header = Header::parse(&hdr)?;
-    let len = (header.image_len as usize).min(ChipId::Mps2An386.flash_bytes() as usize);
+    let len = (header.image_len as usize).min(IMAGE_MAX);
     // SAFETY: `len` is clamped to the linked flash length (512 KiB, `ChipId::memory_map`), inside
     // the 4 MiB SSRAM1 alias; the image is never written at run time.
-    let image = unsafe { core::slice::from_raw_parts(IMAGE_ALIAS as *const u8, len) };
+    let image = unsafe { core::slice::from_raw_parts(IMAGE_BASE as *const u8, len) };
     if !header.is_sealed() {
         return Err(ImageError::Unsealed);
     }
@@ -68,7 +88,11 @@ fn drain_tx(node: &mut Node) {
     // Bounded: the node's transmit queue is finite; the bound only guards against a bug.
     for _ in 0..64 {
         match node.poll_tx() {
-            Some(frame) => send(&TargetLine::Frame(frame)),
+            Some(frame) => {
+                #[cfg(feature = "update")]
+                let frame = update::outgoing(frame);
+                send(&TargetLine::Frame(frame))
+            }
             None => break,
         }
     }
@@ -146,6 +170,10 @@ fn main() -> ! {
     uart::init();
 
     let mut node = Node::new(Config::default());
+    #[cfg(feature = "update")]
+    let mut storage = update::init(&mut node);
+    #[cfg(feature = "update")]
+    uart::write(update::BOOT_BANNER);
     let mut now = Instant::default();
     let mut last_current = CurrentSample::default();
     let mut last_force = ForceSample::default();
@@ -210,7 +238,18 @@ fn main() -> ! {
                 last_force = sample;
                 let ((), ticks) = time_call(|| node.force_step(now, &sample));
                 worst[1] = worst[1].max(ticks);
+                // One bounded flash job per force tick, as the STM32 glue runs them.
+                #[cfg(feature = "update")]
+                node.update_service(now, &mut storage);
                 drain_tx(&mut node);
+                // The reset for the swap or the rollback: the tick is answered with an ack
+                // instead of its force-done, and the next line comes from the rebooted image
+                // (its boot banner).
+                #[cfg(feature = "update")]
+                if node.take_reset_request() {
+                    uart::write(b"\r");
+                    update::reset();
+                }
                 send(&TargetLine::ForceDone);
             }
             Ok(HostLine::Bench { kind, n }) => {
@@ -251,6 +290,8 @@ fn main() -> ! {
                     worst,
                 });
             }
+            #[cfg(feature = "update")]
+            Ok(HostLine::Quit(update::RESET_CODE)) => update::reset(),
             Ok(HostLine::Quit(code)) => {
                 if code == 0 {
                     debug::exit(debug::EXIT_SUCCESS);
