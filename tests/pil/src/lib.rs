@@ -12,7 +12,9 @@
 //!   compares;
 //! - [`bench`]: the instruction counts of the core's two steps (QEMU, mean per call);
 //! - [`size`]: flash and RAM use of a linked image, checked against its chip's memory map
-//!   (`vlca_image::MemoryMap`).
+//!   (`vlca_image::MemoryMap`);
+//! - [`update`]: the QEMU update demo (bootloader, two versions of the image, the host's
+//!   update over the emulated UART).
 //!
 //! The binaries `vlca-board-image` (seal, size) and `vlca-pil-bench` (instruction counts) and
 //! the ignored-by-default test `tests/pil.rs` are run by `firmware/boards/build-all.sh` and the
@@ -24,3 +26,4 @@ pub mod plant;
 pub mod qemu;
 pub mod scenario;
 pub mod size;
+pub mod update;

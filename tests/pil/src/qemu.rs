@@ -85,12 +85,20 @@ pub struct QemuTarget {
 impl QemuTarget {
     /// Boots `elf` and connects to its UART.
     pub fn boot(elf: &Path) -> Result<Self, QemuError> {
+        let mut t = Self::spawn(qemu_args(elf))?;
+        t.send(&HostLine::Open)?;
+        t.expect_ack()?;
+        Ok(t)
+    }
+
+    /// Starts `qemu-system-arm` with `args` (all but `-serial`) and connects to its UART.
+    pub fn spawn(args: Vec<String>) -> Result<Self, QemuError> {
         let port = {
             let l = TcpListener::bind("127.0.0.1:0")?;
             l.local_addr()?.port()
         };
         let child = Command::new("qemu-system-arm")
-            .args(qemu_args(elf))
+            .args(args)
             .arg("-serial")
             .arg(format!("tcp:127.0.0.1:{port},server=on,wait=on,nodelay=on"))
             .stdin(Stdio::null())
@@ -119,19 +127,17 @@ impl QemuTarget {
         stream.set_read_timeout(Some(Duration::from_secs(30)))?;
         let reader = BufReader::new(stream.try_clone()?);
         let writer = BufWriter::new(stream);
-        let mut t = Self {
+        Ok(Self {
             child,
             reader,
             writer,
             line: Vec::with_capacity(vlca_link::MAX_LINE),
             lines: 0,
-        };
-        t.send(&HostLine::Open)?;
-        t.expect_ack()?;
-        Ok(t)
+        })
     }
 
-    fn send(&mut self, line: &HostLine) -> Result<(), QemuError> {
+    /// Sends one line.
+    pub fn send(&mut self, line: &HostLine) -> Result<(), QemuError> {
         self.writer
             .write_all(vlca_link::encode_host(line).as_bytes())?;
         self.writer.flush()?;
@@ -139,7 +145,8 @@ impl QemuTarget {
         Ok(())
     }
 
-    fn recv(&mut self) -> Result<TargetLine, QemuError> {
+    /// Receives one line (blocking, up to the socket's 30 s timeout).
+    pub fn recv(&mut self) -> Result<TargetLine, QemuError> {
         self.line.clear();
         loop {
             let buf = self.reader.fill_buf()?;
@@ -171,7 +178,8 @@ impl QemuTarget {
         })
     }
 
-    fn expect_ack(&mut self) -> Result<(), QemuError> {
+    /// Receives one line, which must be an SLCAN acknowledgement.
+    pub fn expect_ack(&mut self) -> Result<(), QemuError> {
         match self.recv()? {
             TargetLine::Ack => Ok(()),
             other => Err(QemuError::Unexpected(other)),
@@ -245,6 +253,11 @@ impl QemuTarget {
     /// Asks the image to exit and waits for QEMU; returns what the image printed (semihosting).
     pub fn quit(mut self) -> Result<String, QemuError> {
         self.send(&HostLine::Quit(0))?;
+        self.wait_exit()
+    }
+
+    /// Waits for QEMU to exit; returns what the images printed (semihosting).
+    pub fn wait_exit(mut self) -> Result<String, QemuError> {
         let status = self.child.wait()?;
         let mut out = String::new();
         if let Some(mut o) = self.child.stdout.take() {
@@ -300,21 +313,10 @@ pub fn remap_config() -> anyhow::Result<String> {
 /// Builds the QEMU image (`cargo build --release` in its own workspace, with its own target
 /// directory), seals a copy and returns the copy's path.
 pub fn build_image() -> anyhow::Result<PathBuf> {
-    let crate_dir = boards_dir().join("qemu");
     let target_dir = std::env::var_os("VLCA_QEMU_TARGET_DIR")
         .map(PathBuf::from)
-        .unwrap_or_else(|| crate_dir.join("target"));
-    let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
-        .current_dir(&crate_dir)
-        .args(["build", "--release", "--config", &remap_config()?])
-        .env("CARGO_TARGET_DIR", &target_dir)
-        // The outer cargo's settings must not leak into the inner, different-target build.
-        .env_remove("RUSTFLAGS")
-        .env_remove("CARGO_ENCODED_RUSTFLAGS")
-        .env_remove("CARGO_BUILD_TARGET")
-        .status()?;
-    anyhow::ensure!(status.success(), "building the QEMU image failed");
-    let built = target_dir.join("thumbv7em-none-eabihf/release/vlca-board-qemu");
+        .unwrap_or_else(|| boards_dir().join("qemu/target"));
+    let built = build_board("qemu", &target_dir)?.join("vlca-board-qemu");
     let mut elf = std::fs::read(&built)?;
     let map = vlca_image::ChipId::Mps2An386.memory_map();
     vlca_image::elf::seal_elf(&mut elf, map.flash_origin, map.flash_len, map.fill)
@@ -322,4 +324,21 @@ pub fn build_image() -> anyhow::Result<PathBuf> {
     let out = default_image();
     std::fs::write(&out, elf)?;
     Ok(out)
+}
+
+/// Builds the board crate `firmware/boards/<crate_name>` (`cargo build --release` in its own
+/// workspace, in `target_dir`) and returns the directory that holds its release binaries.
+pub fn build_board(crate_name: &str, target_dir: &Path) -> anyhow::Result<PathBuf> {
+    let crate_dir = boards_dir().join(crate_name);
+    let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+        .current_dir(&crate_dir)
+        .args(["build", "--release", "--config", &remap_config()?])
+        .env("CARGO_TARGET_DIR", target_dir)
+        // The outer cargo's settings must not leak into the inner, different-target build.
+        .env_remove("RUSTFLAGS")
+        .env_remove("CARGO_ENCODED_RUSTFLAGS")
+        .env_remove("CARGO_BUILD_TARGET")
+        .status()?;
+    anyhow::ensure!(status.success(), "building firmware/boards/{crate_name} failed");
+    Ok(target_dir.join("thumbv7em-none-eabihf/release"))
 }

@@ -17,6 +17,10 @@
 use vlca_pil::core::NativeCore;
 use vlca_pil::qemu::{self, QemuTarget};
 use vlca_pil::scenario::{self, Scenario};
+use vlca_pil::update::{self, Demo, Tick};
+use vlca_protocol::update_host::HostPhase;
+use vlca_protocol::UpdateStatus;
+use std::path::PathBuf;
 
 const DUTY_TOL: f32 = 1e-6;
 const FORCE_TOL_N: f64 = 1e-3;
@@ -150,4 +154,131 @@ fn documented_instruction_counts_are_current() {
 fn documented_number(doc: &str, prefix: &str) -> Option<f64> {
     let rest = &doc[doc.find(prefix)? + prefix.len()..];
     rest[..rest.find('|')?].trim().replace(' ', "").parse().ok()
+}
+
+/// The two versions of the update demo's image, and the bootloader (docs/flashing.md, "The QEMU
+/// demo"): version 1 as a flat image for ACTIVE, version 2 as the host sends it.
+fn update_demo() -> (PathBuf, PathBuf, update::Version) {
+    let builds = update::build().expect("build the bootloader and the update image");
+    let elf = std::fs::read(&builds.image).expect("read the update image");
+    let v1 = update::make_version(&elf, [1, 0, 0]).expect("version 1");
+    let v2 = update::make_version(&elf, [2, 0, 0]).expect("version 2");
+    assert_ne!(v1.flat, v2.flat, "the versions differ in their headers");
+    let dir = qemu::boards_dir().join("qemu-update/target");
+    let v1_elf = update::write_image(&v1, &dir, "vlca-board-qemu-update-v1").expect("write v1");
+    (builds.bootloader, v1_elf, v2)
+}
+
+fn version(v: [u8; 3]) -> vlca_protocol::FwVersion {
+    vlca_protocol::FwVersion {
+        major: v[0],
+        minor: v[1],
+        patch: v[2],
+    }
+}
+
+/// Boots the bootloader with version 1, sends version 2 over the link, and returns the demo
+/// once version 2 runs as a trial boot.
+fn update_to_v2(boot: &std::path::Path, v1: &std::path::Path, v2: &update::Version) -> Demo {
+    let wall = std::time::Instant::now();
+    let mut demo = Demo::boot(boot, v1).expect("boot the bootloader with version 1");
+    // A few ticks with plausible sensors: the node is ready, as a real one on its bus.
+    assert_eq!(update::idle(&mut demo, 10).expect("idle"), Tick::Done);
+    assert_eq!(demo.version().expect("version query"), version([1, 0, 0]));
+    let run = update::update(&mut demo, v2, 60_000).expect("update over the link");
+    println!(
+        "update: {} bytes in {} frames, {:.3} s emulated, {:.2} s wall (boot included: {:.2} s)",
+        v2.flat.len(),
+        run.frames_sent,
+        run.emulated_s,
+        run.wall_s,
+        wall.elapsed().as_secs_f64()
+    );
+    assert_eq!(run.phase, HostPhase::Done, "the node marked the image");
+    assert!(run.reset, "the node reset for the swap");
+    assert_eq!(demo.resets, 1);
+    // Version 2 booted by the bootloader after the swap, as a trial.
+    assert_eq!(demo.version().expect("version query"), version(v2.version));
+    assert_eq!(update::idle(&mut demo, 5).expect("idle"), Tick::Done);
+    let mut tx = Vec::new();
+    demo.tick(&mut tx).expect("tick");
+    let begin = vlca_protocol::Message::UpdateBegin {
+        image_len: v2.flat.len() as u32,
+        chip: update::CHIP as u8,
+        protocol_hash: vlca_protocol::PROTOCOL_HASH,
+    };
+    let refused = demo.send(&begin).expect("begin during the trial");
+    assert!(
+        refused.iter().any(|f| matches!(
+            vlca_protocol::decode(f),
+            Ok((_, vlca_protocol::Message::UpdateAck { status: UpdateStatus::TrialPending, .. }))
+        )),
+        "a trial boot refuses another update until confirmed"
+    );
+    demo
+}
+
+/// The update end to end in QEMU: the bootloader boots version 1, the host sends version 2 over
+/// the emulated UART (SLCAN frames, in lockstep with the force ticks), the node marks it and
+/// resets into the bootloader, which swaps; version 2 boots as a trial, is confirmed, and stays
+/// after another reset.
+#[test]
+#[ignore = "needs qemu-system-arm; run by the QEMU stage of scripts/test.sh"]
+fn qemu_update_swaps_confirms_and_stays() {
+    let (boot, v1, v2) = update_demo();
+    let mut demo = update_to_v2(&boot, &v1, &v2);
+    demo.confirm(100).expect("confirm the trial boot");
+    demo.reset().expect("emulated reset");
+    assert_eq!(demo.resets, 2);
+    assert_eq!(update::idle(&mut demo, 5).expect("idle"), Tick::Done);
+    assert_eq!(
+        demo.version().expect("version query"),
+        version(v2.version),
+        "a confirmed update stays after a reset"
+    );
+    let log = demo.quit().expect("QEMU exits cleanly");
+    println!("{log}");
+    assert_eq!(log.matches("vlca-boot: swapped").count(), 1, "{log}");
+    assert!(!log.contains("rolled back"), "{log}");
+    assert!(!log.contains("invalid"), "{log}");
+}
+
+/// A failing self-check rolls back: version 2 boots as a trial, a sample trips a fault (an
+/// over-current), the node reports `self_check_failed` and resets, and the bootloader restores
+/// version 1.
+#[test]
+#[ignore = "needs qemu-system-arm; run by the QEMU stage of scripts/test.sh"]
+fn qemu_update_rolls_back_a_failing_trial() {
+    let (boot, v1, v2) = update_demo();
+    let mut demo = update_to_v2(&boot, &v1, &v2);
+    let fault = vlca_firmware::CurrentSample {
+        i_a_a: 1000.0,
+        ..update::idle_current_sample()
+    };
+    let mut reset = false;
+    for _ in 0..20 {
+        let mut tx = Vec::new();
+        let tick = demo
+            .tick_with(&fault, &update::idle_force_sample(), &mut tx)
+            .expect("tick");
+        if tick == Tick::Reset {
+            reset = true;
+            break;
+        }
+    }
+    assert!(reset, "the failed trial resets: {:?}", demo.reports());
+    assert!(
+        demo.reports().contains(&UpdateStatus::SelfCheckFailed),
+        "{:?}",
+        demo.reports()
+    );
+    assert_eq!(update::idle(&mut demo, 5).expect("idle"), Tick::Done);
+    assert_eq!(
+        demo.version().expect("version query"),
+        version([1, 0, 0]),
+        "the bootloader rolled back to version 1"
+    );
+    let log = demo.quit().expect("QEMU exits cleanly");
+    println!("{log}");
+    assert!(log.contains("vlca-boot: rolled back"), "{log}");
 }
