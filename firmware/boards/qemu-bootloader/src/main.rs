@@ -39,10 +39,14 @@ fn main() -> ! {
     };
     let mut buf = Aligned([0; PAGE]);
     let mut bl = BootLoader::new(config);
+    // What happened is printed over semihosting, for the harness's checks and its failure
+    // messages. `prepare_boot` returns the state it found: `Swap` both when it swapped the new
+    // image in and when it rolled an unconfirmed one back; a rollback leaves `Revert` behind.
     match bl.prepare_boot(&mut buf.0) {
-        // Printed over semihosting: the harness shows it when a test fails.
-        Ok(State::Swap) => hprintln!("vlca-boot: swapped (trial boot)"),
-        Ok(State::Revert) => hprintln!("vlca-boot: rolled back"),
+        Ok(State::Swap) => match bl.read_state(&mut buf.0) {
+            Ok(State::Revert) => hprintln!("vlca-boot: rolled back"),
+            _ => hprintln!("vlca-boot: swapped (trial boot)"),
+        },
         Ok(_) => {}
         Err(_) => {
             hprintln!("vlca-boot: flash error");
