@@ -1,5 +1,6 @@
-// A NOR flash over ZBT SSRAM1 of mps2-an386, shared by `qemu-boot` and `qemu` (feature `update`)
-// with `#[path]`; it needs `qemu-partitions.rs` as the sibling module `partitions`.
+// A NOR flash over ZBT SSRAM1 of mps2-an386, shared by `qemu-bootloader` and `qemu-update`
+// (`qemu` with feature `update`) with `#[path]`; it needs `qemu-partitions.rs` as the sibling
+// module `partitions`.
 //
 // The machine has no flash controller, so RAM stands in for the flash, with the STM32G4's rules
 // (RM0440 §3.3.7, "Flash main memory programming sequence"), so that embassy-boot and the update

@@ -1,9 +1,11 @@
 // The partition map of the QEMU update demo (mps2-an386), shared by the bootloader
-// (`qemu-boot`), the updatable image (`qemu`, feature `update`) and the harness (`tests/pil`),
+// (`qemu-bootloader`), the updatable image (`qemu-update`: `qemu` with feature `update`), the
+// harness (`tests/pil`) and the memory map test (`firmware/image/tests/memory_x.rs`),
 // each including it with `#[path]`. The "flash" is ZBT SSRAM1 (4 MiB of RAM at 0x0): the
 // machine has no flash controller, so `qemu-flash.rs` makes the RAM behave like the STM32G4's
-// flash. The two `memory.x` files write the same numbers out; `tests/pil` checks them against
-// these (`qemu_partition_map_matches_memory_x`). docs/flashing.md, "The QEMU demo".
+// flash. The two `memory.x` files (`qemu-bootloader`, `qemu-update`) write the same numbers
+// out; firmware/image/tests/memory_x.rs checks them against these and against embassy-boot's
+// rules. docs/flashing.md, "The QEMU demo".
 
 /// Erase page of the RAM-backed flash, bytes (the STM32G4's 2 KiB page).
 pub const PAGE: u32 = 2048;

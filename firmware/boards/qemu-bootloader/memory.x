@@ -1,6 +1,6 @@
 /* The bootloader of the QEMU update demo (mps2-an386). ZBT SSRAM1 (4 MiB of RAM at 0x0) stands
    in for the flash; the partitions are those of firmware/boards/qemu-partitions.rs, which
-   tests/pil checks this file against. FLASH is the BOOTLOADER partition: the bootloader's own
+   firmware/image/tests/memory_x.rs checks this file against. FLASH is the BOOTLOADER partition: the bootloader's own
    code, where the core takes its vector table at reset. */
 MEMORY
 {

@@ -1,7 +1,8 @@
 //! Every board's `memory.x` agrees with [`ChipId::memory_map`], the one memory map of the tree,
 //! and places the image header where [`HEADER_OFFSET`] says; every bootloader crate's
 //! `memory.x` and the application's agree with [`ChipId::partitions`], which meets
-//! embassy-boot's rules.
+//! embassy-boot's rules; and the QEMU update demo's two `memory.x` agree with its partition map
+//! (`firmware/boards/qemu-partitions.rs`).
 use std::path::{Path, PathBuf};
 use vlca_image::{ChipId, MemoryMap, Partitions, Region, HEADER_LEN, HEADER_OFFSET};
 
@@ -17,6 +18,15 @@ const BOOTLOADERS: [(&str, ChipId); 2] = [
     ("b-g431b-esc1-boot", ChipId::Stm32g431cb),
     ("stm32g474-boot", ChipId::Stm32g474re),
 ];
+
+/// The crates of the QEMU update demo (docs/flashing.md, "The QEMU demo"): its bootloader and
+/// its image linked for ACTIVE, both on the demo's own map over SSRAM1 rather than a chip's
+/// [`ChipId::partitions`] (QEMU has none: its default image runs without a bootloader).
+const QEMU_DEMO: [&str; 2] = ["qemu-bootloader", "qemu-update"];
+
+#[allow(dead_code)]
+#[path = "../../boards/qemu-partitions.rs"]
+mod qemu_partitions;
 
 /// Where the bootloader puts the update public key, from the BOOTLOADER origin.
 const UPDATE_KEY_OFFSET: u32 = 0x400;
@@ -282,6 +292,7 @@ fn every_board_with_a_memory_x_is_listed() {
         .iter()
         .chain(BOOTLOADERS.iter())
         .map(|(b, _)| b.to_string())
+        .chain(QEMU_DEMO.iter().map(|b| b.to_string()))
         .collect();
     listed.sort();
     assert_eq!(found, listed, "add the new board and its chip to BOARDS");
@@ -294,4 +305,43 @@ fn the_parser_reads_what_it_checks() {
     assert_eq!(region(text, "RAM"), (0x2000_0000, 1024 * 1024));
     assert_eq!(flash_offset(text, "_stext"), 0x440);
     assert_eq!(flash_offset(text, ".image_header"), 0x400);
+}
+
+#[test]
+fn qemu_demo_memory_x_matches_its_partition_map() {
+    use qemu_partitions as q;
+    let r = |(origin, len): (u32, u32)| Region { origin, len };
+    let map = [r(q::BOOTLOADER), r(q::STATE), r(q::ACTIVE), r(q::DFU)];
+    let boot = read("qemu-bootloader");
+    assert_eq!(partitions_of(&boot), map, "qemu-bootloader/memory.x");
+    assert_eq!(
+        region(&boot, "FLASH"),
+        q::BOOTLOADER,
+        "qemu-bootloader: FLASH is BOOTLOADER"
+    );
+    let app = read("qemu-update");
+    assert_eq!(partitions_of(&app), map, "qemu-update/memory.x");
+    assert_eq!(
+        region(&app, "FLASH"),
+        q::ACTIVE,
+        "qemu-update: FLASH is ACTIVE"
+    );
+    assert_eq!(flash_offset(&app, ".image_header"), HEADER_OFFSET);
+    assert_eq!(flash_offset(&app, "_stext"), HEADER_OFFSET + HEADER_LEN);
+    // The RAM is the QEMU image's.
+    let ram = ChipId::Mps2An386.memory_map();
+    for text in [&boot, &app] {
+        assert_eq!(region(text, "RAM"), (ram.ram_origin, ram.ram_len));
+    }
+    // embassy-boot's rules, inside SSRAM1 below its alias (one bank: it is RAM).
+    let p = Partitions {
+        bootloader: map[0],
+        state: map[1],
+        active: map[2],
+        dfu: map[3],
+        page: q::PAGE,
+        write: q::WRITE,
+        bank: q::ALIAS,
+    };
+    assert!(p.check(r((0, q::ALIAS))), "{p:?}");
 }

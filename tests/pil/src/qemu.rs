@@ -339,6 +339,9 @@ pub fn build_board(crate_name: &str, target_dir: &Path) -> anyhow::Result<PathBu
         .env_remove("CARGO_ENCODED_RUSTFLAGS")
         .env_remove("CARGO_BUILD_TARGET")
         .status()?;
-    anyhow::ensure!(status.success(), "building firmware/boards/{crate_name} failed");
+    anyhow::ensure!(
+        status.success(),
+        "building firmware/boards/{crate_name} failed"
+    );
     Ok(target_dir.join("thumbv7em-none-eabihf/release"))
 }

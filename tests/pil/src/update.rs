@@ -269,7 +269,10 @@ impl Demo {
                 return Ok(());
             }
         }
-        anyhow::bail!("no confirmation within {max_ms} ms: {:?}", &self.reports()[before..])
+        anyhow::bail!(
+            "no confirmation within {max_ms} ms: {:?}",
+            &self.reports()[before..]
+        )
     }
 
     /// Stops the emulator; returns what the bootloader and the images printed.
@@ -369,23 +372,5 @@ mod tests {
         // Not the boards' key.
         let board = include_bytes!("../../../firmware/boards/keys/update-key.pub");
         assert_ne!(public, board);
-    }
-
-    /// The demo's map meets embassy-boot's rules and fits SSRAM1 (4 MiB), below its alias.
-    #[test]
-    fn the_partition_map_is_sound() {
-        let r = |(origin, len): (u32, u32)| vlca_image::Region { origin, len };
-        let p = vlca_image::Partitions {
-            bootloader: r(partitions::BOOTLOADER),
-            state: r(partitions::STATE),
-            active: r(partitions::ACTIVE),
-            dfu: r(partitions::DFU),
-            page: partitions::PAGE,
-            write: partitions::WRITE,
-            bank: partitions::ALIAS,
-        };
-        assert!(p.check(r((0, partitions::ALIAS))), "{p:?}");
-        // The image fits ACTIVE under the STM32G474's limit, as the default image does.
-        assert!(partitions::ACTIVE.1 <= CHIP.flash_bytes());
     }
 }

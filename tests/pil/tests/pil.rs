@@ -14,13 +14,13 @@
 //! ever call a platform one, passes through the stable loop without failing the test; anything
 //! larger is a real divergence (an uninitialised value, a target-dependent branch, a different
 //! configuration) and fails it. The measured difference is printed.
+use std::path::PathBuf;
 use vlca_pil::core::NativeCore;
 use vlca_pil::qemu::{self, QemuTarget};
 use vlca_pil::scenario::{self, Scenario};
 use vlca_pil::update::{self, Demo, Tick};
 use vlca_protocol::update_host::HostPhase;
 use vlca_protocol::UpdateStatus;
-use std::path::PathBuf;
 
 const DUTY_TOL: f32 = 1e-6;
 const FORCE_TOL_N: f64 = 1e-3;
@@ -158,14 +158,15 @@ fn documented_number(doc: &str, prefix: &str) -> Option<f64> {
 
 /// The two versions of the update demo's image, and the bootloader (docs/flashing.md, "The QEMU
 /// demo"): version 1 as a flat image for ACTIVE, version 2 as the host sends it.
-fn update_demo() -> (PathBuf, PathBuf, update::Version) {
+/// `name` keeps the files of tests that run at once apart.
+fn update_demo(name: &str) -> (PathBuf, PathBuf, update::Version) {
     let builds = update::build().expect("build the bootloader and the update image");
     let elf = std::fs::read(&builds.image).expect("read the update image");
     let v1 = update::make_version(&elf, [1, 0, 0]).expect("version 1");
     let v2 = update::make_version(&elf, [2, 0, 0]).expect("version 2");
     assert_ne!(v1.flat, v2.flat, "the versions differ in their headers");
     let dir = qemu::boards_dir().join("qemu-update/target");
-    let v1_elf = update::write_image(&v1, &dir, "vlca-board-qemu-update-v1").expect("write v1");
+    let v1_elf = update::write_image(&v1, &dir, &format!("{name}-v1")).expect("write v1");
     (builds.bootloader, v1_elf, v2)
 }
 
@@ -211,7 +212,13 @@ fn update_to_v2(boot: &std::path::Path, v1: &std::path::Path, v2: &update::Versi
     assert!(
         refused.iter().any(|f| matches!(
             vlca_protocol::decode(f),
-            Ok((_, vlca_protocol::Message::UpdateAck { status: UpdateStatus::TrialPending, .. }))
+            Ok((
+                _,
+                vlca_protocol::Message::UpdateAck {
+                    status: UpdateStatus::TrialPending,
+                    ..
+                }
+            ))
         )),
         "a trial boot refuses another update until confirmed"
     );
@@ -225,7 +232,7 @@ fn update_to_v2(boot: &std::path::Path, v1: &std::path::Path, v2: &update::Versi
 #[test]
 #[ignore = "needs qemu-system-arm; run by the QEMU stage of scripts/test.sh"]
 fn qemu_update_swaps_confirms_and_stays() {
-    let (boot, v1, v2) = update_demo();
+    let (boot, v1, v2) = update_demo("swap");
     let mut demo = update_to_v2(&boot, &v1, &v2);
     demo.confirm(100).expect("confirm the trial boot");
     demo.reset().expect("emulated reset");
@@ -249,7 +256,7 @@ fn qemu_update_swaps_confirms_and_stays() {
 #[test]
 #[ignore = "needs qemu-system-arm; run by the QEMU stage of scripts/test.sh"]
 fn qemu_update_rolls_back_a_failing_trial() {
-    let (boot, v1, v2) = update_demo();
+    let (boot, v1, v2) = update_demo("rollback");
     let mut demo = update_to_v2(&boot, &v1, &v2);
     let fault = vlca_firmware::CurrentSample {
         i_a_a: 1000.0,

@@ -60,7 +60,7 @@ fn main() -> ! {
         (vt.read_volatile(), vt.add(1).read_volatile())
     };
     // SAFETY: VTOR is the SCB's vector table offset register; ACTIVE holds an image linked for
-    // it (vector table first, `firmware/boards/qemu/memory-active.x`). `bootstrap` switches to
+    // it (vector table first, `firmware/boards/qemu-update/memory.x`). `bootstrap` switches to
     // the main stack at the image's initial stack pointer and branches to its reset handler,
     // which initialises the image's RAM as after a reset.
     unsafe {

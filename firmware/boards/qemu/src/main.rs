@@ -11,12 +11,12 @@
 mod uart;
 
 #[cfg(feature = "update")]
+#[path = "../../qemu-flash.rs"]
+mod flash;
+#[cfg(feature = "update")]
 #[allow(dead_code)] // the image uses the partitions it writes and its own
 #[path = "../../qemu-partitions.rs"]
 mod partitions;
-#[cfg(feature = "update")]
-#[path = "../../qemu-flash.rs"]
-mod flash;
 #[cfg(feature = "update")]
 mod update;
 
