@@ -99,7 +99,7 @@ impl NorFlash for RamFlash {
 
     fn erase(&mut self, from: u32, to: u32) -> Result<(), Self::Error> {
         let page = super::partitions::PAGE;
-        if from % page != 0 || to % page != 0 {
+        if !from.is_multiple_of(page) || !to.is_multiple_of(page) {
             return Err(RamFlashError::NotAligned);
         }
         if from > to {
@@ -114,7 +114,7 @@ impl NorFlash for RamFlash {
 
     fn write(&mut self, offset: u32, bytes: &[u8]) -> Result<(), Self::Error> {
         let w = Self::WRITE_SIZE;
-        if offset % w as u32 != 0 || bytes.len() % w != 0 {
+        if !offset.is_multiple_of(w as u32) || !bytes.len().is_multiple_of(w) {
             return Err(RamFlashError::NotAligned);
         }
         let at = self.range(offset, bytes.len())?;
