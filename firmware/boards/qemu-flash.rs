@@ -37,8 +37,8 @@ impl NorFlashError for RamFlashError {
 /// One partition of the RAM-backed flash, addressed from its origin.
 #[derive(Clone, Copy, Debug)]
 pub struct RamFlash {
-    /// Address of the partition's first byte in the SSRAM1 alias.
-    base: u32,
+    /// Address of the partition's first byte (in the SSRAM1 alias on the target).
+    base: usize,
     len: u32,
 }
 
@@ -46,28 +46,43 @@ impl RamFlash {
     /// The partition `(origin, len)` of `partitions`.
     pub const fn new(region: (u32, u32)) -> Self {
         Self {
-            base: super::partitions::ALIAS + region.0,
+            base: (super::partitions::ALIAS + region.0) as usize,
             len: region.1,
         }
     }
 
-    /// The byte range `offset..offset + n`, if inside the partition.
-    fn range(&self, offset: u32, n: usize) -> Result<u32, RamFlashError> {
+    /// A partition over `memory` (the host tests of these rules, `tests/pil`).
+    ///
+    /// # Safety
+    ///
+    /// `memory` must outlive the partition and its copies, and nothing else may access it
+    /// meanwhile.
+    #[allow(dead_code)]
+    pub unsafe fn over(memory: &mut [u8]) -> Self {
+        Self {
+            base: memory.as_mut_ptr() as usize,
+            len: memory.len() as u32,
+        }
+    }
+
+    /// The address of `offset..offset + n`, if inside the partition.
+    fn range(&self, offset: u32, n: usize) -> Result<usize, RamFlashError> {
         let end = u64::from(offset) + n as u64;
         if end > u64::from(self.len) {
             return Err(RamFlashError::OutOfBounds);
         }
-        Ok(self.base + offset)
+        Ok(self.base + offset as usize)
     }
 }
 
-fn read_byte(addr: u32) -> u8 {
-    // SAFETY: `addr` lies in the SSRAM1 alias (`RamFlash::range` checked it against a partition
-    // of the 4 MiB SSRAM1), which always exists on mps2-an386.
+fn read_byte(addr: usize) -> u8 {
+    // SAFETY: `addr` lies in a partition (`RamFlash::range` checked it): on the target inside
+    // the 4 MiB SSRAM1 alias, which always exists on mps2-an386 (`RamFlash::over`: the memory
+    // its caller lent).
     unsafe { (addr as *const u8).read_volatile() }
 }
 
-fn write_byte(addr: u32, b: u8) {
+fn write_byte(addr: usize, b: u8) {
     // SAFETY: as in `read_byte`; the partitions lie outside the running code and its RAM
     // (the bootloader writes ACTIVE and DFU, the application DFU and the state).
     unsafe { (addr as *mut u8).write_volatile(b) }
@@ -99,14 +114,16 @@ impl NorFlash for RamFlash {
 
     fn erase(&mut self, from: u32, to: u32) -> Result<(), Self::Error> {
         let page = super::partitions::PAGE;
-        if !from.is_multiple_of(page) || !to.is_multiple_of(page) {
+        // (`checked_rem`, not `is_multiple_of`: the host tests build this file at the workspace's
+        // older MSRV.)
+        if from.checked_rem(page) != Some(0) || to.checked_rem(page) != Some(0) {
             return Err(RamFlashError::NotAligned);
         }
         if from > to {
             return Err(RamFlashError::OutOfBounds);
         }
         let at = self.range(from, (to - from) as usize)?;
-        for a in at..at + (to - from) {
+        for a in at..at + (to - from) as usize {
             write_byte(a, 0xFF);
         }
         Ok(())
@@ -114,13 +131,13 @@ impl NorFlash for RamFlash {
 
     fn write(&mut self, offset: u32, bytes: &[u8]) -> Result<(), Self::Error> {
         let w = Self::WRITE_SIZE;
-        if !offset.is_multiple_of(w as u32) || !bytes.len().is_multiple_of(w) {
+        if offset.checked_rem(w as u32) != Some(0) || bytes.len().checked_rem(w) != Some(0) {
             return Err(RamFlashError::NotAligned);
         }
         let at = self.range(offset, bytes.len())?;
         // Checked in full first: a refused write leaves the memory as it was.
         for (a, word) in (at..).step_by(w).zip(bytes.chunks(w)) {
-            let erased = (a..a + w as u32).all(|x| read_byte(x) == 0xFF);
+            let erased = (a..a + w).all(|x| read_byte(x) == 0xFF);
             if !erased && word.iter().any(|&b| b != 0) {
                 return Err(RamFlashError::NotErased);
             }
