@@ -44,6 +44,8 @@ fn image_v2(path: &Path, len: usize) {
 /// Keys `a` (the boards trust it) and `b` (another owner's), an image signed with each.
 struct Files {
     d: PathBuf,
+    /// The v2 image's length, bytes.
+    len: usize,
 }
 
 impl Files {
@@ -75,7 +77,7 @@ impl Files {
             .unwrap();
             assert!(out.status.success(), "{out:?}");
         }
-        Self { d }
+        Self { d, len }
     }
     fn p(&self, name: &str) -> String {
         s(&self.d.join(name)).to_string()
@@ -309,6 +311,50 @@ fn stop_at(p: &str, a: &[String], ctrl_c: bool, node: &str, pct: u32) {
     );
 }
 
+/// One node's transfer figures from a `vlca flash --json` run: id, the block it resumed at,
+/// the blocks sent to it and the transfer's blocks.
+struct Sent {
+    id: u64,
+    from: u64,
+    sent: u64,
+    blocks: u64,
+}
+
+/// Runs the update `a` to completion after an interrupted one: exit 0, both nodes on 2.0.0
+/// (their results and `vlca scan`); prints each node's figures after `what` and returns them.
+fn rerun(p: &str, f: &Files, a: &[String], what: &str) -> Vec<Sent> {
+    let out = flash(p, f, &args(a));
+    let v = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{v}");
+    let at = |n: &serde_json::Value, k: &str| n[k].as_u64().unwrap();
+    let sent: Vec<Sent> = v["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| {
+            assert_eq!(n["new_version"], "2.0.0", "{v}");
+            Sent {
+                id: at(n, "id"),
+                from: at(n, "resumed_from"),
+                sent: at(n, "blocks_sent"),
+                blocks: at(n, "blocks"),
+            }
+        })
+        .collect();
+    for n in &sent {
+        println!(
+            "node {}, {} B, classic CAN, {what}: resumed at block {}, {} blocks sent of the \
+             transfer's {}",
+            n.id, f.len, n.from, n.sent, n.blocks
+        );
+    }
+    assert_eq!(
+        scan(p),
+        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
+    );
+    sent
+}
+
 #[test]
 fn a_killed_update_leaves_version_1_and_a_second_run_succeeds() {
     let _turn = realtime();
@@ -319,28 +365,9 @@ fn a_killed_update_leaves_version_1_and_a_second_run_succeeds() {
     kill_mid_transfer(&p, &a, false);
     // The nodes' sessions are still open (they close 5 s after the last frame): the second
     // run resumes each from its last written page.
-    let out = flash(&p, &f, &args(&a));
-    let v = json(&out);
-    assert_eq!(out.status.code(), Some(0), "{v}");
-    for n in v["nodes"].as_array().unwrap() {
-        let (from, sent, blocks) = (
-            n["resumed_from"].as_u64().unwrap(),
-            n["blocks_sent"].as_u64().unwrap(),
-            n["blocks"].as_u64().unwrap(),
-        );
-        println!(
-            "node {}, 12000 B, classic CAN, after a kill: resumed at block {from}, {sent} blocks \
-             sent of the transfer's {blocks}",
-            n["id"]
-        );
-        assert!(from > 0, "{v}");
-        assert!(sent < blocks, "{v}");
-        assert_eq!(n["new_version"], "2.0.0", "{v}");
+    for n in rerun(&p, &f, &a, "after a kill") {
+        assert!(n.from > 0 && n.sent < n.blocks, "node {}", n.id);
     }
-    assert_eq!(
-        scan(&p),
-        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
-    );
 }
 
 #[test]
@@ -352,27 +379,9 @@ fn an_update_stopped_by_ctrl_c_is_resumed_by_the_next_run() {
     let a = good(&f);
     // The abort closes the sessions at once; the nodes keep their written pages.
     kill_mid_transfer(&p, &a, true);
-    let out = flash(&p, &f, &args(&a));
-    let v = json(&out);
-    assert_eq!(out.status.code(), Some(0), "{v}");
-    for n in v["nodes"].as_array().unwrap() {
-        let (from, sent, blocks) = (
-            n["resumed_from"].as_u64().unwrap(),
-            n["blocks_sent"].as_u64().unwrap(),
-            n["blocks"].as_u64().unwrap(),
-        );
-        println!(
-            "node {}, 12000 B, classic CAN, after Ctrl-C: resumed at block {from}, {sent} blocks \
-             sent of the transfer's {blocks}",
-            n["id"]
-        );
-        assert!(from > 0, "{v}");
-        assert!(sent < blocks, "{v}");
+    for n in rerun(&p, &f, &a, "after Ctrl-C") {
+        assert!(n.from > 0 && n.sent < n.blocks, "node {}", n.id);
     }
-    assert_eq!(
-        scan(&p),
-        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
-    );
 }
 
 #[test]
@@ -385,39 +394,13 @@ fn nodes_resumed_at_different_blocks_are_caught_up_and_both_updated() {
     kill_mid_transfer(&p, &a, false);
     // Node 1 alone gets further (it resumes, and is stopped again past 60 %).
     stop_at(&p, &a, false, "1", 60);
-    let out = flash(&p, &f, &args(&a));
-    let v = json(&out);
-    assert_eq!(out.status.code(), Some(0), "{v}");
-    let by_id = |id: u64| {
-        v["nodes"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|n| n["id"] == id)
-            .cloned()
-            .unwrap()
-    };
+    let sent = rerun(&p, &f, &a, "nodes apart");
+    let by_id = |id: u64| sent.iter().find(|n| n.id == id).unwrap();
     let (n1, n2) = (by_id(1), by_id(2));
-    let at = |n: &serde_json::Value, k: &str| n[k].as_u64().unwrap();
-    println!(
-        "12000 B, classic CAN, nodes apart: node 1 resumed at block {}, {} blocks sent; node 2 \
-         at block {}, {} blocks sent; the transfer has {}",
-        at(&n1, "resumed_from"),
-        at(&n1, "blocks_sent"),
-        at(&n2, "resumed_from"),
-        at(&n2, "blocks_sent"),
-        at(&n1, "blocks")
-    );
-    assert!(at(&n1, "resumed_from") > at(&n2, "resumed_from"), "{v}");
-    assert!(at(&n2, "resumed_from") > 0, "{v}");
-    for n in [&n1, &n2] {
-        assert!(at(n, "blocks_sent") < at(n, "blocks"), "{v}");
-        assert_eq!(n["new_version"], "2.0.0", "{v}");
+    assert!(n1.from > n2.from && n2.from > 0);
+    for n in [n1, n2] {
+        assert!(n.sent < n.blocks, "node {}", n.id);
     }
-    assert_eq!(
-        scan(&p),
-        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
-    );
 }
 
 #[test]
@@ -430,27 +413,10 @@ fn no_resume_begins_every_node_at_block_0() {
     kill_mid_transfer(&p, &a, false);
     let mut b = a.clone();
     b.push("--no-resume".into());
-    let out = flash(&p, &f, &args(&b));
-    let v = json(&out);
-    assert_eq!(out.status.code(), Some(0), "{v}");
-    for n in v["nodes"].as_array().unwrap() {
-        let (from, sent, blocks) = (
-            n["resumed_from"].as_u64().unwrap(),
-            n["blocks_sent"].as_u64().unwrap(),
-            n["blocks"].as_u64().unwrap(),
-        );
-        println!(
-            "node {}, 12000 B, classic CAN, after a kill, --no-resume: {sent} blocks sent of \
-             the transfer's {blocks}",
-            n["id"]
-        );
-        assert_eq!(from, 0, "{v}");
-        assert!(sent >= blocks, "{v}");
+    for n in rerun(&p, &f, &b, "after a kill, --no-resume") {
+        assert_eq!(n.from, 0, "node {}", n.id);
+        assert!(n.sent >= n.blocks, "node {}", n.id);
     }
-    assert_eq!(
-        scan(&p),
-        [(1, "2.0.0".to_string()), (2, "2.0.0".to_string())]
-    );
 }
 
 #[test]

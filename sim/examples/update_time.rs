@@ -23,18 +23,55 @@ use vlca_sim::bus::BusConfig;
 use vlca_sim::flash::{PAGE_BYTES, PAGE_ERASE_NS, WORD_BYTES, WORD_PROGRAM_NS};
 use vlca_sim::update::{
     host_update, sealed_image, BootOutcome, FleetRig, FleetTiming, HostPhase, Layout, RunEnd,
-    Sharing, Signer, UpdateRig, RIG_NODE,
+    RunTiming, Sharing, Signer, UpdateRig, RIG_NODE,
 };
 
 /// The G474 figure's image length, bytes: about the G474 image with the update logic
-/// (docs/performance.md, "Board images": 146 852 B when this was written), rounded up to pages.
-const G474_IMAGE_LEN: usize = 72 * 2048;
+/// (docs/performance.md, "Board images": 148 028 B when this was written), rounded up to pages.
+const G474_IMAGE_LEN: usize = 73 * 2048;
 
 /// `vlca flash --bus`'s sharing: broadcast, a node's open window held 60 ms for the others'.
 const SHARING: Sharing = Sharing {
     broadcast: true,
     hold_us: 60_000,
 };
+
+/// One board of `chip` on `layout` holding `images[0]` (version 0.1.0) updated over the bus to
+/// `images[1]` (0.2.0, signed `sig`), then booted: the transfer's timing and the swap's flash
+/// time, s.
+fn one_node(
+    layout: Layout,
+    chip: ChipId,
+    signer: &Signer,
+    images: [&[u8]; 2],
+    sig: &[u8; 64],
+    fd: bool,
+    seed: u64,
+) -> (RunTiming, f64) {
+    let node = NodeId::actuator(RIG_NODE).expect("an actuator id");
+    let rig = UpdateRig::new(layout, chip, signer.public_key(), images[0], seed);
+    assert_eq!(
+        rig.boot(),
+        BootOutcome::Image {
+            version: [0, 1, 0],
+            trial: false
+        }
+    );
+    let mut app = rig.app();
+    let mut host = host_update(node, images[1], sig, fd).unwrap();
+    let (end, t) = rig.run_bus(&mut app, &mut host, BusConfig::default(), 120_000);
+    assert_eq!((end, host.phase()), (RunEnd::Reset, HostPhase::Done));
+    rig.flash.borrow_mut().take_busy_ns();
+    assert_eq!(
+        rig.boot(),
+        BootOutcome::Image {
+            version: [0, 2, 0],
+            trial: true
+        }
+    );
+    let swap_s = rig.flash.borrow_mut().take_busy_ns() as f64 * 1e-9;
+    (t, swap_s)
+}
 
 /// A bus of `nodes` boards (flash seeds from `seed`) holding `v1`, ready to take `v2`.
 fn fleet(
@@ -86,7 +123,6 @@ fn main() {
     let v1 = sealed_image(len, ChipId::Stm32g431cb, [0, 1, 0], 1);
     let v2 = sealed_image(len, ChipId::Stm32g431cb, [0, 2, 0], 2);
     let sig = signer.sign(&v2);
-    let node = NodeId::actuator(RIG_NODE).expect("an actuator id");
     let pages = len.div_ceil(PAGE_BYTES) as u64;
     let page_ns = PAGE_ERASE_NS + (PAGE_BYTES / WORD_BYTES) as u64 * WORD_PROGRAM_NS;
 
@@ -105,27 +141,15 @@ fn main() {
         ("classic 1 Mbit/s", false, CLASSIC_1M),
         ("CAN FD 1/5 Mbit/s", true, FD_1M_5M),
     ] {
-        let rig = UpdateRig::new(layout, ChipId::Stm32g431cb, signer.public_key(), &v1, 1);
-        assert_eq!(
-            rig.boot(),
-            BootOutcome::Image {
-                version: [0, 1, 0],
-                trial: false
-            }
+        let (t, swap_s) = one_node(
+            layout,
+            ChipId::Stm32g431cb,
+            &signer,
+            [&v1, &v2],
+            &sig,
+            fd,
+            1,
         );
-        let mut app = rig.app();
-        let mut host = host_update(node, &v2, &sig, fd).unwrap();
-        let (end, t) = rig.run_bus(&mut app, &mut host, BusConfig::default(), 60_000);
-        assert_eq!((end, host.phase()), (RunEnd::Reset, HostPhase::Done));
-        rig.flash.borrow_mut().take_busy_ns();
-        assert_eq!(
-            rig.boot(),
-            BootOutcome::Image {
-                version: [0, 2, 0],
-                trial: true
-            }
-        );
-        let swap_s = rig.flash.borrow_mut().take_busy_ns() as f64 * 1e-9;
         // The worst-case model: every block at its stuffed worst-case length, one acknowledgement
         // per page, each page written after its blocks (the node cannot receive while it is
         // stalled), the swap's flash time: per active page two erases and two page programs.
@@ -167,20 +191,8 @@ fn main() {
     println!("| bus | blocks | transfer (begin to reset) | of which flash stalls | swap at the next boot | total |");
     println!("|---|---|---|---|---|---|");
     for (name, fd) in [("classic 1 Mbit/s", false), ("CAN FD 1/5 Mbit/s", true)] {
-        let rig = UpdateRig::new(g474, ChipId::Stm32g474re, signer.public_key(), &g474_v1, 5);
-        let mut app = rig.app();
-        let mut host = host_update(node, &g474_v2, &g474_sig, fd).unwrap();
-        let (end, t) = rig.run_bus(&mut app, &mut host, BusConfig::default(), 120_000);
-        assert_eq!((end, host.phase()), (RunEnd::Reset, HostPhase::Done));
-        rig.flash.borrow_mut().take_busy_ns();
-        assert_eq!(
-            rig.boot(),
-            BootOutcome::Image {
-                version: [0, 2, 0],
-                trial: true
-            }
-        );
-        let swap_s = rig.flash.borrow_mut().take_busy_ns() as f64 * 1e-9;
+        let images = [g474_v1.as_slice(), g474_v2.as_slice()];
+        let (t, swap_s) = one_node(g474, ChipId::Stm32g474re, &signer, images, &g474_sig, fd, 5);
         let block = if fd { FD_BLOCK_LEN } else { CLASSIC_BLOCK_LEN };
         println!(
             "| {name} | {} | {:.2} s | {:.2} s | {swap_s:.2} s | **{:.2} s** |",
