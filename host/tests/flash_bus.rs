@@ -355,33 +355,36 @@ fn rerun(p: &str, f: &Files, a: &[String], what: &str) -> Vec<Sent> {
     sent
 }
 
-#[test]
-fn a_killed_update_leaves_version_1_and_a_second_run_succeeds() {
+/// Interrupts an update of two nodes mid-transfer (a kill, or Ctrl-C), then checks that the
+/// next run resumes each node past block 0 and sends fewer blocks than the transfer has.
+fn resumed_after(tag: &str, ctrl_c: bool) {
     let _turn = realtime();
-    let p = prefix("flash-kill");
-    let f = Files::new("kill", 12000);
+    let p = prefix(&format!("flash-{tag}"));
+    let f = Files::new(tag, 12000);
     let _sim = serve(&p, &f, 2);
     let a = good(&f);
-    kill_mid_transfer(&p, &a, false);
-    // The nodes' sessions are still open (they close 5 s after the last frame): the second
-    // run resumes each from its last written page.
-    for n in rerun(&p, &f, &a, "after a kill") {
+    kill_mid_transfer(&p, &a, ctrl_c);
+    let what = if ctrl_c {
+        "after Ctrl-C"
+    } else {
+        "after a kill"
+    };
+    for n in rerun(&p, &f, &a, what) {
         assert!(n.from > 0 && n.sent < n.blocks, "node {}", n.id);
     }
 }
 
 #[test]
+fn a_killed_update_leaves_version_1_and_a_second_run_succeeds() {
+    // The nodes' sessions are still open (they close 5 s after the last frame): the second
+    // run resumes each from its last written page.
+    resumed_after("kill", false);
+}
+
+#[test]
 fn an_update_stopped_by_ctrl_c_is_resumed_by_the_next_run() {
-    let _turn = realtime();
-    let p = prefix("flash-ctrl-c");
-    let f = Files::new("ctrl-c", 12000);
-    let _sim = serve(&p, &f, 2);
-    let a = good(&f);
     // The abort closes the sessions at once; the nodes keep their written pages.
-    kill_mid_transfer(&p, &a, true);
-    for n in rerun(&p, &f, &a, "after Ctrl-C") {
-        assert!(n.from > 0 && n.sent < n.blocks, "node {}", n.id);
-    }
+    resumed_after("ctrl-c", true);
 }
 
 #[test]
