@@ -9,7 +9,7 @@
 #   BOARDS="qemu" firmware/boards/build-all.sh
 #   BOARDS_LINT=0 firmware/boards/build-all.sh   # skip clippy on the shared glue
 #
-# Target directories: ${BOARDS_TARGET_PREFIX}<crate> (default: each crate's own target/).
+# Target directories: ${BOARDS_TARGET_PREFIX}<crate> (default: target/boards/<crate> of the checkout).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd -P)"
@@ -30,21 +30,37 @@ tool_target="${CARGO_TARGET_DIR:-$root/target}"
 (cd "$root" && cargo build -q -p vlca-pil --bin vlca-board-image)
 tool="$tool_target/debug/vlca-board-image"
 
-# The images carry source paths (panic locations); remapping the checkout and the cargo home
-# makes a size depend only on the sources, the lockfiles and the toolchain, so that
-# docs/performance.md can quote it exactly. `--config` appends to the boards' own rustflags; the
-# QEMU harness passes the same value (`vlca_pil::qemu::remap_config`), and so does the clippy run
-# below, so that no build invalidates another's fingerprints.
+# Reproducible sizes, so that docs/performance.md can quote them exactly:
+# - The images carry source paths (panic locations): remapping the sources, the checkout (the
+#   target dirs, whose generated sources the HALs include) and the cargo home takes them out.
+# - Cargo names each path dependency outside the building workspace (the core, the protocol,
+#   the glue) by a hash of its absolute path, and that hash orders the linked code: the G474
+#   image differed by 8 bytes between two checkouts of one commit. So the boards are built
+#   from a copy of the sources at one fixed path, the same in every checkout and on every
+#   machine, under a lock; the target dirs stay in the checkout.
+# A size then depends only on the sources, the lockfiles and the toolchain.
+src="/tmp/vlca-boards-src"
+exec 9>"$src.lock"
+flock 9
+rm -rf "$src"
+mkdir -p "$src"
+# What the board workspaces read: their own crates and path dependencies, the root manifest
+# (workspace inheritance), the lockfile and the toolchain file.
+tar -C "$root" -cf - --exclude='target' --exclude='*.elf' \
+  firmware protocol Cargo.toml Cargo.lock rust-toolchain.toml | tar -C "$src" -xf -
 cargo_home="${CARGO_HOME:-$HOME/.cargo}"
-remap=(--config "target.thumbv7em-none-eabihf.rustflags=[\"--remap-path-prefix=$root=.\", \"--remap-path-prefix=$cargo_home=/cargo\"]")
+remap=(--config "target.thumbv7em-none-eabihf.rustflags=[\"--remap-path-prefix=$src=.\", \"--remap-path-prefix=$root=.\", \"--remap-path-prefix=$cargo_home=/cargo\"]")
+# Board target dirs in the checkout's target dir: the QEMU harness builds its image from the
+# checkout itself (`vlca_pil::qemu`), into the board's own target dir.
+boards_target="${CARGO_TARGET_DIR:-$root/target}/boards"
 
 rows=()
 for b in $boards; do
   chip="$(chip_of "$b")"
   target_dir="${BOARDS_TARGET_PREFIX:+${BOARDS_TARGET_PREFIX}$b}"
-  target_dir="${target_dir:-$here/$b/target}"
+  target_dir="${target_dir:-$boards_target/$b}"
   echo "==> building $b ($chip)" >&2
-  (cd "$here/$b" && env -u RUSTFLAGS CARGO_TARGET_DIR="$target_dir" cargo build --release -q "${remap[@]}")
+  (cd "$src/firmware/boards/$b" && env -u RUSTFLAGS CARGO_TARGET_DIR="$target_dir" cargo build --release -q "${remap[@]}")
   elf="$target_dir/thumbv7em-none-eabihf/release/vlca-board-$b"
   sealed="$here/$b/vlca-board-$b.elf"
   "$tool" seal "$elf" --chip "$chip" -o "$sealed" >&2
@@ -52,9 +68,9 @@ for b in $boards; do
   rows+=("$row")
   if [[ -d "$here/$b-boot" ]]; then
     boot_target="${BOARDS_TARGET_PREFIX:+${BOARDS_TARGET_PREFIX}$b-boot}"
-    boot_target="${boot_target:-$here/$b-boot/target}"
+    boot_target="${boot_target:-$boards_target/$b-boot}"
     echo "==> building $b-boot ($chip bootloader)" >&2
-    (cd "$here/$b-boot" && env -u RUSTFLAGS CARGO_TARGET_DIR="$boot_target" cargo build --release -q "${remap[@]}")
+    (cd "$src/firmware/boards/$b-boot" && env -u RUSTFLAGS CARGO_TARGET_DIR="$boot_target" cargo build --release -q "${remap[@]}")
     row="$("$tool" size "$boot_target/thumbv7em-none-eabihf/release/vlca-boot-$b" --chip "$chip" \
       --name "$b-boot" --bootloader)"
     rows+=("$row")
@@ -68,15 +84,13 @@ done
 lint_glue() {
   local board="$1" features="$2"
   echo "==> clippy on stm32g4-glue ($board: $features)" >&2
-  local glue="$here/stm32g4-glue"
+  local glue="$src/firmware/boards/stm32g4-glue"
   local target="${BOARDS_TARGET_PREFIX:+${BOARDS_TARGET_PREFIX}$board}"
-  target="${target:-$here/$board/target}"
-  cp "$here/$board/Cargo.lock" "$glue/Cargo.lock"
-  trap 'rm -f "$here/stm32g4-glue/Cargo.lock"' EXIT
+  target="${target:-$boards_target/$board}"
+  cp "$src/firmware/boards/$board/Cargo.lock" "$glue/Cargo.lock"
   (cd "$glue" && env -u RUSTFLAGS CARGO_TARGET_DIR="$target" cargo clippy -q --release "${remap[@]}" \
     --target thumbv7em-none-eabihf --features "$features" -- -D warnings)
   rm -f "$glue/Cargo.lock"
-  trap - EXIT
 }
 if [[ "${BOARDS_LINT:-1}" == 1 ]]; then
   if [[ " $boards " == *" b-g431b-esc1 "* ]]; then
